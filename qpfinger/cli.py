@@ -1,0 +1,94 @@
+"""Command-line entry points: ``qpfinger <command>`` and ``compare-controllers``.
+
+Every error a user can cause ends with exit code 2 and one line naming the problem and the
+valid choices; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+from qpfinger.exceptions import QPFingerError
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def _cmd_check_model(args: argparse.Namespace) -> int:
+    from qpfinger.simulation.parity import BOUNDS, UPSTREAM_FK_BOUND, check_parity
+
+    report = check_parity(configurations=args.configurations, seed=args.seed)
+    if args.json:
+        print(json.dumps(report.to_json()))
+    else:
+        print(f"parity of pinocchio and MuJoCo at {report.configurations} random states")
+        for k, v in report.max_abs_diff.items():
+            flag = "ok" if v <= BOUNDS[k] else "FAIL"
+            print(f"  {k:<9} max abs diff {v:.3e}  (bound {BOUNDS[k]:.0e})  {flag}")
+        up = report.upstream_fk_max_abs_diff
+        if up is None:
+            print("  upstream  example-robot-data is not installed: FK against it not checked")
+        else:
+            flag = "ok" if up <= UPSTREAM_FK_BOUND else "FAIL"
+            print(f"  upstream  fingertip FK max abs diff {up:.3e}  "
+                  f"(bound {UPSTREAM_FK_BOUND:.0e})  {flag}")
+        for scene, warns in report.scene_warnings.items():
+            print(f"  scene {scene}: {'ok' if not warns else warns}")
+    return 0 if report.ok else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``qpfinger`` argument parser with all its subcommands."""
+    parser = argparse.ArgumentParser(
+        prog="qpfinger",
+        description="Tactile fingertip force-direction control: model checks, tactile and "
+        "stability tools, episodes, controller comparisons and benchmarks.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("check-model", help="parity of the pinocchio and MuJoCo hand models")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--configurations", type=int, default=100, help="random states (>= 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(handler=_cmd_check_model)
+
+    for register in _EXTRA_COMMANDS:
+        register(sub)
+    return parser
+
+
+_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []  # type: ignore[type-arg]
+
+
+def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    try:
+        args = parser.parse_args(argv)
+        handler: Handler = args.handler
+        return handler(args)
+    except QPFingerError as exc:
+        if debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``qpfinger``."""
+    return _run(build_parser(), argv)
+
+
+def compare_main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``compare-controllers`` (same as ``qpfinger compare``)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    return main(["compare", *args])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

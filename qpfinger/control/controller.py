@@ -1,0 +1,54 @@
+"""The interface every controller implements: ``Observation -> Command``.
+
+The same interface serves the paper's proportional law, every QP formulation, and would serve
+a real hand: the runner does not care where the observation came from.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from qpfinger.types import Command, FingerLimits, FloatArray, Observation
+
+
+class Controller(ABC):
+    """Base class of the finger controllers.
+
+    Subclasses implement :meth:`compute`; :meth:`reset` clears per-episode state (integrators,
+    warm starts, the first stable direction). ``name`` identifies the formulation in reports.
+    """
+
+    name: str = "controller"
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Forget per-episode state. Called by the runner before each episode."""
+
+    @abstractmethod
+    def compute(self, obs: Observation) -> Command:
+        """Return the joint torques of ``obs.finger`` for this tick.
+
+        Implementations must return finite torques within ``obs.limits.tau_max``; use
+        :func:`safe_torque` as the last step.
+        """
+
+    def describe(self) -> dict[str, Any]:
+        """Parameters of the controller, for reports."""
+        return {"name": self.name}
+
+
+def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool]:
+    """Clip torques to ``[-tau_max, tau_max]`` and replace non-finite entries by 0.
+
+    Returns:
+        (tau_safe, was_modified): ``was_modified`` is True when any entry was clipped or
+        replaced, so callers can record it.
+    """
+    t = np.asarray(tau, dtype=float).reshape(-1)
+    lim = np.asarray(limits.tau_max, dtype=float)
+    bad = ~np.isfinite(t)
+    t = np.where(bad, 0.0, t)
+    clipped = np.clip(t, -lim, lim)
+    return clipped, bool(bad.any() or np.any(clipped != t))

@@ -1,0 +1,58 @@
+"""Where the project's data folders are: ``urdf/``, ``sim/`` and ``formulations/``.
+
+In a built wheel they are copied into ``qpfinger/data/<folder>``; in a source checkout or an
+editable install they are read in place at the top of the repository.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from qpfinger.exceptions import DataFileError
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+DATA_FOLDERS = ("formulations", "sim", "urdf")
+
+
+def data_dir(folder: str) -> Path:
+    """Return the directory of one data folder.
+
+    Args:
+        folder: one of ``"formulations"``, ``"sim"``, ``"urdf"``.
+
+    Raises:
+        DataFileError: unknown folder name, or the folder is missing from the installation.
+    """
+    if folder not in DATA_FOLDERS:
+        raise DataFileError(f"unknown data folder {folder!r}; valid: {', '.join(DATA_FOLDERS)}")
+    for candidate in (_PACKAGE_DIR / "data" / folder, _PACKAGE_DIR.parent / folder):
+        if candidate.is_dir():
+            return candidate
+    raise DataFileError(
+        f"data folder {folder!r} not found next to the qpfinger package ({_PACKAGE_DIR}); "
+        "reinstall qpfinger"
+    )
+
+
+def data_path(folder: str, *parts: str) -> Path:
+    """Return the path of a file inside a data folder, checking that it exists."""
+    path = data_dir(folder).joinpath(*parts)
+    if not path.exists():
+        raise DataFileError(f"data file {path} does not exist")
+    return path
+
+
+def resolve_user_path(path: str | Path, folder: str) -> Path:
+    """Resolve a user-given path: as given if it exists, else relative to a data folder.
+
+    This lets a user write ``--suite default.toml`` or ``--suite sim/suites/default.toml``
+    as well as a path of their own.
+    """
+    p = Path(path).expanduser()
+    if p.exists():
+        return p.resolve()
+    base = data_dir(folder)
+    for candidate in (base / p, base.parent / p, base / p.name):
+        if candidate.exists():
+            return candidate.resolve()
+    raise DataFileError(f"file {str(path)!r} not found (also looked in {base})")

@@ -1,0 +1,462 @@
+"""The MuJoCo world: the hand from the SAME URDF as the controller's model, torque motors,
+soft sensorised fingertips, the scenario's objects, and ground truth at the fingertips.
+
+Only this package imports mujoco. The world is built with MjSpec:
+
+1. the scene (``sim/scenes/<name>.xml``: options, lights, floor or table, a ``hand_mount``
+   frame);
+2. the hand URDF (``urdf/``) attached at ``hand_mount``; each fingertip's URDF collision
+   (cylinder + two spheres, URDF has no capsule) is replaced by one capsule from the hand
+   description, the armature is set from it, and a motor per joint is added with
+   ``ctrlrange = forcerange = +-effort`` (the torque caps of the URDF);
+3. the objects of the scenario (box, cylinder, sphere, capsule; fixed or free).
+
+Collision filtering: only fingertips touch objects (contype 1 / conaffinity 0 on the tips,
+contype 2 / conaffinity 3 on objects, floor and table); the overlapping link boxes of the
+URDF never collide (FACTS.md: left on, they produce 1e16 N self-contacts).
+
+Soft fingertip contact: the silicone skin of the uSkin is modelled by ``solref = (0.02, 1)``
+(time constant 20 ms, critically damped) and ``solimp = (0.8, 0.9, 0.002)`` on tips and
+objects alike. The resulting normal stiffness at the index pad, measured by pressing with
+0.5 N and 1.5 N (``tests/test_world.py``), is about 3 N/mm (0.2 mm at 0.5 N, 0.56 mm at
+1.5 N): the order of a few-mm silicone skin. A stiffer contact (MuJoCo's default gives over
+100 N/mm here) would make the skin a rigid shell. Friction: the tip geoms carry zero
+friction and MuJoCo takes the larger of the two geoms', so the object's friction coefficient
+is the contact's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.etree import ElementTree
+
+import mujoco
+import numpy as np
+
+from qpfinger.exceptions import ConfigError, InputError, ModelError, UnknownNameError
+from qpfinger.exceptions import require_finite
+from qpfinger.geometry import rpy_to_matrix
+from qpfinger.hand.hand_description import HandDescription
+from qpfinger.resources import data_dir
+from qpfinger.types import FINGERS, ContactPoint, FloatArray, JointState
+
+SHAPES: dict[str, int] = {"box": 3, "cylinder": 2, "sphere": 1, "capsule": 2}
+"""Valid object shapes and how many size numbers each takes (MuJoCo geom size convention:
+box half-sizes (x, y, z); cylinder (radius, half-height); sphere (radius,); capsule
+(radius, half-length))."""
+
+_MJ_SHAPE = {
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+}
+
+HAND_PREFIX = "hand/"
+"""Prefix of the hand's element names in the compiled MuJoCo model."""
+
+TIP_SOLREF = (0.02, 1.0)
+TIP_SOLIMP = (0.8, 0.9, 0.002, 0.5, 2.0)
+
+
+def urdf_efforts(urdf_path: Path | str) -> dict[str, float]:
+    """Torque caps ``<limit effort>`` [N m] of the URDF's joints, by joint name."""
+    root = ElementTree.parse(str(urdf_path)).getroot()
+    out: dict[str, float] = {}
+    for j in root.iter("joint"):
+        lim = j.find("limit")
+        if lim is not None and "effort" in lim.attrib:
+            out[j.attrib["name"]] = float(lim.attrib["effort"])
+    return out
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A rigid object of the scenario.
+
+    Attributes:
+        name: geom/body name (unique).
+        shape: one of :data:`SHAPES`.
+        size: MuJoCo geom size [m] (see :data:`SHAPES`).
+        position: centre in {W} [m].
+        rpy: orientation as roll-pitch-yaw [rad].
+        friction: sliding friction coefficient of the contact [-].
+        fixed: True: welded to the world; False: a free body of ``mass`` [kg].
+        mass: mass of a free object [kg].
+    """
+
+    name: str = "object"
+    shape: str = "box"
+    size: tuple[float, ...] = (0.02, 0.02, 0.02)
+    position: tuple[float, float, float] = (0.1, 0.0, 0.1)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: float = 0.8
+    fixed: bool = True
+    mass: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise UnknownNameError("object shape", self.shape, SHAPES)
+        if len(self.size) != SHAPES[self.shape]:
+            raise ConfigError(
+                f"object {self.name!r}: a {self.shape} takes {SHAPES[self.shape]} size numbers "
+                f"({_SIZE_DOC[self.shape]}), got {len(self.size)}"
+            )
+        if any(not math.isfinite(s) or s <= 0 for s in self.size):
+            raise ConfigError(f"object {self.name!r}: sizes must be finite and > 0 [m]")
+        if not (0.0 < self.friction <= 5.0):
+            raise ConfigError(f"object {self.name!r}: friction must be in (0, 5], got {self.friction}")
+        if self.mass <= 0:
+            raise ConfigError(f"object {self.name!r}: mass must be > 0 [kg]")
+
+
+_SIZE_DOC = {
+    "box": "half-sizes x, y, z",
+    "cylinder": "radius, half-height",
+    "sphere": "radius",
+    "capsule": "radius, half-length",
+}
+
+
+@dataclass(frozen=True)
+class WorldMismatch:
+    """Deliberate differences of the simulated hand from the controller's model.
+
+    Attributes:
+        link_mass_scale: factor on the masses and inertias of the hand's links [-].
+        joint_friction: Coulomb friction (MuJoCo frictionloss) on every joint [N m].
+        torque_offset: constant torque added to every joint's command [N m] (a scalar, or
+            16 values in the project's joint order).
+    """
+
+    link_mass_scale: float = 1.0
+    joint_friction: float = 0.0
+    torque_offset: tuple[float, ...] = (0.0,)
+
+
+@dataclass(frozen=True)
+class WorldSettings:
+    """Physics settings of the world.
+
+    Attributes:
+        scene: scene file name in ``sim/scenes/`` (without ``.xml``) or a path.
+        timestep: physics step [s] (1 kHz by default).
+        mismatch: model mismatch of the simulated hand.
+    """
+
+    scene: str = "hand"
+    timestep: float = 0.001
+    mismatch: WorldMismatch = field(default_factory=WorldMismatch)
+
+
+class World:
+    """A MuJoCo world with the hand and the scenario's objects.
+
+    Args:
+        description: hand description (default: the bundled hand).
+        objects: the scenario's objects.
+        settings: physics settings.
+
+    Raises:
+        ModelError: the URDF or scene does not compile.
+    """
+
+    def __init__(
+        self,
+        description: HandDescription | None = None,
+        objects: list[ObjectSpec] | tuple[ObjectSpec, ...] = (),
+        settings: WorldSettings | None = None,
+    ) -> None:
+        self.description = description or HandDescription.load()
+        self.settings = settings or WorldSettings()
+        self.objects = tuple(objects)
+        names = [o.name for o in self.objects]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"object names must be unique, got {names}")
+        self.spec = self._build_spec()
+        try:
+            self.model = self.spec.compile()
+        except Exception as exc:
+            raise ModelError(f"MuJoCo cannot compile the world: {exc}") from exc
+        self.data = mujoco.MjData(self.model)
+        self._index()
+        self._apply_mismatch()
+        mujoco.mj_forward(self.model, self.data)
+
+    # -- construction ------------------------------------------------------------------
+    def _scene_path(self) -> Path:
+        scene = self.settings.scene
+        p = Path(scene)
+        if p.suffix == ".xml" and p.is_file():
+            return p
+        candidate = data_dir("sim") / "scenes" / f"{scene}.xml"
+        if not candidate.is_file():
+            valid = sorted(x.stem for x in (data_dir("sim") / "scenes").glob("*.xml"))
+            raise UnknownNameError("scene", scene, valid)
+        return candidate
+
+    def _build_spec(self) -> mujoco.MjSpec:
+        desc = self.description
+        scene_path = self._scene_path()
+        try:
+            scene = mujoco.MjSpec.from_file(str(scene_path))
+            hand = mujoco.MjSpec.from_file(str(desc.urdf_path))
+        except Exception as exc:
+            raise ModelError(f"MuJoCo cannot parse the scene or URDF: {exc}") from exc
+        scene.option.timestep = self.settings.timestep
+        for g in hand.geoms:
+            g.contype = 0
+            g.conaffinity = 0
+            g.group = 1
+        for j in hand.joints:
+            j.armature = desc.armature
+        for f in FINGERS:
+            fd = desc.fingers[f]
+            tip = hand.body(fd.tip_frame)
+            if tip is None:
+                raise ModelError(f"URDF has no tip body {fd.tip_frame!r} for finger {f}")
+            for g in list(tip.geoms):
+                hand.delete(g)
+            tip.add_geom(
+                name=f"{f}_tip_skin",
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                size=[fd.tip_radius, fd.tip_half_length, 0.0],
+                pos=[0.0, 0.0, fd.tip_centre_z],
+                contype=1,
+                conaffinity=0,
+                friction=[0.0, 0.0, 0.0],
+                solref=list(TIP_SOLREF),
+                solimp=list(TIP_SOLIMP),
+                rgba=[0.92, 0.92, 0.95, 1.0],
+                group=0,
+            )
+        mount = scene.frame("hand_mount")
+        if mount is None:
+            raise ModelError("the scene has no frame named 'hand_mount'")
+        scene.attach(hand, frame=mount, prefix=HAND_PREFIX)
+        efforts = urdf_efforts(desc.urdf_path)
+        for name in desc.joint_names:
+            if efforts.get(name, 0.0) <= 0.0:
+                raise ModelError(f"URDF joint {name!r} needs <limit effort> > 0 (its torque cap)")
+            act = scene.add_actuator(name=f"{name}_motor", target=HAND_PREFIX + name)
+            act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            act.set_to_motor()
+            act.ctrllimited = 1
+            act.forcelimited = 1
+            act.ctrlrange = [-efforts[name], efforts[name]]
+            act.forcerange = [-efforts[name], efforts[name]]
+        for o in self.objects:
+            self._add_object(scene, o)
+        return scene
+
+    def _add_object(self, scene: mujoco.MjSpec, o: ObjectSpec) -> None:
+        R = rpy_to_matrix(*o.rpy)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, R.reshape(-1))
+        body = scene.worldbody.add_body(name=o.name, pos=list(o.position), quat=list(quat))
+        if not o.fixed:
+            body.add_freejoint(name=f"{o.name}_free")
+        size = [*o.size, 0.0, 0.0][:3]
+        body.add_geom(
+            name=o.name,
+            type=_MJ_SHAPE[o.shape],
+            size=size,
+            friction=[o.friction, 0.005, 0.0001],
+            contype=2,
+            conaffinity=3,
+            solref=list(TIP_SOLREF),
+            solimp=list(TIP_SOLIMP),
+            mass=o.mass if not o.fixed else 0.0,
+            rgba=[0.35, 0.55, 0.8, 1.0],
+        )
+
+    def _index(self) -> None:
+        m = self.model
+        names = self.description.joint_names
+        self.qpos_adr = np.array([m.joint(HAND_PREFIX + n).qposadr[0] for n in names])
+        self.dof_adr = np.array([m.joint(HAND_PREFIX + n).dofadr[0] for n in names])
+        self.act_ids = np.array([m.actuator(f"{n}_motor").id for n in names])
+        effort = []
+        for n in names:
+            rng = m.actuator(f"{n}_motor").ctrlrange
+            effort.append(float(rng[1]))
+        self.tau_max = np.array(effort)
+        if np.any(self.tau_max <= 0):
+            raise ModelError("every joint of the URDF needs <limit effort> > 0 (torque cap)")
+        self.tip_body = {
+            f: m.body(HAND_PREFIX + self.description.fingers[f].tip_frame).id for f in FINGERS
+        }
+        self.tip_geom = {f: m.geom(f"{HAND_PREFIX}{f}_tip_skin").id for f in FINGERS}
+        self._geom_finger = {g: f for f, g in self.tip_geom.items()}
+        self.object_geom = {o.name: m.geom(o.name).id for o in self.objects}
+        self.object_body = {o.name: m.body(o.name).id for o in self.objects}
+        self.hand_bodies = np.array(
+            [b for b in range(1, m.nbody) if m.body(b).name.startswith(HAND_PREFIX)]
+        )
+        self._nominal_mass = m.body_mass.copy()
+        self._nominal_inertia = m.body_inertia.copy()
+
+    def _apply_mismatch(self) -> None:
+        mm = self.settings.mismatch
+        m = self.model
+        if mm.link_mass_scale <= 0 or not math.isfinite(mm.link_mass_scale):
+            raise ConfigError("mismatch link_mass_scale must be > 0")
+        if mm.joint_friction < 0:
+            raise ConfigError("mismatch joint_friction must be >= 0 [N m]")
+        hb = self.hand_bodies
+        m.body_mass[hb] = self._nominal_mass[hb] * mm.link_mass_scale
+        m.body_inertia[hb] = self._nominal_inertia[hb] * mm.link_mass_scale
+        m.dof_frictionloss[self.dof_adr] = mm.joint_friction
+        offset = np.broadcast_to(np.asarray(mm.torque_offset, dtype=float), (16,)) if len(
+            mm.torque_offset
+        ) in (1, 16) else None
+        if offset is None:
+            raise ConfigError("mismatch torque_offset takes 1 or 16 values [N m]")
+        self.torque_offset = np.array(offset)
+
+    # -- state -------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    @property
+    def timestep(self) -> float:
+        """Physics step [s]."""
+        return float(self.model.opt.timestep)
+
+    def reset(self, q: FloatArray, v: FloatArray | None = None) -> None:
+        """Reset the world: hand at ``q`` [rad] (16, project order), velocity ``v``, objects at
+        their initial poses, time 0, warnings cleared."""
+        q = require_finite("q", q, (16,))
+        v = np.zeros(16) if v is None else require_finite("v", v, (16,))
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.qpos_adr] = q
+        self.data.qvel[self.dof_adr] = v
+        self.data.qfrc_applied[self.dof_adr] = self.torque_offset
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint_state(self) -> JointState:
+        """The hand's joint positions and velocities now."""
+        d = self.data
+        return JointState(d.qpos[self.qpos_adr].copy(), d.qvel[self.dof_adr].copy(), float(d.time))
+
+    def set_contacts(self, enabled: bool) -> None:
+        """Turn all contacts on or off (off: for free-space checks such as gravity comp.)."""
+        flag = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        if enabled:
+            self.model.opt.disableflags &= ~flag
+        else:
+            self.model.opt.disableflags |= flag
+
+    def step(self, tau: FloatArray, n_steps: int = 1) -> None:
+        """Apply joint torques ``tau`` [N m] (16, project order) and step the physics.
+
+        The motors saturate at the torque caps as the real drivers do.
+
+        Raises:
+            InputError: wrong length or non-finite torques (never passed to MuJoCo).
+        """
+        tau = require_finite("tau", tau, (16,))
+        self.data.ctrl[self.act_ids] = np.clip(tau, -self.tau_max, self.tau_max)
+        for _ in range(n_steps):
+            mujoco.mj_step(self.model, self.data)
+
+    def forward(self) -> None:
+        """Recompute derived quantities (positions, contacts) without stepping."""
+        mujoco.mj_forward(self.model, self.data)
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far, by name (empty when there were none)."""
+        out = {}
+        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
+            n = int(self.data.warning[i].number)
+            if n:
+                out[mujoco.mjtWarning(i).name] = n
+        return out
+
+    # -- ground truth ------------------------------------------------------------------
+    def tip_pose(self, finger: str) -> tuple[FloatArray, FloatArray]:
+        """Position [m] and rotation of a fingertip frame {E} in {W}."""
+        if finger not in self.tip_body:
+            raise UnknownNameError("finger", finger, FINGERS)
+        b = self.tip_body[finger]
+        return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+
+    def _point_velocity(self, body: int, point: FloatArray) -> FloatArray:
+        if body == 0:
+            return np.zeros(3)
+        jacp = np.zeros((3, self.model.nv))
+        mujoco.mj_jac(self.model, self.data, jacp, None, point, body)
+        return jacp @ self.data.qvel
+
+    def contacts(self, finger: str) -> list[ContactPoint]:
+        """Ground-truth contacts of a fingertip with the world.
+
+        Each contact's force is the force of the FINGERTIP on the other geom in {W}
+        (``mj_contactForce`` gives the force of geom1 on geom2 in the contact frame, whose first
+        row is the normal from geom1 to geom2); the normal points from the fingertip into the
+        object; the slip speed is the tangential speed of the fingertip material point relative
+        to the object's at the contact.
+        """
+        if finger not in self.tip_geom:
+            raise UnknownNameError("finger", finger, FINGERS)
+        m, d = self.model, self.data
+        g_tip = self.tip_geom[finger]
+        out: list[ContactPoint] = []
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 != g_tip and c.geom2 != g_tip:
+                continue
+            if c.exclude != 0 or c.efc_address < 0:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = c.frame.reshape(3, 3)
+            force = frame.T @ f6[:3]
+            normal = frame[0].copy()
+            other = int(c.geom2 if c.geom1 == g_tip else c.geom1)
+            if c.geom2 == g_tip:
+                force = -force
+                normal = -normal
+            pos = c.pos.copy()
+            v_tip = self._point_velocity(int(m.geom_bodyid[g_tip]), pos)
+            v_obj = self._point_velocity(int(m.geom_bodyid[other]), pos)
+            dv = v_tip - v_obj
+            dv_t = dv - (dv @ normal) * normal
+            out.append(
+                ContactPoint(
+                    position=pos,
+                    normal=normal,
+                    force=force,
+                    slip_speed=float(np.linalg.norm(dv_t)),
+                    other=m.geom(other).name,
+                )
+            )
+        return out
+
+    def total_contact_force(self, finger: str) -> FloatArray:
+        """Sum of the fingertip's contact forces on the world [N] (zeros without contact)."""
+        cs = self.contacts(finger)
+        return np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
+
+    def set_object_friction(self, name: str, friction: float) -> None:
+        """Change an object's friction coefficient during an episode (fault injection)."""
+        if name not in self.object_geom:
+            raise UnknownNameError("object", name, self.object_geom)
+        if not (0.0 < friction <= 5.0):
+            raise InputError(f"friction must be in (0, 5], got {friction}")
+        self.model.geom_friction[self.object_geom[name], 0] = friction
+
+    def push_object(self, name: str, force: FloatArray, duration_steps: int = 0) -> None:
+        """Apply an external force [N] at a free object's centre (fault injection: a bump).
+
+        The force stays applied until it is set again (zero clears it).
+        """
+        if name not in self.object_body:
+            raise UnknownNameError("object", name, self.object_body)
+        b = self.object_body[name]
+        self.data.xfrc_applied[b, :3] = require_finite("force", force, (3,))
+        del duration_steps

@@ -1,0 +1,133 @@
+"""The MuJoCo world: construction, ground-truth contacts, gravity compensation, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpfinger.exceptions import ConfigError, InputError, UnknownNameError
+from qpfinger.hand import HandModel
+from qpfinger.simulation import ObjectSpec, World, WorldMismatch, WorldSettings
+from qpfinger.types import FINGERS
+
+
+def test_motors_carry_the_torque_caps(hand_model: HandModel) -> None:
+    world = World(hand_model.description)
+    np.testing.assert_allclose(world.tau_max, hand_model.tau_max)
+    np.testing.assert_allclose(
+        world.tau_max[:4], [0.31, 0.56, 0.375, 0.24]
+    )  # FACTS.md, v4 driver caps
+    world.reset(hand_model.neutral())
+    world.step(np.full(16, 10.0))
+    np.testing.assert_allclose(world.data.actuator_force, world.tau_max)
+
+
+def test_gravity_compensation_holds_the_hand(hand_model: HandModel) -> None:
+    """tau = g(q) from pinocchio, contacts off: < 1e-3 rad drift in 2 s."""
+    world = World(hand_model.description)
+    world.set_contacts(False)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(5):
+        q0 = hand_model.random_configuration(rng)
+        world.reset(q0)
+        for _ in range(2000):
+            st = world.joint_state()
+            hand_model.update(st.q, st.v)
+            world.step(hand_model.gravity_torques())
+        worst = max(worst, float(np.abs(world.joint_state().q - q0).max()))
+    assert worst < 1e-3
+    assert world.warnings() == {}
+    # and without compensation the hand does fall: the test can fail
+    world.reset(q0)
+    world.step(np.zeros(16), 2000)
+    assert np.abs(world.joint_state().q - q0).max() > 1e-2
+
+
+def _press_index(world: World, hand: HandModel, force: float, steps: int = 600) -> None:
+    for _ in range(steps):
+        st = world.joint_state()
+        hand.update(st.q, st.v)
+        kin = hand.finger_kinematics("index", np.array([0.012, 0.0, -0.0077]))
+        n = kin.R_WE @ np.array([1.0, 0.0, 0.0])
+        tau = np.zeros(16)
+        tau[:4] = kin.g + kin.J_v.T @ (force * n) - 0.02 * kin.v
+        tau[4:] = hand.gravity_torques()[4:]
+        world.step(tau)
+
+
+def _object_in_front_of_index_pad(hand: HandModel, q: np.ndarray) -> ObjectSpec:
+    hand.update(q, np.zeros(16))
+    kin = hand.finger_kinematics("index", np.array([0.012, 0.0, -0.0077]))
+    n = kin.R_WE[:, 0]
+    centre = kin.p_point + n * (0.02 - 0.0005)
+    from qpfinger.geometry import matrix_to_rpy
+
+    R = np.column_stack([kin.R_WE[:, 1], kin.R_WE[:, 2], kin.R_WE[:, 0]])
+    return ObjectSpec(name="block", shape="box", size=(0.02, 0.02, 0.02),
+                      position=tuple(centre), rpy=tuple(matrix_to_rpy(R)), friction=0.8)
+
+
+def test_contact_ground_truth_is_the_force_of_the_tip_on_the_object(hand_model: HandModel) -> None:
+    q = hand_model.neutral()
+    obj = _object_in_front_of_index_pad(hand_model, q)
+    world = World(hand_model.description, [obj])
+    world.reset(q)
+    _press_index(world, hand_model, 1.0)
+    contacts = world.contacts("index")
+    assert contacts, "the index pad must touch the block"
+    f = world.total_contact_force("index")
+    n = contacts[0].normal
+    assert f @ n > 0.8  # pressing: f . n > 0, about the 1 N commanded
+    assert abs(f @ n - 1.0) < 0.15
+    assert all(c.other == "block" for c in contacts)
+    assert all(c.slip_speed < 1e-3 for c in contacts)
+    for other in FINGERS[1:]:
+        assert world.contacts(other) == []
+    assert world.warnings() == {}
+
+
+def test_stiffness_of_the_skin_is_a_few_newtons_per_mm(hand_model: HandModel) -> None:
+    q = hand_model.neutral()
+    obj = _object_in_front_of_index_pad(hand_model, q)
+    world = World(hand_model.description, [obj])
+    depth = []
+    for force in (0.5, 1.5):
+        world.reset(q)
+        _press_index(world, hand_model, force)
+        depth.append(-float(np.mean([c.dist for c in world.data.contact[: world.data.ncon]])))
+    stiffness = (1.5 - 0.5) / (depth[1] - depth[0]) / 1000.0  # N/mm
+    assert 1.5 < stiffness < 6.0  # documented: about 3 N/mm
+
+
+def test_bad_world_inputs(hand_model: HandModel) -> None:
+    with pytest.raises(UnknownNameError, match="box, cylinder, sphere, capsule"):
+        ObjectSpec(shape="cone")
+    with pytest.raises(ConfigError, match="radius"):
+        ObjectSpec(shape="sphere", size=(0.01, 0.02))
+    with pytest.raises(ConfigError, match="friction"):
+        ObjectSpec(friction=-1.0)
+    with pytest.raises(UnknownNameError, match="hand"):
+        World(hand_model.description, settings=WorldSettings(scene="moon"))
+    world = World(hand_model.description)
+    with pytest.raises(InputError, match="NaN"):
+        world.step(np.full(16, np.nan))
+    with pytest.raises(InputError, match="shape"):
+        world.reset(np.zeros(4))
+    with pytest.raises(UnknownNameError):
+        world.contacts("pinky")
+    with pytest.raises(ConfigError, match="torque_offset"):
+        World(hand_model.description, settings=WorldSettings(
+            mismatch=WorldMismatch(torque_offset=(0.1, 0.2))))
+    assert world.warnings() == {}
+
+
+def test_mismatch_changes_the_simulated_hand_only(hand_model: HandModel) -> None:
+    world = World(hand_model.description, settings=WorldSettings(
+        mismatch=WorldMismatch(link_mass_scale=1.2, joint_friction=0.01, torque_offset=(0.02,))))
+    nominal = World(hand_model.description)
+    b = world.hand_bodies
+    np.testing.assert_allclose(world.model.body_mass[b], 1.2 * nominal.model.body_mass[b])
+    assert np.all(world.model.dof_frictionloss[world.dof_adr] == 0.01)
+    world.reset(hand_model.neutral())
+    np.testing.assert_allclose(world.data.qfrc_applied[world.dof_adr], 0.02)
