@@ -1,0 +1,21 @@
+"""Controllers: the interface, the paper's law (baseline), the QP controller, recipes."""
+
+from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.control.factory import (
+    CONTROLLER_FAMILIES,
+    build_controller,
+    default_formulations,
+    load_formulation,
+)
+from qpfinger.control.paper_controller import PaperController, PaperGains
+
+__all__ = [
+    "CONTROLLER_FAMILIES",
+    "Controller",
+    "PaperController",
+    "PaperGains",
+    "build_controller",
+    "default_formulations",
+    "load_formulation",
+    "safe_torque",
+]

@@ -1,0 +1,136 @@
+"""Assemble tasks and constraints into one ``qpsolvers.Problem`` (P, q, G, h, A, b, lb, ub).
+
+The QP of one tick is
+
+    minimise   1/2 x^T P x + q^T x      with  P = 2 A_c^T W A_c,  q = -2 A_c^T W b_c,
+    subject to G x <= h,  A x = b,  lb <= x <= ub,
+
+where (A_c, b_c, W) stack the residual rows and weights of every task. :class:`QPBuffers`
+holds every array once (allocated when the formulation is built) with one view per task and
+constraint, so that :func:`assemble` only writes numbers: no allocation beyond two small
+matrix products, no dictionary, one short loop over the blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from qpsolvers import Problem
+
+from qpfinger.control.qp.base import Constraint, Task
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.solution import copy_problem
+from qpfinger.exceptions import ConfigError
+from qpfinger.types import FloatArray
+
+View = tuple[FloatArray, FloatArray]
+
+
+class QPBuffers:
+    """Preallocated arrays of one formulation, and the views every block writes into.
+
+    Args:
+        layout: the variable layout.
+        tasks: the cost terms.
+        constraints: the equality, inequality and bound blocks. Two bound blocks may not
+            bound the same variable.
+
+    Attributes:
+        P, q: cost (nx, nx), (nx,).
+        A, b: equalities (n_eq, nx), (n_eq,), or None when there is none.
+        G, h: inequalities (n_in, nx), (n_in,), or None when there is none.
+        lb, ub: bounds (nx,) (+-inf where a variable is unbounded), or None without bounds.
+    """
+
+    def __init__(
+        self, layout: VariableLayout, tasks: Sequence[Task], constraints: Sequence[Constraint]
+    ) -> None:
+        nx = layout.size
+        self.layout = layout
+        self.tasks = tuple(tasks)
+        self.constraints = tuple(constraints)
+        m = sum(t.dim for t in self.tasks)
+        n_eq = sum(c.dim for c in self.constraints if c.kind == "equality")
+        n_in = sum(c.dim for c in self.constraints if c.kind == "inequality")
+        self.n_eq, self.n_in = n_eq, n_in
+        self.A_cost = np.zeros((m, nx))
+        self.b_cost = np.zeros(m)
+        weights = np.concatenate([t.row_weights() for t in self.tasks]) if m else np.zeros(0)
+        if not np.all(np.isfinite(weights)) or np.any(weights < 0.0):
+            raise ConfigError("task weights must be finite and >= 0")
+        self._sqrt_2w = np.sqrt(2.0 * weights)[:, None]
+        self._WA = np.zeros((m, nx))
+        self.P = np.zeros((nx, nx))
+        self.q = np.zeros(nx)
+        self.A = np.zeros((n_eq, nx)) if n_eq else None
+        self.b = np.zeros(n_eq) if n_eq else None
+        self.G = np.zeros((n_in, nx)) if n_in else None
+        self.h = np.zeros(n_in) if n_in else None
+        has_bounds = any(c.kind == "bounds" for c in self.constraints)
+        self.lb = np.full(nx, -math.inf) if has_bounds else None
+        self.ub = np.full(nx, math.inf) if has_bounds else None
+        views: list[tuple[Task | Constraint, FloatArray, FloatArray]] = []
+        row = 0
+        for t in self.tasks:
+            views.append((t, self.A_cost[row : row + t.dim], self.b_cost[row : row + t.dim]))
+            row += t.dim
+        i_eq = i_in = 0
+        bounded = np.zeros(nx, dtype=bool)
+        for c in self.constraints:
+            if c.kind == "equality":
+                assert self.A is not None and self.b is not None
+                views.append((c, self.A[i_eq : i_eq + c.dim], self.b[i_eq : i_eq + c.dim]))
+                i_eq += c.dim
+            elif c.kind == "inequality":
+                assert self.G is not None and self.h is not None
+                views.append((c, self.G[i_in : i_in + c.dim], self.h[i_in : i_in + c.dim]))
+                i_in += c.dim
+            else:
+                assert self.lb is not None and self.ub is not None
+                if bounded[c.variables].any():
+                    raise ConfigError(
+                        f"bounds {c.name!r} overlap another bounds constraint on the same variables"
+                    )
+                bounded[c.variables] = True
+                views.append((c, self.lb[c.variables], self.ub[c.variables]))
+            # (bounds views are 1-D slices of lb/ub; the block writes lower, upper)
+        self.views = tuple(views)
+
+    def problem(self) -> Problem:
+        """A ``qpsolvers.Problem`` over the CURRENT buffers (no copy: do not keep it)."""
+        return Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
+
+    def snapshot(self) -> Problem:
+        """A ``qpsolvers.Problem`` over COPIES of the buffers (safe to keep, e.g. in errors)."""
+        return copy_problem(self.problem())
+
+
+def assemble(
+    data: QPData,
+    tasks: Sequence[Task],
+    constraints: Sequence[Constraint],
+    buffers: QPBuffers | None = None,
+) -> Problem:
+    """Write every block for ``data`` and return the QP as a ``qpsolvers.Problem``.
+
+    Args:
+        data: the tick's data.
+        tasks: cost terms (must be the ones ``buffers`` was built for, if given).
+        constraints: constraint blocks (idem).
+        buffers: preallocated arrays; without them fresh ones are built (slow path).
+
+    Returns:
+        ``Problem(P, q, G, h, A, b, lb, ub)`` viewing the buffers' arrays.
+    """
+    if buffers is None:
+        buffers = QPBuffers(tasks[0].layout if tasks else constraints[0].layout, tasks, constraints)
+    for block, M, v in buffers.views:
+        block.fill(data, M, v)
+    WA = np.multiply(buffers._sqrt_2w, buffers.A_cost, out=buffers._WA)
+    np.matmul(WA.T, WA, out=buffers.P)
+    np.matmul(WA.T, buffers._sqrt_2w[:, 0] * buffers.b_cost, out=buffers.q)
+    np.negative(buffers.q, out=buffers.q)
+    return buffers.problem()

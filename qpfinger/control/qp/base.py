@@ -1,0 +1,123 @@
+"""Base classes of the QP's building blocks: :class:`Task` (cost) and :class:`Constraint`.
+
+A **task** is a weighted least-squares residual on the shared variable x (see
+:mod:`qpfinger.control.qp.layout`):
+
+    cost_task(x) = sum_i w_i (A_i x - b_i)^2 = (A x - b)^T W (A x - b),
+
+which contributes ``P += 2 A^T W A`` and ``q += -2 A^T W b`` to the QP's
+``1/2 x^T P x + q^T x`` (the constant is dropped).
+
+A **constraint** contributes rows of one kind:
+
+* ``"equality"``: A x = b,
+* ``"inequality"``: G x <= h,
+* ``"bounds"``: lb <= x <= ub on the slice ``variables`` of x.
+
+Both write IN PLACE into views of preallocated arrays (:meth:`Task.fill`,
+:meth:`Constraint.fill`): the views are zeroed once when the formulation is built, and a block
+must write the same non-zero pattern at every tick (entries it never writes stay zero). The
+allocating helpers :meth:`Task.residual`, :meth:`Task.cost` and :meth:`Constraint.matrices`
+are for tests and inspection.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.types import FloatArray
+
+ConstraintKind = Literal["equality", "inequality", "bounds"]
+
+
+class Task(ABC):
+    """A weighted residual ``A x - b`` with ``dim`` rows.
+
+    Attributes:
+        name: the name a recipe uses for this task.
+        layout: the variable layout.
+        weight: weight of every row [cost]/[residual unit]^2.
+        dim: number of residual rows.
+    """
+
+    name: ClassVar[str] = "task"
+
+    def __init__(self, layout: VariableLayout, weight: float, dim: int) -> None:
+        self.layout = layout
+        self.weight = float(weight)
+        self.dim = int(dim)
+
+    def row_weights(self) -> FloatArray:
+        """Weight of each residual row, shape (dim,). Constant over an episode."""
+        return np.full(self.dim, self.weight)
+
+    @abstractmethod
+    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
+        """Write the residual rows into ``A`` (dim, nx) and ``b`` (dim,) in place."""
+
+    def residual(self, data: QPData) -> tuple[FloatArray, FloatArray]:
+        """Return fresh (A, b) of this task (allocating; for tests and inspection)."""
+        A = np.zeros((self.dim, self.layout.size))
+        b = np.zeros(self.dim)
+        self.fill(data, A, b)
+        return A, b
+
+    def cost(self, data: QPData) -> tuple[FloatArray, FloatArray]:
+        """Return this task's (P, q) contribution: ``P = 2 A^T W A``, ``q = -2 A^T W b``."""
+        A, b = self.residual(data)
+        WA = self.row_weights()[:, None] * A
+        return 2.0 * A.T @ WA, -2.0 * WA.T @ b
+
+    def describe(self) -> dict[str, float | int | str]:
+        """Parameters for reports."""
+        return {"name": self.name, "weight": self.weight}
+
+
+class Constraint(ABC):
+    """Rows of equalities, inequalities or bounds on the shared variable.
+
+    Attributes:
+        name: the name a recipe uses for this constraint.
+        kind: ``"equality"`` (A x = b), ``"inequality"`` (G x <= h) or ``"bounds"``.
+        layout: the variable layout.
+        dim: number of rows (for bounds: the length of ``variables``).
+        variables: for bounds, the slice of x that is bounded.
+    """
+
+    name: ClassVar[str] = "constraint"
+    kind: ClassVar[ConstraintKind] = "inequality"
+
+    def __init__(self, layout: VariableLayout, dim: int, variables: slice | None = None) -> None:
+        self.layout = layout
+        self.dim = int(dim)
+        self.variables = variables if variables is not None else slice(0, 0)
+
+    @abstractmethod
+    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
+        """Write the rows in place.
+
+        For equalities and inequalities ``M`` is the (dim, nx) block of A or G and ``v`` the
+        (dim,) block of b or h. For bounds, ``M`` and ``v`` are the (dim,) blocks of lb and
+        ub for :attr:`variables`.
+        """
+
+    def matrices(self, data: QPData) -> tuple[FloatArray, FloatArray]:
+        """Return fresh (M, v) of this constraint (allocating; for tests and inspection)."""
+        if self.kind == "bounds":
+            lo = np.full(self.dim, -np.inf)
+            hi = np.full(self.dim, np.inf)
+            self.fill(data, lo, hi)
+            return lo, hi
+        M = np.zeros((self.dim, self.layout.size))
+        v = np.zeros(self.dim)
+        self.fill(data, M, v)
+        return M, v
+
+    def describe(self) -> dict[str, float | int | str]:
+        """Parameters for reports."""
+        return {"name": self.name, "kind": self.kind}

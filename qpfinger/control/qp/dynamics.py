@@ -1,0 +1,44 @@
+"""Equation of motion of the finger in contact, as an equality constraint."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.types import FloatArray
+
+
+class DynamicsConstraint(Constraint):
+    """Rigid-body dynamics with the contact force: ``M qdd + h = tau - J_c^T lam``.
+
+    ``lam`` is the force of the fingertip on the object, so the object pushes the finger with
+    ``-lam`` at the contact point, whose linear Jacobian is ``J_c`` (``kinematics.J_v``, taken
+    at the estimated contact). Written as ``nv`` equality rows
+
+        [ M   J_c^T   -I ] x = -h,
+
+    with M (nv, nv) [kg m^2], J_c (3, nv) [m], h (nv,) [N m] (Coriolis, centrifugal and
+    gravity torques).
+    """
+
+    name: ClassVar[str] = "dynamics"
+    kind: ClassVar[ConstraintKind] = "equality"
+
+    def __init__(self, layout: VariableLayout) -> None:
+        super().__init__(layout, layout.nv)
+        self._qdd = layout.qdd
+        self._lam = layout.lam
+        self._tau = layout.tau
+        self._minus_eye = -np.eye(layout.nv)
+
+    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
+        """Write ``[M, J_c^T, -I]`` and ``-h``."""
+        kin = data.kinematics
+        M[:, self._qdd] = kin.M
+        M[:, self._lam] = kin.J_v.T
+        M[:, self._tau] = self._minus_eye
+        np.negative(kin.h, out=v)

@@ -1,0 +1,140 @@
+"""Force-direction task, closed on the MEASURED tactile direction.
+
+The task asks the force on the object to be parallel to ``n + T s*``:
+
+    residual = T^T lam - s* (n^T lam)          (2 rows, [N]),
+
+with T = [o, t] the contact tangents and s* the target tangential-to-normal ratio. This is
+linear in lam and independent of the force magnitude (the normal-force task sets that), and
+``lam = f_n (n + T s*)`` makes it zero for every f_n.
+
+The target ratio is the feed-forward of the (feasible) desired direction u_d plus a PI
+correction on the error between desired and MEASURED ratios:
+
+    s_d = T^T u_d / (n^T u_d),      s_m = T^T u_m / (n^T u_m),      e = s_d - s_m,
+    s*  = clamp_pyramid( s_d + Kp e + Ki integral(e dt) ),
+
+so that model errors (inertia, friction, sensor) are corrected by what the tactile sensor
+sees. The integral advances only when a NEW tactile sample arrives, is stored in {W} so that
+a change of tangent basis does not scramble it, is limited to ``max_correction`` and is not
+advanced when the result had to be clamped into the pyramid (anti-windup).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+
+from qpfinger.control.qp.base import Task
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.types import FloatArray
+
+_MIN_NORMAL_COMPONENT = 0.2
+"""A measured direction with n^T u_m below this (beyond ~78 deg from n) gives no usable ratio."""
+
+
+class ForceDirectionTask(Task):
+    """Tangential force along the target direction (residual ``T^T lam - s* n^T lam``).
+
+    Args:
+        layout: the variable layout.
+        weight: weight [cost]/[N]^2.
+        kp: proportional gain on the measured ratio error [-].
+        ki: integral gain on the measured ratio error [1/s].
+        max_correction: bound on the norm of the correction Kp e + Ki int(e) [-].
+    """
+
+    name: ClassVar[str] = "force_direction"
+
+    def __init__(
+        self,
+        layout: VariableLayout,
+        weight: float,
+        kp: float = 0.0,
+        ki: float = 0.0,
+        max_correction: float = 0.5,
+    ) -> None:
+        super().__init__(layout, weight, 2)
+        self.kp = float(kp)
+        self.ki = float(ki)
+        self.max_correction = float(max_correction)
+        self._lam = layout.lam
+        self._integral_W = np.zeros(3)
+        self.last_error = np.zeros(2)
+        self.last_correction = np.zeros(2)
+
+    def reset(self) -> None:
+        """Forget the integral (new episode or new contact)."""
+        self._integral_W[:] = 0.0
+        self.last_error = np.zeros(2)
+        self.last_correction = np.zeros(2)
+
+    @staticmethod
+    def ratio(direction: FloatArray, normal: FloatArray, tangents: FloatArray) -> FloatArray:
+        """Tangential-to-normal ratio ``T^T u / (n^T u)`` of a direction (n^T u > 0)."""
+        return (tangents.T @ direction) / float(normal @ direction)
+
+    def update_target(
+        self,
+        data: QPData,
+        target: FloatArray,
+        measured: FloatArray | None,
+        dt: float,
+        pyramid: FrictionPyramid,
+    ) -> bool:
+        """Compute ``data.direction_ratio`` = s* from the feasible target and the measurement.
+
+        Args:
+            data: the tick's data; ``normal``, ``tangents`` and ``friction`` must be set.
+            target: (3,) unit feasible target direction in {W} (inside the cone).
+            measured: (3,) unit measured direction in {W}, or None when there is none.
+            dt: time since the previous tactile sample [s]; 0 when no new sample arrived
+                (the integral then does not advance).
+            pyramid: the friction pyramid (clamps s* inside it).
+
+        Returns:
+            True when s* had to be clamped into the pyramid.
+        """
+        n = data.normal
+        T = data.tangents
+        c_d = float(n @ target)
+        s_d = (T.T @ target) / c_d if c_d > 1e-9 else np.zeros(2)
+        error = np.zeros(2)
+        candidate = self._integral_W
+        if measured is not None and (self.kp != 0.0 or self.ki != 0.0):
+            c_m = float(n @ measured)
+            if c_m > _MIN_NORMAL_COMPONENT:
+                error = s_d - (T.T @ measured) / c_m
+                if dt > 0.0 and self.ki != 0.0:
+                    candidate = self._integral_W + (T @ error) * dt
+        correction = self.kp * error + self.ki * (T.T @ candidate)
+        norm = math.hypot(float(correction[0]), float(correction[1]))
+        if norm > self.max_correction:
+            correction = correction * (self.max_correction / norm)
+        ratio, clamped = pyramid.clamp_ratio(s_d + correction, data.friction)
+        if not clamped and candidate is not self._integral_W:
+            # keep only the in-plane part, so the integral does not grow along n
+            self._integral_W = candidate - (n @ candidate) * n
+        data.direction_ratio[:] = ratio
+        self.last_error = error
+        self.last_correction = correction
+        return clamped
+
+    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
+        """Write ``T^T - s* n^T`` on the lam columns; right-hand side 0."""
+        A[:, self._lam] = data.tangents.T - np.outer(data.direction_ratio, data.normal)
+        b[:] = 0.0
+
+    def describe(self) -> dict[str, float | int | str]:
+        """Parameters for reports."""
+        return {
+            "name": self.name,
+            "weight": self.weight,
+            "kp": self.kp,
+            "ki": self.ki,
+            "max_correction": self.max_correction,
+        }

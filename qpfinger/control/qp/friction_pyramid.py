@@ -1,0 +1,134 @@
+"""Linearised friction cone: a pyramid with N facets around the contact normal, with a margin.
+
+The Coulomb cone of the force on the object, ``||T^T lam|| <= mu n^T lam``, is replaced by
+its INNER linearisation (as TSID's ``ContactPoint`` does): the regular N-gon inscribed in the
+circle of radius ``mu' = max(mu - margin, 0)``, i.e. N facets
+
+    t_k^T lam <= mu_in n^T lam,   t_k = cos(phi_k) o + sin(phi_k) t,
+    phi_k = (2k + 1) pi / N,      mu_in = mu' cos(pi / N),      k = 0..N-1.
+
+The vertices of the pyramid lie at phi = 2 k pi / N, on the cone of half-angle atan(mu'):
+one of them along ``o``. The controller aligns ``o`` with the tangential part of the target
+direction, so the closest feasible direction on the boundary of the (margin-reduced)
+circular cone is exactly a vertex of the pyramid, hence feasible for the QP, and the whole
+pyramid stays inside the circular cone of mu': the linearisation is always conservative.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+
+from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.exceptions import ConfigError
+from qpfinger.types import FloatArray
+
+
+class FrictionPyramid(Constraint):
+    """Friction pyramid of ``facets`` inequality rows ``[0, t_k^T - mu_in n^T, 0] x <= 0``.
+
+    Also the reusable geometric object behind the target clamping
+    (:meth:`closest_feasible_direction`) and the direction-ratio clamp (:meth:`clamp_ratio`).
+
+    Args:
+        layout: the variable layout.
+        facets: number N of facets (>= 3) [-].
+        margin: subtracted from the friction coefficient the controller is told:
+            mu' = max(mu - margin, 0) [-].
+    """
+
+    name: ClassVar[str] = "friction_pyramid"
+    kind: ClassVar[ConstraintKind] = "inequality"
+
+    def __init__(self, layout: VariableLayout, facets: int = 4, margin: float = 0.1) -> None:
+        if int(facets) != facets or facets < 3:
+            raise ConfigError(f"friction_pyramid.facets must be an integer >= 3, got {facets!r}")
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ConfigError(f"friction_pyramid.margin must be finite and >= 0, got {margin!r}")
+        super().__init__(layout, int(facets))
+        self.facets = int(facets)
+        self.margin = float(margin)
+        phi = (2.0 * np.arange(self.facets) + 1.0) * math.pi / self.facets
+        self._cs = np.vstack([np.cos(phi), np.sin(phi)])  # (2, N): facet normals in (o, t)
+        self._cos_half = math.cos(math.pi / self.facets)
+        self._lam = layout.lam
+
+    def effective_friction(self, mu: float) -> float:
+        """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
+        return max(float(mu) - self.margin, 0.0)
+
+    def inner_coefficient(self, mu: float) -> float:
+        """mu_in = mu' cos(pi/N): the apothem of the pyramid [-]."""
+        return self.effective_friction(mu) * self._cos_half
+
+    def facet_normals(self, tangents: FloatArray) -> FloatArray:
+        """(N, 3) unit tangential facet directions t_k in {W} for the basis T = [o, t]."""
+        return (tangents @ self._cs).T
+
+    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
+        """Write ``t_k^T - mu_in n^T`` on the lam columns; right-hand side 0."""
+        mu_in = self.inner_coefficient(data.friction)
+        M[:, self._lam] = (data.tangents @ self._cs).T - mu_in * data.normal
+        v[:] = 0.0
+
+    def margin_to_boundary(
+        self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float
+    ) -> float:
+        """min_k (mu_in n^T lam - t_k^T lam) [N]: >= 0 inside the pyramid."""
+        rows = self.facet_normals(tangents) @ lam
+        return float(self.inner_coefficient(mu) * (normal @ lam) - rows.max())
+
+    def clamp_ratio(self, ratio: FloatArray, mu: float) -> tuple[FloatArray, bool]:
+        """Scale a tangential ratio s (in (o, t)) back inside the pyramid.
+
+        A force ``n + T s`` satisfies the facets iff ``max_k c_k^T s <= mu_in``; when it does
+        not, ``s`` is scaled by ``mu_in / max_k c_k^T s`` (direction kept, on the boundary).
+
+        Returns:
+            (s_clamped, was_clamped).
+        """
+        mu_in = self.inner_coefficient(mu)
+        worst = float((self._cs.T @ ratio).max())
+        if worst <= mu_in + 1e-12 * (1.0 + mu_in):  # on the boundary counts as inside
+            return ratio, False
+        if mu_in <= 0.0 or worst <= 0.0:
+            return np.zeros(2), True
+        return ratio * (mu_in / worst), True
+
+    def closest_feasible_direction(
+        self, direction: FloatArray, normal: FloatArray, mu: float, fallback: FloatArray
+    ) -> tuple[FloatArray, bool]:
+        """Closest unit direction to ``direction`` inside the cone of half-angle atan(mu').
+
+        A direction at angle alpha from ``normal`` is kept when alpha <= alpha_max =
+        atan(mu'); otherwise it is replaced by the boundary direction in the same plane,
+        ``cos(alpha_max) n + sin(alpha_max) w / |w|`` with ``w`` its tangential part (for a
+        direction along -n, where that plane is undefined, ``fallback`` gives the tangent).
+        That boundary direction is a vertex of the pyramid once ``o`` is aligned with ``w``.
+
+        Args:
+            direction: (3,) unit target direction in {W}.
+            normal: (3,) unit contact normal in {W}.
+            mu: friction coefficient the controller is told [-].
+            fallback: (3,) unit tangent used when ``direction`` has no tangential part.
+
+        Returns:
+            (feasible unit direction, was_clamped).
+        """
+        c = float(direction @ normal)
+        w = direction - c * normal
+        s = math.sqrt(float(w @ w))
+        mu_eff = self.effective_friction(mu)
+        if s <= mu_eff * c:  # tan(alpha) <= mu' (and c > 0)
+            return direction, False
+        alpha_max = math.atan(mu_eff)
+        tangent = w / s if s > 1e-9 else fallback
+        return math.cos(alpha_max) * normal + math.sin(alpha_max) * tangent, True
+
+    def describe(self) -> dict[str, float | int | str]:
+        """Parameters for reports."""
+        return {"name": self.name, "kind": self.kind, "facets": self.facets, "margin": self.margin}

@@ -1,0 +1,397 @@
+"""The QP force-direction controller: one QP per tick for the torques of the controlled finger.
+
+Phases:
+
+1. **approach** (until the contact is stable, ``stability.y == 1`` and a valid contact
+   estimate): the paper's PD with gravity compensation toward ``obs.q_target``,
+   ``tau = M (Kp (q_target - q) - Kd v) + g``.
+2. **direction**: each tick, the QP of the recipe (dynamics, pivot about the contact,
+   rotation toward the target, normal force, force direction closed on the measured tactile
+   direction, friction pyramid, torque and joint limits) gives tau. The controller records
+   the pivot anchor p_c0 when the phase starts (moved when the contact estimate moves more
+   than ``anchor_reset``) and the first stable measured direction (the target when the
+   scenario gives none). After ``lost_ticks`` ticks without a valid contact it approaches
+   again.
+
+A desired direction outside the friction cone (the friction estimate minus the pyramid's
+margin) is not an error: the controller steers to the closest direction on the cone's
+boundary and says ``info["target_clamped"] = True``. When the solver finds no solution the
+controller commands a safe fallback (gravity compensation plus a small push along the
+contact normal through J_c^T), says ``info["fallback"] = reason``, counts it and solves again
+at the next tick. Non-finite observations never produce non-finite torques: the command
+always goes through :func:`~qpfinger.control.controller.safe_torque`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.control.qp.assembly import QPBuffers, assemble
+from qpfinger.control.qp.base import Constraint, Task
+from qpfinger.control.qp.force_direction_task import ForceDirectionTask
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+from qpfinger.control.qp.layout import VariableLayout
+from qpfinger.control.qp.pivot_task import PivotTask
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
+from qpfinger.control.qp.solvers import QPSolver, make_solver
+from qpfinger.exceptions import NoSolutionFound, SolverError
+from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
+
+_MAX_SAMPLE_DT = 0.1
+"""Longest tactile sample interval the direction integral accepts [s]."""
+
+
+def _finite_sum(*arrays: FloatArray) -> bool:
+    """True when every entry of every array is finite (one reduction per array)."""
+    total = 0.0
+    for a in arrays:
+        total += float(a.sum())
+    return math.isfinite(total)
+
+
+def _unit3(v: FloatArray | None) -> FloatArray | None:
+    """v/|v| for a finite non-zero 3-vector, else None."""
+    if v is None or v.shape != (3,):
+        return None
+    n2 = float(v @ v)
+    if not (math.isfinite(n2) and n2 > 1e-24):
+        return None
+    return v / math.sqrt(n2)
+
+
+def _perpendicular(n: FloatArray) -> FloatArray:
+    """A unit vector perpendicular to the unit vector n."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(float(n[0])) < 0.9 else np.array([0.0, 1.0, 0.0])
+    p = helper - float(helper @ n) * n
+    return p / math.sqrt(float(p @ p))
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _rotation_error(measured: FloatArray, target: FloatArray) -> tuple[float, FloatArray]:
+    """(theta, r): axis-angle of the rotation taking unit ``measured`` onto unit ``target``.
+
+    Same convention as :func:`qpfinger.geometry.rotation_between` (theta in [0, pi], r unit,
+    parallel and anti-parallel cases handled), without building the matrix.
+    """
+    w = _cross(measured, target)
+    s = math.sqrt(float(w @ w))
+    c = max(-1.0, min(1.0, float(measured @ target)))
+    theta = math.atan2(s, c)
+    if s < 1e-12:
+        return (0.0 if c > 0.0 else math.pi), _perpendicular(measured)
+    return theta, w / s
+
+
+class QPController(Controller):
+    """Torque controller of one finger that solves the recipe's QP at every tick.
+
+    Args:
+        recipe: a validated recipe (see :func:`~qpfinger.control.qp.recipe.validate_recipe`;
+            use :meth:`from_recipe` for a raw dict).
+        nv: number of joints of the finger.
+    """
+
+    def __init__(self, recipe: QPRecipe, nv: int = 4) -> None:
+        self.recipe = recipe
+        self.name = recipe.name
+        self.layout = VariableLayout(nv)
+        tasks, constraints = recipe.build(self.layout)
+        self.tasks: list[Task] = tasks
+        self.constraints: list[Constraint] = constraints
+        self.pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
+        self.pivot = next((t for t in tasks if isinstance(t, PivotTask)), None)
+        self.direction_task = next((t for t in tasks if isinstance(t, ForceDirectionTask)), None)
+        self.buffers = QPBuffers(self.layout, tasks, constraints)
+        self.solver: QPSolver = make_solver(
+            recipe.backend,
+            n=self.layout.size,
+            n_eq=self.buffers.n_eq,
+            n_in=self.buffers.n_in,
+            box=self.buffers.lb is not None,
+            options=recipe.solver_options,
+        )
+        self.kp_approach = float(recipe.approach["kp"])
+        self.kd_approach = float(recipe.approach["kd"])
+        self.lost_ticks = int(recipe.contact["lost_ticks"])
+        self.normal_push = float(recipe.fallback["normal_push"])
+        self._tau_slice = self.layout.tau
+        self._lam_slice = self.layout.lam
+        self.fallback_count = 0
+        self.solver_failures = 0
+        self.reset()
+
+    # -- construction --------------------------------------------------------------------
+    @classmethod
+    def from_recipe(cls, recipe: Mapping[str, Any]) -> QPController:
+        """Build from a recipe dict (e.g. ``tomllib`` output of ``formulations/*.toml``).
+
+        Raises:
+            ConfigError, UnknownNameError: invalid recipe (the message lists valid choices).
+        """
+        return cls(validate_recipe(recipe))
+
+    def describe(self) -> dict[str, Any]:
+        """Recipe name, solver and every block's parameters."""
+        return {
+            "name": self.name,
+            "controller": "qp",
+            "solver": self.recipe.backend,
+            "tasks": [t.describe() for t in self.tasks],
+            "constraints": [c.describe() for c in self.constraints],
+            "approach": dict(self.recipe.approach),
+        }
+
+    def reset(self) -> None:
+        """Forget the episode: back to the approach phase, cold solver, zero integrals."""
+        self.phase = "approach"
+        self._data: QPData | None = None
+        self._normal: FloatArray | None = None
+        self._tangent: FloatArray | None = None
+        self._first_direction: FloatArray | None = None
+        self._last_sample_t: float | None = None
+        self._invalid_ticks = 0
+        self._limits_id: int | None = None
+        self._limits_safe: FingerLimits | None = None
+        self.fallback_count = 0
+        self.solver_failures = 0
+        self.solver.reset()
+        if self.direction_task is not None:
+            self.direction_task.reset()
+
+    # -- helpers -------------------------------------------------------------------------
+    def _safe_limits(self, limits: FingerLimits) -> FingerLimits:
+        """Limits with non-finite or negative torque limits replaced by 0 (cached per object)."""
+        if self._limits_id == id(limits) and self._limits_safe is not None:
+            return self._limits_safe
+        tau_max = np.asarray(limits.tau_max, dtype=float)
+        ok = np.isfinite(tau_max) & (tau_max >= 0.0)
+        safe = limits if ok.all() else FingerLimits(
+            np.where(ok, tau_max, 0.0), limits.q_min, limits.q_max, limits.v_max
+        )
+        self._limits_id, self._limits_safe = id(limits), safe
+        return safe
+
+    @staticmethod
+    def _kinematics_ok(kin: FingerKinematics, nv: int) -> bool:
+        try:
+            if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
+                return False
+            return _finite_sum(
+                kin.M, kin.h, kin.g, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
+                kin.p_point,
+            )  # fmt: skip
+        except (AttributeError, TypeError, ValueError):
+            return False
+
+    def _fallback(
+        self, kin: FingerKinematics, limits: FingerLimits, reason: str, info: dict[str, Any]
+    ) -> FloatArray:
+        """Gravity compensation plus a push of ``normal_push`` [N] along the contact normal."""
+        self.fallback_count += 1
+        info["fallback"] = reason
+        g = np.asarray(kin.g, dtype=float)
+        tau = g.copy() if g.shape == (self.layout.nv,) and np.isfinite(g).all() else None
+        if tau is None:
+            info["fallback_torque"] = "zero"
+            return np.zeros(self.layout.nv)
+        n = self._normal
+        try:
+            if n is not None and self.normal_push > 0.0 and np.isfinite(kin.J_v).all():
+                tau = tau + kin.J_v.T @ (self.normal_push * n)
+                info["fallback_torque"] = "gravity+push"
+            else:
+                info["fallback_torque"] = "gravity"
+        except (AttributeError, TypeError, ValueError):
+            info["fallback_torque"] = "gravity"
+        # keep the push inside the limits without scaling away gravity compensation
+        return np.clip(tau, -limits.tau_max, limits.tau_max)
+
+    # -- the tick ------------------------------------------------------------------------
+    def compute(self, obs: Observation) -> Command:
+        """Torques of ``obs.finger`` for this tick (always finite and within the limits)."""
+        info: dict[str, Any] = {"controller": self.name}
+        limits = self._safe_limits(obs.limits)
+        kin = obs.kinematics
+        try:
+            if not self._kinematics_ok(kin, self.layout.nv):
+                tau = self._fallback(kin, limits, "non-finite kinematics", info)
+            else:
+                tau = self._tick(obs, kin, limits, info)
+        except Exception as exc:  # a controller must always command something safe
+            info["error"] = f"{type(exc).__name__}: {exc}"
+            tau = self._fallback(kin, limits, "internal error", info)
+        tau_safe, modified = safe_torque(tau, limits)
+        info["phase"] = self.phase
+        info["clipped"] = modified
+        info["fallback_count"] = self.fallback_count
+        info["solver_failures"] = self.solver_failures
+        return Command(tau_safe, info)
+
+    def _contact_state(self, obs: Observation) -> tuple[FloatArray | None, FloatArray | None]:
+        """(unit normal, unit measured direction) of a valid finite contact, else (None, None)."""
+        c = obs.contact
+        if c is None or not c.valid:
+            return None, None
+        n = _unit3(np.asarray(c.normal_W, dtype=float))
+        if n is None:
+            return None, None
+        return n, _unit3(np.asarray(c.force_W, dtype=float))
+
+    def _tick(
+        self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
+    ) -> FloatArray:
+        normal, measured = self._contact_state(obs)
+        stable = obs.stability.y == 1
+        if self.phase == "approach":
+            if stable and normal is not None:
+                self._enter_direction_phase(kin, limits, normal, measured)
+                info["phase_change"] = "direction"
+            else:
+                return self._approach(obs, kin, limits, info)
+        if normal is None:
+            self._invalid_ticks += 1
+            if self._invalid_ticks > self.lost_ticks:
+                self.phase = "approach"
+                info["phase_change"] = "approach"
+                return self._approach(obs, kin, limits, info)
+        else:
+            self._invalid_ticks = 0
+            self._normal = normal
+        info["stable"] = bool(stable)
+        return self._direction(obs, kin, limits, measured, info)
+
+    def _approach(
+        self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
+    ) -> FloatArray:
+        q_target = np.asarray(obs.q_target, dtype=float)
+        if q_target.shape != kin.q.shape or not np.isfinite(q_target).all():
+            return self._fallback(kin, limits, "non-finite approach target", info)
+        acc = self.kp_approach * (q_target - kin.q) - self.kd_approach * kin.v
+        return kin.M @ acc + kin.g
+
+    def _enter_direction_phase(
+        self,
+        kin: FingerKinematics,
+        limits: FingerLimits,
+        normal: FloatArray,
+        measured: FloatArray | None,
+    ) -> None:
+        self.phase = "direction"
+        self._normal = normal
+        self._invalid_ticks = 0
+        if self._first_direction is None:
+            self._first_direction = measured if measured is not None else normal.copy()
+        if self._data is None:
+            self._data = QPData(kinematics=kin, limits=limits)
+        self._data.anchor[:] = kin.p_point
+        self.solver.reset()
+        if self.direction_task is not None:
+            self.direction_task.reset()
+
+    def _desired(self, obs: Observation, info: dict[str, Any]) -> FloatArray:
+        d = obs.desired_direction_W
+        u = _unit3(np.asarray(d, dtype=float)) if d is not None else None
+        if u is None:
+            if d is not None:
+                info["target_invalid"] = True
+            assert self._first_direction is not None
+            return self._first_direction
+        return u
+
+    def _direction(
+        self,
+        obs: Observation,
+        kin: FingerKinematics,
+        limits: FingerLimits,
+        measured: FloatArray | None,
+        info: dict[str, Any],
+    ) -> FloatArray:
+        data = self._data
+        n = self._normal
+        assert data is not None and n is not None
+        data.kinematics = kin
+        data.limits = limits
+        mu = float(obs.friction_estimate)
+        f_n = float(obs.normal_force_target)
+        if not (math.isfinite(mu) and mu >= 0.0 and math.isfinite(f_n) and f_n >= 0.0):
+            return self._fallback(kin, limits, "non-finite friction or force target", info)
+        data.friction = mu
+        data.normal_force = f_n
+        data.normal[:] = n
+
+        # target: the desired direction, or the closest direction inside the cone
+        desired = self._desired(obs, info)
+        hint = self._tangent
+        if hint is None or abs(float(hint @ n)) > 0.99:
+            hint = _perpendicular(n)
+        target, clamped = self.pyramid.closest_feasible_direction(desired, n, mu, hint)
+        info["target_clamped"] = clamped
+
+        # tangent basis with o along the target's tangential part (a pyramid vertex there)
+        o = target - float(target @ n) * n
+        s2 = float(o @ o)
+        if s2 < 1e-12:
+            o = hint - float(hint @ n) * n
+            s2 = float(o @ o)
+        o = o / math.sqrt(s2)
+        self._tangent = o
+        data.tangents[:, 0] = o
+        data.tangents[:, 1] = _cross(n, o)
+
+        # rotation error: measured onto the feasible target
+        if measured is not None:
+            theta, axis = _rotation_error(measured, target)
+            data.theta = theta
+            data.axis[:] = axis
+            info["theta"] = theta
+            info["theta_desired"] = _rotation_error(measured, desired)[0]
+        else:
+            data.theta = 0.0
+
+        # pivot anchor
+        if self.pivot is not None and self.pivot.update_anchor(data.anchor, kin.p_point):
+            info["anchor_reset"] = True
+
+        # closed loop on the measured direction (integral advances on new tactile samples)
+        if self.direction_task is not None:
+            dt = 0.0
+            tactile = obs.tactile
+            if tactile is not None and math.isfinite(tactile.timestamp):
+                stamp = float(tactile.timestamp)
+                if self._last_sample_t is not None and stamp > self._last_sample_t:
+                    dt = min(stamp - self._last_sample_t, _MAX_SAMPLE_DT)
+                if self._last_sample_t is None or stamp > self._last_sample_t:
+                    self._last_sample_t = stamp
+            ratio_clamped = self.direction_task.update_target(
+                data, target, measured, dt, self.pyramid
+            )
+            if ratio_clamped:
+                info["ratio_clamped"] = True
+
+        t0 = time.perf_counter()
+        problem = assemble(data, self.tasks, self.constraints, self.buffers)
+        try:
+            solution = self.solver.solve(problem)
+        except (NoSolutionFound, SolverError) as exc:
+            self.solver_failures += 1
+            status = exc.status if isinstance(exc, NoSolutionFound) else "error"
+            info["solver_status"] = status
+            return self._fallback(kin, limits, f"{self.solver.name}: {status}", info)
+        info["qp_time_us"] = (time.perf_counter() - t0) * 1e6
+        info["solver_iterations"] = solution.iterations
+        x = solution.x
+        lam = x[self._lam_slice]
+        info["normal_force_qp"] = float(lam @ n)
+        return x[self._tau_slice]

@@ -1,0 +1,167 @@
+"""Numbers of one episode, from its :class:`~qpfinger.simulation.episode_log.EpisodeLog`.
+
+The direction phase starts when the controller first enters it (phase 1) and runs to the end.
+Final angles are means over the last 0.5 s (``FINAL_WINDOW``). Both angles are reported:
+from the pseudo-force (what the controller sees, what the paper plots) and from the true
+contact force MuJoCo knows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from qpfinger.simulation.episode_log import EpisodeLog
+
+FINAL_WINDOW = 0.5  # [s]
+SUCCESS_ANGLE = 0.05  # [rad]
+SETTLE_ANGLE = 0.1  # [rad]
+LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """Per-episode figures (JSON names of ``compare-controllers``)."""
+
+    scenario: str
+    formulation: str
+    finger: str
+    feasible: bool | None
+    calibrated: bool
+    success: bool
+    reached_direction_phase: bool
+    theta_meas_final_rad: float
+    theta_true_final_rad: float
+    settle_time_s: float
+    contact_losses: int
+    slip_fraction: float
+    normal_force_mean: float
+    normal_force_rel_error: float
+    max_torque_ratio: float
+    friction_ratio_max: float
+    solver_failures: int
+    nonfinite_commands: int
+    mujoco_warnings: int
+    tick_us_median: float
+    tick_us_p99: float
+    failure_reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-JSON dict (NaN becomes None)."""
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in asdict(self).items()}
+
+
+def _count_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
+    """Contact losses after the first contact that last at least LOSS_DEBOUNCE."""
+    idx = np.flatnonzero(in_contact > 0.5)
+    if idx.size == 0:
+        return 0
+    losses = 0
+    i = int(idx[0])
+    n = len(in_contact)
+    while i < n:
+        if in_contact[i] < 0.5:
+            j = i
+            while j < n and in_contact[j] < 0.5:
+                j += 1
+            end_t = t[j - 1] if j < n else t[-1]
+            if end_t - t[i] >= LOSS_DEBOUNCE - 1e-9:
+                losses += 1
+            i = j
+        else:
+            i += 1
+    return losses
+
+
+def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
+    """Compute :class:`EpisodeMetrics` of one episode."""
+    s = log.series
+    meta = log.meta
+    t = s["t"]
+    sc = meta["scenario"]
+    phase = s["phase"]
+    dir_idx = np.flatnonzero(phase == 1)
+    reached = dir_idx.size > 0
+    start = int(dir_idx[0]) if reached else len(t)
+    window = (t >= t[-1] - FINAL_WINDOW) & (np.arange(len(t)) >= start)
+    feasible = meta.get("feasible")
+
+    def final(name: str) -> float:
+        vals = s[name][window]
+        vals = vals[np.isfinite(vals)]
+        return float(np.mean(vals)) if vals.size else float("nan")
+
+    theta_meas = final("theta_meas_ref")
+    theta_true = final("theta_true_ref")
+    settle = float("nan")
+    if reached:
+        th = s["theta_true_ref"][start:]
+        below = np.flatnonzero(np.isfinite(th) & (th < SETTLE_ANGLE))
+        if below.size:
+            settle = float(t[start + below[0]] - t[start])
+    losses = _count_losses(s["in_contact"], t)
+    losses_dir = _count_losses(s["in_contact"][start:], t[start:]) if reached else 0
+    slip_dir = s["slip_speed"][start:] > meta.get("slip_threshold", 1e-3)
+    slip_fraction = float(np.mean(slip_dir)) if reached and slip_dir.size else 0.0
+    fn_target = float(meta.get("normal_force_target", 0.5))
+    f_true = s["f_true_W"]
+    n_true = s["normal_true_W"]
+    fn = np.einsum("ij,ij->i", f_true, np.nan_to_num(n_true))
+    fn_w = fn[window]
+    fn_mean = float(np.mean(fn_w)) if fn_w.size else float("nan")
+    fn_err = abs(fn_mean - fn_target) / fn_target if fn_w.size else float("nan")
+    tau_max = np.asarray(meta["limits_tau_max"])
+    max_ratio = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
+    mu = float(meta["object"]["friction"])
+    ft = f_true - fn[:, None] * np.nan_to_num(n_true)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.linalg.norm(ft, axis=1) / (mu * fn)
+    sel = (np.arange(len(t)) >= start) & (fn > 0.05) & np.isfinite(ratio)
+    friction_ratio = float(np.max(ratio[sel])) if np.any(sel) else float("nan")
+    counts = meta.get("counts", {})
+    warnings = int(sum(meta.get("mujoco_warnings", {}).values()))
+    calibrated = bool(sc["sensor"]["calibrated"])
+    reasons = []
+    if not reached:
+        reasons.append("never reached the direction phase")
+    if losses_dir:
+        reasons.append(f"{losses_dir} contact losses")
+    if slip_fraction > 0:
+        reasons.append(f"slip {slip_fraction:.0%} of the direction phase")
+    if not (theta_meas <= SUCCESS_ANGLE):
+        reasons.append(f"theta_meas_final {theta_meas:.3f} rad > {SUCCESS_ANGLE}")
+    if calibrated and not (theta_true <= SUCCESS_ANGLE):
+        reasons.append(f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated)")
+    if warnings:
+        reasons.append(f"MuJoCo warnings {meta.get('mujoco_warnings')}")
+    if counts.get("nonfinite_commands", 0):
+        reasons.append("non-finite commands")
+    tick = s["tick_us"][np.isfinite(s["tick_us"])]
+    return EpisodeMetrics(
+        scenario=str(sc["name"]),
+        formulation=formulation or str(meta["controller"].get("name", "")),
+        finger=str(meta["finger"]),
+        feasible=feasible,
+        calibrated=calibrated,
+        success=not reasons,
+        reached_direction_phase=reached,
+        theta_meas_final_rad=theta_meas,
+        theta_true_final_rad=theta_true,
+        settle_time_s=settle,
+        contact_losses=losses,
+        slip_fraction=slip_fraction,
+        normal_force_mean=fn_mean,
+        normal_force_rel_error=fn_err,
+        max_torque_ratio=max_ratio,
+        friction_ratio_max=friction_ratio,
+        solver_failures=int(counts.get("solver_failures", 0)),
+        nonfinite_commands=int(counts.get("nonfinite_commands", 0)),
+        mujoco_warnings=warnings,
+        tick_us_median=float(np.median(tick)) if tick.size else float("nan"),
+        tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
+        failure_reason="; ".join(reasons),
+    )

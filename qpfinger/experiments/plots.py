@@ -1,0 +1,108 @@
+"""Pictures: the paper's three-panel figure of an episode, and suite summaries."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from qpfinger.simulation.episode_log import EpisodeLog  # noqa: E402
+
+TACTILE_RATE_HZ = 150.0
+
+
+def paper_figure(log: EpisodeLog, path: str | Path, title: str | None = None) -> Path:
+    """The paper's figure: over the time step k at the tactile rate, (top) the three
+    components of the measured force f in {W}, (middle) theta, measured solid and true
+    dashed, (bottom) the contact state y. Saved as PNG."""
+    s = log.series
+    t = s["t"]
+    rate = float(log.meta.get("scenario", {}).get("sensor", {}).get("rate_hz", TACTILE_RATE_HZ))
+    k = t * rate
+    fig, ax = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for i, (c, lab) in enumerate(zip("rgb", ("$f_x$", "$f_y$", "$f_z$"), strict=True)):
+        ax[0].plot(k, s["f_meas_W"][:, i], c, lw=1.2, label=lab + " measured")
+        ax[0].plot(k, s["f_true_W"][:, i], c + "--", lw=0.8, alpha=0.7, label=lab + " true [N]")
+    ax[0].set_ylabel("f in {W}")
+    ax[0].legend(ncol=3, fontsize=7, loc="upper left")
+    ax[1].plot(k, s["theta_meas"], "k", lw=1.3, label=r"$\theta$ measured")
+    ax[1].plot(k, s["theta_true"], "k--", lw=1.0, label=r"$\theta$ true")
+    if log.meta.get("feasible") is False:
+        ax[1].plot(k, s["theta_true_ref"], "m:", lw=1.0, label=r"$\theta$ to cone boundary")
+    ax[1].set_ylabel(r"$\theta$ [rad]")
+    ax[1].legend(fontsize=7)
+    ax[1].grid(alpha=0.3)
+    ax[2].step(k, s["y"], "b", where="post", label="y")
+    ax[2].plot(k, s["in_contact"] * 0.9, "0.6", lw=0.8, label="true contact (x0.9)")
+    ax[2].set_ylabel("y")
+    ax[2].set_xlabel(f"time step k at {rate:.0f} Hz")
+    ax[2].set_ylim(-0.1, 1.1)
+    ax[2].legend(fontsize=7)
+    sc = log.meta.get("scenario", {})
+    fig.suptitle(title or f"{sc.get('name', '')} - {log.meta.get('controller', {}).get('name', '')}")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
+    """theta_true over time (from the start of the direction phase) for all episodes, one
+    panel per formulation."""
+    names = list(logs)
+    fig, axes = plt.subplots(1, max(1, len(names)), figsize=(4.5 * max(1, len(names)), 3.6),
+                             sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        for log in logs[name]:
+            s = log.series
+            idx = np.flatnonzero(s["phase"] == 1)
+            if idx.size == 0:
+                continue
+            t0 = s["t"][idx[0]]
+            ax.plot(s["t"][idx[0]:] - t0, s["theta_true_ref"][idx[0]:], lw=0.9, alpha=0.8)
+        ax.axhline(0.05, color="k", ls=":", lw=0.8)
+        ax.set_title(name)
+        ax.set_xlabel("time in direction phase [s]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(r"$\theta_{true}$ to reference [rad]")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary_bars(episodes: list[dict[str, Any]], path: str | Path) -> Path:
+    """Success rate and median final angle per formulation and per finger."""
+    forms = sorted({e["formulation"] for e in episodes})
+    fingers = sorted({e["finger"] for e in episodes})
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    width = 0.8 / max(1, len(forms))
+    x = np.arange(len(fingers))
+    for i, f in enumerate(forms):
+        rate, med = [], []
+        for fi in fingers:
+            sel = [e for e in episodes if e["formulation"] == f and e["finger"] == fi]
+            rate.append(np.mean([bool(e["success"]) for e in sel]) if sel else 0.0)
+            vals = [e["theta_true_final_rad"] for e in sel if e["theta_true_final_rad"] is not None]
+            med.append(float(np.median(vals)) if vals else np.nan)
+        ax[0].bar(x + i * width, rate, width, label=f)
+        ax[1].bar(x + i * width, med, width, label=f)
+    for a, lab in ((ax[0], "success rate"), (ax[1], r"median $\theta_{true}$ final [rad]")):
+        a.set_xticks(x + width * (len(forms) - 1) / 2, fingers)
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3, axis="y")
+    ax[0].set_ylim(0, 1.05)
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

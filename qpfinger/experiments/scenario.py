@@ -1,0 +1,295 @@
+"""Scenarios: what one episode is, as TOML, validated on load.
+
+A suite is one TOML file holding many scenarios (``[[scenario]]`` tables) and optional
+suite-wide defaults (``[defaults]``, merged under every scenario). Every table rejects unknown
+keys and out-of-range values with a :class:`~qpfinger.exceptions.ConfigError` naming the key
+and listing the valid ones. The fields are documented in ``docs/scenarios.md``.
+
+Geometry of a scenario: the object is placed so that, at the finger configuration
+``approach.q_contact``, the chosen point of the fingertip (``approach.contact_location``)
+touches the object's surface, the object's outward normal there facing the fingertip's
+outward normal. The finger starts ``approach.open`` rad more open on its flexion joints and
+its PD target lies ``approach.press`` rad beyond contact, so the approach closes the finger
+onto the object as in the paper.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.types import FINGERS
+
+ContactLocation = Literal["pad_centre", "near_tip", "side"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ObjectConfig(_Strict):
+    """The object. ``size`` follows MuJoCo: box half-sizes (x, y, z), cylinder/capsule
+    (radius, half-length), sphere (radius,) [m]. For a box the face touched is the one normal
+    to its local z; a cylinder's or capsule's axis lies along the fingertip's lateral axis."""
+
+    shape: Literal["box", "cylinder", "sphere", "capsule"] = "box"
+    size: tuple[float, ...] = (0.02, 0.02, 0.01)
+    friction: float = Field(0.8, gt=0.0, le=2.0)
+    fixed: bool = True
+    mass: float = Field(0.1, gt=0.0, le=10.0)
+    gap: float = Field(0.0, ge=-0.002, le=0.02)  # [m] surface gap at q_contact (< 0: penetration)
+
+    @field_validator("size")
+    @classmethod
+    def _positive(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if not v or any((not math.isfinite(x)) or x <= 0 or x > 0.5 for x in v):
+            raise ValueError("sizes must be in (0, 0.5] m")
+        return v
+
+
+class ApproachConfig(_Strict):
+    """How the finger reaches the object."""
+
+    q_contact: tuple[float, float, float, float]  # [rad] finger joints at first touch
+    contact_location: ContactLocation | tuple[float, float, float] = "pad_centre"
+    open: float = Field(0.25, ge=0.0, le=1.0)  # [rad] start this much more open (flexion)
+    press: float = Field(0.15, ge=0.0, le=1.0)  # [rad] PD target this much beyond contact
+    q_start: tuple[float, float, float, float] | None = None  # [rad] explicit start
+    q_target: tuple[float, float, float, float] | None = None  # [rad] explicit PD target
+
+
+class TargetConfig(_Strict):
+    """The desired force direction f_d.
+
+    ``frame = "relative"``: f_d is the first stable MEASURED direction rotated by ``angle``
+    about ``axis`` (``tip_x``, ``tip_y``, ``tip_z``: axes of {E} at that moment; or a vector
+    in {W}), made perpendicular to that direction. ``frame = "world"``: f_d = ``direction``.
+    """
+
+    frame: Literal["relative", "world"] = "relative"
+    angle: float = Field(0.3, ge=-math.pi / 2, le=math.pi / 2)  # [rad], sign: about +axis
+    axis: Literal["tip_x", "tip_y", "tip_z"] | tuple[float, float, float] = "tip_y"
+    direction: tuple[float, float, float] | None = None  # {W}, for frame = "world"
+    normal_force: float = Field(0.5, gt=0.0, le=3.0)  # [N] desired normal force
+
+
+class SensorConfig(_Strict):
+    """The simulated Xela fingertip."""
+
+    rate_hz: float = Field(150.0, gt=0.0, le=1000.0)
+    latency_s: float = Field(0.004, ge=0.0, le=0.2)
+    noise_scale: float = Field(1.0, ge=0.0, le=20.0)  # x the default noise
+    calibrated: bool = False
+
+
+class MismatchConfig(_Strict):
+    """Differences of the simulated hand from the controller's model."""
+
+    link_mass_scale: float = Field(1.0, gt=0.2, le=5.0)
+    joint_friction: float = Field(0.0, ge=0.0, le=0.1)  # [N m]
+    torque_offset: float = Field(0.0, ge=-0.1, le=0.1)  # [N m], every joint
+
+
+class ControlConfig(_Strict):
+    """Rates and what the controller is told."""
+
+    physics_hz: float = Field(1000.0, ge=200.0, le=10000.0)
+    control_hz: float = Field(1000.0 / 3.0, gt=0.0, le=2000.0)
+    friction_estimate: float | None = Field(None, gt=0.0, le=2.0)  # default: object's
+
+
+class FaultsConfig(_Strict):
+    """Faults injected during the episode (times in s from the start; 0 = off)."""
+
+    nan_frames_at: float = Field(0.0, ge=0.0)
+    nan_frames_duration: float = Field(0.0, ge=0.0)
+    drop_frames_at: float = Field(0.0, ge=0.0)
+    drop_frames_duration: float = Field(0.0, ge=0.0)
+    freeze_sensor_at: float = Field(0.0, ge=0.0)
+    freeze_sensor_duration: float = Field(0.0, ge=0.0)
+    saturate_at: float = Field(0.0, ge=0.0)
+    saturate_duration: float = Field(0.0, ge=0.0)
+    extra_latency_s: float = Field(0.0, ge=0.0, le=0.2)
+    noise_multiplier: float = Field(1.0, ge=1.0, le=50.0)
+    friction_drop_at: float = Field(0.0, ge=0.0)
+    friction_drop_to: float = Field(0.3, gt=0.0, le=2.0)
+    bump_at: float = Field(0.0, ge=0.0)
+    bump_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [N] on a free object
+    bump_duration: float = Field(0.02, ge=0.0, le=1.0)
+    solver_fail_at: float = Field(0.0, ge=0.0)
+    solver_fail_duration: float = Field(0.0, ge=0.0)
+
+
+class Scenario(_Strict):
+    """One episode: finger, object, approach, target, sensor, mismatch, rates, faults, seed."""
+
+    name: str = Field(min_length=1, max_length=80)
+    finger: Literal["index", "middle", "ring", "thumb"]
+    duration: float = Field(4.0, gt=0.1, le=60.0)  # [s]
+    seed: int = Field(0, ge=0)
+    description: str = ""
+    object: ObjectConfig = ObjectConfig()
+    approach: ApproachConfig
+    target: TargetConfig = TargetConfig()
+    sensor: SensorConfig = SensorConfig()
+    mismatch: MismatchConfig = MismatchConfig()
+    control: ControlConfig = ControlConfig()
+    faults: FaultsConfig = FaultsConfig()
+
+    @property
+    def friction_estimate(self) -> float:
+        """The friction coefficient the controller is told [-]."""
+        fe = self.control.friction_estimate
+        return self.object.friction if fe is None else fe
+
+
+class Suite(_Strict):
+    """A named list of scenarios, with the file it came from."""
+
+    name: str
+    path: str = ""
+    scenarios: tuple[Scenario, ...]
+
+    def get(self, name: str) -> Scenario:
+        """The scenario called ``name``; an unknown name lists the valid ones."""
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        from qpfinger.exceptions import UnknownNameError
+
+        raise UnknownNameError("scenario", name, [s.name for s in self.scenarios])
+
+
+_SECTION_MODELS: dict[str, type[BaseModel]] = {
+    "object": ObjectConfig,
+    "approach": ApproachConfig,
+    "target": TargetConfig,
+    "sensor": SensorConfig,
+    "mismatch": MismatchConfig,
+    "control": ControlConfig,
+    "faults": FaultsConfig,
+}
+
+
+def _explain(exc: ValidationError, where: str) -> ConfigError:
+    lines = []
+    for err in exc.errors():
+        loc = [str(x) for x in err["loc"]]
+        key = ".".join(loc)
+        if err["type"] == "extra_forbidden":
+            parent = loc[-2] if len(loc) >= 2 else ""
+            model = _SECTION_MODELS.get(parent, Scenario)
+            valid = ", ".join(model.model_fields)
+            lines.append(f"unknown key {key!r}; valid keys here: {valid}")
+        elif err["type"] == "missing":
+            lines.append(f"missing key {key!r}")
+        else:
+            lines.append(f"{key}: {err['msg']} (got {err.get('input')!r})")
+    return ConfigError(f"{where}: " + "; ".join(lines))
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def parse_suite(data: dict[str, Any], name: str = "suite", path: str = "") -> Suite:
+    """Validate a suite from a TOML-like dict (``[defaults]`` + ``[[scenario]]``)."""
+    unknown = set(data) - {"name", "description", "defaults", "scenario"}
+    if unknown:
+        raise ConfigError(
+            f"{path or name}: unknown top-level keys {sorted(unknown)}; valid: name, "
+            "description, defaults, scenario"
+        )
+    raw = data.get("scenario")
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{path or name}: a suite needs at least one [[scenario]] table")
+    defaults = data.get("defaults", {})
+    scenarios = []
+    for i, s in enumerate(raw):
+        merged = _merge(defaults, s)
+        try:
+            scenarios.append(Scenario.model_validate(merged))
+        except ValidationError as exc:
+            label = s.get("name", f"#{i + 1}") if isinstance(s, dict) else f"#{i + 1}"
+            raise _explain(exc, f"{path or name}, scenario {label}") from None
+    names = [s.name for s in scenarios]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{path or name}: duplicate scenario names {dup}")
+    return Suite(name=str(data.get("name", name)), path=path, scenarios=tuple(scenarios))
+
+
+def load_suite(path: str | Path) -> Suite:
+    """Load and validate a suite TOML file (a path, or a name inside ``sim/suites/``).
+
+    Raises:
+        DataFileError: the file does not exist.
+        ConfigError: malformed TOML, unknown keys, out-of-range values.
+    """
+    from qpfinger.resources import resolve_user_path
+
+    p = resolve_user_path(path, "sim")
+    if p.is_dir():
+        raise DataFileError(f"{p} is a folder, not a suite TOML file")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p} is not a text TOML file") from None
+    return parse_suite(data, name=p.stem, path=str(p))
+
+
+def default_suite_path() -> Path:
+    """``sim/suites/default.toml``."""
+    from qpfinger.resources import data_path
+
+    return data_path("sim", "suites", "default.toml")
+
+
+def contact_point_on_tip(
+    location: ContactLocation | tuple[float, float, float],
+    radius: float,
+    half_length: float,
+    centre_z: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A point of the fingertip capsule in {E} and its outward normal.
+
+    ``pad_centre``: middle of the palmar face (+x); ``near_tip``: on the dome, 45 degrees from
+    the axis toward the palm; ``side``: on the cylinder, 45 degrees around the axis from the
+    palmar line. A vector is projected onto the capsule surface.
+    """
+    top = np.array([0.0, 0.0, centre_z + half_length])
+    if isinstance(location, str):
+        if location == "pad_centre":
+            n = np.array([1.0, 0.0, 0.0])
+            return np.array([radius, 0.0, centre_z]), n
+        if location == "near_tip":
+            a = math.radians(45.0)
+            n = np.array([math.sin(a), 0.0, math.cos(a)])
+            return top + radius * n, n
+        if location == "side":
+            a = math.radians(45.0)
+            n = np.array([math.cos(a), math.sin(a), 0.0])
+            return np.array([0.0, 0.0, centre_z]) + radius * n, n
+        raise ConfigError(f"unknown contact_location {location!r}; valid: pad_centre, near_tip, side")
+    p = np.asarray(location, dtype=float)
+    z = float(np.clip(p[2], centre_z - half_length, centre_z + half_length))
+    axis_pt = np.array([0.0, 0.0, z])
+    d = p - axis_pt
+    if np.linalg.norm(d) < 1e-9:
+        raise ConfigError("contact_location vector lies on the capsule axis: give a surface point")
+    n = d / np.linalg.norm(d)
+    return axis_pt + radius * n, n
+
+
+FINGER_NAMES = FINGERS

@@ -1,0 +1,239 @@
+"""The closed loop: ``run_episode(scenario, controller) -> EpisodeLog``.
+
+Per physics step (1 kHz by default) the simulated sensor is offered the ground truth and
+samples when due (150 Hz, with latency); per control tick (333 Hz) the runner:
+
+1. reads the joint state and updates the controller's model (pinocchio) once;
+2. estimates the contact from the latest tactile frame that has ARRIVED, and updates the
+   stability classifier when a new frame arrived;
+3. fixes the desired direction the first time the contact is stable (relative targets);
+4. builds the :class:`~qpfinger.types.Observation` and calls ``controller.compute``;
+5. checks the command (finite, within limits; else sanitised and counted) and holds it until
+   the next tick. The fingers the scenario does not use are held by a joint PD plus gravity.
+
+The ground truth (true contact force, slip) is logged beside what the controller saw.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.experiments.scenario import Scenario
+from qpfinger.geometry import angle_between, axis_angle_to_matrix, unit
+from qpfinger.hand.hand_model import HandModel
+from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
+from qpfinger.simulation.faults import FaultInjector
+from qpfinger.simulation.scenario_world import build_episode
+from qpfinger.stability import StabilityClassifier
+from qpfinger.tactile import ContactEstimator, TaxelLayout, XelaSensor, sensor_settings_for
+from qpfinger.types import Command, ContactEstimate, Observation, Stability
+
+SLIP_THRESHOLD = 1e-3
+"""Ground-truth slip: tangential sliding speed above 1 mm/s (MuJoCo's soft contact creeps
+about 0.2 mm/s under load inside the cone)."""
+
+HOLD_KP = 2.0  # [N m / rad] PD of the fingers not in use
+HOLD_KD = 0.05  # [N m s / rad]
+
+
+def reference_direction(f_d: np.ndarray, normal: np.ndarray, mu: float) -> tuple[np.ndarray, bool]:
+    """The desired direction if it lies in the friction cone of half-angle atan(mu) about
+    ``normal``; else the closest direction on the cone (same plane as n and f_d).
+
+    Returns:
+        (reference unit direction, feasible).
+    """
+    n = unit(normal, "normal")
+    d = unit(f_d, "desired direction")
+    alpha = math.atan(mu)
+    ang = angle_between(d, n)
+    if ang <= alpha + 1e-12:
+        return d, True
+    tangential = d - (d @ n) * n
+    if np.linalg.norm(tangential) < 1e-12:  # pulling straight out: any boundary direction
+        from qpfinger.geometry import any_perpendicular
+
+        tangential = any_perpendicular(n)
+    t = tangential / np.linalg.norm(tangential)
+    return math.cos(alpha) * n + math.sin(alpha) * t, False
+
+
+def _desired_direction(
+    scenario: Scenario, f_first: np.ndarray, R_WE: np.ndarray
+) -> np.ndarray:
+    tg = scenario.target
+    if tg.frame == "world":
+        assert tg.direction is not None
+        return unit(np.asarray(tg.direction, dtype=float), "target.direction")
+    u = unit(f_first, "first stable measured force")
+    if isinstance(tg.axis, str):
+        axis = R_WE[:, "xyz".index(tg.axis[-1])]
+    else:
+        axis = np.asarray(tg.axis, dtype=float)
+    axis = axis - (axis @ u) * u
+    if np.linalg.norm(axis) < 1e-6:
+        from qpfinger.geometry import any_perpendicular
+
+        axis = any_perpendicular(u)
+    return axis_angle_to_matrix(axis, tg.angle) @ u
+
+
+def run_episode(
+    scenario: Scenario,
+    controller: Controller,
+    hand: HandModel | None = None,
+    stability: StabilityClassifier | None = None,
+    record_frames: bool = False,
+) -> EpisodeLog:
+    """Run one episode of ``scenario`` with ``controller`` and return its log.
+
+    Args:
+        scenario: the validated scenario.
+        controller: any :class:`~qpfinger.control.Controller`.
+        hand: the controller's model (default: the bundled hand, nominal).
+        stability: the contact-stability classifier (default: the bundled model).
+        record_frames: also keep every tactile frame (meta gets no arrays; see
+            ``EpisodeLog.meta["frames"]`` -> list of (t, counts)).
+    """
+    hand = hand or HandModel()
+    stability = stability or StabilityClassifier.default()
+    setup = build_episode(scenario, hand)
+    world = setup.world
+    finger = scenario.finger
+    fs = hand.description.finger_slice(finger)
+    layout = TaxelLayout.for_finger(finger, hand.description)
+    sensor = XelaSensor(layout, sensor_settings_for(scenario.sensor), seed=scenario.seed)
+    estimator = ContactEstimator(layout, sensor.calibration() if scenario.sensor.calibrated else None)
+    faults = FaultInjector(scenario.faults, world, sensor)
+    controller.reset()
+    stability.reset()
+    world.reset(setup.q_start)
+    dt = world.timestep
+    n_steps = int(round(scenario.duration / dt))
+    control_every = max(1, int(round(1.0 / (scenario.control.control_hz * dt))))
+    limits = hand.limits(finger)
+    mu_est = scenario.friction_estimate
+    log = LogBuilder(n_steps // control_every + 2)
+
+    tau16 = np.zeros(16)
+    frame = None
+    contact: ContactEstimate | None = None
+    stab = Stability(0.0, 0, "no frame yet")
+    f_d: np.ndarray | None = None
+    f_ref: np.ndarray | None = None
+    feasible: bool | None = None
+    t_direction: float | None = None
+    counts = {"nonfinite_commands": 0, "solver_failures": 0, "clipped_commands": 0}
+    frames: list[tuple[float, list[list[float]]]] = []
+    fault_events: list[dict[str, Any]] = []
+    last_info: dict[str, Any] = {}
+    pad_E = setup.contact_point_E
+    for k in range(n_steps):
+        t = world.time
+        faults.before_step(t)
+        if sensor.due(t):
+            p_tip_w, R_tip_w = world.tip_pose(finger)
+            sensor.sample(t, world.contacts(finger), p_tip_w, R_tip_w)
+        if k % control_every == 0:
+            t0 = time.perf_counter()
+            st = world.joint_state()
+            hand.update(st.q, st.v)
+            new = faults.filter_frame(sensor.latest(t), t)
+            if new is not None and (frame is None or new.timestamp != frame.timestamp
+                                    or new is not frame):
+                frame = new
+                _, R_WE = hand.tip_pose(finger)
+                contact = estimator.estimate_safe(frame, R_WE)
+                stab = stability.update(frame, t)
+                if record_frames:
+                    frames.append((frame.timestamp, frame.counts.tolist()))
+            point_E = contact.position_E if (contact is not None and contact.valid) else pad_E
+            kin = hand.finger_kinematics(finger, point_E)
+            if f_d is None and contact is not None and contact.valid and stab.y == 1 and (
+                scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0
+            ):
+                f_d = _desired_direction(scenario, contact.force_W, kin.R_WE)
+                cs = world.contacts(finger)
+                n_true = (np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W)
+                f_ref, feasible = reference_direction(f_d, n_true, mu_est)
+                t_direction = t
+            obs = Observation(
+                t=t, finger=finger, kinematics=kin, limits=limits, tactile=frame,
+                contact=contact, stability=stab, q_target=setup.q_target,
+                desired_direction_W=f_d, normal_force_target=scenario.target.normal_force,
+                friction_estimate=mu_est,
+            )
+            faults.before_compute(controller, t)
+            try:
+                cmd = controller.compute(obs)
+            except Exception as exc:  # a controller bug must not reach the hand
+                cmd = Command(np.full(4, np.nan), {"phase": "fallback",
+                                                   "fallback": f"controller raised {exc!r}"})
+            faults.after_compute(controller, t)
+            tau_f, modified = safe_torque(cmd.tau, limits)
+            bad = not np.all(np.isfinite(cmd.tau))
+            if bad:
+                counts["nonfinite_commands"] += 1
+                tau_f = kin.g.clip(-limits.tau_max, limits.tau_max)
+            elif modified:
+                counts["clipped_commands"] += 1
+            if cmd.info.get("solver_failure"):
+                counts["solver_failures"] += 1
+            # hold the other fingers
+            g_all = hand.gravity_torques()
+            tau16 = g_all + HOLD_KP * (setup.q_hold - st.q) - HOLD_KD * st.v
+            tau16[fs] = tau_f
+            tau16 = np.clip(tau16, -hand.tau_max, hand.tau_max)
+            tick_us = (time.perf_counter() - t0) * 1e6
+            cs = world.contacts(finger)
+            f_true = np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
+            n_true = np.mean([c.normal for c in cs], axis=0) if cs else np.full(3, np.nan)
+            slip = max((c.slip_speed for c in cs), default=0.0)
+            f_meas = contact.force_W if (contact is not None and contact.valid) else np.zeros(3)
+            phase = str(cmd.info.get("phase", "approach"))
+            log.append(
+                t=t, q=st.q[fs], v=st.v[fs], tau=tau_f, f_meas_W=f_meas, f_true_W=f_true,
+                normal_true_W=n_true,
+                theta_meas=angle_between(f_meas, f_d) if f_d is not None else np.nan,
+                theta_true=angle_between(f_true, f_d) if f_d is not None else np.nan,
+                theta_meas_ref=angle_between(f_meas, f_ref) if f_ref is not None else np.nan,
+                theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else np.nan,
+                p=stab.p, y=stab.y, in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
+                slip_speed=slip, contact_valid=float(contact is not None and contact.valid),
+                phase=PHASES.get(phase, 0), nonfinite=float(bad),
+                solver_failure=float(bool(cmd.info.get("solver_failure"))),
+                fault_active=float(faults.active(t)), tick_us=tick_us,
+            )
+            last_info = cmd.info
+            ev = cmd.info.get("fault")
+            if ev and (not fault_events or fault_events[-1]["what"] != ev):
+                fault_events.append({"t": t, "what": str(ev)})
+        world.step(tau16)
+    meta: dict[str, Any] = {
+        "scenario": scenario.model_dump(mode="json"),
+        "controller": controller.describe(),
+        "finger": finger,
+        "desired_direction_W": None if f_d is None else f_d.tolist(),
+        "reference_direction_W": None if f_ref is None else f_ref.tolist(),
+        "feasible": feasible,
+        "t_direction": t_direction,
+        "friction_estimate": mu_est,
+        "normal_force_target": scenario.target.normal_force,
+        "slip_threshold": SLIP_THRESHOLD,
+        "mujoco_warnings": world.warnings(),
+        "limits_tau_max": limits.tau_max.tolist(),
+        "counts": counts,
+        "faults": faults.summary(),
+        "fault_events": fault_events,
+        "last_info": {k: v for k, v in last_info.items() if isinstance(v, (int, float, str, bool))},
+        "object": {"shape": setup.obj.shape, "position": list(setup.obj.position),
+                   "friction": setup.obj.friction},
+    }
+    if record_frames:
+        meta["frames"] = frames
+    return log.build(meta)

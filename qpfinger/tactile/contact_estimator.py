@@ -1,0 +1,255 @@
+"""Contact frame and pseudo-force from one tactile frame (paper, "Contact Pose" and "Contact
+pseudo-force estimation"), with the corrections of the design notes.
+
+For taxel k with pose (p_k, R_Ek) in {E} (normal n_k = z_k) and reading f_k (in {k}; counts, or
+Newtons after calibration gains), the paper computes
+
+    Delta_k = ||f_k||,   [c, phi_c] = sum_k Delta_k u_k / Delta,   Delta = (sum_k Delta_k)/n_tx
+    f_C = R(phi_c)^T sum_k R(phi_k) f_k.
+
+Where and why this implementation departs from it:
+
+* Normalisation by the SUM of the weights, W = sum_k Delta_k: the paper divides by the mean
+  weight, which scales the position by n_tx (30x too far from the tip frame's origin).
+* Orientation from the weighted mean NORMAL, n = sum_k Delta_k n_k / ||.||, not from averaged
+  roll-pitch-yaw angles: angles do not average (they wrap at +-pi, and a mean of rpy is not
+  the rpy of a mean rotation). {C} = (o, t, n) with o the weighted mean of the taxels' x_k
+  made orthogonal to n (Gram-Schmidt: the projection of the mean rotation back onto SO(3)
+  that keeps n), t = n x o.
+* Activity threshold: only taxels whose reading norm exceeds ``activity_threshold`` counts
+  take part (Delta_k = 0 otherwise). Without it the noise and drift of the 25-odd untouched
+  taxels pull the centroid towards the middle of the pad.
+* Projection onto the skin (``project_to_surface``, default on, needs the layout's capsule):
+  the weighted mean of points on a curved surface lies beneath it (by about sigma^2 / 2r);
+  c is moved to the closest point of the fingertip capsule. The normal stays the mean normal.
+* Calibration: with ``gains`` (the taxels' counts per Newton) the readings are converted first,
+  f_k = G_k^-1 counts_k, so that a calibrated sensor gives Newtons.
+
+Then f_E = sum_k R_Ek f_k (one 3 x 3n matrix product), f_C = R_EC^T f_E and
+f_W = R_WE R_EC f_C = R_WE f_E. An all-zero frame, a frame with too little signal or too few
+active taxels, or a frame with a saturated reading gives ``valid = False`` with finite values
+(the pad centre, its normal, zero force), never NaN.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpfinger.exceptions import InputError, UnknownNameError
+from qpfinger.tactile.taxel_layout import TaxelLayout
+from qpfinger.tactile.xela_sensor import XelaSensor
+from qpfinger.types import FINGERS, ContactEstimate, FloatArray, TactileFrame
+
+
+class ContactEstimator:
+    """Estimates the contact frame {C} and the (pseudo-)force from one fingertip's frame.
+
+    Args:
+        layout: the fingertip's taxel layout.
+        gains: calibration, None for raw counts (the paper's pseudo-force), or the taxels'
+            sensitivity [counts/N]: a scalar, an (n, 3) array of per-axis gains, or (n, 3, 3)
+            matrices G_k with counts_k = G_k f_k (:meth:`XelaSensor.calibration_gains`).
+        activity_threshold: a taxel is active when ||counts_k|| exceeds this [counts].
+            Default 15: about 4x the norm of the default noise plus residual offset.
+        min_active_taxels: fewer active taxels give ``valid = False`` [-]. Default 2.
+        min_total_signal: a smaller sum of the active taxels' ||counts_k|| gives
+            ``valid = False`` [counts]. Default 50 (50 mN at the nominal gain).
+        full_scale: a reading with any |count| >= this is saturated and gives
+            ``valid = False`` [counts]; None disables the check. Default 5000, the sensor's.
+        project_to_surface: move c onto the fingertip capsule (needs ``layout.surface``).
+
+    Raises:
+        InputError: bad gains or thresholds.
+    """
+
+    def __init__(
+        self,
+        layout: TaxelLayout,
+        gains: float | FloatArray | None = None,
+        activity_threshold: float = 15.0,
+        min_active_taxels: int = 2,
+        min_total_signal: float = 50.0,
+        full_scale: float | None = 5000.0,
+        project_to_surface: bool = True,
+    ) -> None:
+        self.layout = layout
+        self.finger = layout.finger
+        n = layout.n_taxels
+        self.n_taxels = n
+        if not (activity_threshold >= 0 and min_total_signal >= 0 and min_active_taxels >= 1):
+            raise InputError("activity_threshold and min_total_signal must be >= 0 [counts] and "
+                             "min_active_taxels >= 1")
+        if full_scale is not None and not full_scale > 0:
+            raise InputError(f"full_scale must be > 0 [counts] or None, got {full_scale}")
+        self.activity_threshold = float(activity_threshold)
+        self.min_active_taxels = int(min_active_taxels)
+        self.min_total_signal = float(min_total_signal)
+        self.full_scale = None if full_scale is None else float(full_scale)
+        self.project_to_surface = bool(project_to_surface and layout.surface is not None)
+        self._surface = layout.surface
+        self._P = np.ascontiguousarray(layout.positions)
+        self._N = np.ascontiguousarray(layout.normals)
+        self._X = np.ascontiguousarray(layout.rotations[:, :, 0])
+        # [p_k | n_k | x_k] stacked: one product gives the three weighted sums
+        self._PNX = np.ascontiguousarray(np.hstack([self._P, self._N, self._X]))
+        # sum_k R_Ek f_k = R_flat @ vec(f): R_flat[:, 3k:3k+3] = R_Ek
+        self._R_flat = np.ascontiguousarray(layout.rotations.transpose(1, 0, 2).reshape(3, 3 * n))
+        self._inv_gain: FloatArray | None = None
+        self._gain_mode = "raw"
+        if gains is not None:
+            self._set_gains(gains)
+        c, nrm = layout.pad_centre()
+        self._pad_c = c
+        self._pad_n = nrm
+        self._pad_R = _frame(nrm, self._X.mean(axis=0))
+        self.last_reason = ""
+        """Why the last estimate was invalid ("" when it was valid)."""
+
+    @classmethod
+    def from_sensor(cls, sensor: XelaSensor, calibrated: bool = True,
+                    **kwargs: float | bool | None) -> ContactEstimator:
+        """An estimator matched to a sensor: its layout and full scale, and, with
+        ``calibrated``, its gains (true matrices; ``gain_normal`` for a calibrated sensor), so
+        that forces come out in Newtons. Without, readings stay raw counts."""
+        s = sensor.settings
+        gains: float | FloatArray | None = None
+        if calibrated:
+            gains = s.gain_normal if s.calibrated else sensor.calibration_gains()
+        kwargs.setdefault("full_scale", s.full_scale)
+        return cls(sensor.layout, gains, **kwargs)  # type: ignore[arg-type]
+
+    def _set_gains(self, gains: float | FloatArray) -> None:
+        n = self.n_taxels
+        g = np.asarray(gains, dtype=float)
+        if not np.all(np.isfinite(g)):
+            raise InputError("calibration gains must be finite")
+        if g.ndim == 0:
+            if g <= 0:
+                raise InputError(f"a scalar calibration gain must be > 0 [counts/N], got {g}")
+            self._inv_gain = np.full((n, 3), 1.0 / float(g))
+            self._gain_mode = "diag"
+        elif g.shape == (n, 3):
+            if np.any(g <= 0):
+                raise InputError("per-axis calibration gains must all be > 0 [counts/N]")
+            self._inv_gain = 1.0 / g
+            self._gain_mode = "diag"
+        elif g.shape == (n, 3, 3):
+            if np.any(np.abs(np.linalg.det(g)) < 1e-12):
+                raise InputError("calibration gain matrices must be invertible")
+            self._inv_gain = np.linalg.inv(g)
+            self._gain_mode = "matrix"
+        else:
+            raise InputError(
+                f"calibration gains must be a scalar, ({n}, 3) or ({n}, 3, 3), got {g.shape}"
+            )
+
+    def check_frame(self, frame: TactileFrame) -> FloatArray:
+        """Validate a frame for this fingertip and return its counts as a float array.
+
+        Raises:
+            UnknownNameError: the frame's finger is not one of the fingers.
+            InputError: not a TactileFrame, another finger, wrong shape, NaN or Inf counts.
+        """
+        if not isinstance(frame, TactileFrame):
+            raise InputError(f"expected a TactileFrame, got {type(frame).__name__}")
+        if frame.finger != self.finger:
+            if frame.finger not in FINGERS:
+                raise UnknownNameError("finger", frame.finger, FINGERS)
+            raise InputError(f"frame of finger {frame.finger!r} given to the estimator of "
+                             f"{self.finger!r}")
+        counts = np.asarray(frame.counts, dtype=float)
+        if counts.shape != (self.n_taxels, 3):
+            raise InputError(f"frame counts must have shape ({self.n_taxels}, 3) (taxel, axis "
+                             f"x/y/z), got {counts.shape}")
+        if not np.isfinite(counts).all():
+            bad = sorted({int(k) for k in np.argwhere(~np.isfinite(counts))[:, 0]})
+            raise InputError(f"frame counts of {self.finger} contain NaN or Inf (taxels {bad})")
+        return counts
+
+    def estimate(self, frame: TactileFrame, R_WE: FloatArray) -> ContactEstimate:
+        """Contact frame and pseudo-force from one frame.
+
+        Args:
+            frame: the fingertip's tactile frame.
+            R_WE: rotation of the fingertip frame {E} in {W} at the frame's time.
+
+        Returns:
+            The estimate: c and R_EC in {E}, force_C, force_W = R_WE R_EC force_C and
+            normal_W = R_WE n (units: counts, or N with calibration gains), ``valid``.
+
+        Raises:
+            UnknownNameError, InputError: see :meth:`check_frame`; R_WE not a finite (3, 3).
+        """
+        counts = self.check_frame(frame)
+        R = np.asarray(R_WE, dtype=float)
+        if R.shape != (3, 3) or not np.isfinite(R).all():
+            raise InputError(f"R_WE must be a finite (3, 3) rotation, got shape {R.shape}")
+        raw = np.sqrt(np.einsum("ij,ij->i", counts, counts))
+        active = raw > self.activity_threshold
+        n_active = int(np.count_nonzero(active))
+        if self._inv_gain is None:
+            f = counts
+            delta = raw
+        else:
+            if self._gain_mode == "diag":
+                f = counts * self._inv_gain
+            else:
+                f = np.einsum("kij,kj->ki", self._inv_gain, counts)
+            delta = np.sqrt(np.einsum("ij,ij->i", f, f))
+        w = np.where(active, delta, 0.0)
+        W = float(w.sum())
+        if self.full_scale is not None and float(np.abs(counts).max()) >= self.full_scale:
+            return self._invalid(R, n_active, W, "saturated")
+        if n_active < self.min_active_taxels or float(raw[active].sum()) < self.min_total_signal:
+            return self._invalid(R, n_active, W, "too little signal")
+        s = w @ self._PNX / W
+        c = s[0:3]
+        n = s[3:6]
+        nn = math.sqrt(float(n @ n))
+        if nn < 1e-9:  # opposite taxels cancel: no usable normal
+            return self._invalid(R, n_active, W, "no mean normal")
+        n = n / nn
+        if self.project_to_surface and self._surface is not None:
+            c, _ = self._surface.closest_point(c)
+        R_EC = _frame(n, s[6:9])
+        f_E = self._R_flat @ f.reshape(-1)
+        self.last_reason = ""
+        return ContactEstimate(
+            valid=True,
+            position_E=c,
+            R_EC=R_EC,
+            force_C=R_EC.T @ f_E,
+            force_W=R @ f_E,
+            normal_W=R @ n,
+            active_taxels=n_active,
+            total_signal=W,
+        )
+
+    def _invalid(self, R_WE: FloatArray, n_active: int, total: float,
+                 reason: str) -> ContactEstimate:
+        self.last_reason = reason
+        return ContactEstimate(
+            valid=False,
+            position_E=self._pad_c.copy(),
+            R_EC=self._pad_R.copy(),
+            force_C=np.zeros(3),
+            force_W=np.zeros(3),
+            normal_W=R_WE @ self._pad_n,
+            active_taxels=n_active,
+            total_signal=total,
+        )
+
+
+def _frame(n: FloatArray, hint: FloatArray) -> FloatArray:
+    """Columns (o, t, n): o = hint made orthogonal to the unit n (or any perpendicular)."""
+    o = hint - float(hint @ n) * n
+    no = math.sqrt(float(o @ o))
+    if no < 1e-9:
+        helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        o = helper - float(helper @ n) * n
+        no = math.sqrt(float(o @ o))
+    o = o / no
+    t = np.array([n[1] * o[2] - n[2] * o[1], n[2] * o[0] - n[0] * o[2], n[0] * o[1] - n[1] * o[0]])
+    return np.column_stack((o, t, n))
