@@ -60,7 +60,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = []  # type: ignore[type-arg]
+def _register_experiments(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from qpfinger.experiments.cli import register
+
+    register(sub)
+
+
+_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [  # type: ignore[type-arg]
+    _register_experiments,
+]
 
 
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:

@@ -52,7 +52,8 @@ def resolve_user_path(path: str | Path, folder: str) -> Path:
     if p.exists():
         return p.resolve()
     base = data_dir(folder)
-    for candidate in (base / p, base.parent / p, base / p.name):
+    subdirs = [d for d in base.iterdir() if d.is_dir()]
+    for candidate in (base / p, base.parent / p, base / p.name, *(d / p.name for d in subdirs)):
         if candidate.exists():
             return candidate.resolve()
     raise DataFileError(f"file {str(path)!r} not found (also looked in {base})")

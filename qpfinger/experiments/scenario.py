@@ -83,7 +83,7 @@ class SensorConfig(_Strict):
     """The simulated Xela fingertip."""
 
     rate_hz: float = Field(150.0, gt=0.0, le=1000.0)
-    latency_s: float = Field(0.004, ge=0.0, le=0.2)
+    latency_s: float = Field(0.005, ge=0.0, le=0.2)
     noise_scale: float = Field(1.0, ge=0.0, le=20.0)  # x the default noise
     calibrated: bool = False
 

@@ -98,7 +98,7 @@ class FaultInjector:
                 return self._last_out
             out = ready
         if c.noise_multiplier > 1.0 and out is not self._last_out:
-            std = float(getattr(self.sensor, "noise_std_counts", 1.0))
+            std = float(self.sensor.settings.noise_std)
             extra = self._rng.normal(0.0, std * np.sqrt(c.noise_multiplier**2 - 1.0), out.counts.shape)
             out = replace(out, counts=out.counts + extra)
         if self._in("drop_frames", t):

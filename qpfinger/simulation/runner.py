@@ -29,8 +29,9 @@ from qpfinger.hand.hand_model import HandModel
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import build_episode
-from qpfinger.stability import StabilityClassifier
-from qpfinger.tactile import ContactEstimator, TaxelLayout, XelaSensor, sensor_settings_for
+from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.tactile.taxel_layout import TaxelLayout
+from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
 from qpfinger.types import Command, ContactEstimate, Observation, Stability
 
 SLIP_THRESHOLD = 1e-3
@@ -63,6 +64,30 @@ def reference_direction(f_d: np.ndarray, normal: np.ndarray, mu: float) -> tuple
     return math.cos(alpha) * n + math.sin(alpha) * t, False
 
 
+def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
+    """The simulated sensor of a scenario (rate, latency, noise scale, calibration, seed)."""
+    base = TactileSensorSettings()
+    sc = scenario.sensor
+    return TactileSensorSettings(
+        rate_hz=sc.rate_hz,
+        latency_s=sc.latency_s,
+        noise_std=base.noise_std * sc.noise_scale,
+        calibrated=sc.calibrated,
+        seed=scenario.seed,
+    )
+
+
+def _estimate(estimator: ContactEstimator, frame: Any, R_WE: np.ndarray) -> ContactEstimate | None:
+    """The estimate of a frame; a frame the estimator rejects (NaN, wrong shape) gives an
+    invalid estimate instead of stopping the loop."""
+    from qpfinger.exceptions import InputError
+
+    try:
+        return estimator.estimate(frame, R_WE)
+    except InputError:
+        return None
+
+
 def _desired_direction(
     scenario: Scenario, f_first: np.ndarray, R_WE: np.ndarray
 ) -> np.ndarray:
@@ -87,7 +112,7 @@ def run_episode(
     scenario: Scenario,
     controller: Controller,
     hand: HandModel | None = None,
-    stability: StabilityClassifier | None = None,
+    stability: Any | None = None,
     record_frames: bool = False,
 ) -> EpisodeLog:
     """Run one episode of ``scenario`` with ``controller`` and return its log.
@@ -101,14 +126,17 @@ def run_episode(
             ``EpisodeLog.meta["frames"]`` -> list of (t, counts)).
     """
     hand = hand or HandModel()
-    stability = stability or StabilityClassifier.default()
+    if stability is None:
+        from qpfinger.stability import StabilityClassifier
+
+        stability = StabilityClassifier.default()
     setup = build_episode(scenario, hand)
     world = setup.world
     finger = scenario.finger
     fs = hand.description.finger_slice(finger)
-    layout = TaxelLayout.for_finger(finger, hand.description)
-    sensor = XelaSensor(layout, sensor_settings_for(scenario.sensor), seed=scenario.seed)
-    estimator = ContactEstimator(layout, sensor.calibration() if scenario.sensor.calibrated else None)
+    layout = TaxelLayout.load(finger, description=hand.description)
+    sensor = XelaSensor(layout, sensor_settings(scenario))
+    estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
     faults = FaultInjector(scenario.faults, world, sensor)
     controller.reset()
     stability.reset()
@@ -136,19 +164,17 @@ def run_episode(
     for k in range(n_steps):
         t = world.time
         faults.before_step(t)
-        if sensor.due(t):
-            p_tip_w, R_tip_w = world.tip_pose(finger)
-            sensor.sample(t, world.contacts(finger), p_tip_w, R_tip_w)
+        p_tip_w, R_tip_w = world.tip_pose(finger)
+        latest = sensor.update(t, world.contacts(finger), p_tip_w, R_tip_w)
         if k % control_every == 0:
             t0 = time.perf_counter()
             st = world.joint_state()
             hand.update(st.q, st.v)
-            new = faults.filter_frame(sensor.latest(t), t)
-            if new is not None and (frame is None or new.timestamp != frame.timestamp
-                                    or new is not frame):
+            new = faults.filter_frame(latest, t)
+            if new is not None and new is not frame:
                 frame = new
                 _, R_WE = hand.tip_pose(finger)
-                contact = estimator.estimate_safe(frame, R_WE)
+                contact = _estimate(estimator, frame, R_WE)
                 stab = stability.update(frame, t)
                 if record_frames:
                     frames.append((frame.timestamp, frame.counts.tolist()))

@@ -25,6 +25,11 @@ Where and why this implementation departs from it:
 * Calibration: with ``gains`` (the taxels' counts per Newton) the readings are converted first,
   f_k = G_k^-1 counts_k, so that a calibrated sensor gives Newtons.
 
+* The pseudo-force sums the ACTIVE taxels only: the readings of the untouched ones are their
+  offset, drift and noise (about 16 counts in all for 30 taxels at the default settings),
+  which would tilt a light contact's force by several degrees; the kernel tails they drop are
+  parallel to the force and do not change its direction.
+
 Then f_E = sum_k R_Ek f_k (one 3 x 3n matrix product), f_C = R_EC^T f_E and
 f_W = R_WE R_EC f_C = R_WE f_E. An all-zero frame, a frame with too little signal or too few
 active taxels, or a frame with a saturated reading gives ``valid = False`` with finite values
@@ -214,7 +219,7 @@ class ContactEstimator:
         if self.project_to_surface and self._surface is not None:
             c, _ = self._surface.closest_point(c)
         R_EC = _frame(n, s[6:9])
-        f_E = self._R_flat @ f.reshape(-1)
+        f_E = self._R_flat @ (f * active[:, None]).reshape(-1)
         self.last_reason = ""
         return ContactEstimate(
             valid=True,

@@ -97,6 +97,8 @@ class QPBuffers:
                 bounded[c.variables] = True
                 views.append((c, self.lb[c.variables], self.ub[c.variables]))
             # (bounds views are 1-D slices of lb/ub; the block writes lower, upper)
+        for block, M, v in views:
+            block.initialize(M, v)
         self.views = tuple(views)
 
     def problem(self) -> Problem:

@@ -15,9 +15,10 @@ A **constraint** contributes rows of one kind:
 * ``"bounds"``: lb <= x <= ub on the slice ``variables`` of x.
 
 Both write IN PLACE into views of preallocated arrays (:meth:`Task.fill`,
-:meth:`Constraint.fill`): the views are zeroed once when the formulation is built, and a block
-must write the same non-zero pattern at every tick (entries it never writes stay zero). The
-allocating helpers :meth:`Task.residual`, :meth:`Task.cost` and :meth:`Constraint.matrices`
+:meth:`Constraint.fill`): the views are zeroed once when the formulation is built, then
+``initialize`` writes the entries that never change (e.g. an identity block) and ``fill``
+writes the others at every tick, always the same pattern (entries never written stay zero).
+The allocating helpers :meth:`Task.residual`, :meth:`Task.cost` and :meth:`Constraint.matrices`
 are for tests and inspection.
 """
 
@@ -56,6 +57,9 @@ class Task(ABC):
         """Weight of each residual row, shape (dim,). Constant over an episode."""
         return np.full(self.dim, self.weight)
 
+    def initialize(self, A: FloatArray, b: FloatArray) -> None:  # noqa: B027 - optional hook
+        """Write the constant entries of the zeroed rows once (default: none)."""
+
     @abstractmethod
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write the residual rows into ``A`` (dim, nx) and ``b`` (dim,) in place."""
@@ -64,6 +68,7 @@ class Task(ABC):
         """Return fresh (A, b) of this task (allocating; for tests and inspection)."""
         A = np.zeros((self.dim, self.layout.size))
         b = np.zeros(self.dim)
+        self.initialize(A, b)
         self.fill(data, A, b)
         return A, b
 
@@ -97,6 +102,9 @@ class Constraint(ABC):
         self.dim = int(dim)
         self.variables = variables if variables is not None else slice(0, 0)
 
+    def initialize(self, M: FloatArray, v: FloatArray) -> None:  # noqa: B027 - optional hook
+        """Write the constant entries of the zeroed (or +-inf for bounds) rows once."""
+
     @abstractmethod
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write the rows in place.
@@ -111,10 +119,12 @@ class Constraint(ABC):
         if self.kind == "bounds":
             lo = np.full(self.dim, -np.inf)
             hi = np.full(self.dim, np.inf)
+            self.initialize(lo, hi)
             self.fill(data, lo, hi)
             return lo, hi
         M = np.zeros((self.dim, self.layout.size))
         v = np.zeros(self.dim)
+        self.initialize(M, v)
         self.fill(data, M, v)
         return M, v
 

@@ -35,10 +35,13 @@ class DynamicsConstraint(Constraint):
         self._tau = layout.tau
         self._minus_eye = -np.eye(layout.nv)
 
+    def initialize(self, M: FloatArray, v: FloatArray) -> None:
+        """Write the constant ``-I`` on the tau columns."""
+        M[:, self._tau] = self._minus_eye
+
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``[M, J_c^T, -I]`` and ``-h``."""
+        """Write ``M`` and ``J_c^T`` (the ``-I`` is constant) and ``-h``."""
         kin = data.kinematics
         M[:, self._qdd] = kin.M
         M[:, self._lam] = kin.J_v.T
-        M[:, self._tau] = self._minus_eye
         np.negative(kin.h, out=v)

@@ -63,6 +63,7 @@ class ForceDirectionTask(Task):
         self.ki = float(ki)
         self.max_correction = float(max_correction)
         self._lam = layout.lam
+        self._scratch = np.zeros((2, 3))
         self._integral_W = np.zeros(3)
         self.last_error = np.zeros(2)
         self.last_correction = np.zeros(2)
@@ -125,9 +126,10 @@ class ForceDirectionTask(Task):
         return clamped
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
-        """Write ``T^T - s* n^T`` on the lam columns; right-hand side 0."""
-        A[:, self._lam] = data.tangents.T - np.outer(data.direction_ratio, data.normal)
-        b[:] = 0.0
+        """Write ``T^T - s* n^T`` on the lam columns; the right-hand side stays 0."""
+        sc = np.multiply(data.direction_ratio[:, None], data.normal, out=self._scratch)
+        np.subtract(data.tangents.T, sc, out=sc)
+        A[:, self._lam] = sc
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

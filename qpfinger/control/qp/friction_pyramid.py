@@ -54,8 +54,10 @@ class FrictionPyramid(Constraint):
         self.margin = float(margin)
         phi = (2.0 * np.arange(self.facets) + 1.0) * math.pi / self.facets
         self._cs = np.vstack([np.cos(phi), np.sin(phi)])  # (2, N): facet normals in (o, t)
+        self._csT = np.ascontiguousarray(self._cs.T)  # (N, 2)
         self._cos_half = math.cos(math.pi / self.facets)
         self._lam = layout.lam
+        self._rows = np.zeros((self.facets, 3))
 
     def effective_friction(self, mu: float) -> float:
         """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
@@ -70,10 +72,11 @@ class FrictionPyramid(Constraint):
         return (tangents @ self._cs).T
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``t_k^T - mu_in n^T`` on the lam columns; right-hand side 0."""
-        mu_in = self.inner_coefficient(data.friction)
-        M[:, self._lam] = (data.tangents @ self._cs).T - mu_in * data.normal
-        v[:] = 0.0
+        """Write ``t_k^T - mu_in n^T`` on the lam columns; the right-hand side is 0."""
+        mu_in = max(data.friction - self.margin, 0.0) * self._cos_half
+        rows = np.matmul(self._csT, data.tangents.T, out=self._rows)
+        rows -= mu_in * data.normal
+        M[:, self._lam] = rows  # v stays 0 (zeroed at construction)
 
     def margin_to_boundary(
         self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float

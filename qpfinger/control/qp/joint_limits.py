@@ -49,31 +49,56 @@ class JointLimits(Constraint):
         super().__init__(layout, layout.nv, layout.qdd)
         self.horizon = float(horizon)
         self.max_acceleration = float(max_acceleration)
+        self._limits_id: int | None = None
+        self._k_limits = np.zeros((2, layout.nv))
+        self._v_limits = np.zeros((2, layout.nv))
+
+    def _prepare(
+        self, limits: object, q_min: FloatArray, q_max: FloatArray, v_max: FloatArray
+    ) -> None:
+        """Cache the limit-dependent constants (once per limits object)."""
+        dt = self.horizon
+        k = 2.0 / (dt * dt)
+        self._k_limits = np.vstack([k * q_min, k * q_max])  # (2, nv) [rad/s^2]
+        self._v_limits = np.vstack([-v_max / dt, v_max / dt])  # (2, nv) [rad/s^2]
+        self._limits_id = id(limits)
 
     def acceleration_bounds(
         self, q: FloatArray, v: FloatArray, data: QPData
     ) -> tuple[FloatArray, FloatArray]:
-        """(lower, upper) acceleration bounds [rad/s^2] at (q, v)."""
+        """(lower, upper) acceleration bounds [rad/s^2] at (q, v) (fresh arrays)."""
+        lo = np.empty(self.dim)
+        hi = np.empty(self.dim)
+        self._bounds(q, v, data, lo, hi)
+        return lo, hi
+
+    def _bounds(
+        self, q: FloatArray, v: FloatArray, data: QPData, lo: FloatArray, hi: FloatArray
+    ) -> None:
         lim = data.limits
+        if self._limits_id != id(lim):
+            self._prepare(lim, lim.q_min, lim.q_max, lim.v_max)
         dt = self.horizon
-        pred = q + v * dt
         k = 2.0 / (dt * dt)
-        pos_lo = k * (lim.q_min - pred)
-        pos_hi = k * (lim.q_max - pred)
-        lo = np.maximum(pos_lo, (-lim.v_max - v) / dt)
-        hi = np.minimum(pos_hi, (lim.v_max - v) / dt)
-        crossed = lo > hi
-        if crossed.any():  # disjoint position and velocity intervals: keep the position one
-            lo = np.where(crossed, pos_lo, lo)
-            hi = np.where(crossed, pos_hi, hi)
+        # position: k (q_lim - q - v dt); velocity: (+-v_max - v) / dt
+        pos = self._k_limits - (k * q + (k * dt) * v)
+        vel = self._v_limits - v * (1.0 / dt)
+        np.maximum(pos[0], vel[0], out=lo)
+        np.minimum(pos[1], vel[1], out=hi)
+        if (lo > hi).any():  # disjoint position and velocity intervals: keep the position one
+            crossed = lo > hi
+            lo[crossed] = pos[0][crossed]
+            hi[crossed] = pos[1][crossed]
         a = self.max_acceleration
-        return np.clip(lo, -a, a), np.clip(hi, -a, a)
+        np.minimum(lo, a, out=lo)
+        np.maximum(lo, -a, out=lo)
+        np.minimum(hi, a, out=hi)
+        np.maximum(hi, -a, out=hi)
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write the lower bounds into ``M`` and the upper bounds into ``v``."""
-        lo, hi = self.acceleration_bounds(data.kinematics.q, data.kinematics.v, data)
-        M[:] = lo
-        v[:] = hi
+        kin = data.kinematics
+        self._bounds(kin.q, kin.v, data, M, v)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

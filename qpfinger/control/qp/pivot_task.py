@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
+
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -46,16 +48,18 @@ class PivotTask(Task):
         self.kd = float(kd)
         self.anchor_reset = float(anchor_reset)
         self._qdd = layout.qdd
+        self._tmp = np.zeros(3)
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_c, 0, 0]`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
         kin = data.kinematics
         A[:, self._qdd] = kin.J_v
-        b[:] = (
-            -self.kp * (kin.p_point - data.anchor)
-            - self.kd * (kin.J_v @ kin.v)
-            - kin.dJv_v
-        )
+        np.matmul(kin.J_v, kin.v, out=b)
+        b *= -self.kd
+        b -= kin.dJv_v
+        tmp = np.subtract(kin.p_point, data.anchor, out=self._tmp)
+        tmp *= self.kp
+        b -= tmp
 
     def update_anchor(self, anchor: FloatArray, contact_point: FloatArray) -> bool:
         """Move ``anchor`` (in place) to ``contact_point`` if they are farther than

@@ -47,10 +47,13 @@ class Regularization(Task):
         w[self.layout.tau] = self.w_tau
         return w
 
-    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
-        """Write the identity and a zero target."""
+    def initialize(self, A: FloatArray, b: FloatArray) -> None:
+        """The rows are constant: identity, zero target."""
         A[:] = self._eye
         b[:] = 0.0
+
+    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
+        """Nothing changes from tick to tick (see :meth:`initialize`)."""
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

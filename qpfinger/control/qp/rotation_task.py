@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
+
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -38,12 +40,17 @@ class RotationTask(Task):
         self.k_theta = float(k_theta)
         self.k_omega = float(k_omega)
         self._qdd = layout.qdd
+        self._tmp = np.zeros(3)
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_w, 0, 0]`` and ``K_theta theta r - K_w J_w v - dJ_w v``."""
         kin = data.kinematics
         A[:, self._qdd] = kin.J_w
-        b[:] = (self.k_theta * data.theta) * data.axis - self.k_omega * (kin.J_w @ kin.v) - kin.dJw_v
+        np.matmul(kin.J_w, kin.v, out=b)
+        b *= -self.k_omega
+        b -= kin.dJw_v
+        tmp = np.multiply(data.axis, self.k_theta * data.theta, out=self._tmp)
+        b += tmp
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

@@ -1,0 +1,172 @@
+"""Synthetic but physically plausible QP ticks, for tests and benchmarks.
+
+The finger's dynamics come from the real hand model (pinocchio on the bundled URDF); the
+contact is put on the fingertip capsule, and the measured and desired directions are tilted
+from the contact normal by random angles. Nothing here is used by the controller itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+from qpfinger.control.qp.problem_data import QPData
+from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
+
+
+def tilted(normal: FloatArray, angle: float, azimuth: float) -> FloatArray:
+    """Unit vector at ``angle`` [rad] from the unit ``normal``, at ``azimuth`` [rad] around it."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    o = helper - (helper @ normal) * normal
+    o /= np.linalg.norm(o)
+    t = np.cross(normal, o)
+    tangential = math.cos(azimuth) * o + math.sin(azimuth) * t
+    return math.cos(angle) * normal + math.sin(angle) * tangential
+
+
+@dataclass(frozen=True)
+class SyntheticTick:
+    """One synthetic tick: kinematics, limits, contact normal and directions (all in {W})."""
+
+    kinematics: FingerKinematics
+    limits: FingerLimits
+    normal: FloatArray
+    measured: FloatArray
+    desired: FloatArray
+    friction: float
+    normal_force: float
+
+
+class SyntheticFinger:
+    """Random or smoothly varying ticks of one finger of the real hand model.
+
+    Args:
+        finger: finger name.
+        seed: random seed.
+    """
+
+    def __init__(self, finger: str = "index", seed: int = 0) -> None:
+        from qpfinger.hand import HandModel
+
+        if finger not in FINGERS:
+            raise ValueError(f"unknown finger {finger!r}; valid: {', '.join(FINGERS)}")
+        self.finger = finger
+        self.rng = np.random.default_rng(seed)
+        self.model = HandModel.load()
+        self.desc = self.model.description.fingers[finger]
+        self.slice = self.model.description.finger_slice(finger)
+        self.q_min, self.q_max = self.model.q_min.copy(), self.model.q_max.copy()
+
+    def _contact_point_E(self, polar: float, azimuth: float) -> tuple[FloatArray, FloatArray]:
+        """Point on the tip capsule's dome and its outward normal, in {E}."""
+        d = self.desc
+        n_E = np.array(
+            [math.sin(polar) * math.cos(azimuth), math.sin(polar) * math.sin(azimuth), math.cos(polar)]
+        )
+        centre = np.array([0.0, 0.0, d.tip_centre_z + d.tip_half_length])
+        return centre + d.tip_radius * n_E, n_E
+
+    def tick(
+        self,
+        q: FloatArray | None = None,
+        v: FloatArray | None = None,
+        contact: tuple[float, float] | None = None,
+        measured_tilt: float | None = None,
+        desired_tilt: float | None = None,
+        azimuths: tuple[float, float] | None = None,
+        friction: float = 0.8,
+        normal_force: float = 0.5,
+    ) -> SyntheticTick:
+        """One tick; unspecified parts are drawn at random.
+
+        Args:
+            q, v: the 16 joint positions [rad] and velocities [rad/s].
+            contact: (polar, azimuth) of the contact on the tip dome [rad].
+            measured_tilt: angle of the measured direction from the normal [rad].
+            desired_tilt: angle of the desired direction from the normal [rad].
+            azimuths: azimuths of the measured and desired directions [rad].
+            friction: friction estimate [-].
+            normal_force: normal force target [N].
+        """
+        rng = self.rng
+        if q is None:
+            q = self.model.neutral()
+            lo, hi = self.q_min[self.slice], self.q_max[self.slice]
+            q[self.slice] = lo + (hi - lo) * rng.uniform(0.15, 0.85, 4)
+        if v is None:
+            v = np.zeros(16)
+            v[self.slice] = rng.normal(0.0, 0.3, 4)
+        self.model.update(q, v)
+        polar, az = contact if contact is not None else (rng.uniform(0.3, 1.2), rng.uniform(0, 6.3))
+        point_E, n_E = self._contact_point_E(polar, az)
+        kin = self.model.finger_kinematics(self.finger, point_E)
+        normal = kin.R_WE @ n_E
+        mt = rng.uniform(0.0, 0.5) if measured_tilt is None else measured_tilt
+        dt = rng.uniform(0.0, 0.9) if desired_tilt is None else desired_tilt
+        am, ad = azimuths if azimuths is not None else tuple(rng.uniform(0, 2 * math.pi, 2))
+        return SyntheticTick(
+            kinematics=kin,
+            limits=self.model.limits(self.finger),
+            normal=normal,
+            measured=tilted(normal, mt, am),
+            desired=tilted(normal, dt, ad),
+            friction=friction,
+            normal_force=normal_force,
+        )
+
+    def trajectory(self, n_ticks: int, dt: float = 0.003) -> list[SyntheticTick]:
+        """``n_ticks`` consecutive ticks of a slow smooth motion (for warm-start studies)."""
+        rng = self.rng
+        q0 = self.model.neutral()
+        lo, hi = self.q_min[self.slice], self.q_max[self.slice]
+        base = lo + (hi - lo) * rng.uniform(0.3, 0.7, 4)
+        amp = rng.uniform(0.02, 0.08, 4)
+        w = rng.uniform(2.0, 6.0, 4)
+        polar0, az0 = rng.uniform(0.4, 1.0), rng.uniform(0, 2 * math.pi)
+        am, ad = rng.uniform(0, 2 * math.pi, 2)
+        ticks = []
+        for k in range(n_ticks):
+            t = k * dt
+            q = q0.copy()
+            v = np.zeros(16)
+            q[self.slice] = base + amp * np.sin(w * t)
+            v[self.slice] = amp * w * np.cos(w * t)
+            ticks.append(
+                self.tick(
+                    q, v, (polar0 + 0.1 * math.sin(t), az0), 0.3 * math.exp(-t), 0.4,
+                    (am, ad),
+                )
+            )  # fmt: skip
+        return ticks
+
+
+def qp_data(tick: SyntheticTick, pyramid: FrictionPyramid, anchor_offset: float = 0.001,
+            rng: np.random.Generator | None = None) -> QPData:  # fmt: skip
+    """Fill a :class:`QPData` from a synthetic tick as the controller would (no feedback).
+
+    The target is the desired direction clamped into the pyramid's cone, the tangent basis
+    has ``o`` along its tangential part, the ratio is the target's, and the anchor is the
+    contact point moved by up to ``anchor_offset`` [m].
+    """
+    rng = rng or np.random.default_rng(0)
+    n = tick.normal
+    fallback = tilted(n, math.pi / 2, 0.0)
+    target, _ = pyramid.closest_feasible_direction(tick.desired, n, tick.friction, fallback)
+    o = target - (target @ n) * n
+    o = o / np.linalg.norm(o) if np.linalg.norm(o) > 1e-9 else fallback
+    data = QPData(kinematics=tick.kinematics, limits=tick.limits)
+    data.normal[:] = n
+    data.tangents[:, 0] = o
+    data.tangents[:, 1] = np.cross(n, o)
+    data.friction = tick.friction
+    data.normal_force = tick.normal_force
+    data.direction_ratio[:] = (data.tangents.T @ target) / (n @ target)
+    w = np.cross(tick.measured, target)
+    s = float(np.linalg.norm(w))
+    data.theta = math.atan2(s, float(tick.measured @ target))
+    data.axis[:] = w / s if s > 1e-12 else fallback
+    data.anchor[:] = tick.kinematics.p_point + rng.uniform(-anchor_offset, anchor_offset, 3)
+    return data

@@ -1,0 +1,177 @@
+"""Compare formulations on scenario suites: run every (scenario, formulation) episode,
+in parallel, save each log and its metrics atomically as it finishes, and summarise.
+
+An episode that crashes is recorded as failed with its reason; the others still run.
+``resume`` skips the episodes whose metrics file already exists in the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qpfinger.control.factory import build_controller, load_formulation
+from qpfinger.exceptions import DataFileError
+from qpfinger.experiments.scenario import Scenario, Suite
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run: a scenario and a formulation recipe."""
+
+    suite: str
+    scenario: Scenario
+    recipe: dict[str, Any]
+
+    @property
+    def formulation(self) -> str:
+        return str(self.recipe["name"])
+
+    @property
+    def key(self) -> str:
+        """File-name stem of the episode's outputs."""
+        return f"{self.suite}__{self.scenario.name}__{self.formulation}"
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to ``path`` atomically (temporary file + rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=1, allow_nan=False)
+    os.replace(tmp, path)
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    return v
+
+
+def run_job(job: EpisodeJob, out_dir: Path | None, figures: bool = True,
+            video: bool = False) -> dict[str, Any]:
+    """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash)."""
+    from qpfinger.experiments.metrics import episode_metrics
+    from qpfinger.simulation.runner import run_episode
+
+    base = {"suite": job.suite, "scenario": job.scenario.name, "formulation": job.formulation,
+            "finger": job.scenario.finger, "calibrated": job.scenario.sensor.calibrated}
+    try:
+        controller = build_controller(job.recipe)
+        log = run_episode(job.scenario, controller)
+        m = episode_metrics(log, job.formulation).to_json()
+        m.update(base)
+        m["error"] = None
+        if out_dir is not None:
+            log.save(out_dir / "episodes" / f"{job.key}.npz")
+            if figures:
+                from qpfinger.experiments.plots import paper_figure
+
+                paper_figure(log, out_dir / "figures" / f"{job.key}.png")
+            if video:
+                from qpfinger.simulation.video import render_episode
+
+                render_episode(job.scenario, log, out_dir / "videos" / f"{job.key}.mp4")
+    except Exception as exc:  # recorded, never fatal to the other episodes
+        m = {**base, "success": False, "error": f"{type(exc).__name__}: {exc}",
+             "traceback": traceback.format_exc(limit=8)}
+    m = _clean(m)
+    if out_dir is not None:
+        write_json_atomic(out_dir / "episodes" / f"{job.key}.json", m)
+    return m
+
+
+def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
+    """Every (scenario, formulation) pair, in suite order."""
+    recipes = [load_formulation(f) for f in formulations]
+    names = [r["name"] for r in recipes]
+    if len(set(names)) != len(names):
+        raise DataFileError(f"formulation names must be unique, got {names}")
+    return [EpisodeJob(s.name, sc, r) for s in suites for sc in s.scenarios for r in recipes]
+
+
+def run_jobs(
+    jobs: Sequence[EpisodeJob],
+    out_dir: Path | None,
+    n_jobs: int = -1,
+    resume: bool = False,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    video: bool = False,
+) -> list[dict[str, Any]]:
+    """Run the jobs (joblib, ``n_jobs`` processes; -1 = all cores) and return their metrics
+    in job order. With ``resume``, finished episodes (metrics file present) are read back."""
+    from joblib import Parallel, delayed
+
+    results: dict[int, dict[str, Any]] = {}
+    todo = []
+    for i, job in enumerate(jobs):
+        done = out_dir / "episodes" / f"{job.key}.json" if out_dir is not None else None
+        if resume and done is not None and done.is_file():
+            try:
+                results[i] = json.loads(done.read_text())
+                if progress:
+                    progress(results[i])
+                continue
+            except json.JSONDecodeError:
+                pass  # corrupted: run it again
+        todo.append(i)
+    if todo:
+        par = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+        gen = par(delayed(_indexed)(i, jobs[i], out_dir, video) for i in todo)
+        for i, m in gen:
+            results[i] = m
+            if progress:
+                progress(m)
+    return [results[i] for i in range(len(jobs))]
+
+
+def _indexed(i: int, job: EpisodeJob, out_dir: Path | None, video: bool
+             ) -> tuple[int, dict[str, Any]]:
+    return i, run_job(job, out_dir, video=video)
+
+
+def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per-formulation summary of the episodes (JSON ``summary``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in dict.fromkeys(e["formulation"] for e in episodes):
+        sel = [e for e in episodes if e["formulation"] == name]
+
+        def vals(key: str, sel: list[dict[str, Any]] = sel) -> np.ndarray:
+            return np.array([e[key] for e in sel if e.get(key) is not None], dtype=float)
+
+        tt = vals("theta_true_final_rad")
+        tm = vals("theta_meas_final_rad")
+        out[name] = _clean({
+            "episodes": len(sel),
+            "success_rate": float(np.mean([bool(e.get("success")) for e in sel])),
+            "median_theta_true_final_rad": float(np.median(tt)) if tt.size else None,
+            "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
+            "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
+            "contact_losses": int(vals("contact_losses").sum()),
+            "slip_episodes": int(np.sum(vals("slip_fraction") > 0)),
+            "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
+            "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
+            "errors": sum(1 for e in sel if e.get("error")),
+        })
+    return out
+
+
+EPISODE_KEYS = (
+    "scenario", "formulation", "finger", "feasible", "calibrated", "success",
+    "theta_meas_final_rad", "theta_true_final_rad", "settle_time_s", "contact_losses",
+    "slip_fraction", "normal_force_rel_error", "max_torque_ratio", "friction_ratio_max",
+    "solver_failures", "nonfinite_commands", "mujoco_warnings", "tick_us_median", "tick_us_p99",
+)

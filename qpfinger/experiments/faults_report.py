@@ -1,0 +1,56 @@
+"""The faults table of a comparison: for each episode with injected faults, whether the
+controller detected each fault, how fast, whether contact was recovered, the worst torque."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qpfinger.simulation.episode_log import EpisodeLog
+
+SENSOR_FAULTS = ("nan_frames", "drop_frames", "freeze_sensor", "saturate")
+
+
+def fault_rows(log: EpisodeLog, formulation: str) -> list[dict[str, Any]]:
+    """Rows of the faults table for one episode (empty without faults)."""
+    windows = log.meta.get("faults", {})
+    if not windows:
+        return []
+    s = log.series
+    t = s["t"]
+    events = log.meta.get("fault_events", [])
+    tau_max = np.asarray(log.meta["limits_tau_max"])
+    worst = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
+    rows = []
+    for name, (start, end) in windows.items():
+        end = t[-1] if end < 0 else end
+        detections = [e["t"] for e in events if e["t"] >= start - 1e-9]
+        detected = bool(detections) or bool(np.any(s["phase"][(t >= start) & (t <= end)] == 2))
+        if not detections and detected:
+            idx = np.flatnonzero((t >= start) & (s["phase"] == 2))
+            detections = [float(t[idx[0]])] if idx.size else []
+        after = t > max(end, start) + 0.2
+        recovered = bool(np.any(s["in_contact"][after] > 0.5)) if np.any(after) else False
+        rows.append({
+            "scenario": log.meta["scenario"]["name"], "formulation": formulation,
+            "fault": name, "detected": detected,
+            "time_to_detect_s": (detections[0] - start) if detections else None,
+            "recovered": recovered, "worst_torque_ratio": worst,
+        })
+    return rows
+
+
+def faults_table(out_dir: Path, episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Faults rows of every episode of a run folder."""
+    rows: list[dict[str, Any]] = []
+    for e in episodes:
+        if e.get("error"):
+            continue
+        p = out_dir / "episodes" / f"{e['suite']}__{e['scenario']}__{e['formulation']}.npz"
+        if p.is_file():
+            log = EpisodeLog.load(p)
+            rows += fault_rows(log, e["formulation"])
+    return rows
