@@ -1,4 +1,4 @@
-"""Property tests of qpfinger.geometry: rotations, rpy, skew, axis-angle, rotation between vectors."""
+"""Property tests of qpfinger.geometry: rpy, skew, axis-angle, rotation between two vectors."""
 
 from __future__ import annotations
 

@@ -8,10 +8,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from qpfinger.simulation.episode_log import EpisodeLog  # noqa: E402
+from qpfinger.simulation.episode_log import EpisodeLog
 
 TACTILE_RATE_HZ = 150.0
 

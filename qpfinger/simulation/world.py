@@ -35,8 +35,13 @@ from xml.etree import ElementTree
 import mujoco
 import numpy as np
 
-from qpfinger.exceptions import ConfigError, InputError, ModelError, UnknownNameError
-from qpfinger.exceptions import require_finite
+from qpfinger.exceptions import (
+    ConfigError,
+    InputError,
+    ModelError,
+    UnknownNameError,
+    require_finite,
+)
 from qpfinger.geometry import rpy_to_matrix
 from qpfinger.hand.hand_description import HandDescription
 from qpfinger.resources import data_dir

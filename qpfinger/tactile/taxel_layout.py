@@ -251,7 +251,7 @@ class TaxelLayout:
         return np.array([matrix_to_rpy(R) for R in self.rotations])
 
     def nearest_neighbour_distances(self, along_surface: bool = False) -> FloatArray:
-        """(n,) distance [m] from each taxel to its nearest neighbour (3-D, or along the surface)."""
+        """(n,) distance [m] from each taxel to its nearest neighbour (3-D or along the skin)."""
         d = np.linalg.norm(self.positions[:, None, :] - self.positions[None, :, :], axis=-1)
         if along_surface and self.surface is not None:
             d = self.surface.surface_distance(self.positions[:, None, :],
@@ -394,7 +394,9 @@ def read_layout_csv(path: str | Path) -> dict[str, FloatArray]:
             index = int(row["index"])
             vals = [float(row[c]) for c in CSV_COLUMNS[2:]]
         except (TypeError, ValueError, AttributeError) as exc:
-            raise DataFileError(f"taxel layout {p}: bad value in data row {line_no}: {exc}") from exc
+            raise DataFileError(
+                f"taxel layout {p}: bad value in data row {line_no}: {exc}"
+            ) from exc
         if not all(math.isfinite(v) for v in vals):
             raise DataFileError(f"taxel layout {p}: non-finite value in data row {line_no}")
         if finger not in FINGERS:

@@ -11,7 +11,7 @@ from qpfinger.control.qp.base import Constraint, ConstraintKind
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.exceptions import ConfigError
-from qpfinger.types import FloatArray
+from qpfinger.types import FingerLimits, FloatArray
 
 
 class JointLimits(Constraint):
@@ -49,56 +49,54 @@ class JointLimits(Constraint):
         super().__init__(layout, layout.nv, layout.qdd)
         self.horizon = float(horizon)
         self.max_acceleration = float(max_acceleration)
-        self._limits_id: int | None = None
-        self._k_limits = np.zeros((2, layout.nv))
-        self._v_limits = np.zeros((2, layout.nv))
+        self._limits: FingerLimits | None = None
+        self._kq_min: list[float] = []
+        self._kq_max: list[float] = []
+        self._v_lo: list[float] = []
+        self._v_hi: list[float] = []
 
-    def _prepare(
-        self, limits: object, q_min: FloatArray, q_max: FloatArray, v_max: FloatArray
-    ) -> None:
+    def _prepare(self, limits: FingerLimits) -> None:
         """Cache the limit-dependent constants (once per limits object)."""
         dt = self.horizon
         k = 2.0 / (dt * dt)
-        self._k_limits = np.vstack([k * q_min, k * q_max])  # (2, nv) [rad/s^2]
-        self._v_limits = np.vstack([-v_max / dt, v_max / dt])  # (2, nv) [rad/s^2]
-        self._limits_id = id(limits)
+        self._kq_min = (k * np.asarray(limits.q_min, dtype=float)).tolist()
+        self._kq_max = (k * np.asarray(limits.q_max, dtype=float)).tolist()
+        v_max = np.asarray(limits.v_max, dtype=float)
+        self._v_lo = (-v_max / dt).tolist()
+        self._v_hi = (v_max / dt).tolist()
+        self._limits = limits
 
     def acceleration_bounds(
-        self, q: FloatArray, v: FloatArray, data: QPData
-    ) -> tuple[FloatArray, FloatArray]:
-        """(lower, upper) acceleration bounds [rad/s^2] at (q, v) (fresh arrays)."""
-        lo = np.empty(self.dim)
-        hi = np.empty(self.dim)
-        self._bounds(q, v, data, lo, hi)
-        return lo, hi
-
-    def _bounds(
-        self, q: FloatArray, v: FloatArray, data: QPData, lo: FloatArray, hi: FloatArray
-    ) -> None:
-        lim = data.limits
-        if self._limits_id != id(lim):
-            self._prepare(lim, lim.q_min, lim.q_max, lim.v_max)
+        self, q: FloatArray, v: FloatArray, limits: FingerLimits
+    ) -> tuple[list[float], list[float]]:
+        """(lower, upper) acceleration bounds [rad/s^2] at (q [rad], v [rad/s])."""
+        if self._limits is not limits:
+            self._prepare(limits)
         dt = self.horizon
         k = 2.0 / (dt * dt)
-        # position: k (q_lim - q - v dt); velocity: (+-v_max - v) / dt
-        pos = self._k_limits - (k * q + (k * dt) * v)
-        vel = self._v_limits - v * (1.0 / dt)
-        np.maximum(pos[0], vel[0], out=lo)
-        np.minimum(pos[1], vel[1], out=hi)
-        if (lo > hi).any():  # disjoint position and velocity intervals: keep the position one
-            crossed = lo > hi
-            lo[crossed] = pos[0][crossed]
-            hi[crossed] = pos[1][crossed]
+        k_dt = k * dt
+        inv_dt = 1.0 / dt
         a = self.max_acceleration
-        np.minimum(lo, a, out=lo)
-        np.maximum(lo, -a, out=lo)
-        np.minimum(hi, a, out=hi)
-        np.maximum(hi, -a, out=hi)
+        kq_min, kq_max, v_lo, v_hi = self._kq_min, self._kq_max, self._v_lo, self._v_hi
+        lower: list[float] = []
+        upper: list[float] = []
+        # plain floats: for 4 joints this is several times faster than numpy calls
+        for i, (qi, vi) in enumerate(zip(q.tolist(), v.tolist(), strict=True)):
+            pred = k * qi + k_dt * vi
+            pos_lo = kq_min[i] - pred
+            pos_hi = kq_max[i] - pred
+            lo = max(pos_lo, v_lo[i] - vi * inv_dt)
+            hi = min(pos_hi, v_hi[i] - vi * inv_dt)
+            if lo > hi:  # disjoint position and velocity intervals: keep the position one
+                lo, hi = pos_lo, pos_hi
+            lower.append(a if lo > a else (-a if lo < -a else lo))
+            upper.append(a if hi > a else (-a if hi < -a else hi))
+        return lower, upper
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write the lower bounds into ``M`` and the upper bounds into ``v``."""
         kin = data.kinematics
-        self._bounds(kin.q, kin.v, data, M, v)
+        M[:], v[:] = self.acceleration_bounds(kin.q, kin.v, data.limits)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

@@ -30,11 +30,21 @@ class TorqueBounds(Constraint):
             raise ConfigError(f"torque_bounds.fraction must be in (0, 1], got {fraction!r}")
         super().__init__(layout, layout.nv, layout.tau)
         self.fraction = float(fraction)
+        self._written: tuple[object, object] | None = None  # (limits, target) last written
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``lb = -s tau_max`` into ``M`` and ``ub = s tau_max`` into ``v``."""
-        np.multiply(data.limits.tau_max, self.fraction, out=v)
+        """Write ``lb = -s tau_max`` into ``M`` and ``ub = s tau_max`` into ``v``.
+
+        The limits rarely change: the write is skipped when the same limits object was
+        already written into the same arrays.
+        """
+        limits = data.limits
+        last = self._written
+        if last is not None and last[0] is limits and last[1] is v:
+            return
+        np.multiply(limits.tau_max, self.fraction, out=v)
         np.negative(v, out=M)
+        self._written = (limits, v)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

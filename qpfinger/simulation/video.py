@@ -1,0 +1,100 @@
+"""Offscreen video of an episode, with the measured and desired force drawn at the contact.
+
+The episode is replayed from its log (the controlled finger's joint angles; the other fingers
+at their hold positions) and rendered with ``mujoco.Renderer``; set ``MUJOCO_GL=egl`` on a
+machine without a display. Arrows: measured force direction (orange), desired direction
+(green), true contact force (blue, scaled 2 cm/N); each arrow ends at the contact, as a
+force of the fingertip pushing on the object. MP4 needs ``imageio[ffmpeg]`` (extra
+``video``); without it a GIF is written next to the requested path.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from qpfinger.experiments.scenario import Scenario
+from qpfinger.hand.hand_model import HandModel
+from qpfinger.simulation.episode_log import EpisodeLog
+from qpfinger.simulation.scenario_world import build_episode
+
+ARROW_LENGTH = 0.03  # [m] length of the direction arrows
+TRUE_FORCE_SCALE = 0.02  # [m/N]
+
+
+def _arrow(scene: mujoco.MjvScene, start: np.ndarray, vec: np.ndarray, rgba: list[float]) -> None:
+    if scene.ngeom >= scene.maxgeom or not np.all(np.isfinite(vec)) or np.linalg.norm(vec) < 1e-6:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.zeros(9),
+                        np.asarray(rgba, dtype=np.float32))
+    # the arrow ends AT the contact: a force of the fingertip pushing on the object
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.0012, start - vec, start)
+    scene.ngeom += 1
+
+
+def render_episode(
+    scenario: Scenario,
+    log: EpisodeLog,
+    path: str | Path,
+    fps: int = 30,
+    width: int = 640,
+    height: int = 480,
+) -> Path:
+    """Render ``log`` of ``scenario`` to ``path`` (MP4, or GIF without ffmpeg); return the path."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    hand = HandModel()
+    setup = build_episode(scenario, hand)
+    world = setup.world
+    m, d = world.model, world.data
+    s = log.series
+    fs = hand.description.finger_slice(scenario.finger)
+    f_d = log.meta.get("desired_direction_W")
+    t = s["t"]
+    frames = []
+    hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
+    m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
+    renderer = mujoco.Renderer(m, height=height, width=width)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = setup.obj.position
+    cam.distance = 0.18
+    cam.azimuth = 60.0
+    cam.elevation = -20.0
+    try:
+        step = max(1, int(round(1.0 / (fps * max(np.median(np.diff(t)), 1e-6))))) if len(t) > 1 else 1
+        for i in range(0, len(t), step):
+            q = setup.q_hold.copy()
+            q[fs] = s["q"][i]
+            d.qpos[world.qpos_adr] = q
+            mujoco.mj_forward(m, d)
+            renderer.update_scene(d, camera=cam)
+            cs = world.contacts(scenario.finger)
+            p_tip, R = world.tip_pose(scenario.finger)
+            origin = np.mean([c.position for c in cs], axis=0) if cs else p_tip + R @ setup.contact_point_E
+            fm = s["f_meas_W"][i]
+            if np.linalg.norm(fm) > 0:
+                _arrow(renderer.scene, origin, ARROW_LENGTH * fm / np.linalg.norm(fm), [1, 0.5, 0, 1])
+            if f_d is not None and s["phase"][i] >= 1:
+                _arrow(renderer.scene, origin, ARROW_LENGTH * np.asarray(f_d), [0.1, 0.8, 0.1, 1])
+            _arrow(renderer.scene, origin, TRUE_FORCE_SCALE * s["f_true_W"][i], [0.2, 0.3, 1, 1])
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import imageio.v2 as imageio
+
+        imageio.mimwrite(path, frames, fps=fps)  # type: ignore[arg-type]
+        return path
+    except Exception:  # no imageio / no ffmpeg backend: GIF through Pillow
+        from PIL import Image
+
+        gif = path.with_suffix(".gif")
+        imgs = [Image.fromarray(f) for f in frames]
+        imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
+        return gif

@@ -1,0 +1,36 @@
+"""Tactile fingertips: taxel layout, simulated Xela uSkin sensor, contact estimation.
+
+Data flow: ground-truth contacts of a fingertip (from the simulation) --> :class:`XelaSensor`
+(150 Hz, latency, noise, uncalibrated gains) --> :class:`qpfinger.types.TactileFrame` (30 x 3
+counts) --> :class:`ContactEstimator` --> :class:`qpfinger.types.ContactEstimate` (contact
+frame {C} in {E}, pseudo-force in {C} and {W}, valid flag).
+
+The accuracy evaluation against MuJoCo lives in :mod:`qpfinger.tactile.evaluation` and the
+picture of a frame in :mod:`qpfinger.tactile.plot` (imported on demand: they pull in the
+simulation and matplotlib).
+"""
+
+from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.tactile.taxel_layout import (
+    CSV_COLUMNS,
+    N_TAXELS,
+    CapsuleSurface,
+    TaxelLayout,
+    generate_layout,
+    read_layout_csv,
+    render_layout_csv,
+)
+from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
+
+__all__ = [
+    "CSV_COLUMNS",
+    "N_TAXELS",
+    "CapsuleSurface",
+    "ContactEstimator",
+    "TactileSensorSettings",
+    "TaxelLayout",
+    "XelaSensor",
+    "generate_layout",
+    "read_layout_csv",
+    "render_layout_csv",
+]

@@ -1,0 +1,41 @@
+"""EpisodeLog: save/load round trip, atomic writes, clear errors on damaged files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpfinger.exceptions import DataFileError
+from qpfinger.simulation.episode_log import SERIES_SHAPES, EpisodeLog, LogBuilder
+
+
+def _log(n: int = 5) -> EpisodeLog:
+    b = LogBuilder(2)  # grows past its capacity
+    for i in range(n):
+        b.append(**{k: np.full(shape, float(i)) for k, shape in SERIES_SHAPES.items()})
+    return b.build({"scenario": {"name": "x"}, "value": 1.5})
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    log = _log()
+    p = log.save(tmp_path / "a" / "ep.npz")
+    back = EpisodeLog.load(p)
+    assert back.n == 5 and back.meta == log.meta
+    for k in SERIES_SHAPES:
+        np.testing.assert_array_equal(back[k], log[k])
+    assert not list((tmp_path / "a").glob(".tmp-*"))
+
+
+def test_damaged_files_name_the_file(tmp_path: Path) -> None:
+    p = _log().save(tmp_path / "ep.npz")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DataFileError, match=r"ep\.npz.*truncated or corrupted"):
+        EpisodeLog.load(p)
+    p.write_bytes(b"garbage")
+    with pytest.raises(DataFileError, match="ep.npz"):
+        EpisodeLog.load(p)
+    with pytest.raises(DataFileError, match="does not exist"):
+        EpisodeLog.load(tmp_path / "missing.npz")

@@ -1,0 +1,264 @@
+"""Tests of the simulated uSkin fingertip (qpfinger.tactile.xela_sensor)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from qpfinger.exceptions import ConfigError, InputError
+from qpfinger.geometry import angle_between, rpy_to_matrix
+from qpfinger.hand import HandDescription
+from qpfinger.tactile import TactileSensorSettings, TaxelLayout, XelaSensor
+from qpfinger.types import ContactPoint
+
+QUIET = TactileSensorSettings(offset_std=0.0, drift_std=0.0, noise_std=0.0, quantisation=0.0)
+"""No baseline, no noise, no rounding: the physics of the model alone."""
+
+
+@pytest.fixture(scope="module")
+def layout(hand_description: HandDescription) -> TaxelLayout:
+    return TaxelLayout.load("index", description=hand_description)
+
+
+def contact_at(layout: TaxelLayout, phi: float, s: float, f_n: float,
+               f_t: np.ndarray | None = None, depth: float = 3e-4) -> ContactPoint:
+    """A contact at chart (phi, s) of the skin, {E} = {W}, pressing f_n plus a tangential f_t."""
+    assert layout.surface is not None
+    p, n = layout.surface.from_chart(np.array([phi]), np.array([s]))
+    force = f_n * n[0] + (np.zeros(3) if f_t is None else f_t)
+    return ContactPoint(position=p[0] - depth * n[0], normal=n[0], force=force, slip_speed=0.0)
+
+
+def taxel_contact(layout: TaxelLayout, k: int, f_n: float = 1.0,
+                  f_t: np.ndarray | None = None) -> ContactPoint:
+    assert layout.surface is not None
+    phi, s = layout.surface.to_chart(layout.positions[k])
+    return contact_at(layout, float(phi[0]), float(s[0]), f_n, f_t)
+
+
+I3, Z3 = np.eye(3), np.zeros(3)
+
+
+def test_default_settings_are_the_paper_uskin() -> None:
+    s = TactileSensorSettings()
+    assert s.rate_hz == 150.0
+    assert s.latency_s > 0.0
+    assert not s.calibrated
+    assert s.gain_shear != s.gain_normal  # anisotropic
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("rate_hz", 0.0), ("latency_s", -1e-3), ("kernel_sigma", 0.0), ("noise_std", -1.0),
+     ("full_scale", -5.0), ("gain_normal", float("nan")), ("seed", 1.5)],
+)
+def test_bad_settings(field: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=field):
+        replace(TactileSensorSettings(), **{field: value})
+
+
+def test_no_contact_reads_baseline_only(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout)
+    frame = sensor.measure(0.0, [], Z3, I3)
+    assert frame.counts.shape == (30, 3)
+    assert frame.finger == "index"
+    np.testing.assert_array_equal(frame.counts, np.round(frame.counts))  # integer counts
+    s = sensor.settings
+    assert np.abs(frame.counts).max() < 6 * math.hypot(s.offset_std, s.noise_std)
+
+
+def test_press_on_a_taxel_reads_there_and_spreads_to_neighbours(layout: TaxelLayout) -> None:
+    k = 11  # an interior taxel of the cylinder
+    sensor = XelaSensor(layout, QUIET)
+    counts = sensor.ideal_counts([taxel_contact(layout, k, 1.0)], Z3, I3)
+    normal = counts[:, 2]
+    assert int(np.argmax(normal)) == k
+    d = np.linalg.norm(layout.positions - layout.positions[k], axis=1)
+    near = (d > 0) & (d < 6e-3)
+    far = d > 12e-3
+    assert np.all(normal[near] > 0.05 * normal[k])  # the silicone spreads the load
+    assert np.all(normal[near] < normal[k])
+    assert np.abs(counts[far]).max() < 1e-3 * normal[k]
+
+
+def test_readings_are_linear_in_the_force(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, QUIET)
+    shear = np.array([0.0, 0.1, 0.3])
+    a = sensor.ideal_counts([taxel_contact(layout, 12, 0.5, shear)], Z3, I3)
+    b = sensor.ideal_counts([taxel_contact(layout, 12, 1.0, 2 * shear)], Z3, I3)
+    np.testing.assert_allclose(b, 2 * a, rtol=1e-12, atol=1e-9)
+
+
+def test_shear_reads_while_the_contact_sticks(layout: TaxelLayout) -> None:
+    """A tangential force at zero slip speed gives shear readings (MuJoCo's tactile does not)."""
+    sensor = XelaSensor(layout, replace(QUIET, calibrated=True))
+    k = 11
+    up = np.array([0.0, 0.0, 0.4])  # towards the fingertip pole: +y_k on the cylinder
+    c = taxel_contact(layout, k, 1.0, up)
+    assert c.slip_speed == 0.0
+    counts = sensor.ideal_counts([c], Z3, I3)
+    g = sensor.settings.gain_normal
+    np.testing.assert_allclose(counts[k] / counts[k, 2], [0.0, 0.4, 1.0], atol=1e-9)
+    assert counts[k, 1] == pytest.approx(0.4 / 1.0 * counts[k, 2])
+    assert counts[k, 2] > 0.2 * g  # the pressed taxel reads a good part of 1 N
+    no_shear = sensor.ideal_counts([taxel_contact(layout, k, 1.0)], Z3, I3)
+    assert abs(no_shear[k, 1]) < 1e-6 * no_shear[k, 2]
+
+
+def test_calibrated_sensor_gives_newtons(layout: TaxelLayout) -> None:
+    """Summed over the taxels, a calibrated sensor returns an interior contact's force."""
+    sensor = XelaSensor(layout, replace(QUIET, calibrated=True))
+    F = np.array([0.0, 0.3, 0.2])
+    for k in (11, 16, 20):
+        c = taxel_contact(layout, k, 1.5, F)
+        counts = sensor.ideal_counts([c], Z3, I3) / sensor.settings.gain_normal
+        total = np.einsum("kij,kj->i", layout.rotations, counts)
+        np.testing.assert_allclose(total, c.force, rtol=0.15, atol=0.05)
+        assert math.degrees(angle_between(total, c.force)) < 0.5
+
+
+def test_uncalibrated_gains_are_anisotropic_and_vary(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout)
+    s = sensor.settings
+    G = sensor.gain_matrices
+    diag = np.diagonal(G, axis1=1, axis2=2)
+    assert np.median(diag[:, :2]) / np.median(diag[:, 2]) == pytest.approx(
+        s.gain_shear / s.gain_normal, rel=0.1)
+    spread = np.std(np.log(diag / np.array([s.gain_shear, s.gain_shear, s.gain_normal])))
+    assert 0.5 * s.gain_spread < spread < 1.5 * s.gain_spread
+    off = G[:, [0, 0, 1, 1, 2, 2], [1, 2, 0, 2, 0, 1]] / diag[:, [0, 0, 1, 1, 2, 2]]
+    assert 0.3 * s.crosstalk < np.std(off) < 2.0 * s.crosstalk
+    cal = XelaSensor(layout, replace(s, calibrated=True)).gain_matrices
+    np.testing.assert_array_equal(cal, np.broadcast_to(s.gain_normal * np.eye(3), (30, 3, 3)))
+
+
+def test_reading_is_in_the_taxel_frame_and_pose_invariant(layout: TaxelLayout) -> None:
+    """Moving the fingertip and its contact together in {W} leaves the counts unchanged."""
+    sensor = XelaSensor(layout, QUIET)
+    c = taxel_contact(layout, 20, 0.8, np.array([0.0, 0.2, -0.1]))
+    ref = sensor.ideal_counts([c], Z3, I3)
+    R = rpy_to_matrix(0.3, -1.1, 2.0)
+    p = np.array([0.1, -0.05, 0.2])
+    moved = ContactPoint(position=p + R @ c.position, normal=R @ c.normal, force=R @ c.force,
+                         slip_speed=0.0)
+    np.testing.assert_allclose(sensor.ideal_counts([moved], p, R), ref, atol=1e-9)
+
+
+def test_contact_on_the_back_is_not_sensed(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, QUIET)
+    back = contact_at(layout, math.pi, 0.03, 2.0)  # dorsal side (-x of {E})
+    assert np.abs(sensor.ideal_counts([back], Z3, I3)).max() < 1.0
+
+
+def test_two_contacts_superpose(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, QUIET)
+    a, b = taxel_contact(layout, 2, 0.5), taxel_contact(layout, 25, 1.0)
+    both = sensor.ideal_counts([a, b], Z3, I3)
+    np.testing.assert_allclose(both, sensor.ideal_counts([a], Z3, I3)
+                               + sensor.ideal_counts([b], Z3, I3), atol=1e-9)
+
+
+def test_saturation_and_quantisation(layout: TaxelLayout) -> None:
+    s = replace(TactileSensorSettings(), quantisation=5.0)
+    sensor = XelaSensor(layout, s)
+    frame = sensor.measure(0.0, [taxel_contact(layout, 11, 40.0)], Z3, I3)
+    assert np.abs(frame.counts).max() == s.full_scale
+    np.testing.assert_allclose(frame.counts / 5.0, np.round(frame.counts / 5.0))
+
+
+def test_noise_level(layout: TaxelLayout) -> None:
+    s = replace(QUIET, noise_std=2.0)
+    sensor = XelaSensor(layout, s)
+    x = np.array([sensor.measure(0.01 * i, [], Z3, I3).counts for i in range(300)])
+    assert np.std(x) == pytest.approx(2.0, rel=0.1)
+    assert abs(np.mean(x)) < 0.1
+
+
+def test_drift_is_a_slow_random_walk_and_tare_removes_it(layout: TaxelLayout) -> None:
+    s = replace(QUIET, drift_std=1.0)
+    sensor = XelaSensor(layout, s)
+    sensor.measure(0.0, [], Z3, I3)
+    early = sensor.measure(0.01, [], Z3, I3).counts
+    assert np.std(early) < 0.3  # 1 count/sqrt(s) over 10 ms
+    late = sensor.measure(100.0, [], Z3, I3).counts
+    assert np.std(late) == pytest.approx(10.0, rel=0.3)  # sqrt(100 s) counts
+    sensor.tare()
+    np.testing.assert_allclose(sensor.measure(100.0, [], Z3, I3).counts, 0.0, atol=1e-12)
+
+
+def test_seeded_and_reproducible(layout: TaxelLayout) -> None:
+    c = [taxel_contact(layout, 14, 1.0, np.array([0.0, 0.1, 0.1]))]
+
+    def run(seed: int) -> np.ndarray:
+        sensor = XelaSensor(layout, replace(TactileSensorSettings(), seed=seed))
+        return np.array([sensor.measure(0.01 * i, c, Z3, I3).counts for i in range(5)])
+
+    np.testing.assert_array_equal(run(7), run(7))
+    assert not np.array_equal(run(7), run(8))
+    sensor = XelaSensor(layout)
+    first = [sensor.measure(0.01 * i, c, Z3, I3).counts for i in range(3)]
+    sensor.reset()
+    again = [sensor.measure(0.01 * i, c, Z3, I3).counts for i in range(3)]
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+
+
+def test_rate_and_latency_at_1khz(layout: TaxelLayout) -> None:
+    s = TactileSensorSettings()
+    sensor = XelaSensor(layout, s)
+    frames = []
+    for i in range(1001):
+        t = i * 1e-3
+        frame = sensor.update(t, [], Z3, I3)
+        if t < s.latency_s - 1e-9:
+            assert frame is None  # nothing has arrived yet
+        else:
+            assert frame is not None
+            assert frame.received <= t + 1e-9
+            # the latest one: the next sample in flight has not arrived yet
+            assert t - frame.received < 1.0 / s.rate_hz + 1e-3
+            frames.append(frame)
+    assert sensor.samples_taken == pytest.approx(150, abs=1)
+    stamps = sorted({f.timestamp for f in frames})
+    gaps = np.diff(stamps)
+    assert np.all(gaps >= 6e-3 - 1e-9) and np.all(gaps <= 7e-3 + 1e-9)  # 150 Hz on a 1 ms grid
+    assert all(f.received == pytest.approx(f.timestamp + s.latency_s) for f in frames)
+
+
+def test_coarse_calls_take_one_sample_each(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, replace(TactileSensorSettings(), latency_s=0.0))
+    for i in range(10):
+        frame = sensor.update(0.05 * i, [], Z3, I3)
+        assert frame is not None and frame.timestamp == pytest.approx(0.05 * i)
+    assert sensor.samples_taken == 10
+
+
+def test_latency_longer_than_the_period(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, replace(TactileSensorSettings(), latency_s=0.02))
+    seen = []
+    for i in range(100):
+        t = i * 1e-3
+        frame = sensor.update(t, [], Z3, I3)
+        seen.append(frame)
+        if frame is not None:
+            assert t - frame.timestamp >= 0.02 - 1e-9
+    assert all(f is None for f in seen[:20]) and seen[20] is not None
+
+
+def test_bad_input(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout)
+    sensor.update(0.1, [], Z3, I3)
+    with pytest.raises(InputError, match="backwards"):
+        sensor.update(0.05, [], Z3, I3)
+    with pytest.raises(InputError, match="finite"):
+        sensor.update(float("nan"), [], Z3, I3)
+    bad = ContactPoint(position=np.array([np.nan, 0, 0]), normal=np.array([1.0, 0, 0]),
+                       force=np.ones(3), slip_speed=0.0)
+    with pytest.raises(InputError, match="finite"):
+        sensor.measure(0.2, [bad], Z3, I3)
+    with pytest.raises(InputError, match="shape"):
+        sensor.measure(0.2, [], np.zeros(2), I3)
+    with pytest.raises(InputError, match="NaN"):
+        sensor.measure(0.2, [], Z3, np.full((3, 3), np.nan))
