@@ -20,6 +20,9 @@ from qpfinger.experiments.scenario import FaultsConfig
 from qpfinger.simulation.world import World
 from qpfinger.types import TactileFrame
 
+SCENARIO_OBJECT = "object"
+"""Name of the scenario's object in the world (faults act on it, not on its support)."""
+
 SATURATION_COUNTS = 1.0e6
 """What a saturated taxel reads in the injected fault: far above any sensor range."""
 
@@ -70,15 +73,14 @@ class FaultInjector:
         """Apply world faults due at time ``t``."""
         c = self.cfg
         if "friction_drop" in self.windows and not self._friction_dropped and t >= c.friction_drop_at:
-            for name in self.world.object_geom:
-                self.world.set_object_friction(name, c.friction_drop_to)
+            self.world.set_object_friction(SCENARIO_OBJECT, c.friction_drop_to)
             self._friction_dropped = True
         if "bump" in self.windows:
             on = self._in("bump", t)
             if on != self._bumping:
                 force = np.asarray(c.bump_force, dtype=float) if on else np.zeros(3)
-                for name in self.world.object_body:
-                    self.world.push_object(name, force)
+                if SCENARIO_OBJECT in self.world.object_body:
+                    self.world.push_object(SCENARIO_OBJECT, force)
                 self._bumping = on
 
     # -- sensor ------------------------------------------------------------------------

@@ -99,17 +99,42 @@ def place_object(scenario: Scenario, hand: HandModel) -> tuple[ObjectSpec, Float
     return spec, pt_E
 
 
+SUPPORT_HALF_SIZE = (0.05, 0.05, 0.005)  # [m] the plate a free object rests on
+
+
+def support_under(obj: ObjectSpec) -> ObjectSpec:
+    """A fixed plate whose top touches the lowest point of a free object, so that the object
+    rests where the scenario placed it (same friction as the object)."""
+    from qpfinger.geometry import rpy_to_matrix
+
+    R = rpy_to_matrix(*obj.rpy)
+    if obj.shape == "box":
+        reach = float(np.abs(R[2, :]) @ np.asarray(obj.size))
+    elif obj.shape == "sphere":
+        reach = obj.size[0]
+    elif obj.shape == "capsule":
+        reach = obj.size[0] + obj.size[1] * abs(R[2, 2])
+    else:  # cylinder: radius across the axis, half-height along it
+        axis_z = abs(R[2, 2])
+        reach = obj.size[1] * axis_z + obj.size[0] * float(np.sqrt(max(0.0, 1 - axis_z**2)))
+    x, y, z = obj.position
+    top = z - reach
+    return ObjectSpec(name="support", shape="box", size=SUPPORT_HALF_SIZE,
+                      position=(x, y, top - SUPPORT_HALF_SIZE[2]), friction=obj.friction,
+                      fixed=True)
+
+
 def build_episode(scenario: Scenario, hand: HandModel) -> EpisodeSetup:
     """World and configurations of one scenario (the hand model is only used for geometry)."""
     finger = scenario.finger
     obj, pt_E = place_object(scenario, hand)
-    scene = "table" if not obj.fixed else "hand"
+    objects = [obj] if obj.fixed else [obj, support_under(obj)]
     mm = scenario.mismatch
     world = World(
         hand.description,
-        [obj],
+        objects,
         WorldSettings(
-            scene=scene,
+            scene="hand",
             timestep=1.0 / scenario.control.physics_hz,
             mismatch=WorldMismatch(
                 link_mass_scale=mm.link_mass_scale,

@@ -61,8 +61,11 @@ class QPBuffers:
         weights = np.concatenate([t.row_weights() for t in self.tasks]) if m else np.zeros(0)
         if not np.all(np.isfinite(weights)) or np.any(weights < 0.0):
             raise ConfigError("task weights must be finite and >= 0")
-        self._sqrt_2w = np.sqrt(2.0 * weights)[:, None]
+        self._sqrt_2w = np.sqrt(2.0 * weights)[:, None]  # (m, 1)
+        self._minus_sqrt_2w = -np.sqrt(2.0 * weights)  # (m,)
         self._WA = np.zeros((m, nx))
+        self._WA_T = self._WA.T  # a view, reused
+        self._Wb = np.zeros(m)
         self.P = np.zeros((nx, nx))
         self.q = np.zeros(nx)
         self.A = np.zeros((n_eq, nx)) if n_eq else None
@@ -131,8 +134,9 @@ def assemble(
         buffers = QPBuffers(tasks[0].layout if tasks else constraints[0].layout, tasks, constraints)
     for block, M, v in buffers.views:
         block.fill(data, M, v)
+    # P = (S A)^T (S A), q = (S A)^T (-S b) with S = sqrt(2 W)
     WA = np.multiply(buffers._sqrt_2w, buffers.A_cost, out=buffers._WA)
-    np.matmul(WA.T, WA, out=buffers.P)
-    np.matmul(WA.T, buffers._sqrt_2w[:, 0] * buffers.b_cost, out=buffers.q)
-    np.negative(buffers.q, out=buffers.q)
+    np.matmul(buffers._WA_T, WA, out=buffers.P)
+    Wb = np.multiply(buffers._minus_sqrt_2w, buffers.b_cost, out=buffers._Wb)
+    np.matmul(buffers._WA_T, Wb, out=buffers.q)
     return buffers.problem()

@@ -136,7 +136,8 @@ def make_solver(
     Args:
         backend: ``"proxsuite_warm"``, ``"proxsuite_cold"`` or ``"qpsolvers:<name>"``.
         n, n_eq, n_in, box: dimensions of the formulation (proxsuite needs them up front).
-        options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``;
+        options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``,
+            ``precondition``;
             qpsolvers: ``warm_start`` (bool) and anything the backend accepts.
 
     Raises:
@@ -145,7 +146,7 @@ def make_solver(
     """
     opts = dict(options or {})
     if backend in PROXSUITE_BACKENDS:
-        allowed = {"eps_abs", "eps_rel", "max_iter"}
+        allowed = {"eps_abs", "eps_rel", "max_iter", "precondition"}
         unknown = sorted(set(opts) - allowed)
         if unknown:
             raise ConfigError(

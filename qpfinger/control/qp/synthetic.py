@@ -59,6 +59,7 @@ class SyntheticFinger:
         self.desc = self.model.description.fingers[finger]
         self.slice = self.model.description.finger_slice(finger)
         self.q_min, self.q_max = self.model.q_min.copy(), self.model.q_max.copy()
+        self.limits = self.model.limits(finger)  # one object, as a runner would pass
 
     def _contact_point_E(self, polar: float, azimuth: float) -> tuple[FloatArray, FloatArray]:
         """Point on the tip capsule's dome and its outward normal, in {E}."""
@@ -109,7 +110,7 @@ class SyntheticFinger:
         am, ad = azimuths if azimuths is not None else tuple(rng.uniform(0, 2 * math.pi, 2))
         return SyntheticTick(
             kinematics=kin,
-            limits=self.model.limits(self.finger),
+            limits=self.limits,
             normal=normal,
             measured=tilted(normal, mt, am),
             desired=tilted(normal, dt, ad),
