@@ -66,8 +66,15 @@ def _register_experiments(sub: argparse._SubParsersAction) -> None:  # type: ign
     register(sub)
 
 
+def _register_tactile(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from qpfinger.tactile.evaluation import register_cli
+
+    register_cli(sub)
+
+
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [  # type: ignore[type-arg]
     _register_experiments,
+    _register_tactile,
 ]
 
 

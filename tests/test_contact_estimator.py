@@ -33,13 +33,13 @@ def frame_of(counts: np.ndarray, finger: str = "index") -> TactileFrame:
     return TactileFrame(timestamp=0.0, finger=finger, counts=counts, received=0.0)
 
 
-def contact(layout: TaxelLayout, phi: float, s: float, f_n: float,
-            f_t: np.ndarray) -> ContactPoint:
+def contact(layout: TaxelLayout, phi: float, s: float, f_n: float, f_t: np.ndarray) -> ContactPoint:
     assert layout.surface is not None
     p, n = layout.surface.from_chart(np.array([phi]), np.array([s]))
     t = f_t - (f_t @ n[0]) * n[0]
-    return ContactPoint(position=p[0] - 3e-4 * n[0], normal=n[0], force=f_n * n[0] + t,
-                        slip_speed=0.0)
+    return ContactPoint(
+        position=p[0] - 3e-4 * n[0], normal=n[0], force=f_n * n[0] + t, slip_speed=0.0
+    )
 
 
 def check_estimate(e: ContactEstimate, R_WE: np.ndarray) -> None:
@@ -71,8 +71,9 @@ def test_saturated_frame_is_invalid(layout: TaxelLayout) -> None:
     k = 11
     assert layout.surface is not None
     phi, s = layout.surface.to_chart(layout.positions[k])
-    frame = sensor.measure(0.0, [contact(layout, phi[0], s[0], 50.0, np.zeros(3))],
-                           np.zeros(3), np.eye(3))
+    frame = sensor.measure(
+        0.0, [contact(layout, phi[0], s[0], 50.0, np.zeros(3))], np.zeros(3), np.eye(3)
+    )
     assert np.abs(frame.counts).max() == sensor.settings.full_scale
     e = est.estimate(frame, np.eye(3))
     assert not e.valid
@@ -94,8 +95,11 @@ def test_noise_only_frame_is_invalid(layout: TaxelLayout) -> None:
 
 def test_opposite_taxels_cancelling_is_invalid(layout: TaxelLayout) -> None:
     """Readings whose weighted normals cancel have no contact normal: invalid, not NaN."""
-    lay = TaxelLayout("index", np.array([[0, 0, 0.01], [0, 0, -0.01], [0.01, 0, 0]]),
-                      np.stack([np.eye(3), rpy_to_matrix(math.pi, 0, 0), np.eye(3)]))
+    lay = TaxelLayout(
+        "index",
+        np.array([[0, 0, 0.01], [0, 0, -0.01], [0.01, 0, 0]]),
+        np.stack([np.eye(3), rpy_to_matrix(math.pi, 0, 0), np.eye(3)]),
+    )
     est = ContactEstimator(lay, full_scale=None)
     counts = np.array([[0.0, 0.0, 100.0], [0.0, 0.0, 100.0], [0.0, 0.0, 0.0]])
     e = est.estimate(TactileFrame(0.0, "index", counts), np.eye(3))
@@ -114,11 +118,12 @@ def test_normalised_by_the_sum_of_weights(layout: TaxelLayout) -> None:
     n = layout.normals[[11, 12]].sum(axis=0)
     np.testing.assert_allclose(e.R_EC[:, 2], n / np.linalg.norm(n), atol=1e-12)
     # pseudo-force: R_C^T sum_k R_k f_k, here along the mean normal
-    np.testing.assert_allclose(e.force_C, [0.0, 0.0, np.linalg.norm(300 * n)], atol=1e-9)
+    np.testing.assert_allclose(e.force_C, [0.0, 0.0, float(np.linalg.norm(300 * n))], atol=1e-9)
     projected = ContactEstimator(layout).estimate(frame_of(counts), np.eye(3))
     assert layout.surface is not None
-    np.testing.assert_allclose(layout.surface.closest_point(projected.position_E)[0],
-                               projected.position_E, atol=1e-12)
+    np.testing.assert_allclose(
+        layout.surface.closest_point(projected.position_E)[0], projected.position_E, atol=1e-12
+    )
     assert np.linalg.norm(projected.position_E - e.position_E) < 0.5e-3
 
 
@@ -135,9 +140,16 @@ def test_scale_invariance_of_the_pose(layout: TaxelLayout) -> None:
     np.testing.assert_allclose(b.force_C, 3.0 * a.force_C, rtol=1e-9)
 
 
-def _errors(layout: TaxelLayout, sensor_settings: TactileSensorSettings, phi: float, s: float,
-            f_n: float, f_t: np.ndarray, R_WE: np.ndarray, calibrated: bool
-            ) -> tuple[float, float, float, ContactEstimate]:
+def _errors(
+    layout: TaxelLayout,
+    sensor_settings: TactileSensorSettings,
+    phi: float,
+    s: float,
+    f_n: float,
+    f_t: np.ndarray,
+    R_WE: np.ndarray,
+    calibrated: bool,
+) -> tuple[float, float, float, ContactEstimate]:
     sensor = XelaSensor(layout, sensor_settings)
     est = ContactEstimator.from_sensor(sensor, calibrated=calibrated)
     c = contact(layout, phi, s, f_n, f_t)
@@ -148,26 +160,40 @@ def _errors(layout: TaxelLayout, sensor_settings: TactileSensorSettings, phi: fl
     assert layout.surface is not None
     truth, _ = layout.surface.closest_point(c.position)
     loc = float(np.linalg.norm(e.position_E - truth))
-    return (loc, math.degrees(angle_between(e.normal_W, cw.normal)),
-            math.degrees(angle_between(e.force_W, cw.force)), e)
+    return (
+        loc,
+        math.degrees(angle_between(e.normal_W, cw.normal)),
+        math.degrees(angle_between(e.force_W, cw.force)),
+        e,
+    )
 
 
 angles = st.floats(-math.pi, math.pi)
 
 
 @settings(max_examples=60, deadline=None)
-@given(phi=st.floats(-0.6, 0.6), s=st.floats(0.010, 0.034), f_n=st.floats(0.2, 2.0),
-       t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
-       rpy=st.tuples(angles, angles, angles))
-def test_interior_contacts_are_located(layout: TaxelLayout, phi: float, s: float, f_n: float,
-                                       t: tuple[float, float, float],
-                                       rpy: tuple[float, float, float]) -> None:
+@given(
+    phi=st.floats(-0.6, 0.6),
+    s=st.floats(0.010, 0.034),
+    f_n=st.floats(0.2, 2.0),
+    t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    rpy=st.tuples(angles, angles, angles),
+)
+def test_interior_contacts_are_located(
+    layout: TaxelLayout,
+    phi: float,
+    s: float,
+    f_n: float,
+    t: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+) -> None:
     """Inside the taxel array (|phi| <= 34 deg, one taxel pitch from the outer columns at
     48 deg; noise-free, calibrated): c within 1 mm, normal within 5 deg, force direction within
     1 deg, for any fingertip pose. The edges are measured by test_tactile_accuracy."""
     R = rpy_to_matrix(*rpy)
-    loc, nrm, frc, e = _errors(layout, replace(QUIET, calibrated=True), phi, s, f_n,
-                               f_n * np.array(t), R, True)
+    loc, nrm, frc, e = _errors(
+        layout, replace(QUIET, calibrated=True), phi, s, f_n, f_n * np.array(t), R, True
+    )
     assert e.valid
     assert loc < 1.0e-3
     assert nrm < 5.0
@@ -175,12 +201,18 @@ def test_interior_contacts_are_located(layout: TaxelLayout, phi: float, s: float
 
 
 @settings(max_examples=30, deadline=None)
-@given(phi=st.floats(-0.6, 0.6), s=st.floats(0.008, 0.030), f_n=st.floats(0.2, 2.0),
-       t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)))
-def test_thumb_with_default_noisy_sensor(thumb_layout: TaxelLayout, phi: float, s: float,
-                                         f_n: float, t: tuple[float, float, float]) -> None:
-    loc, nrm, frc, e = _errors(thumb_layout, TactileSensorSettings(), phi, s, f_n,
-                               f_n * np.array(t), np.eye(3), True)
+@given(
+    phi=st.floats(-0.6, 0.6),
+    s=st.floats(0.008, 0.030),
+    f_n=st.floats(0.2, 2.0),
+    t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+)
+def test_thumb_with_default_noisy_sensor(
+    thumb_layout: TaxelLayout, phi: float, s: float, f_n: float, t: tuple[float, float, float]
+) -> None:
+    loc, nrm, frc, e = _errors(
+        thumb_layout, TactileSensorSettings(), phi, s, f_n, f_n * np.array(t), np.eye(3), True
+    )
     assert e.valid
     assert loc < 1.5e-3 and nrm < 8.0 and frc < 5.0
 
@@ -204,8 +236,9 @@ def test_uncalibrated_counts_bias_the_force_towards_the_tangent(layout: TaxelLay
     n = layout.normals
     g_s, g_n = quiet.gain_shear, quiet.gain_normal
     active = np.linalg.norm(sensor.ideal_counts([c], np.zeros(3), np.eye(3)), axis=1) > 15.0
-    expected = (w[active, None] * (g_s * c.force - (g_s - g_n) * n[active]
-                                   * (n[active] @ c.force)[:, None])).sum(axis=0)
+    expected = (
+        w[active, None] * (g_s * c.force - (g_s - g_n) * n[active] * (n[active] @ c.force)[:, None])
+    ).sum(axis=0)
     np.testing.assert_allclose(e_raw.force_W, expected, rtol=1e-9, atol=1e-6)
 
 
@@ -224,8 +257,9 @@ def test_gain_forms_agree(layout: TaxelLayout) -> None:
     np.testing.assert_allclose(a.force_W, c.force, rtol=0.15, atol=0.05)
 
 
-@pytest.mark.parametrize("gains", [0.0, -1.0, np.ones((29, 3)), np.zeros((30, 3, 3)),
-                                   np.full((30, 3), np.nan)])
+@pytest.mark.parametrize(
+    "gains", [0.0, -1.0, np.ones((29, 3)), np.zeros((30, 3, 3)), np.full((30, 3), np.nan)]
+)
 def test_bad_gains(layout: TaxelLayout, gains: object) -> None:
     with pytest.raises(InputError, match="gain"):
         ContactEstimator(layout, gains)  # type: ignore[arg-type]

@@ -62,8 +62,9 @@ def test_rpy_is_urdf_fixed_axis_convention() -> None:
     def rz(a: float) -> np.ndarray:
         return axis_angle_to_matrix(np.array([0, 0, 1.0]), a)
 
-    np.testing.assert_allclose(rpy_to_matrix(0.1, -0.7, 2.0), rz(2.0) @ ry(-0.7) @ rx(0.1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        rpy_to_matrix(0.1, -0.7, 2.0), rz(2.0) @ ry(-0.7) @ rx(0.1), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2])
@@ -123,8 +124,9 @@ def _check_rotation_between(f: np.ndarray, f_d: np.ndarray) -> None:
 
 
 @given(unit_vec, unit_vec, scale, scale)
-def test_rotation_between_maps_f_onto_f_d(u: np.ndarray, ud: np.ndarray, a: float,
-                                          b: float) -> None:
+def test_rotation_between_maps_f_onto_f_d(
+    u: np.ndarray, ud: np.ndarray, a: float, b: float
+) -> None:
     _check_rotation_between(a * u, b * ud)
 
 

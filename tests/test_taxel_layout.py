@@ -160,14 +160,14 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("finger,index,x,y,z,roll,pitch,yaw\nindex,0,a,0,0,0,0,0\n", "bad value"),
         ("finger,index,x,y,z,roll,pitch,yaw\nindex,0,nan,0,0,0,0,0\n", "non-finite"),
         ("finger,index,x,y,z,roll,pitch,yaw\npinky,0,0,0,0,0,0,0\n", "unknown finger"),
-        ("finger,index,x,y,z,roll,pitch,yaw\nindex,0,0,0,0,0,0,0\nindex,0,0,0,0,0,0,0\n",
-         "twice"),
+        ("finger,index,x,y,z,roll,pitch,yaw\nindex,0,0,0,0,0,0,0\nindex,0,0,0,0,0,0,0\n", "twice"),
         ("finger,index,x,y,z,roll,pitch,yaw\nindex,1,0,0,0,0,0,0\n", "0..0"),
         ("finger,index,x,y,z,roll,pitch,yaw\nthumb,0,0,0,0,0,0,0\n", "no rows for finger"),
     ],
 )
-def test_malformed_csv(tmp_path: Path, hand_description: HandDescription, body: str,
-                       message: str) -> None:
+def test_malformed_csv(
+    tmp_path: Path, hand_description: HandDescription, body: str, message: str
+) -> None:
     path = _write(tmp_path, "# comment\n" + body)
     with pytest.raises(DataFileError, match=message):
         TaxelLayout.load("index", path, hand_description)
@@ -178,8 +178,7 @@ def test_missing_csv(tmp_path: Path) -> None:
         read_layout_csv(tmp_path / "nope.csv")
 
 
-def test_taxel_off_the_skin_is_rejected(tmp_path: Path, hand_description: HandDescription
-                                        ) -> None:
+def test_taxel_off_the_skin_is_rejected(tmp_path: Path, hand_description: HandDescription) -> None:
     lines = Path(hand_description.taxel_layout_path).read_text().splitlines()
     i = next(k for k, ln in enumerate(lines) if ln.startswith("index,3,"))
     parts = lines[i].split(",")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,8 +24,14 @@ def layout(hand_description: HandDescription) -> TaxelLayout:
     return TaxelLayout.load("index", description=hand_description)
 
 
-def contact_at(layout: TaxelLayout, phi: float, s: float, f_n: float,
-               f_t: np.ndarray | None = None, depth: float = 3e-4) -> ContactPoint:
+def contact_at(
+    layout: TaxelLayout,
+    phi: float,
+    s: float,
+    f_n: float,
+    f_t: np.ndarray | None = None,
+    depth: float = 3e-4,
+) -> ContactPoint:
     """A contact at chart (phi, s) of the skin, {E} = {W}, pressing f_n plus a tangential f_t."""
     assert layout.surface is not None
     p, n = layout.surface.from_chart(np.array([phi]), np.array([s]))
@@ -32,8 +39,9 @@ def contact_at(layout: TaxelLayout, phi: float, s: float, f_n: float,
     return ContactPoint(position=p[0] - depth * n[0], normal=n[0], force=force, slip_speed=0.0)
 
 
-def taxel_contact(layout: TaxelLayout, k: int, f_n: float = 1.0,
-                  f_t: np.ndarray | None = None) -> ContactPoint:
+def taxel_contact(
+    layout: TaxelLayout, k: int, f_n: float = 1.0, f_t: np.ndarray | None = None
+) -> ContactPoint:
     assert layout.surface is not None
     phi, s = layout.surface.to_chart(layout.positions[k])
     return contact_at(layout, float(phi[0]), float(s[0]), f_n, f_t)
@@ -52,12 +60,20 @@ def test_default_settings_are_the_paper_uskin() -> None:
 
 @pytest.mark.parametrize(
     "field, value",
-    [("rate_hz", 0.0), ("latency_s", -1e-3), ("kernel_sigma", 0.0), ("noise_std", -1.0),
-     ("full_scale", -5.0), ("gain_normal", float("nan")), ("seed", 1.5)],
+    [
+        ("rate_hz", 0.0),
+        ("latency_s", -1e-3),
+        ("kernel_sigma", 0.0),
+        ("noise_std", -1.0),
+        ("full_scale", -5.0),
+        ("gain_normal", float("nan")),
+        ("seed", 1.5),
+    ],
 )
 def test_bad_settings(field: str, value: float) -> None:
     with pytest.raises(ConfigError, match=field):
-        replace(TactileSensorSettings(), **{field: value})
+        kwargs: dict[str, Any] = {field: value}
+        replace(TactileSensorSettings(), **kwargs)
 
 
 def test_no_contact_reads_baseline_only(layout: TaxelLayout) -> None:
@@ -126,7 +142,8 @@ def test_uncalibrated_gains_are_anisotropic_and_vary(layout: TaxelLayout) -> Non
     G = sensor.gain_matrices
     diag = np.diagonal(G, axis1=1, axis2=2)
     assert np.median(diag[:, :2]) / np.median(diag[:, 2]) == pytest.approx(
-        s.gain_shear / s.gain_normal, rel=0.1)
+        s.gain_shear / s.gain_normal, rel=0.1
+    )
     spread = np.std(np.log(diag / np.array([s.gain_shear, s.gain_shear, s.gain_normal])))
     assert 0.5 * s.gain_spread < spread < 1.5 * s.gain_spread
     off = G[:, [0, 0, 1, 1, 2, 2], [1, 2, 0, 2, 0, 1]] / diag[:, [0, 0, 1, 1, 2, 2]]
@@ -142,8 +159,9 @@ def test_reading_is_in_the_taxel_frame_and_pose_invariant(layout: TaxelLayout) -
     ref = sensor.ideal_counts([c], Z3, I3)
     R = rpy_to_matrix(0.3, -1.1, 2.0)
     p = np.array([0.1, -0.05, 0.2])
-    moved = ContactPoint(position=p + R @ c.position, normal=R @ c.normal, force=R @ c.force,
-                         slip_speed=0.0)
+    moved = ContactPoint(
+        position=p + R @ c.position, normal=R @ c.normal, force=R @ c.force, slip_speed=0.0
+    )
     np.testing.assert_allclose(sensor.ideal_counts([moved], p, R), ref, atol=1e-9)
 
 
@@ -157,8 +175,9 @@ def test_two_contacts_superpose(layout: TaxelLayout) -> None:
     sensor = XelaSensor(layout, QUIET)
     a, b = taxel_contact(layout, 2, 0.5), taxel_contact(layout, 25, 1.0)
     both = sensor.ideal_counts([a, b], Z3, I3)
-    np.testing.assert_allclose(both, sensor.ideal_counts([a], Z3, I3)
-                               + sensor.ideal_counts([b], Z3, I3), atol=1e-9)
+    np.testing.assert_allclose(
+        both, sensor.ideal_counts([a], Z3, I3) + sensor.ideal_counts([b], Z3, I3), atol=1e-9
+    )
 
 
 def test_saturation_and_quantisation(layout: TaxelLayout) -> None:
@@ -254,10 +273,16 @@ def test_bad_input(layout: TaxelLayout) -> None:
         sensor.update(0.05, [], Z3, I3)
     with pytest.raises(InputError, match="finite"):
         sensor.update(float("nan"), [], Z3, I3)
-    bad = ContactPoint(position=np.array([np.nan, 0, 0]), normal=np.array([1.0, 0, 0]),
-                       force=np.ones(3), slip_speed=0.0)
+    bad = ContactPoint(
+        position=np.array([np.nan, 0, 0]),
+        normal=np.array([1.0, 0, 0]),
+        force=np.ones(3),
+        slip_speed=0.0,
+    )
     with pytest.raises(InputError, match="finite"):
         sensor.measure(0.2, [bad], Z3, I3)
+    with pytest.raises(InputError, match="ContactPoints"):
+        sensor.measure(0.2, [{"position": Z3}], Z3, I3)  # type: ignore[list-item]
     with pytest.raises(InputError, match="shape"):
         sensor.measure(0.2, [], np.zeros(2), I3)
     with pytest.raises(InputError, match="NaN"):

@@ -19,8 +19,8 @@ f_cmd = f_n n + rho f_n t, n the ground-truth contact normal (into the object), 
 direction fixed per segment, f_n and the tangential ratio rho piecewise linear in time.
 
 Phases: approach (f_n = 0.2-0.4 N) until first contact; a stable hold at 0.3-2 N with one or
-two ramps of f_n and rho (|rho| <= 0.6 mu, inside the friction cone, away from the creep of its
-edge) for 0.3-0.8 s; then one event:
+two ramps of f_n and rho (|rho| <= 0.5 mu: inside the friction cone, away from the faster creep
+near its edge) for 0.3-0.8 s; then one event:
 
 * ``hold``: no event (force and direction keep changing inside the cone);
 * ``push``: rho ramps to 1.3-2.5 mu in 0.05-0.3 s: the finger slides along the surface (often
@@ -66,6 +66,7 @@ episode             (F,) int32             episode id of each frame (frames are 
 label               (F,) int8              1 stable, 0 unstable, -1 unlabelled (see above)
 normal_force        (F,) float32           ground-truth F_n at the timestamp [N]
 slip_speed          (F,) float32           ground-truth v_s at the timestamp [m/s]
+coverage            (F,) float32           fraction of the load the taxels sense [-]
 onset_episode       (K,) int32             episode of each ground-truth onset
 onset_time          (K,) float64           time of the onset [s]
 onset_kind          (K,) int8              0 slip, 1 loss
@@ -105,7 +106,7 @@ ONSET_KINDS: tuple[str, ...] = ("slip", "loss")
 
 _ARRAY_KEYS = (
     "counts", "timestamp", "received", "episode", "label", "normal_force", "slip_speed",
-    "onset_episode", "onset_time", "onset_kind",
+    "coverage", "onset_episode", "onset_time", "onset_kind",
 )
 
 
@@ -132,6 +133,8 @@ class GeneratorSettings:
         contact_force_threshold: normal force below which there is no contact [N].
         onset_min_stable_s: stable time before an onset [s].
         onset_min_unstable_s: unstable time after an onset [s].
+        min_coverage: in-contact frames whose load the taxels sense less than this fraction
+            of are unlabelled (the contact is off the sensor) [-].
     """
 
     n_episodes: int = 400
@@ -151,6 +154,7 @@ class GeneratorSettings:
     contact_force_threshold: float = 0.05
     onset_min_stable_s: float = 0.03
     onset_min_unstable_s: float = 0.03
+    min_coverage: float = 0.5
 
     def __post_init__(self) -> None:
         if self.n_episodes < 1:
@@ -229,10 +233,21 @@ class EpisodeData:
     label: np.ndarray
     normal_force: FloatArray
     slip_speed: FloatArray
+    coverage: FloatArray
     onset_time: FloatArray
     onset_kind: np.ndarray
     first_contact: float
     duration: float
+
+
+def package_version(name: str) -> str:
+    """Installed version of a distribution, or ``"unknown"`` (e.g. a source checkout)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _is_heldout(settings: GeneratorSettings, shape: str, friction: float) -> bool:
@@ -260,9 +275,9 @@ def draw_episode(settings: GeneratorSettings, episode_id: int, seed: int) -> Epi
     event = str(rng.choice(list(EVENTS), p=w / w.sum()))
     n_keys = int(rng.integers(2, 4))
     keys_fn = tuple(float(x) for x in rng.uniform(0.3, 2.0, n_keys))
-    keys_rho = tuple(float(x) for x in rng.uniform(0.0, 0.6, n_keys))
+    keys_rho = tuple(float(x) for x in rng.uniform(0.0, 0.5, n_keys))
     if event in ("friction_drop", "unload"):  # a tangential load that the event can release
-        keys_rho = (*keys_rho[:-1], float(rng.uniform(0.35, 0.6)))
+        keys_rho = (*keys_rho[:-1], float(rng.uniform(0.3, 0.5)))
     tangent_angles = tuple(float(x) for x in rng.uniform(-math.pi, math.pi, n_keys))
     if event == "push":
         event_params: tuple[float, ...] = (
@@ -420,6 +435,7 @@ class _EpisodeRunner:
         n_max = int(round(st.max_duration / dt))
         fn_gt = np.zeros(n_max + 1)
         vs_gt = np.zeros(n_max + 1)
+        cov_gt = np.ones(n_max + 1)
         frames_counts: list[FloatArray] = []
         frames_t: list[float] = []
         frames_r: list[float] = []
@@ -443,6 +459,8 @@ class _EpisodeRunner:
             fn_gt[k] = fn
             vs_gt[k] = vs
             p_tip, R = world.tip_pose(spec.finger)
+            if fn > 0.0:
+                cov_gt[k] = self._coverage(pc, nc, p_tip, R)
             frame = sensor.update(t, cs, p_tip, R)
             if frame is not None and frame.timestamp > last_frame_t:
                 last_frame_t = frame.timestamp
@@ -563,9 +581,10 @@ class _EpisodeRunner:
         n_steps = k + 1
         fn_gt = fn_gt[:n_steps]
         vs_gt = vs_gt[:n_steps]
+        cov_gt = cov_gt[:n_steps]
         return self._package(
             np.array(frames_counts, dtype=np.float32).reshape(-1, 30, 3),
-            np.array(frames_t), np.array(frames_r), fn_gt, vs_gt, dt,
+            np.array(frames_t), np.array(frames_r), fn_gt, vs_gt, cov_gt, dt,
             t_contact if t_contact is not None else math.inf, world.time,
         )
 
@@ -584,39 +603,54 @@ class _EpisodeRunner:
         nc = nc / max(float(np.linalg.norm(nc)), 1e-12)
         return total, vs, pc, nc
 
+    def _coverage(self, pc: FloatArray, nc: FloatArray, p_tip: FloatArray, R: FloatArray) -> float:
+        """Fraction of a normal load at the centre of pressure that the taxels sense [-]."""
+        from qpfinger.types import ContactPoint
+
+        unit = ContactPoint(position=pc, normal=nc, force=nc, slip_speed=0.0)
+        shares = self.sensor.force_shares([unit], p_tip, R)
+        return float(shares.sum(axis=0) @ (R.T @ nc))
+
     def _package(
         self, counts: FloatArray, ts: FloatArray, rs: FloatArray, fn_gt: FloatArray,
-        vs_gt: FloatArray, dt: float, t_contact: float, duration: float,
+        vs_gt: FloatArray, cov_gt: FloatArray, dt: float, t_contact: float, duration: float,
     ) -> EpisodeData:
         st = self.settings
-        lab_steps = step_labels(fn_gt, vs_gt, st.contact_force_threshold, st.slip_speed_threshold)
+        lab_steps = step_labels(fn_gt, vs_gt, st.contact_force_threshold, st.slip_speed_threshold,
+                                cov_gt, st.min_coverage)
         idx = np.clip(np.round(ts / dt).astype(int), 0, len(fn_gt) - 1)
         on_t, on_k = find_onsets(lab_steps, fn_gt >= st.contact_force_threshold, dt,
                                  st.onset_min_stable_s, st.onset_min_unstable_s)
         return EpisodeData(
             spec=self.spec, counts=counts, timestamp=ts, received=rs,
             label=lab_steps[idx].astype(np.int8), normal_force=fn_gt[idx].astype(np.float32),
-            slip_speed=vs_gt[idx].astype(np.float32), onset_time=on_t, onset_kind=on_k,
+            slip_speed=vs_gt[idx].astype(np.float32), coverage=cov_gt[idx].astype(np.float32),
+            onset_time=on_t, onset_kind=on_k,
             first_contact=t_contact, duration=duration,
         )
 
 
 def step_labels(
     normal_force: FloatArray, slip_speed: FloatArray, force_threshold: float,
-    speed_threshold: float,
+    speed_threshold: float, coverage: FloatArray | None = None, min_coverage: float = 0.0,
 ) -> np.ndarray:
-    """Ground-truth labels per physics step: 1 stable, 0 unstable after contact, -1 before.
+    """Ground-truth labels per physics step: 1 stable, 0 unstable after contact, -1 before
+    the first contact or while the contact is off the taxels.
 
     Args:
         normal_force: F_n per step [N].
         slip_speed: v_s per step [m/s].
         force_threshold: F_n below it is no contact [N].
         speed_threshold: v_s at or above it is slip [m/s].
+        coverage: fraction of the load at the centre of pressure that the taxels sense [-].
+        min_coverage: an in-contact step with less coverage is unlabelled (-1).
     """
     contact = np.asarray(normal_force) >= force_threshold
     stable = contact & (np.asarray(slip_speed) < speed_threshold)
     touched = np.maximum.accumulate(contact) if contact.size else contact
     lab = np.where(stable, 1, np.where(touched, 0, -1))
+    if coverage is not None:
+        lab = np.where(contact & (np.asarray(coverage) < min_coverage), -1, lab)
     return lab.astype(np.int8)
 
 
@@ -770,8 +804,6 @@ def _episode_record(e: EpisodeData) -> dict[str, Any]:
 
 def assemble(episodes: list[EpisodeData], settings: GeneratorSettings) -> StabilityDataset:
     """Concatenate simulated episodes into a :class:`StabilityDataset`."""
-    from qpfinger import __version__
-
     def cat(xs: list[np.ndarray], dtype: Any, shape: tuple[int, ...] = ()) -> np.ndarray:
         return np.concatenate(xs).astype(dtype) if xs else np.zeros((0, *shape), dtype=dtype)
 
@@ -783,6 +815,7 @@ def assemble(episodes: list[EpisodeData], settings: GeneratorSettings) -> Stabil
         "label": cat([e.label for e in episodes], np.int8),
         "normal_force": cat([e.normal_force for e in episodes], np.float32),
         "slip_speed": cat([e.slip_speed for e in episodes], np.float32),
+        "coverage": cat([e.coverage for e in episodes], np.float32),
         "onset_episode": cat([np.full(e.onset_time.shape[0], e.spec.id) for e in episodes],
                              np.int32),
         "onset_time": cat([e.onset_time for e in episodes], np.float64),
@@ -791,7 +824,7 @@ def assemble(episodes: list[EpisodeData], settings: GeneratorSettings) -> Stabil
     meta = {
         "format": DATASET_FORMAT,
         "format_version": DATASET_FORMAT_VERSION,
-        "qpfinger_version": __version__,
+        "qpfinger_version": package_version("qpfinger"),
         "generator": settings.to_json(),
         "episodes": [_episode_record(e) for e in episodes],
     }

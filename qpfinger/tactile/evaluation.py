@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import matrix_to_rpy
 from qpfinger.tactile.contact_estimator import ContactEstimator
 from qpfinger.tactile.taxel_layout import TaxelLayout
@@ -161,9 +162,16 @@ class _Region:
                 return float(c[0] / r), float(c[1])
 
 
-def _place(shape: str, p: FloatArray, n: FloatArray, t1: FloatArray, t2: FloatArray,
-           polar_deg: float, depth: float, rng: np.random.Generator
-           ) -> tuple[tuple[float, ...], FloatArray, FloatArray]:
+def _place(
+    shape: str,
+    p: FloatArray,
+    n: FloatArray,
+    t1: FloatArray,
+    t2: FloatArray,
+    polar_deg: float,
+    depth: float,
+    rng: np.random.Generator,
+) -> tuple[tuple[float, ...], FloatArray, FloatArray]:
     """Size, centre and rotation (columns = the object's axes) of an object tangent at p."""
     if shape == "sphere":
         rho = rng.uniform(0.006, 0.02)
@@ -191,8 +199,9 @@ def _ground_truth(cs: list[ContactPoint]) -> tuple[FloatArray, FloatArray, Float
     return cop, nrm, F, float(F @ nrm)
 
 
-def collect_samples(settings: EvaluationSettings | None = None) -> tuple[list[ContactSample],
-                                                                         dict[str, int]]:
+def collect_samples(
+    settings: EvaluationSettings | None = None,
+) -> tuple[list[ContactSample], dict[str, int]]:
     """Run the trials; return the accepted samples and the count of rejections by reason."""
     from qpfinger.hand import HandDescription, HandModel
     from qpfinger.simulation.world import ObjectSpec, World
@@ -217,9 +226,11 @@ def collect_samples(settings: EvaluationSettings | None = None) -> tuple[list[Co
     for trial in range(cfg.max_trials):
         if len(samples) >= cfg.n_contacts:
             break
-        q0 = np.clip(hand.neutral() + rng.uniform(-cfg.joint_perturbation,
-                                                  cfg.joint_perturbation, 16),
-                     hand.q_min, hand.q_max)
+        q0 = np.clip(
+            hand.neutral() + rng.uniform(-cfg.joint_perturbation, cfg.joint_perturbation, 16),
+            hand.q_min,
+            hand.q_max,
+        )
         probe.reset(q0)
         hand.update(q0, np.zeros(16))
         tau_ff = hand.gravity_torques()
@@ -231,22 +242,38 @@ def collect_samples(settings: EvaluationSettings | None = None) -> tuple[list[Co
             pE, nE = region.surface.from_chart(np.array([phi]), np.array([s]))
             pE, nE = pE[0], nE[0]
             t1 = np.array([0.0, 0.0, 1.0]) - nE[2] * nE
-            t1 = t1 / np.linalg.norm(t1) if np.linalg.norm(t1) > 1e-6 else layouts[f].rotations[
-                -1][:, 1]
+            t1 = (
+                t1 / np.linalg.norm(t1)
+                if np.linalg.norm(t1) > 1e-6
+                else layouts[f].rotations[-1][:, 1]
+            )
             t2 = np.cross(nE, t1)
             p_tip, R_WE = probe.tip_pose(f)
             shape = cfg.shapes[shape_i % len(cfg.shapes)]
             shape_i += 1
             shapes[f] = shape
-            size, centre, R_obj = _place(shape, p_tip + R_WE @ pE, R_WE @ nE, R_WE @ t1,
-                                         R_WE @ t2, math.degrees(s / region.surface.radius),
-                                         cfg.depth, rng)
+            size, centre, R_obj = _place(
+                shape,
+                p_tip + R_WE @ pE,
+                R_WE @ nE,
+                R_WE @ t1,
+                R_WE @ t2,
+                math.degrees(s / region.surface.radius),
+                cfg.depth,
+                rng,
+            )
             rpy = matrix_to_rpy(R_obj)
-            objects.append(ObjectSpec(name=f"obj_{f}", shape=shape, size=size,
-                                      position=(float(centre[0]), float(centre[1]),
-                                                float(centre[2])),
-                                      rpy=(float(rpy[0]), float(rpy[1]), float(rpy[2])),
-                                      friction=cfg.friction, fixed=True))
+            objects.append(
+                ObjectSpec(
+                    name=f"obj_{f}",
+                    shape=shape,
+                    size=size,
+                    position=(float(centre[0]), float(centre[1]), float(centre[2])),
+                    rpy=(float(rpy[0]), float(rpy[1]), float(rpy[2])),
+                    friction=cfg.friction,
+                    fixed=True,
+                )
+            )
             fn = rng.uniform(*cfg.normal_force)
             ang = rng.uniform(0.0, 2.0 * math.pi)
             tdir = math.cos(ang) * t1 + math.sin(ang) * t2
@@ -258,9 +285,10 @@ def collect_samples(settings: EvaluationSettings | None = None) -> tuple[list[Co
         sensors = {}
         for i, f in enumerate(cfg.fingers):
             seed = cfg.seed * 100_003 + trial * 17 + i
-            sensors[f] = (XelaSensor(layouts[f], replace(cfg.sensor, seed=seed)),
-                          XelaSensor(layouts[f], replace(cfg.sensor, seed=seed,
-                                                         calibrated=True)))
+            sensors[f] = (
+                XelaSensor(layouts[f], replace(cfg.sensor, seed=seed)),
+                XelaSensor(layouts[f], replace(cfg.sensor, seed=seed, calibrated=True)),
+            )
         history: dict[float, dict[str, tuple[list[ContactPoint], FloatArray, FloatArray]]] = {}
         for k in range(n_settle + n_window):
             js = world.joint_state()
@@ -307,10 +335,18 @@ def collect_samples(settings: EvaluationSettings | None = None) -> tuple[list[Co
             est = ContactEstimator(layouts[f], full_scale=raw_sensor.settings.full_scale)
             est_g = ContactEstimator.from_sensor(raw_sensor)
             est_c = ContactEstimator.from_sensor(cal_sensor)
-            samples.append(ContactSample(
-                finger=f, shape=shapes[f], position_E=cop_E, normal_W=n_W, force_W=F_W,
-                raw=est.estimate(frame, R_WE), gain_calibrated=est_g.estimate(frame, R_WE),
-                calibrated=est_c.estimate(frame_cal, R_WE)))
+            samples.append(
+                ContactSample(
+                    finger=f,
+                    shape=shapes[f],
+                    position_E=cop_E,
+                    normal_W=n_W,
+                    force_W=F_W,
+                    raw=est.estimate(frame, R_WE),
+                    gain_calibrated=est_g.estimate(frame, R_WE),
+                    calibrated=est_c.estimate(frame_cal, R_WE),
+                )
+            )
     return samples[: cfg.n_contacts], rejected
 
 
@@ -367,8 +403,10 @@ def check_targets(result: dict[str, Any]) -> list[str]:
         ("location_median_mm", result["location_error_mm"]["median"]),
         ("location_p95_mm", result["location_error_mm"]["p95"]),
         ("normal_median_deg", result["normal_error_deg"]["median"]),
-        ("force_direction_calibrated_median_deg",
-         result["force_direction_error_deg"]["calibrated"]["median"]),
+        (
+            "force_direction_calibrated_median_deg",
+            result["force_direction_error_deg"]["calibrated"]["median"],
+        ),
     ]
     for name, value in checks:
         if not (value <= TARGETS[name]):
@@ -380,12 +418,14 @@ def check_targets(result: dict[str, Any]) -> list[str]:
 
 def format_table(samples: list[ContactSample], rejected: dict[str, int]) -> str:
     """A human-readable table: overall and per shape and finger, for the three estimates."""
-    lines = [f"tactile accuracy against MuJoCo ground truth: {len(samples)} contacts",
-             "",
-             f"{'subset':<18}{'n':>5}{'loc med':>9}{'loc p95':>9}{'nrm med':>9}{'nrm p95':>9}"
-             f"{'f raw':>8}{'f gain':>8}{'f cal':>8}",
-             f"{'':<18}{'':>5}{'[mm]':>9}{'[mm]':>9}{'[deg]':>9}{'[deg]':>9}"
-             f"{'[deg]':>8}{'[deg]':>8}{'[deg]':>8}"]
+    lines = [
+        f"tactile accuracy against MuJoCo ground truth: {len(samples)} contacts",
+        "",
+        f"{'subset':<18}{'n':>5}{'loc med':>9}{'loc p95':>9}{'nrm med':>9}{'nrm p95':>9}"
+        f"{'f raw':>8}{'f gain':>8}{'f cal':>8}",
+        f"{'':<18}{'':>5}{'[mm]':>9}{'[mm]':>9}{'[deg]':>9}{'[deg]':>9}"
+        f"{'[deg]':>8}{'[deg]':>8}{'[deg]':>8}",
+    ]
     groups: list[tuple[str, list[ContactSample]]] = [("all", samples)]
     groups += [(f"shape {sh}", [s for s in samples if s.shape == sh]) for sh in SHAPES]
     groups += [(f"finger {f}", [s for s in samples if s.finger == f]) for f in FINGERS]
@@ -399,36 +439,41 @@ def format_table(samples: list[ContactSample], rejected: dict[str, int]) -> str:
             f"{name:<18}{len(group):>5}{np.median(raw['location']):>9.2f}"
             f"{np.percentile(raw['location'], 95):>9.2f}{np.median(raw['normal']):>9.2f}"
             f"{np.percentile(raw['normal'], 95):>9.2f}{np.median(raw['force']):>8.2f}"
-            f"{np.median(gain['force']):>8.2f}{np.median(cal['force']):>8.2f}")
+            f"{np.median(gain['force']):>8.2f}{np.median(cal['force']):>8.2f}"
+        )
     invalid = sum(1 for s in samples if not s.raw.valid)
-    lines += ["",
-              "loc, nrm: uncalibrated sensor in raw counts; f: force direction error (median) "
-              "with raw counts, with the sensor's true gains, and with a calibrated sensor.",
-              f"invalid estimates: {invalid}; rejected draws: "
-              + (", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "none")]
+    lines += [
+        "",
+        "loc, nrm: uncalibrated sensor in raw counts; f: force direction error (median) "
+        "with raw counts, with the sensor's true gains, and with a calibrated sensor.",
+        f"invalid estimates: {invalid}; rejected draws: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "none"),
+    ]
     return "\n".join(lines)
 
 
-def main_evaluate(argv: list[str] | None = None) -> int:
-    """``qpfinger tactile evaluate [--json] [--contacts N] [--seed S] [--check]``.
-
-    Prints the table (or the JSON with ``--json``). With ``--check`` the exit code is 1 when a
-    target is missed.
-    """
-    parser = argparse.ArgumentParser(
-        prog="qpfinger tactile evaluate",
-        description="Accuracy of the tactile contact estimation against MuJoCo ground truth.")
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--contacts", type=int, default=EvaluationSettings.n_contacts,
-                        help="number of contacts (default %(default)s)")
+def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``qpfinger tactile evaluate`` (shared by the CLI and :func:`main_evaluate`)."""
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    parser.add_argument(
+        "--contacts",
+        type=int,
+        default=EvaluationSettings.n_contacts,
+        help="number of contacts (default %(default)s)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed (default %(default)s)")
-    parser.add_argument("--check", action="store_true",
-                        help="exit with code 1 when an accuracy target is missed")
-    args = parser.parse_args(argv)
+    parser.add_argument(
+        "--check", action="store_true", help="exit with code 1 when an accuracy target is missed"
+    )
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Handler of ``qpfinger tactile evaluate`` for parsed ``args`` (see :func:`main_evaluate`)."""
     if args.contacts < 1:
-        parser.error("--contacts must be >= 1")
-    samples, rejected = collect_samples(EvaluationSettings(n_contacts=args.contacts,
-                                                           seed=args.seed))
+        raise ConfigError(f"--contacts must be >= 1, got {args.contacts}")
+    samples, rejected = collect_samples(
+        EvaluationSettings(n_contacts=args.contacts, seed=args.seed)
+    )
     result = summarise(samples)
     if args.json:
         print(json.dumps(result, indent=2))
@@ -439,3 +484,31 @@ def main_evaluate(argv: list[str] | None = None) -> int:
         print("targets missed: " + "; ".join(misses), file=sys.stderr)
         return 1 if args.check else 0
     return 0
+
+
+def register_cli(sub: argparse._SubParsersAction) -> None:
+    """Add ``tactile evaluate`` to the ``qpfinger`` subcommands (``handler`` default set)."""
+    tactile = sub.add_parser("tactile", help="tactile sensor tools")
+    tsub = tactile.add_subparsers(dest="tactile_command", required=True, metavar="COMMAND")
+    p = tsub.add_parser(
+        "evaluate", help="accuracy of the tactile contact estimation against MuJoCo"
+    )
+    add_evaluate_arguments(p)
+    p.set_defaults(handler=run_evaluate)
+
+
+def main_evaluate(argv: list[str] | None = None) -> int:
+    """``qpfinger tactile evaluate [--json] [--contacts N] [--seed S] [--check]``.
+
+    Prints the table (or the JSON with ``--json``). With ``--check`` the exit code is 1 when a
+    target is missed.
+
+    Raises:
+        ConfigError: ``--contacts`` < 1.
+    """
+    parser = argparse.ArgumentParser(
+        prog="qpfinger tactile evaluate",
+        description="Accuracy of the tactile contact estimation against MuJoCo ground truth.",
+    )
+    add_evaluate_arguments(parser)
+    return run_evaluate(parser.parse_args(argv))

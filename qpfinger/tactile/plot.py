@@ -58,8 +58,9 @@ def plot_taxel_frame(
     if frame.finger != layout.finger:
         raise InputError(f"frame of {frame.finger!r} drawn on the layout of {layout.finger!r}")
     if counts.shape != (layout.n_taxels, 3) or not np.isfinite(counts).all():
-        raise InputError(f"frame counts must be finite with shape ({layout.n_taxels}, 3), "
-                         f"got {counts.shape}")
+        raise InputError(
+            f"frame counts must be finite with shape ({layout.n_taxels}, 3), got {counts.shape}"
+        )
     fig = Figure(figsize=(10.0, 4.6), dpi=dpi)
     FigureCanvasAgg(fig)
     P = layout.positions * 1e3
@@ -75,8 +76,17 @@ def plot_taxel_frame(
     assert isinstance(ax3, Axes3D)
     if layout.surface is not None:
         _draw_capsule(ax3, layout)
-    sc = ax3.scatter(P[:, 0], P[:, 1], P[:, 2], c=normal, cmap=cmap, vmin=-vmax, vmax=vmax,
-                     s=40, depthshade=False)
+    sc = ax3.scatter(
+        P[:, 0],
+        P[:, 1],
+        P[:, 2],
+        c=normal,
+        cmap=cmap,
+        vmin=-vmax,
+        vmax=vmax,
+        s=40,
+        depthshade=False,
+    )
     d = (R[:, :, 0] * shear[:, :1] + R[:, :, 1] * shear[:, 1:2]) * arrow
     ax3.quiver(P[:, 0], P[:, 1], P[:, 2], d[:, 0], d[:, 1], d[:, 2], color="k", linewidth=0.8)
     valid = estimate is not None and estimate.valid
@@ -87,8 +97,7 @@ def plot_taxel_frame(
         ax3.quiver([c[0]], [c[1]], [c[2]], [n[0]], [n[1]], [n[2]], color="green")
     if true_position_E is not None:
         tp = np.asarray(true_position_E, dtype=float) * 1e3
-        ax3.scatter([tp[0]], [tp[1]], [tp[2]], marker="+", s=80, color="magenta",
-                    depthshade=False)
+        ax3.scatter([tp[0]], [tp[1]], [tp[2]], marker="+", s=80, color="magenta", depthshade=False)
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
     ax3.set_zlabel("z [mm]")
@@ -106,10 +115,19 @@ def plot_taxel_frame(
             ax.axhline(-sv * 1e3, color="0.7", linewidth=0.8, linestyle="--")
     else:  # no surface: plain y-z view of the pad
         u, v = P[:, 1], P[:, 2]
-    ax.scatter(u, v, c=normal, cmap=cmap, vmin=-vmax, vmax=vmax, s=160, edgecolors="k",
-               linewidths=0.5)
-    ax.quiver(u, v, shear[:, 0] * arrow, shear[:, 1] * arrow, angles="xy", scale_units="xy",
-              scale=1.0, width=0.004)
+    ax.scatter(
+        u, v, c=normal, cmap=cmap, vmin=-vmax, vmax=vmax, s=160, edgecolors="k", linewidths=0.5
+    )
+    ax.quiver(
+        u,
+        v,
+        shear[:, 0] * arrow,
+        shear[:, 1] * arrow,
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        width=0.004,
+    )
     for k in range(layout.n_taxels):
         ax.annotate(str(k), (u[k], v[k]), fontsize=6, ha="center", va="center", color="0.15")
     if valid and estimate is not None:
@@ -125,8 +143,11 @@ def plot_taxel_frame(
     fig.colorbar(sc, ax=ax, label="normal reading z_k [counts]", shrink=0.85)
     status = ""
     if estimate is not None:
-        status = (f", contact valid ({estimate.active_taxels} active taxels)" if estimate.valid
-                  else ", no valid contact")
+        status = (
+            f", contact valid ({estimate.active_taxels} active taxels)"
+            if estimate.valid
+            else ", no valid contact"
+        )
     fig.suptitle(title or f"{frame.finger} fingertip, t = {frame.timestamp:.3f} s{status}")
     if path is not None:
         out = Path(path)
@@ -135,8 +156,9 @@ def plot_taxel_frame(
     return fig
 
 
-def _mark(ax: Axes, layout: TaxelLayout, p_E: FloatArray, marker: str, color: str,
-          label: str) -> None:
+def _mark(
+    ax: Axes, layout: TaxelLayout, p_E: FloatArray, marker: str, color: str, label: str
+) -> None:
     if layout.surface is not None:
         phi, s = layout.surface.to_chart(p_E)
         u, v = float(phi[0]) * layout.surface.radius * 1e3, -float(s[0]) * 1e3
@@ -151,8 +173,7 @@ def _draw_capsule(ax: Axes3D, layout: TaxelLayout) -> None:
     r, L, zc = surf.radius * 1e3, surf.half_length * 1e3, surf.centre_z * 1e3
     ang = np.linspace(0.0, 2.0 * np.pi, 60)
     for z in (zc - L, zc + L):
-        ax.plot(r * np.cos(ang), r * np.sin(ang), np.full_like(ang, z), color="0.75",
-                linewidth=0.6)
+        ax.plot(r * np.cos(ang), r * np.sin(ang), np.full_like(ang, z), color="0.75", linewidth=0.6)
     th = np.linspace(0.0, np.pi / 2.0, 20)
     for phi in np.linspace(0.0, 2.0 * np.pi, 9)[:-1]:
         x = np.concatenate([r * np.sin(th[::-1]) * np.cos(phi), [r * np.cos(phi)] * 2])

@@ -1,7 +1,7 @@
 """Taxel layout of a Xela uSkin fingertip: the pose of each of the 30 taxels in the tip frame {E}.
 
 The layout is data (``urdf/xela_fingertip_taxels.csv``, one row per taxel and finger, see the
-comment block at the top of that file and ``README_taxels.md`` beside this module). The CSV
+comment block at the top of that file and ``docs/tactile.md``). The CSV
 was written by :func:`generate_layout` from the fingertip capsule of the hand description, and a
 test keeps the two equal, so that the derivation is reproducible.
 
@@ -83,8 +83,9 @@ class CapsuleSurface:
         p = np.asarray(points, dtype=float)
         q = p.reshape(-1, 3)
         a = np.zeros_like(q)
-        a[:, 2] = self.centre_z + np.clip(q[:, 2] - self.centre_z, -self.half_length,
-                                          self.half_length)
+        a[:, 2] = self.centre_z + np.clip(
+            q[:, 2] - self.centre_z, -self.half_length, self.half_length
+        )
         d = q - a
         nrm = np.sqrt(np.einsum("ij,ij->i", d, d))
         small = nrm < 1e-12
@@ -103,8 +104,11 @@ class CapsuleSurface:
         s = np.where(
             z > L,
             r * np.arctan2(rho, n[:, 2]),
-            np.where(z < -L, r * (math.pi / 2) + 2 * L + r * np.arctan2(-n[:, 2], rho),
-                     r * (math.pi / 2) + (L - z)),
+            np.where(
+                z < -L,
+                r * (math.pi / 2) + 2 * L + r * np.arctan2(-n[:, 2], rho),
+                r * (math.pi / 2) + (L - z),
+            ),
         )
         return phi, s
 
@@ -116,10 +120,12 @@ class CapsuleSurface:
         s0, s1 = self.s_cylinder
         # polar angle of the normal from +z: s/r on the tip dome, pi/2 on the cylinder,
         # pi/2 + (s - s1)/r on the proximal dome
-        theta = np.where(s_a < s0, s_a / r, np.where(s_a > s1, math.pi / 2 + (s_a - s1) / r,
-                                                     math.pi / 2))
-        n = np.stack([np.sin(theta) * np.cos(phi_a), np.sin(theta) * np.sin(phi_a),
-                      np.cos(theta)], axis=-1)
+        theta = np.where(
+            s_a < s0, s_a / r, np.where(s_a > s1, math.pi / 2 + (s_a - s1) / r, math.pi / 2)
+        )
+        n = np.stack(
+            [np.sin(theta) * np.cos(phi_a), np.sin(theta) * np.sin(phi_a), np.cos(theta)], axis=-1
+        )
         zc = np.where(s_a < s0, L, np.where(s_a > s1, -L, L - (s_a - s0)))
         centre = np.zeros_like(n)
         centre[:, 2] = self.centre_z + zc
@@ -218,8 +224,10 @@ class TaxelLayout:
             raise InputError(f"taxel rotations must have shape ({p.shape[0]}, 3, 3), got {R.shape}")
         err = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max()
         if err > 1e-6 or np.any(np.linalg.det(R) < 0):
-            raise InputError(f"taxel rotations must be rotation matrices (orthonormality error "
-                             f"{err:.2e}, or a negative determinant)")
+            raise InputError(
+                f"taxel rotations must be rotation matrices (orthonormality error "
+                f"{err:.2e}, or a negative determinant)"
+            )
         object.__setattr__(self, "positions", p)
         object.__setattr__(self, "rotations", R)
         if self.surface is not None:
@@ -254,8 +262,9 @@ class TaxelLayout:
         """(n,) distance [m] from each taxel to its nearest neighbour (3-D or along the skin)."""
         d = np.linalg.norm(self.positions[:, None, :] - self.positions[None, :, :], axis=-1)
         if along_surface and self.surface is not None:
-            d = self.surface.surface_distance(self.positions[:, None, :],
-                                              self.positions[None, :, :])
+            d = self.surface.surface_distance(
+                self.positions[:, None, :], self.positions[None, :, :]
+            )
         np.fill_diagonal(d, np.inf)
         return np.asarray(d.min(axis=1))
 
@@ -341,7 +350,7 @@ CSV_HEADER = """\
 # Index, middle and ring share one layout; the thumb's shorter capsule (half-length 8 mm
 # instead of 10 mm) puts its four cylinder rings 4 mm apart instead of 5 mm.
 # Written by qpfinger.tactile.taxel_layout.generate_layout from the capsules in
-# allegro_right_xela.toml; the derivation is in qpfinger/tactile/README_taxels.md.
+# allegro_right_xela.toml; the derivation is in docs/tactile.md.
 """
 """The comment block at the top of the taxel layout CSV (it documents the format)."""
 

@@ -116,19 +116,29 @@ class TactileSensorSettings:
             if f.name in ("calibrated", "seed"):
                 continue
             if not isinstance(v, int | float) or not math.isfinite(v):
-                raise ConfigError(f"tactile sensor setting {f.name} must be a finite number, "
-                                  f"got {v!r}")
+                raise ConfigError(
+                    f"tactile sensor setting {f.name} must be a finite number, got {v!r}"
+                )
         positive = ("rate_hz", "kernel_sigma", "gain_normal", "gain_shear", "full_scale")
         for name in positive:
             if getattr(self, name) <= 0:
-                raise ConfigError(f"tactile sensor setting {name} must be > 0, "
-                                  f"got {getattr(self, name)}")
-        non_negative = ("latency_s", "gain_spread", "crosstalk", "offset_std", "drift_std",
-                        "noise_std", "quantisation")
+                raise ConfigError(
+                    f"tactile sensor setting {name} must be > 0, got {getattr(self, name)}"
+                )
+        non_negative = (
+            "latency_s",
+            "gain_spread",
+            "crosstalk",
+            "offset_std",
+            "drift_std",
+            "noise_std",
+            "quantisation",
+        )
         for name in non_negative:
             if getattr(self, name) < 0:
-                raise ConfigError(f"tactile sensor setting {name} must be >= 0, "
-                                  f"got {getattr(self, name)}")
+                raise ConfigError(
+                    f"tactile sensor setting {name} must be >= 0, got {getattr(self, name)}"
+                )
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ConfigError(f"tactile sensor setting seed must be an integer, got {self.seed!r}")
 
@@ -239,9 +249,15 @@ class XelaSensor:
             return np.zeros((self._n, 3))
         pos = np.empty((m, 3))
         frc = np.empty((m, 3))
-        for i, c in enumerate(contacts):
-            pos[i] = c.position
-            frc[i] = c.force
+        try:
+            for i, c in enumerate(contacts):
+                pos[i] = c.position
+                frc[i] = c.force
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise InputError(
+                f"contacts of {self.finger} must be ContactPoints with 3-vector position and "
+                f"force: {exc}"
+            ) from exc
         if not (np.isfinite(pos).all() and np.isfinite(frc).all()):
             raise InputError(f"contact positions and forces of {self.finger} must be finite")
         pos_E = (pos - p_tip) @ R_WE  # rows: R_WE^T (p - p_tip)
@@ -282,8 +298,9 @@ class XelaSensor:
         if s.quantisation > 0.0:
             counts = np.round(counts / s.quantisation) * s.quantisation
         self.samples_taken += 1
-        return TactileFrame(timestamp=t, finger=self.finger, counts=counts,
-                            received=t + s.latency_s)
+        return TactileFrame(
+            timestamp=t, finger=self.finger, counts=counts, received=t + s.latency_s
+        )
 
     def update(
         self, t: float, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
@@ -325,8 +342,9 @@ class XelaSensor:
         p = np.asarray(p_tip, dtype=float)
         R = np.asarray(R_WE, dtype=float)
         if p.shape != (3,) or R.shape != (3, 3):
-            raise InputError(f"p_tip must have shape (3,) and R_WE (3, 3), got {p.shape} "
-                             f"and {R.shape}")
+            raise InputError(
+                f"p_tip must have shape (3,) and R_WE (3, 3), got {p.shape} and {R.shape}"
+            )
         if not (np.isfinite(p).all() and np.isfinite(R).all()):
             require_finite("p_tip", p)
             require_finite("R_WE", R)

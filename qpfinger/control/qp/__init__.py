@@ -22,7 +22,7 @@ from qpfinger.control.qp.recipe import CONSTRAINTS, TASKS, QPRecipe, load_recipe
 from qpfinger.control.qp.regularization import Regularization
 from qpfinger.control.qp.rotation_task import RotationTask
 from qpfinger.control.qp.solution import QPSolution
-from qpfinger.control.qp.solvers import QpsolversSolver, QPSolver, make_solver, valid_backends
+from qpfinger.control.qp.solvers import QPSolver, QpsolversSolver, make_solver, valid_backends
 from qpfinger.control.qp.torque_bounds import TorqueBounds
 from qpfinger.control.qp.workspace import ProxsuiteWorkspace
 

@@ -27,6 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, vec
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.layout import VariableLayout
@@ -64,65 +65,83 @@ class ForceDirectionTask(Task):
         self.max_correction = float(max_correction)
         self._lam = layout.lam
         self._scratch = np.zeros((2, 3))
-        self._integral_W = np.zeros(3)
-        self.last_error = np.zeros(2)
-        self.last_correction = np.zeros(2)
+        self._integral_W: Vec3 = (0.0, 0.0, 0.0)
+        self.last_error = (0.0, 0.0)
+        self.last_correction = (0.0, 0.0)
 
     def reset(self) -> None:
         """Forget the integral (new episode or new contact)."""
-        self._integral_W[:] = 0.0
-        self.last_error = np.zeros(2)
-        self.last_correction = np.zeros(2)
+        self._integral_W = (0.0, 0.0, 0.0)
+        self.last_error = (0.0, 0.0)
+        self.last_correction = (0.0, 0.0)
 
     @staticmethod
-    def ratio(direction: FloatArray, normal: FloatArray, tangents: FloatArray) -> FloatArray:
-        """Tangential-to-normal ratio ``T^T u / (n^T u)`` of a direction (n^T u > 0)."""
-        return (tangents.T @ direction) / float(normal @ direction)
+    def ratio(direction: VecLike, normal: VecLike, o: VecLike,
+              t: VecLike) -> tuple[float, float]:  # fmt: skip
+        """Tangential-to-normal ratio ``(o^T u, t^T u) / (n^T u)`` of a direction (n^T u > 0)."""
+        u = vec(direction)
+        c = dot(u, vec(normal))
+        return dot(u, vec(o)) / c, dot(u, vec(t)) / c
 
     def update_target(
         self,
         data: QPData,
-        target: FloatArray,
-        measured: FloatArray | None,
+        target: VecLike,
+        measured: VecLike | None,
         dt: float,
         pyramid: FrictionPyramid,
+        basis: tuple[Vec3, Vec3, Vec3] | None = None,
     ) -> bool:
         """Compute ``data.direction_ratio`` = s* from the feasible target and the measurement.
 
         Args:
             data: the tick's data; ``normal``, ``tangents`` and ``friction`` must be set.
-            target: (3,) unit feasible target direction in {W} (inside the cone).
-            measured: (3,) unit measured direction in {W}, or None when there is none.
+            target: unit feasible target direction in {W} (inside the cone).
+            measured: unit measured direction in {W}, or None when there is none.
             dt: time since the previous tactile sample [s]; 0 when no new sample arrived
                 (the integral then does not advance).
             pyramid: the friction pyramid (clamps s* inside it).
+            basis: (n, o, t) as tuples when the caller has them (saves reading ``data``).
 
         Returns:
             True when s* had to be clamped into the pyramid.
         """
-        n = data.normal
-        T = data.tangents
-        c_d = float(n @ target)
-        s_d = (T.T @ target) / c_d if c_d > 1e-9 else np.zeros(2)
-        error = np.zeros(2)
-        candidate = self._integral_W
+        if basis is None:
+            T = data.tangents
+            n, o, t = vec(data.normal), vec(T[:, 0]), vec(T[:, 1])
+        else:
+            n, o, t = basis
+        u = vec(target)
+        c_d = dot(u, n)
+        s_d = (dot(u, o) / c_d, dot(u, t) / c_d) if c_d > 1e-9 else (0.0, 0.0)
+        e0 = e1 = 0.0
+        integral = self._integral_W
+        candidate = integral
         if measured is not None and (self.kp != 0.0 or self.ki != 0.0):
-            c_m = float(n @ measured)
+            m = vec(measured)
+            c_m = dot(m, n)
             if c_m > _MIN_NORMAL_COMPONENT:
-                error = s_d - (T.T @ measured) / c_m
+                e0 = s_d[0] - dot(m, o) / c_m
+                e1 = s_d[1] - dot(m, t) / c_m
                 if dt > 0.0 and self.ki != 0.0:
-                    candidate = self._integral_W + (T @ error) * dt
-        correction = self.kp * error + self.ki * (T.T @ candidate)
-        norm = math.hypot(float(correction[0]), float(correction[1]))
-        if norm > self.max_correction:
-            correction = correction * (self.max_correction / norm)
-        ratio, clamped = pyramid.clamp_ratio(s_d + correction, data.friction)
-        if not clamped and candidate is not self._integral_W:
+                    # integral of the error, stored in {W}: T e dt
+                    candidate = axpy(e1 * dt, t, axpy(e0 * dt, o, integral))
+        i0, i1 = dot(candidate, o), dot(candidate, t)
+        c0 = self.kp * e0 + self.ki * i0
+        c1 = self.kp * e1 + self.ki * i1
+        size = math.hypot(c0, c1)
+        if size > self.max_correction:
+            k = self.max_correction / size
+            c0, c1 = c0 * k, c1 * k
+        ratio, clamped = pyramid.clamp_ratio((s_d[0] + c0, s_d[1] + c1), data.friction)
+        if not clamped and candidate is not integral:
             # keep only the in-plane part, so the integral does not grow along n
-            self._integral_W = candidate - (n @ candidate) * n
+            self._integral_W = (
+                o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1,
+            )  # fmt: skip
         data.direction_ratio[:] = ratio
-        self.last_error = error
-        self.last_correction = correction
+        self.last_error = (e0, e1)
+        self.last_correction = (c0, c1)
         return clamped
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:

@@ -21,6 +21,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, norm, scale, vec
 from qpfinger.control.qp.base import Constraint, ConstraintKind
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -55,6 +56,7 @@ class FrictionPyramid(Constraint):
         phi = (2.0 * np.arange(self.facets) + 1.0) * math.pi / self.facets
         self._cs = np.vstack([np.cos(phi), np.sin(phi)])  # (2, N): facet normals in (o, t)
         self._csT = np.ascontiguousarray(self._cs.T)  # (N, 2)
+        self._facets_2d = [(float(c), float(s)) for c, s in self._csT]
         self._cos_half = math.cos(math.pi / self.facets)
         self._lam = layout.lam
         self._rows = np.zeros((self.facets, 3))
@@ -85,26 +87,35 @@ class FrictionPyramid(Constraint):
         rows = self.facet_normals(tangents) @ lam
         return float(self.inner_coefficient(mu) * (normal @ lam) - rows.max())
 
-    def clamp_ratio(self, ratio: FloatArray, mu: float) -> tuple[FloatArray, bool]:
+    def clamp_ratio(
+        self, ratio: tuple[float, float] | FloatArray, mu: float
+    ) -> tuple[tuple[float, float], bool]:
         """Scale a tangential ratio s (in (o, t)) back inside the pyramid.
 
-        A force ``n + T s`` satisfies the facets iff ``max_k c_k^T s <= mu_in``; when it does
-        not, ``s`` is scaled by ``mu_in / max_k c_k^T s`` (direction kept, on the boundary).
+        A force ``n + T s`` satisfies the facets iff ``max_k c_k^T s <= mu_in``, with c_k the
+        facet normals in (o, t); when it does not, ``s`` is scaled by
+        ``mu_in / max_k c_k^T s`` (direction kept, on the boundary).
 
         Returns:
-            (s_clamped, was_clamped).
+            (s_clamped as a tuple, was_clamped).
         """
+        s0, s1 = float(ratio[0]), float(ratio[1])
         mu_in = self.inner_coefficient(mu)
-        worst = float((self._cs.T @ ratio).max())
+        worst = max(c * s0 + s * s1 for c, s in self._facets_2d)
         if worst <= mu_in + 1e-12 * (1.0 + mu_in):  # on the boundary counts as inside
-            return ratio, False
+            return (s0, s1), False
         if mu_in <= 0.0 or worst <= 0.0:
-            return np.zeros(2), True
-        return ratio * (mu_in / worst), True
+            return (0.0, 0.0), True
+        k = mu_in / worst
+        return (s0 * k, s1 * k), True
 
     def closest_feasible_direction(
-        self, direction: FloatArray, normal: FloatArray, mu: float, fallback: FloatArray
-    ) -> tuple[FloatArray, bool]:
+        self,
+        direction: VecLike,
+        normal: VecLike,
+        mu: float,
+        fallback: VecLike,
+    ) -> tuple[Vec3, bool]:
         """Closest unit direction to ``direction`` inside the cone of half-angle atan(mu').
 
         A direction at angle alpha from ``normal`` is kept when alpha <= alpha_max =
@@ -114,23 +125,25 @@ class FrictionPyramid(Constraint):
         That boundary direction is a vertex of the pyramid once ``o`` is aligned with ``w``.
 
         Args:
-            direction: (3,) unit target direction in {W}.
-            normal: (3,) unit contact normal in {W}.
+            direction: unit target direction in {W} (3 floats).
+            normal: unit contact normal in {W}.
             mu: friction coefficient the controller is told [-].
-            fallback: (3,) unit tangent used when ``direction`` has no tangential part.
+            fallback: unit tangent used when ``direction`` has no tangential part.
 
         Returns:
-            (feasible unit direction, was_clamped).
+            (feasible unit direction as a tuple, was_clamped).
         """
-        c = float(direction @ normal)
-        w = direction - c * normal
-        s = math.sqrt(float(w @ w))
+        u = vec(direction)
+        n = vec(normal)
+        c = dot(u, n)
+        w = axpy(-c, n, u)
+        s = norm(w)
         mu_eff = self.effective_friction(mu)
         if s <= mu_eff * c:  # tan(alpha) <= mu' (and c > 0)
-            return direction, False
+            return u, False
         alpha_max = math.atan(mu_eff)
-        tangent = w / s if s > 1e-9 else fallback
-        return math.cos(alpha_max) * normal + math.sin(alpha_max) * tangent, True
+        tangent = scale(1.0 / s, w) if s > 1e-9 else vec(fallback)
+        return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

@@ -79,4 +79,3 @@ class PivotTask(Task):
             "kd": self.kd,
             "anchor_reset": self.anchor_reset,
         }
-

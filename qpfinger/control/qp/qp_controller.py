@@ -32,6 +32,16 @@ from typing import Any
 import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.control.qp._vec3 import (
+    Vec3,
+    cross,
+    dot,
+    perpendicular,
+    reject,
+    rotation_error,
+    unit_or_none,
+    vec,
+)
 from qpfinger.control.qp.assembly import QPBuffers, assemble
 from qpfinger.control.qp.base import Constraint, Task
 from qpfinger.control.qp.force_direction_task import ForceDirectionTask
@@ -40,6 +50,7 @@ from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
+from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver, make_solver
 from qpfinger.exceptions import NoSolutionFound, SolverError
 from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
@@ -48,50 +59,20 @@ _MAX_SAMPLE_DT = 0.1
 """Longest tactile sample interval the direction integral accepts [s]."""
 
 
-def _finite_sum(*arrays: FloatArray) -> bool:
-    """True when every entry of every array is finite (one reduction per array)."""
-    total = 0.0
-    for a in arrays:
-        total += float(a.sum())
-    return math.isfinite(total)
+def _all_finite(*arrays: FloatArray) -> bool:
+    """True when every entry of every array is finite (one concatenation, one reduction)."""
+    return math.isfinite(float(np.concatenate(arrays, axis=None).sum()))
 
 
-def _unit3(v: FloatArray | None) -> FloatArray | None:
-    """v/|v| for a finite non-zero 3-vector, else None."""
-    if v is None or v.shape != (3,):
+def _unit_of(v: object) -> Vec3 | None:
+    """Unit vector of a finite non-zero 3-vector (array or sequence), else None."""
+    try:
+        arr = v if isinstance(v, np.ndarray) else np.asarray(v, dtype=float)
+        if arr.shape != (3,):
+            return None
+        return unit_or_none(vec(arr.tolist()))
+    except (TypeError, ValueError):
         return None
-    n2 = float(v @ v)
-    if not (math.isfinite(n2) and n2 > 1e-24):
-        return None
-    return v / math.sqrt(n2)
-
-
-def _perpendicular(n: FloatArray) -> FloatArray:
-    """A unit vector perpendicular to the unit vector n."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(float(n[0])) < 0.9 else np.array([0.0, 1.0, 0.0])
-    p = helper - float(helper @ n) * n
-    return p / math.sqrt(float(p @ p))
-
-
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
-def _rotation_error(measured: FloatArray, target: FloatArray) -> tuple[float, FloatArray]:
-    """(theta, r): axis-angle of the rotation taking unit ``measured`` onto unit ``target``.
-
-    Same convention as :func:`qpfinger.geometry.rotation_between` (theta in [0, pi], r unit,
-    parallel and anti-parallel cases handled), without building the matrix.
-    """
-    w = _cross(measured, target)
-    s = math.sqrt(float(w @ w))
-    c = max(-1.0, min(1.0, float(measured @ target)))
-    theta = math.atan2(s, c)
-    if s < 1e-12:
-        return (0.0 if c > 0.0 else math.pi), _perpendicular(measured)
-    return theta, w / s
 
 
 class QPController(Controller):
@@ -130,6 +111,7 @@ class QPController(Controller):
         self._lam_slice = self.layout.lam
         self.fallback_count = 0
         self.solver_failures = 0
+        self.last_solution: QPSolution | None = None
         self.reset()
 
     # -- construction --------------------------------------------------------------------
@@ -157,15 +139,16 @@ class QPController(Controller):
         """Forget the episode: back to the approach phase, cold solver, zero integrals."""
         self.phase = "approach"
         self._data: QPData | None = None
-        self._normal: FloatArray | None = None
-        self._tangent: FloatArray | None = None
-        self._first_direction: FloatArray | None = None
+        self._normal: Vec3 | None = None
+        self._tangent: Vec3 | None = None
+        self._first_direction: Vec3 | None = None
         self._last_sample_t: float | None = None
         self._invalid_ticks = 0
         self._limits_id: int | None = None
         self._limits_safe: FingerLimits | None = None
         self.fallback_count = 0
         self.solver_failures = 0
+        self.last_solution = None
         self.solver.reset()
         if self.direction_task is not None:
             self.direction_task.reset()
@@ -177,8 +160,10 @@ class QPController(Controller):
             return self._limits_safe
         tau_max = np.asarray(limits.tau_max, dtype=float)
         ok = np.isfinite(tau_max) & (tau_max >= 0.0)
-        safe = limits if ok.all() else FingerLimits(
-            np.where(ok, tau_max, 0.0), limits.q_min, limits.q_max, limits.v_max
+        safe = (
+            limits
+            if ok.all()
+            else FingerLimits(np.where(ok, tau_max, 0.0), limits.q_min, limits.q_max, limits.v_max)
         )
         self._limits_id, self._limits_safe = id(limits), safe
         return safe
@@ -188,7 +173,7 @@ class QPController(Controller):
         try:
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
-            return _finite_sum(
+            return _all_finite(
                 kin.M, kin.h, kin.g, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
                 kin.p_point,
             )  # fmt: skip
@@ -209,7 +194,7 @@ class QPController(Controller):
         n = self._normal
         try:
             if n is not None and self.normal_push > 0.0 and np.isfinite(kin.J_v).all():
-                tau = tau + kin.J_v.T @ (self.normal_push * n)
+                tau = tau + kin.J_v.T @ (self.normal_push * np.asarray(n))
                 info["fallback_torque"] = "gravity+push"
             else:
                 info["fallback_torque"] = "gravity"
@@ -239,15 +224,15 @@ class QPController(Controller):
         info["solver_failures"] = self.solver_failures
         return Command(tau_safe, info)
 
-    def _contact_state(self, obs: Observation) -> tuple[FloatArray | None, FloatArray | None]:
+    def _contact_state(self, obs: Observation) -> tuple[Vec3 | None, Vec3 | None]:
         """(unit normal, unit measured direction) of a valid finite contact, else (None, None)."""
         c = obs.contact
         if c is None or not c.valid:
             return None, None
-        n = _unit3(np.asarray(c.normal_W, dtype=float))
+        n = _unit_of(c.normal_W)
         if n is None:
             return None, None
-        return n, _unit3(np.asarray(c.force_W, dtype=float))
+        return n, _unit_of(c.force_W)
 
     def _tick(
         self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
@@ -282,17 +267,13 @@ class QPController(Controller):
         return kin.M @ acc + kin.g
 
     def _enter_direction_phase(
-        self,
-        kin: FingerKinematics,
-        limits: FingerLimits,
-        normal: FloatArray,
-        measured: FloatArray | None,
+        self, kin: FingerKinematics, limits: FingerLimits, normal: Vec3, measured: Vec3 | None
     ) -> None:
         self.phase = "direction"
         self._normal = normal
         self._invalid_ticks = 0
         if self._first_direction is None:
-            self._first_direction = measured if measured is not None else normal.copy()
+            self._first_direction = measured if measured is not None else normal
         if self._data is None:
             self._data = QPData(kinematics=kin, limits=limits)
         self._data.anchor[:] = kin.p_point
@@ -300,9 +281,9 @@ class QPController(Controller):
         if self.direction_task is not None:
             self.direction_task.reset()
 
-    def _desired(self, obs: Observation, info: dict[str, Any]) -> FloatArray:
+    def _desired(self, obs: Observation, info: dict[str, Any]) -> Vec3:
         d = obs.desired_direction_W
-        u = _unit3(np.asarray(d, dtype=float)) if d is not None else None
+        u = _unit_of(d) if d is not None else None
         if u is None:
             if d is not None:
                 info["target_invalid"] = True
@@ -315,48 +296,43 @@ class QPController(Controller):
         obs: Observation,
         kin: FingerKinematics,
         limits: FingerLimits,
-        measured: FloatArray | None,
+        measured: Vec3 | None,
         info: dict[str, Any],
     ) -> FloatArray:
         data = self._data
         n = self._normal
         assert data is not None and n is not None
-        data.kinematics = kin
-        data.limits = limits
         mu = float(obs.friction_estimate)
         f_n = float(obs.normal_force_target)
         if not (math.isfinite(mu) and mu >= 0.0 and math.isfinite(f_n) and f_n >= 0.0):
             return self._fallback(kin, limits, "non-finite friction or force target", info)
+        data.kinematics = kin
+        data.limits = limits
         data.friction = mu
         data.normal_force = f_n
-        data.normal[:] = n
 
         # target: the desired direction, or the closest direction inside the cone
         desired = self._desired(obs, info)
         hint = self._tangent
-        if hint is None or abs(float(hint @ n)) > 0.99:
-            hint = _perpendicular(n)
+        if hint is None or abs(dot(hint, n)) > 0.99:
+            hint = perpendicular(n)
         target, clamped = self.pyramid.closest_feasible_direction(desired, n, mu, hint)
         info["target_clamped"] = clamped
 
-        # tangent basis with o along the target's tangential part (a pyramid vertex there)
-        o = target - float(target @ n) * n
-        s2 = float(o @ o)
-        if s2 < 1e-12:
-            o = hint - float(hint @ n) * n
-            s2 = float(o @ o)
-        o = o / math.sqrt(s2)
+        # tangent basis (o, t, n) with o along the target's tangential part: a pyramid vertex
+        o = unit_or_none(reject(target, n), 1e-6) or unit_or_none(reject(hint, n)) or hint
+        t = cross(n, o)
         self._tangent = o
-        data.tangents[:, 0] = o
-        data.tangents[:, 1] = _cross(n, o)
+        data.normal[:] = n
+        data.tangents[:] = ((o[0], t[0]), (o[1], t[1]), (o[2], t[2]))
 
         # rotation error: measured onto the feasible target
         if measured is not None:
-            theta, axis = _rotation_error(measured, target)
+            theta, axis = rotation_error(measured, target)
             data.theta = theta
             data.axis[:] = axis
             info["theta"] = theta
-            info["theta_desired"] = _rotation_error(measured, desired)[0]
+            info["theta_desired"] = rotation_error(measured, desired)[0] if clamped else theta
         else:
             data.theta = 0.0
 
@@ -368,16 +344,16 @@ class QPController(Controller):
         if self.direction_task is not None:
             dt = 0.0
             tactile = obs.tactile
-            if tactile is not None and math.isfinite(tactile.timestamp):
+            if tactile is not None:
                 stamp = float(tactile.timestamp)
-                if self._last_sample_t is not None and stamp > self._last_sample_t:
-                    dt = min(stamp - self._last_sample_t, _MAX_SAMPLE_DT)
-                if self._last_sample_t is None or stamp > self._last_sample_t:
+                last = self._last_sample_t
+                if math.isfinite(stamp) and (last is None or stamp > last):
+                    if last is not None:
+                        dt = min(stamp - last, _MAX_SAMPLE_DT)
                     self._last_sample_t = stamp
-            ratio_clamped = self.direction_task.update_target(
-                data, target, measured, dt, self.pyramid
-            )
-            if ratio_clamped:
+            if self.direction_task.update_target(
+                data, target, measured, dt, self.pyramid, (n, o, t)
+            ):
                 info["ratio_clamped"] = True
 
         t0 = time.perf_counter()
@@ -385,13 +361,15 @@ class QPController(Controller):
         try:
             solution = self.solver.solve(problem)
         except (NoSolutionFound, SolverError) as exc:
+            self.last_solution = None
             self.solver_failures += 1
             status = exc.status if isinstance(exc, NoSolutionFound) else "error"
             info["solver_status"] = status
             return self._fallback(kin, limits, f"{self.solver.name}: {status}", info)
         info["qp_time_us"] = (time.perf_counter() - t0) * 1e6
         info["solver_iterations"] = solution.iterations
+        self.last_solution = solution
         x = solution.x
-        lam = x[self._lam_slice]
-        info["normal_force_qp"] = float(lam @ n)
+        lam = x[self._lam_slice].tolist()
+        info["normal_force_qp"] = dot((lam[0], lam[1], lam[2]), n)
         return x[self._tau_slice]

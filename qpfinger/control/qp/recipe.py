@@ -67,7 +67,7 @@ TASKS: dict[str, tuple[type[Task], dict[str, Any]]] = {
         ForceDirectionTask,
         {"weight": REQUIRED, "kp": 0.0, "ki": 0.0, "max_correction": 0.5},
     ),
-    "regularization": (Regularization, {"qdd": 1e-6, "lam": 1e-4, "tau": 1e-3}),
+    "regularization": (Regularization, {"qdd": 1e-3, "lam": 1e-4, "tau": 1e-3}),
 }
 CONSTRAINTS: dict[str, tuple[type[Constraint], dict[str, Any]]] = {
     "dynamics": (DynamicsConstraint, {}),
@@ -191,7 +191,7 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
         raise ConfigError(f"unknown top-level key(s) {unknown}; valid: {', '.join(TOP_LEVEL)}")
     controller = recipe.get("controller")
     if controller != "qp":
-        raise ConfigError(f"controller must be \"qp\" for a QP recipe, got {controller!r}")
+        raise ConfigError(f'controller must be "qp" for a QP recipe, got {controller!r}')
     name = recipe.get("name", default_name)
     description = recipe.get("description", "")
     if not isinstance(name, str) or not name:
@@ -199,7 +199,9 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     if not isinstance(description, str):
         raise ConfigError("description must be a string")
     if "solver" not in recipe:
-        raise ConfigError(f"[solver] is required, with backend = one of {', '.join(valid_backends())}")
+        raise ConfigError(
+            f"[solver] is required, with backend = one of {', '.join(valid_backends())}"
+        )
     solver = dict(_table("solver", recipe["solver"]))
     backend = solver.pop("backend", None)
     options = dict(_table("solver.options", solver.pop("options", {})))

@@ -88,7 +88,9 @@ class QpsolversSolver:
         t0 = time.perf_counter()
         initvals = self._previous if self.warm_start else None
         try:
-            sol = qpsolvers.solve_problem(problem, solver=self.solver, initvals=initvals, **self.options)
+            sol = qpsolvers.solve_problem(
+                problem, solver=self.solver, initvals=initvals, **self.options
+            )
         except (ValueError, TypeError, qpsolvers.QPError) as exc:
             self._previous = None
             raise SolverError(f"{self.name}: {exc}") from exc
@@ -137,7 +139,7 @@ def make_solver(
         backend: ``"proxsuite_warm"``, ``"proxsuite_cold"`` or ``"qpsolvers:<name>"``.
         n, n_eq, n_in, box: dimensions of the formulation (proxsuite needs them up front).
         options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``,
-            ``precondition``;
+            ``precondition``, ``check_duality_gap``, ``reinit_after``;
             qpsolvers: ``warm_start`` (bool) and anything the backend accepts.
 
     Raises:
@@ -146,7 +148,9 @@ def make_solver(
     """
     opts = dict(options or {})
     if backend in PROXSUITE_BACKENDS:
-        allowed = {"eps_abs", "eps_rel", "max_iter", "precondition"}
+        allowed = {
+            "eps_abs", "eps_rel", "max_iter", "precondition", "check_duality_gap", "reinit_after",
+        }  # fmt: skip
         unknown = sorted(set(opts) - allowed)
         if unknown:
             raise ConfigError(

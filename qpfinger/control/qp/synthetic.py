@@ -65,7 +65,11 @@ class SyntheticFinger:
         """Point on the tip capsule's dome and its outward normal, in {E}."""
         d = self.desc
         n_E = np.array(
-            [math.sin(polar) * math.cos(azimuth), math.sin(polar) * math.sin(azimuth), math.cos(polar)]
+            [
+                math.sin(polar) * math.cos(azimuth),
+                math.sin(polar) * math.sin(azimuth),
+                math.cos(polar),
+            ]
         )
         centre = np.array([0.0, 0.0, d.tip_centre_z + d.tip_half_length])
         return centre + d.tip_radius * n_E, n_E

@@ -5,6 +5,12 @@ rows, ``n_in`` inequality rows, box bounds), so the proxsuite object is built on
 on the first tick and ``update`` on the following ones, and with
 ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT`` each solve starts from the previous tick's
 primal and dual solution. After a failure the next tick starts cold again.
+
+Measured on the QPs of ``formulations/qp_direction.toml`` (see ``benchmarks/bench_qp.py``):
+when no inequality is active, proxsuite's equality-constrained initial guess is already the
+optimum (1 iteration) and warm starting costs one more iteration; when bounds are active
+(joint limits, torque limits), warm starting needs about 3.6 iterations against about 11 cold.
+Warm starting is therefore the default: it bounds the worst case.
 """
 
 from __future__ import annotations
@@ -38,6 +44,16 @@ class ProxsuiteWorkspace:
         precondition: let proxsuite equilibrate the problem (Ruiz) at init. The QPs of this
             project are small and reasonably scaled: without it the warm solve takes fewer
             iterations (about 2 instead of 3.5 at eps_abs = 1e-9) and gives the same answer.
+        check_duality_gap: also require the duality gap below ``eps_abs`` before stopping.
+            Default (None): on for cold solves, off for warm ones. Cold, ticks with active
+            bounds can stop with the residuals below tolerance but x still ~1e-5 from the
+            optimum, and the gap check fixes that (x within ~1e-9 of DAQP's). Warm, the
+            previous multipliers already make the gap small (x within ~3e-8), and the gap
+            check can instead trap proxsuite in a large proximal step (its BCL heuristics
+            reset mu, which the warm start then carries): hundreds of iterations on a tick
+            that otherwise takes six.
+        reinit_after: a solve that needed more iterations than this makes the next one start
+            cold (re-init), so that a bad proximal state is not carried from tick to tick.
         name: solver name used in errors and logs.
     """
 
@@ -53,6 +69,8 @@ class ProxsuiteWorkspace:
         eps_rel: float = 0.0,
         max_iter: int = 1000,
         precondition: bool = False,
+        check_duality_gap: bool | None = None,
+        reinit_after: int = 50,
         name: str = "proxsuite_warm",
     ) -> None:
         self.n, self.n_eq, self.n_in, self.box = int(n), int(n_eq), int(n_in), bool(box)
@@ -61,6 +79,10 @@ class ProxsuiteWorkspace:
         self.eps_rel = float(eps_rel)
         self.max_iter = int(max_iter)
         self.precondition = bool(precondition)
+        self.check_duality_gap = (
+            not self.warm_start if check_duality_gap is None else bool(check_duality_gap)
+        )
+        self.reinit_after = int(reinit_after)
         self.name = name
         self._l = np.full(self.n_in, -1e20) if self.n_in else None  # one-sided G x <= h
         self._qp = self._build()
@@ -78,6 +100,9 @@ class ProxsuiteWorkspace:
         s.eps_rel = self.eps_rel
         s.max_iter = self.max_iter
         s.verbose = False
+        s.check_duality_gap = self.check_duality_gap
+        s.eps_duality_gap_abs = self.eps_abs
+        s.eps_duality_gap_rel = self.eps_rel
         s.initial_guess = (
             proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             if self.warm_start
@@ -125,4 +150,8 @@ class ProxsuiteWorkspace:
             raise NoSolutionFound(self.name, status, copy_problem(problem))
         iterations = int(info.iter)
         self.last_iterations = iterations
-        return QPSolution(x.copy(), "PROXQP_SOLVED", iterations, time.perf_counter() - t0, self.name)
+        if iterations > self.reinit_after:
+            self._initialised = False
+        return QPSolution(
+            x.copy(), "PROXQP_SOLVED", iterations, time.perf_counter() - t0, self.name
+        )

@@ -1,0 +1,337 @@
+"""Hand-crafted contact-stability features from a short window of tactile frames.
+
+Each frame (30 taxels x 3 counts: x, y shear and z normal, in each taxel's frame {k}) is first
+reduced to a few numbers (:meth:`FeatureExtractor.push`), kept in a ring buffer of the last
+``window`` frames; the features are computed from that buffer, per tick, in numpy and plain
+floats (no scikit-learn). With z_k the normal count of taxel k, p_k, n_k and R_Ek its position,
+normal and rotation in {E}, a the activity threshold [counts] and s_0 the signal scale [counts]:
+
+* w_k = max(z_k - a, 0), W = sum_k w_k: the taxels' load above the noise;
+* S = sum_k z_k: the total normal signal;
+* c = sum_k w_k p_k / W: the contact centroid in {E} [m] (the pad centre when W = 0);
+* n = sum_k w_k n_k / ||.||: the contact normal in {E};
+* F = sum_k R_Ek counts_k: the pseudo-force in {E}; F_n = F . n, F_t = F - F_n n;
+* m = #{k : z_k > a}: the active taxels.
+
+A window is "in contact" when W > ``min_contact_weight`` in EVERY frame of it; the features
+that need a contact (ratio, motion, turns, high-frequency energy, pattern change) are 0 when
+it is not, so that noise on an empty pad never looks like motion. Slopes are ordinary
+least-squares slopes over the window's timestamps, so that a dropped frame does not distort
+them.
+
+The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contact:
+
+0. ``log_signal`` = log(1 + S_last^+ / s_0): the load. Contact loss empties the pad; an
+   unloading contact slides sooner (the friction bound mu F_n shrinks).
+1. ``log_signal_min`` = log(1 + min_window S^+ / s_0): a drop-out anywhere in the window
+   (bouncing, chattering contact while sliding over an edge).
+2. ``in_contact`` = 1 if the whole window is in contact, else 0.
+3. ``signal_rate`` = slope(S) / (mean S^+ + s_0) [1/s], clipped to +-20: a contact that is
+   forming (impact, first millimetres) or being lost (retraction, unloading) changes its
+   normal load fast; a stable press changes it slowly.
+4. ``shear_ratio`` = |F_t| / (F_n^+ + s_0), last frame, clipped to [0, 3]: how close the load is
+   to the friction cone |f_t| <= mu f_n. Sliding pins it at mu (in the sensor's uncalibrated
+   units), a stable hold sits below.
+5. ``shear_ratio_rate`` = slope of the shear ratio [1/s], clipped to +-30: a tangential load
+   that grows towards the cone (incipient slip), or collapses when friction drops and the
+   contact breaks loose.
+6. ``centroid_speed`` = log(1 + |slope(c)| / 1 mm/s): a sliding contact that rolls or
+   creeps across the pad moves its centroid; a sticking one keeps it (to the noise).
+7. ``centroid_step`` = log(1 + |c_last - c_prev| / 0.1 mm): the last step of the centroid,
+   the fastest cue of a contact that jumps (slides over an edge, breaks loose).
+8. ``normal_turn`` = log(1 + angle(n_first, n_last) / 1 deg): the contact normal in {E}
+   turns when the fingertip rolls or slides over a curved object.
+9. ``force_turn`` = log(1 + angle(F_first, F_last) / 1 deg): the pseudo-force turns when
+   friction saturates and its direction follows the sliding velocity instead of the command.
+10. ``shear_hf`` = log(1 + 100 rms(second difference of F_t) / (mean S^+ + s_0)): the
+    high-frequency energy of the shear: slip makes a tactile skin vibrate (stick-slip,
+    texture); in the simulator it marks the jerks of breaking loose and of sticking again.
+11. ``pattern_change`` = sum_k |w_k / (W + s_0) at the last frame - at the first frame|: the
+    shape of the pressure pattern changes when the contact moves or its area changes.
+12. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
+    edge or a vanishing contact few.
+
+The schema has a name and version (:data:`FEATURE_SCHEMA_NAME`, :data:`FEATURE_SCHEMA_VERSION`);
+a model file records them and :class:`~qpfinger.stability.classifier.StabilityClassifier`
+refuses a model of another schema.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from qpfinger.exceptions import ConfigError, InputError
+from qpfinger.types import FloatArray
+
+FEATURE_SCHEMA_NAME = "qpfinger-tactile-stability"
+FEATURE_SCHEMA_VERSION = 1
+FEATURE_SCHEMA: tuple[str, ...] = (
+    "log_signal",
+    "log_signal_min",
+    "in_contact",
+    "signal_rate",
+    "shear_ratio",
+    "shear_ratio_rate",
+    "centroid_speed",
+    "centroid_step",
+    "normal_turn",
+    "force_turn",
+    "shear_hf",
+    "pattern_change",
+    "active_taxels",
+)
+"""Names of the features, in the order of the feature vector."""
+
+N_FEATURES = len(FEATURE_SCHEMA)
+
+# per-frame summary layout (columns of the ring buffer)
+_S, _W, _CX, _CY, _CZ, _NX, _NY, _NZ, _FX, _FY, _FZ, _FN, _TX, _TY, _TZ, _RATIO, _ACT = range(17)
+_N_SUMMARY = 17
+_RAD2DEG = 180.0 / math.pi
+
+
+@dataclass(frozen=True)
+class FeatureSettings:
+    """Parameters of the feature extractor (stored in the model file: features depend on them).
+
+    Attributes:
+        window: frames per window N [-] (8 frames: 53 ms at 150 Hz).
+        activity_threshold: a taxel's normal count must exceed this to count as loaded
+            [counts] (15: about 4x the default noise plus offset).
+        signal_scale: s_0, the scale of the normal signal [counts] (50: 50 mN at the nominal
+            gain); it keeps ratios finite on an empty pad.
+        min_contact_weight: W above which a frame is in contact [counts] (150).
+    """
+
+    window: int = 8
+    activity_threshold: float = 15.0
+    signal_scale: float = 50.0
+    min_contact_weight: float = 150.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.window, int) or self.window < 3:
+            raise ConfigError(f"feature window must be an integer >= 3 frames, got {self.window}")
+        for name in ("activity_threshold", "signal_scale", "min_contact_weight"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"feature setting {name} must be finite and >= 0, got {v!r}")
+        if self.signal_scale <= 0:
+            raise ConfigError("feature setting signal_scale must be > 0 [counts]")
+
+    def to_json(self) -> dict[str, Any]:
+        """The settings as plain JSON values."""
+        return asdict(self)
+
+
+class FeatureExtractor:
+    """Streaming features of one fingertip: push frames, read the window's feature vector.
+
+    Args:
+        positions: (n, 3) taxel positions p_k in {E} [m].
+        rotations: (n, 3, 3) taxel rotations R_Ek (z column = outward normal n_k).
+        settings: extractor parameters.
+
+    Usage per tick::
+
+        ok = extractor.push(frame.counts, frame.timestamp)   # False: non-finite frame
+        if extractor.ready:
+            x = extractor.features()                        # (N_FEATURES,) float64
+    """
+
+    def __init__(
+        self, positions: FloatArray, rotations: FloatArray, settings: FeatureSettings | None = None
+    ) -> None:
+        P = np.asarray(positions, dtype=float)
+        R = np.asarray(rotations, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3 or R.shape != (P.shape[0], 3, 3):
+            raise InputError(
+                f"taxel positions must be (n, 3) and rotations (n, 3, 3), got {P.shape}, {R.shape}"
+            )
+        self.settings = settings or FeatureSettings()
+        self.n_taxels = int(P.shape[0])
+        n = self.n_taxels
+        # weighted sums of w_k: [W, c numerator (3), n numerator (3)]
+        self._B = np.ascontiguousarray(np.column_stack([np.ones(n), P, R[:, :, 2]]))
+        # F = sum_k R_Ek counts_k and S = sum_k z_k as one (90, 4) product of the flat counts
+        M = np.zeros((n, 3, 4))
+        M[:, :, :3] = np.transpose(R, (0, 2, 1))  # counts_k . R_Ek^T[:, i] = (R_Ek counts_k)_i
+        M[:, 2, 3] = 1.0
+        self._M = np.ascontiguousarray(M.reshape(3 * n, 4))
+        self._pad_centre = P.mean(axis=0)
+        N = self.settings.window
+        self._ring = np.zeros((2 * N, _N_SUMMARY))
+        self._times = np.zeros(2 * N)
+        self._wring = np.zeros((2 * N, n))
+        self.reset()
+
+    @classmethod
+    def for_finger(cls, finger: str, settings: FeatureSettings | None = None) -> FeatureExtractor:
+        """The extractor of a finger of the bundled hand (its taxel layout)."""
+        from qpfinger.tactile.taxel_layout import TaxelLayout
+
+        layout = TaxelLayout.load(finger)
+        return cls(layout.positions, layout.rotations, settings)
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Empty the window."""
+        self._count = 0
+        self._head = 0  # index of the next write in [0, N)
+
+    @property
+    def window(self) -> int:
+        """Frames per window N."""
+        return self.settings.window
+
+    @property
+    def filled(self) -> int:
+        """Frames in the window now (at most N)."""
+        return min(self._count, self.settings.window)
+
+    @property
+    def ready(self) -> bool:
+        """True when the window holds N frames."""
+        return self._count >= self.settings.window
+
+    @property
+    def last_timestamp(self) -> float:
+        """Timestamp of the newest frame [s] (-inf when empty)."""
+        if self._count == 0:
+            return -math.inf
+        N = self.settings.window
+        return float(self._times[(self._head - 1) % N])
+
+    # -- per frame ---------------------------------------------------------------------
+    def summarise(self, counts: FloatArray) -> tuple[list[float], FloatArray]:
+        """The per-frame numbers of one frame (see the module docstring) and its loads w_k."""
+        st = self.settings
+        C = counts
+        z = C[:, 2]
+        w = z - st.activity_threshold
+        np.maximum(w, 0.0, out=w)
+        wsum = (w @ self._B).tolist()
+        lin = (C.reshape(-1) @ self._M).tolist()
+        active = float(np.count_nonzero(w))
+        W = wsum[0]
+        if W > 0.0:
+            cx, cy, cz = wsum[1] / W, wsum[2] / W, wsum[3] / W
+        else:
+            cx, cy, cz = (float(v) for v in self._pad_centre)
+        nx, ny, nz = wsum[4], wsum[5], wsum[6]
+        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if nn > 0.0:
+            nx, ny, nz = nx / nn, ny / nn, nz / nn
+        fx, fy, fz, S = lin
+        fn = fx * nx + fy * ny + fz * nz
+        tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
+        ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
+        return [S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active], w
+
+    def push(self, counts: FloatArray, timestamp: float) -> bool:
+        """Add one frame to the window.
+
+        Args:
+            counts: (n_taxels, 3) readings [counts].
+            timestamp: the frame's sample time [s].
+
+        Returns:
+            False (and the window is emptied) when the frame holds NaN or Inf: its numbers
+            cannot be used and the window is no longer contiguous.
+
+        Raises:
+            InputError: wrong shape.
+        """
+        C = np.asarray(counts, dtype=float)
+        if C.shape != (self.n_taxels, 3):
+            raise InputError(
+                f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}"
+            )
+        if not (math.isfinite(timestamp) and np.isfinite(C).all()):
+            self.reset()
+            return False
+        row, w = self.summarise(C)
+        N = self.settings.window
+        h = self._head
+        self._ring[h] = row
+        self._ring[h + N] = row
+        self._wring[h] = w
+        self._wring[h + N] = w
+        self._times[h] = timestamp
+        self._times[h + N] = timestamp
+        self._head = (h + 1) % N
+        self._count += 1
+        return True
+
+    # -- per window --------------------------------------------------------------------
+    def features(self) -> FloatArray:
+        """The feature vector of the current window (:data:`FEATURE_SCHEMA` order).
+
+        Raises:
+            InputError: the window holds fewer than N frames (check :attr:`ready`).
+        """
+        N = self.settings.window
+        if self._count < N:
+            raise InputError(
+                f"the feature window needs {N} frames, it holds {self.filled}"
+            )
+        st = self.settings
+        s0 = st.signal_scale
+        h = self._head
+        win = self._ring[h : h + N]  # oldest first
+        t = self._times[h : h + N]
+        tc = t - t.mean()
+        den = float(tc @ tc)
+        slopes = (tc @ win) / den if den > 0.0 else np.zeros(_N_SUMMARY)
+        S = win[:, _S]
+        S_pos = np.maximum(S, 0.0)
+        s_mean = float(S_pos.mean()) + s0
+        first = win[0].tolist()
+        prev = win[N - 2].tolist()
+        last = win[N - 1].tolist()
+        sl = slopes.tolist()
+        s_last = max(last[_S], 0.0)
+        s_min = float(S_pos.min())
+        in_contact = float(win[:, _W].min()) > st.min_contact_weight
+        x = [0.0] * N_FEATURES
+        x[0] = math.log1p(s_last / s0)
+        x[1] = math.log1p(s_min / s0)
+        x[2] = 1.0 if in_contact else 0.0
+        x[3] = min(max(sl[_S] / s_mean, -20.0), 20.0)
+        if in_contact:
+            x[4] = min(last[_RATIO], 3.0)
+            x[5] = min(max(sl[_RATIO], -30.0), 30.0)
+            v = math.sqrt(sl[_CX] ** 2 + sl[_CY] ** 2 + sl[_CZ] ** 2)  # [m/s]
+            x[6] = math.log1p(v * 1e3)
+            d = math.sqrt(
+                (last[_CX] - prev[_CX]) ** 2
+                + (last[_CY] - prev[_CY]) ** 2
+                + (last[_CZ] - prev[_CZ]) ** 2
+            )
+            x[7] = math.log1p(d * 1e4)
+            x[8] = math.log1p(_angle_deg(first[_NX : _NZ + 1], last[_NX : _NZ + 1]))
+            x[9] = math.log1p(_angle_deg(first[_FX : _FZ + 1], last[_FX : _FZ + 1]))
+            Ft = win[:, _TX : _TZ + 1]
+            d2 = Ft[2:] - 2.0 * Ft[1:-1] + Ft[:-2]
+            x[10] = math.log1p(100.0 * math.sqrt(float(np.einsum("ij,ij->", d2, d2)) / (N - 2))
+                               / s_mean)
+            wa = self._wring[h]
+            wb = self._wring[h + N - 1]
+            x[11] = float(np.abs(wb / (last[_W] + s0) - wa / (first[_W] + s0)).sum())
+        x[12] = last[_ACT] / 10.0
+        return np.array(x)
+
+
+def _angle_deg(a: list[float], b: list[float]) -> float:
+    """Angle between two 3-vectors [deg] (0 when either is zero), via atan2 (accurate near 0)."""
+    cx = a[1] * b[2] - a[2] * b[1]
+    cy = a[2] * b[0] - a[0] * b[2]
+    cz = a[0] * b[1] - a[1] * b[0]
+    s = math.sqrt(cx * cx + cy * cy + cz * cz)
+    c = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    if s == 0.0 and c == 0.0:
+        return 0.0
+    return math.atan2(s, c) * _RAD2DEG

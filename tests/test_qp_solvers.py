@@ -1,0 +1,216 @@
+"""Tests of the solver paths: persistent warm proxsuite vs qpsolvers, constraints, failures."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import qpsolvers
+from qpsolvers import Problem
+
+from qpfinger.control.controller import safe_torque
+from qpfinger.control.qp import (
+    FrictionPyramid,
+    ProxsuiteWorkspace,
+    QPBuffers,
+    VariableLayout,
+    assemble,
+    load_recipe,
+    make_solver,
+    valid_backends,
+    validate_recipe,
+)
+from qpfinger.control.qp.synthetic import SyntheticFinger, SyntheticTick, qp_data, tilted
+from qpfinger.exceptions import NoSolutionFound, UnknownNameError
+
+LAYOUT = VariableLayout(4)
+TOL = 1e-6  # agreement between solvers and constraint satisfaction (eps_abs is 1e-9)
+
+
+@pytest.fixture(scope="module")
+def formulation():
+    recipe = validate_recipe(load_recipe("qp_direction.toml"))
+    tasks, constraints = recipe.build(LAYOUT)
+    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
+    return recipe, tasks, constraints, pyramid
+
+
+def _problems(
+    formulation, ticks: list[SyntheticTick], random_anchor: bool = False
+) -> list[Problem]:
+    """The QPs of ``ticks``; the pivot anchor offset is fixed (as in a controller) unless
+    ``random_anchor`` (independent random ticks)."""
+    _, tasks, constraints, pyramid = formulation
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    rng = np.random.default_rng(0)
+    out = []
+    for tick in ticks:
+        data = qp_data(tick, pyramid, rng=rng if random_anchor else np.random.default_rng(0))
+        assemble(data, tasks, constraints, buffers)
+        out.append(buffers.snapshot())
+    return out
+
+
+def _random_ticks(n: int) -> list[SyntheticTick]:
+    """Independent random ticks of all four fingers, with feasible and infeasible targets."""
+    ticks = []
+    for i, name in enumerate(("index", "middle", "ring", "thumb")):
+        f = SyntheticFinger(name, seed=100 + i)
+        ticks += [f.tick(normal_force=float(f.rng.uniform(0.2, 1.5))) for _ in range(n // 4)]
+    return ticks
+
+
+def _solver(formulation, backend: str):
+    recipe, _, constraints, _ = formulation
+    buffers = QPBuffers(LAYOUT, [], constraints)
+    opts = recipe.solver_options if backend.startswith("proxsuite") else {}
+    return make_solver(backend, n=11, n_eq=buffers.n_eq, n_in=buffers.n_in, box=True, options=opts)
+
+
+def _check_feasible(p: Problem, x: np.ndarray, tol: float) -> None:
+    assert np.abs(p.A @ x - p.b).max() <= tol
+    assert (p.G @ x - p.h).max() <= tol
+    assert np.all(x >= p.lb - tol) and np.all(x <= p.ub + tol)
+
+
+def test_fast_path_and_qpsolvers_agree_on_random_ticks(formulation) -> None:
+    problems = _problems(formulation, _random_ticks(120), random_anchor=True)
+    warm = _solver(formulation, "proxsuite_warm")
+    daqp = _solver(formulation, "qpsolvers:daqp")
+    proxqp = make_solver(
+        "qpsolvers:proxqp", n=11, n_eq=4, n_in=6, box=True,
+        options={"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True},
+    )  # fmt: skip
+    worst = 0.0
+    for p in problems:
+        x_fast = warm.solve(p).x
+        x_daqp = daqp.solve(p).x
+        x_prox = proxqp.solve(p).x
+        worst = max(worst, np.abs(x_fast - x_daqp).max(), np.abs(x_prox - x_daqp).max())
+        _check_feasible(p, x_fast, TOL)
+    assert len(problems) >= 100
+    assert worst <= TOL
+
+
+def _active_limits_trajectory(n: int) -> list[SyntheticTick]:
+    """A smooth trajectory whose joint-limit bounds are active (limits 1-2 mrad away)."""
+    traj = SyntheticFinger("index", seed=5).trajectory(n)
+    return [
+        dataclasses.replace(
+            t,
+            limits=dataclasses.replace(
+                t.limits, q_max=t.kinematics.q + 0.001, q_min=t.kinematics.q - 0.002
+            ),
+        )
+        for t in traj
+    ]
+
+
+@pytest.mark.parametrize("scenario", ["free", "active_limits", "clamped_target"])
+def test_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> None:
+    if scenario == "active_limits":
+        ticks = _active_limits_trajectory(200)
+    else:
+        ticks = SyntheticFinger("index", seed=6).trajectory(200)
+        if scenario == "clamped_target":
+            ticks = [dataclasses.replace(t, desired=tilted(t.normal, 1.2, 0.3)) for t in ticks]
+    problems = _problems(formulation, ticks)
+    warm = _solver(formulation, "proxsuite_warm")
+    cold = _solver(formulation, "proxsuite_cold")
+    ref = _solver(formulation, "qpsolvers:daqp")
+    it_warm = it_cold = 0
+    for p in problems:
+        a, b = warm.solve(p), cold.solve(p)
+        x_ref = ref.solve(p).x
+        assert np.abs(a.x - b.x).max() <= TOL
+        assert np.abs(a.x - x_ref).max() <= TOL
+        it_warm += a.iterations
+        it_cold += b.iterations
+    if scenario == "active_limits":
+        # with active bounds the previous tick's active set is a much better start
+        assert it_warm < 0.6 * it_cold
+    else:
+        # nothing (or only a vertex the tasks already reach) is active: proxsuite's
+        # equality-constrained guess is (almost) optimal at once; warm starting costs at most
+        # one more iteration per tick on average
+        assert it_warm <= it_cold + len(problems)
+
+
+def test_solutions_respect_friction_cone_and_torque_limits(formulation) -> None:
+    _, tasks, constraints, pyramid = formulation
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    solver = _solver(formulation, "proxsuite_warm")
+    rng = np.random.default_rng(7)
+    fingers = [SyntheticFinger(n, seed=200 + i) for i, n in enumerate(("index", "thumb"))]
+    for k in range(200):
+        f = fingers[k % 2]
+        # large force targets and infeasible directions stress the constraints
+        tick = f.tick(
+            normal_force=float(rng.uniform(0.1, 4.0)), desired_tilt=float(rng.uniform(0, 3))
+        )
+        data = qp_data(tick, pyramid, rng=rng)
+        try:
+            x = solver.solve(assemble(data, tasks, constraints, buffers)).x
+        except NoSolutionFound:
+            continue  # too much force for the torque limits: the controller falls back
+        lam, tau = x[LAYOUT.lam], x[LAYOUT.tau]
+        assert pyramid.margin_to_boundary(lam, data.normal, data.tangents, data.friction) >= -TOL
+        # ... hence inside the true cone of the friction estimate minus margin
+        tangential = lam - (lam @ data.normal) * data.normal
+        assert np.linalg.norm(tangential) <= (data.friction - 0.1) * (lam @ data.normal) + TOL
+        assert np.all(np.abs(tau) <= tick.limits.tau_max + TOL)
+        tau_safe, _ = safe_torque(tau, tick.limits)
+        assert np.all(np.abs(tau_safe) <= tick.limits.tau_max)
+        f_min, f_max = 0.5 * data.normal_force, 2.0 * data.normal_force
+        assert max(f_min, 0.05) - TOL <= lam @ data.normal <= f_max + TOL
+        # the dynamics hold: M qdd + h = tau - J^T lam
+        kin = tick.kinematics
+        np.testing.assert_allclose(kin.M @ x[LAYOUT.qdd] + kin.h, tau - kin.J_v.T @ lam, atol=TOL)
+
+
+@pytest.mark.parametrize(
+    "backend", ["proxsuite_warm", "proxsuite_cold", "qpsolvers:daqp", "qpsolvers:proxqp"]
+)
+def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulation, backend) -> None:
+    _, tasks, constraints, pyramid = formulation
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    solver = _solver(formulation, backend)
+    f = SyntheticFinger("index", seed=9)
+    feasible = qp_data(f.tick(), pyramid)
+    solver.solve(assemble(feasible, tasks, constraints, buffers))
+    # 100 N of normal force (f_min = 50 N) is far beyond the fingertip's torque limits
+    infeasible = qp_data(f.tick(normal_force=100.0), pyramid)
+    problem = assemble(infeasible, tasks, constraints, buffers)
+    with pytest.raises(NoSolutionFound) as err:
+        solver.solve(problem)
+    exc = err.value
+    assert exc.solver == backend and exc.status
+    assert isinstance(exc.problem, Problem)
+    np.testing.assert_array_equal(exc.problem.P, problem.P)
+    np.testing.assert_array_equal(exc.problem.h, problem.h)
+    assert exc.problem.P is not buffers.P  # a copy: the buffers are reused next tick
+    # and the next (feasible) tick is solved again
+    x = solver.solve(assemble(feasible, tasks, constraints, buffers)).x
+    assert np.isfinite(x).all()
+
+
+def test_unknown_backend_lists_the_valid_ones() -> None:
+    with pytest.raises(UnknownNameError) as err:
+        make_solver("gurobi", n=11, n_eq=4, n_in=6, box=True)
+    for name in valid_backends():
+        assert name in str(err.value)
+    assert "qpsolvers:daqp" in valid_backends()
+    with pytest.raises(UnknownNameError, match="qpsolvers:daqp"):
+        make_solver("qpsolvers:not_a_solver", n=11, n_eq=4, n_in=6, box=True)
+
+
+def test_workspace_is_persistent(formulation) -> None:
+    solver = _solver(formulation, "proxsuite_warm")
+    assert isinstance(solver, ProxsuiteWorkspace)
+    problems = _problems(formulation, SyntheticFinger("index", seed=3).trajectory(3))
+    qp = solver._qp
+    for p in problems:
+        solver.solve(p)
+    assert solver._qp is qp  # one proxsuite object, updated in place
+    assert qpsolvers.available_solvers  # the generic path has backends

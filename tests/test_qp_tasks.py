@@ -1,0 +1,447 @@
+"""Tests of the QP's tasks and constraints: blocks, shapes, linear maps vs finite differences."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from qpfinger.control.qp import (
+    CONSTRAINTS,
+    TASKS,
+    DynamicsConstraint,
+    ForceDirectionTask,
+    FrictionPyramid,
+    JointLimits,
+    NormalForceBounds,
+    NormalForceTask,
+    PivotTask,
+    QPBuffers,
+    Regularization,
+    RotationTask,
+    TorqueBounds,
+    VariableLayout,
+    assemble,
+)
+from qpfinger.control.qp.synthetic import SyntheticFinger, qp_data, tilted
+from qpfinger.exceptions import ConfigError
+from qpfinger.geometry import matrix_to_axis_angle
+
+LAYOUT = VariableLayout(4)
+QDD, LAM, TAU = LAYOUT.qdd, LAYOUT.lam, LAYOUT.tau
+
+
+@pytest.fixture(scope="module")
+def finger() -> SyntheticFinger:
+    return SyntheticFinger("index", seed=11)
+
+
+@pytest.fixture(scope="module")
+def thumb() -> SyntheticFinger:
+    return SyntheticFinger("thumb", seed=12)
+
+
+def all_blocks() -> tuple[list, list]:
+    tasks = [
+        PivotTask(LAYOUT, 1e5, 400.0, 40.0),
+        RotationTask(LAYOUT, 1.0, 20.0, 9.0),
+        NormalForceTask(LAYOUT, 1e3),
+        ForceDirectionTask(LAYOUT, 1e3),
+        Regularization(LAYOUT, 1e-3, 1e-4, 1e-3),
+    ]
+    constraints = [
+        DynamicsConstraint(LAYOUT),
+        FrictionPyramid(LAYOUT, 4, 0.1),
+        NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05),
+        TorqueBounds(LAYOUT),
+        JointLimits(LAYOUT, 0.02),
+    ]
+    return tasks, constraints
+
+
+def test_layout() -> None:
+    assert LAYOUT.size == 11
+    assert (QDD, LAM, TAU) == (slice(0, 4), slice(4, 7), slice(7, 11))
+    assert len(LAYOUT.names()) == 11
+    with pytest.raises(ValueError):
+        VariableLayout(0)
+
+
+def test_registry_matches_classes() -> None:
+    tasks, constraints = all_blocks()
+    assert [t.name for t in tasks] == list(TASKS)
+    assert [c.name for c in constraints] == list(CONSTRAINTS)
+
+
+# expected non-zero columns of every block
+COLUMNS = {
+    "pivot": QDD,
+    "rotation": QDD,
+    "normal_force": LAM,
+    "force_direction": LAM,
+    "friction_pyramid": LAM,
+    "normal_force_bounds": LAM,
+}
+
+
+def test_blocks_have_right_shapes_and_columns(finger: SyntheticFinger) -> None:
+    tasks, constraints = all_blocks()
+    pyramid = constraints[1]
+    data = qp_data(finger.tick(), pyramid)
+    for t in tasks:
+        A, b = t.residual(data)
+        assert A.shape == (t.dim, 11) and b.shape == (t.dim,), t.name
+        assert t.row_weights().shape == (t.dim,)
+        assert np.isfinite(A).all() and np.isfinite(b).all()
+        if t.name in COLUMNS:
+            mask = np.ones(11, dtype=bool)
+            mask[COLUMNS[t.name]] = False
+            assert not A[:, mask].any(), f"{t.name} writes outside its variables"
+        P, q = t.cost(data)
+        assert P.shape == (11, 11) and q.shape == (11,)
+        np.testing.assert_allclose(P, P.T, atol=0)
+        assert np.linalg.eigvalsh(P).min() > -1e-9 * max(1.0, np.abs(P).max())
+    for c in constraints:
+        M, v = c.matrices(data)
+        if c.kind == "bounds":
+            assert M.shape == v.shape == (c.dim,)
+            assert np.all(M <= v), c.name
+        else:
+            assert M.shape == (c.dim, 11) and v.shape == (c.dim,), c.name
+        if c.name in COLUMNS:
+            mask = np.ones(11, dtype=bool)
+            mask[COLUMNS[c.name]] = False
+            assert not M[:, mask].any(), f"{c.name} writes outside its variables"
+
+
+def test_assembly_equals_sum_of_task_costs(finger: SyntheticFinger) -> None:
+    tasks, constraints = all_blocks()
+    data = qp_data(finger.tick(), constraints[1])
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    problem = assemble(data, tasks, constraints, buffers)
+    P = sum(t.cost(data)[0] for t in tasks)
+    q = sum(t.cost(data)[1] for t in tasks)
+    np.testing.assert_allclose(problem.P, P, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(problem.q, q, rtol=1e-12, atol=1e-12)
+    assert problem.A.shape == (4, 11) and problem.G.shape == (4 + 2, 11)
+    assert np.all(np.isinf(problem.lb[LAM])) and np.all(np.isinf(problem.ub[LAM]))
+    # the slow path (fresh buffers) gives the same problem
+    fresh = assemble(data, tasks, constraints)
+    for name in ("P", "q", "A", "b", "G", "h", "lb", "ub"):
+        np.testing.assert_array_equal(getattr(fresh, name), getattr(problem, name))
+    # regularisation makes P positive definite: a unique solution
+    assert np.linalg.eigvalsh(problem.P).min() > 0.0
+
+
+def test_overlapping_bounds_are_rejected() -> None:
+    with pytest.raises(ConfigError, match="overlap"):
+        QPBuffers(
+            LAYOUT, [NormalForceTask(LAYOUT, 1.0)], [TorqueBounds(LAYOUT), TorqueBounds(LAYOUT)]
+        )
+
+
+# -- kinematics behind the tasks, against finite differences -------------------------------
+
+
+def _at(finger: SyntheticFinger, q4: np.ndarray, v4: np.ndarray, point_E: np.ndarray):
+    q = finger.model.neutral()
+    v = np.zeros(16)
+    q[finger.slice] = q4
+    v[finger.slice] = v4
+    finger.model.update(q, v)
+    return finger.model.finger_kinematics(finger.finger, point_E)
+
+
+@pytest.mark.parametrize("which", ["finger", "thumb"])
+def test_contact_jacobian_and_pivot_acceleration_match_finite_differences(
+    which: str, request: pytest.FixtureRequest
+) -> None:
+    f: SyntheticFinger = request.getfixturevalue(which)
+    rng = np.random.default_rng(3)
+    pivot = PivotTask(LAYOUT, 1.0, 400.0, 40.0)
+    dyn = DynamicsConstraint(LAYOUT)
+    for _ in range(5):
+        v16 = np.zeros(16)
+        v16[f.slice] = rng.normal(0.0, 2.0, 4)  # fast enough for dJ v to matter
+        tick = f.tick(v=v16)
+        kin = tick.kinematics
+        q, v, point = kin.q, kin.v, kin.point_E
+        assert np.linalg.norm(kin.dJv_v) > 1e-3
+        h = 1e-6
+        # J_v (the contact Jacobian of the dynamics and pivot blocks) vs central differences
+        J_fd = np.column_stack([
+            (_at(f, q + h * e, v, point).p_point - _at(f, q - h * e, v, point).p_point) / (2 * h)
+            for e in np.eye(4)
+        ])  # fmt: skip
+        np.testing.assert_allclose(kin.J_v, J_fd, atol=1e-8)
+        data = qp_data(tick, FrictionPyramid(LAYOUT))
+        M_dyn, _ = dyn.matrices(data)
+        np.testing.assert_allclose(M_dyn[:, LAM], J_fd.T, atol=1e-8)
+        # pivot: A x - b + (the PD target) = contact-point acceleration J qdd + dJ v
+        qdd = rng.normal(0.0, 5.0, 4)
+        x = np.zeros(11)
+        x[QDD] = qdd
+        A, b = pivot.residual(data)
+        target = -400.0 * (kin.p_point - data.anchor) - 40.0 * (kin.J_v @ v)
+        acc_model = A @ x - b + target
+        hh = 1e-4
+        p = [_at(f, q + v * s + 0.5 * qdd * s * s, v, point).p_point for s in (-hh, 0.0, hh)]
+        acc_fd = (p[0] - 2 * p[1] + p[2]) / hh**2
+        np.testing.assert_allclose(acc_model, acc_fd, atol=1e-6)
+
+
+def test_rotation_task_matches_finite_differences(finger: SyntheticFinger) -> None:
+    rng = np.random.default_rng(4)
+    task = RotationTask(LAYOUT, 1.0, 20.0, 9.0)
+    for _ in range(5):
+        v16 = np.zeros(16)
+        v16[finger.slice] = rng.normal(0.0, 2.0, 4)
+        tick = finger.tick(v=v16)
+        kin = tick.kinematics
+        q, v, point = kin.q, kin.v, kin.point_E
+        assert np.linalg.norm(kin.dJw_v) > 1e-2
+        # J_w v vs the orientation change: log(R(q + v h) R(q - v h)^T) / 2h
+        h = 1e-6
+        Rp = _at(finger, q + v * h, v, point).R_WE
+        Rm = _at(finger, q - v * h, v, point).R_WE
+        axis, angle = matrix_to_axis_angle(Rp @ Rm.T)
+        np.testing.assert_allclose(kin.J_w @ v, axis * angle / (2 * h), atol=1e-7)
+        # angular acceleration J_w qdd + dJ_w v vs d/dt (J_w(q(t)) qdot(t))
+        qdd = rng.normal(0.0, 5.0, 4)
+        data = qp_data(tick, FrictionPyramid(LAYOUT))
+        x = np.zeros(11)
+        x[QDD] = qdd
+        A, b = task.residual(data)
+        target = 20.0 * data.theta * data.axis - 9.0 * (kin.J_w @ v)
+        alpha_model = A @ x - b + target
+        hh = 1e-5
+
+        def omega(s: float) -> np.ndarray:
+            k = _at(finger, q + v * s + 0.5 * qdd * s * s, v + qdd * s, point)
+            return k.J_w @ (v + qdd * s)
+
+        alpha_fd = (omega(hh) - omega(-hh)) / (2 * hh)
+        np.testing.assert_allclose(alpha_model, alpha_fd, atol=1e-6)
+
+
+def test_force_blocks_linear_maps(finger: SyntheticFinger) -> None:
+    """Normal-force, direction and pyramid rows are the derivatives of their definitions."""
+    pyramid = FrictionPyramid(LAYOUT, 6, 0.1)
+    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
+    n, T, s = data.normal, data.tangents, data.direction_ratio.copy()
+    normal = NormalForceTask(LAYOUT, 1.0)
+    direction = ForceDirectionTask(LAYOUT, 1.0)
+
+    def definitions(lam: np.ndarray) -> np.ndarray:
+        return np.concatenate([
+            [n @ lam - data.normal_force],  # normal force error
+            T.T @ lam - s * (n @ lam),  # tangential force minus its target share
+            pyramid.facet_normals(T) @ lam - pyramid.inner_coefficient(data.friction) * (n @ lam),
+        ])  # fmt: skip
+
+    A = np.vstack(
+        [normal.residual(data)[0], direction.residual(data)[0], pyramid.matrices(data)[0]]
+    )
+    lam0 = np.array([0.1, -0.2, 0.4])
+    J_fd = np.column_stack([
+        (definitions(lam0 + 1e-6 * e) - definitions(lam0 - 1e-6 * e)) / 2e-6 for e in np.eye(3)
+    ])  # fmt: skip
+    np.testing.assert_allclose(A[:, LAM], J_fd, atol=1e-8)
+    # a force along n + T s has zero direction residual, whatever its magnitude
+    for f_n in (0.1, 0.5, 2.0):
+        x = np.zeros(11)
+        x[LAM] = f_n * (n + T @ s)
+        A_d, b_d = direction.residual(data)
+        np.testing.assert_allclose(A_d @ x - b_d, 0.0, atol=1e-12)
+        A_n, b_n = normal.residual(data)
+        assert (A_n @ x - b_n)[0] == pytest.approx(f_n - data.normal_force)
+
+
+def test_normal_force_bounds_rows() -> None:
+    bounds = NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05)
+    assert bounds.bounds(1.0) == (0.5, 2.0)
+    assert bounds.bounds(0.01) == (0.05, 0.05)  # the floor wins, f_max >= f_min
+
+
+# -- friction pyramid -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("facets", [3, 4, 8])
+def test_pyramid_is_inside_the_margin_cone_with_a_vertex_on_o(facets: int) -> None:
+    pyr = FrictionPyramid(LAYOUT, facets, 0.1)
+    mu = 0.8
+    mu_eff = 0.7
+    n = np.array([0.0, 0.0, 1.0])
+    T = np.eye(3)[:, :2]
+    rows = pyr.facet_normals(T)
+    mu_in = pyr.inner_coefficient(mu)
+    assert mu_in == pytest.approx(mu_eff * math.cos(math.pi / facets))
+    # the vertex along +o lies on the boundary of the mu' cone and is feasible
+    vertex = n + mu_eff * T[:, 0]
+    assert pyr.margin_to_boundary(vertex, n, T, mu) == pytest.approx(0.0, abs=1e-12)
+    # every boundary point of the pyramid has tangential ratio <= mu' (conservative)
+    for phi in np.linspace(0.0, 2 * math.pi, 721):
+        d = np.array([math.cos(phi), math.sin(phi), 0.0])
+        r = mu_in / (rows @ d).max()  # where the ray hits the pyramid
+        assert r <= mu_eff + 1e-12
+    # a force slightly beyond the vertex violates a facet; one slightly inside does not
+    assert pyr.margin_to_boundary(n + 1.01 * mu_eff * T[:, 0], n, T, mu) < 0.0
+    assert pyr.margin_to_boundary(n + 0.99 * mu_eff * T[:, 0], n, T, mu) > 0.0
+
+
+def test_closest_feasible_direction() -> None:
+    pyr = FrictionPyramid(LAYOUT, 4, 0.1)
+    n = np.array([0.0, 0.0, 1.0])
+    fallback = np.array([1.0, 0.0, 0.0])
+    alpha_max = math.atan(0.7)
+    inside = tilted(n, 0.5, 1.0)
+    out, clamped = pyr.closest_feasible_direction(inside, n, 0.8, fallback)
+    assert not clamped
+    np.testing.assert_allclose(out, inside)
+    for tilt in (0.7, 1.2, 2.0, 3.0):
+        d = tilted(n, tilt, 0.4)
+        out, clamped = pyr.closest_feasible_direction(d, n, 0.8, fallback)
+        out = np.asarray(out)
+        assert clamped
+        assert np.linalg.norm(out) == pytest.approx(1.0)
+        assert math.acos(out @ n) == pytest.approx(alpha_max, abs=1e-12)
+        # same plane as (n, d), same side: the closest direction on the cone
+        assert abs(np.cross(n, d) @ out) < 1e-12
+        assert (out - (out @ n) * n) @ (d - (d @ n) * n) > 0.0
+        # and no direction on the cone is closer to d
+        for phi in np.linspace(0.0, 2 * math.pi, 73):
+            c = tilted(n, alpha_max, phi)
+            assert c @ d <= out @ d + 1e-12
+    # anti-parallel: any boundary direction is closest; the fallback tangent decides
+    out, clamped = pyr.closest_feasible_direction(-n, n, 0.8, fallback)
+    assert clamped
+    np.testing.assert_allclose(out, math.cos(alpha_max) * n + math.sin(alpha_max) * fallback)
+    # zero effective friction: only the normal is feasible
+    out, clamped = pyr.closest_feasible_direction(tilted(n, 0.2, 0.0), n, 0.05, fallback)
+    assert clamped
+    np.testing.assert_allclose(out, n, atol=1e-12)
+
+
+def test_clamp_ratio() -> None:
+    pyr = FrictionPyramid(LAYOUT, 4, 0.1)
+    mu_in = pyr.inner_coefficient(0.8)
+    s, clamped = pyr.clamp_ratio((0.3, 0.0), 0.8)
+    assert not clamped and s == (0.3, 0.0)
+    s, clamped = pyr.clamp_ratio((0.0, 2.0), 0.8)
+    assert clamped
+    assert max(c * s[0] + si * s[1] for c, si in pyr._facets_2d) == pytest.approx(mu_in)
+
+
+def test_pyramid_rejects_bad_parameters() -> None:
+    with pytest.raises(ConfigError, match="facets"):
+        FrictionPyramid(LAYOUT, 2)
+    with pytest.raises(ConfigError, match="margin"):
+        FrictionPyramid(LAYOUT, 4, -0.1)
+
+
+# -- joint limits and torque bounds ---------------------------------------------------------
+
+
+def test_joint_limit_bounds_keep_the_joints_inside_over_the_horizon(
+    finger: SyntheticFinger,
+) -> None:
+    jl = JointLimits(LAYOUT, horizon=0.02, max_acceleration=1e6)
+    lim = finger.limits
+    rng = np.random.default_rng(5)
+    dt = jl.horizon
+    for _ in range(200):
+        q = rng.uniform(lim.q_min, lim.q_max)
+        v = rng.uniform(-0.5, 0.5, 4) * lim.v_max
+        lo, hi = map(np.asarray, jl.acceleration_bounds(q, v, lim))
+        # when position and velocity intervals overlap, both limits hold after dt
+        for a in (lo, hi, 0.5 * (lo + hi)):
+            q_next = q + v * dt + 0.5 * a * dt * dt
+            v_next = v + a * dt
+            ok = lo <= hi
+            assert np.all(q_next[ok] >= lim.q_min[ok] - 1e-9)
+            assert np.all(q_next[ok] <= lim.q_max[ok] + 1e-9)
+            assert np.all(np.abs(v_next[ok]) <= lim.v_max[ok] + 1e-9)
+    # beyond the upper limit and still going up: the bounds ask to come back down
+    q = lim.q_max + 0.01
+    lo, hi = jl.acceleration_bounds(q, np.full(4, 0.5), lim)
+    assert np.all(np.asarray(hi) < 0.0) and np.all(np.asarray(lo) <= np.asarray(hi))
+    # crossing intervals (too fast to stop within v_max): the position interval wins
+    q = lim.q_max - 1e-4
+    v = np.full(4, 6.9)
+    lo, hi = map(np.asarray, jl.acceleration_bounds(q, v, lim))
+    assert np.all(lo <= hi)
+    pred = q + v * dt
+    np.testing.assert_allclose(hi, 2 * (lim.q_max - pred) / dt**2)
+    # the cap keeps them finite
+    capped = JointLimits(LAYOUT, horizon=0.001, max_acceleration=100.0)
+    lo, hi = capped.acceleration_bounds(lim.q_max + 1.0, np.zeros(4), lim)
+    assert np.all(np.abs(lo) <= 100.0) and np.all(np.abs(hi) <= 100.0)
+
+
+def test_torque_bounds(finger: SyntheticFinger) -> None:
+    data = qp_data(finger.tick(), FrictionPyramid(LAYOUT))
+    lo, hi = TorqueBounds(LAYOUT, 0.9).matrices(data)
+    np.testing.assert_allclose(hi, 0.9 * finger.limits.tau_max)
+    np.testing.assert_allclose(lo, -0.9 * finger.limits.tau_max)
+    with pytest.raises(ConfigError):
+        TorqueBounds(LAYOUT, 1.5)
+
+
+def test_regularization_cost() -> None:
+    reg = Regularization(LAYOUT, 1e-3, 1e-4, 1e-2)
+    data = None  # the regularisation does not read the data
+    P, q = reg.cost(data)  # type: ignore[arg-type]
+    expected = np.diag([1e-3] * 4 + [1e-4] * 3 + [1e-2] * 4) * 2.0
+    np.testing.assert_allclose(P, expected)
+    assert not q.any()
+    with pytest.raises(ConfigError):
+        Regularization(LAYOUT, -1.0, 0.0, 0.0)
+
+
+def test_force_direction_feedback_is_closed_on_the_measured_direction(
+    finger: SyntheticFinger,
+) -> None:
+    pyramid = FrictionPyramid(LAYOUT, 4, 0.1)
+    task = ForceDirectionTask(LAYOUT, 1.0, kp=0.5, ki=2.0, max_correction=0.5)
+    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
+    n, o, t = data.normal, data.tangents[:, 0], data.tangents[:, 1]
+    target = tilted(n, 0.3, 0.0)
+    target = math.cos(0.3) * n + math.sin(0.3) * o  # tangential part along o
+    s_d = math.tan(0.3)
+    # measured = target: no correction, the ratio is the feed-forward
+    assert not task.update_target(data, target, target, 0.01, pyramid)
+    np.testing.assert_allclose(data.direction_ratio, [s_d, 0.0], atol=1e-12)
+    # no measurement: feed-forward only
+    task.reset()
+    task.update_target(data, target, None, 0.01, pyramid)
+    np.testing.assert_allclose(data.direction_ratio, [s_d, 0.0], atol=1e-12)
+    # measured less tilted than desired (e.g. the model overestimates the tangential force):
+    # the correction asks for MORE tangential force, and the integral grows with new samples
+    task.reset()
+    measured = math.cos(0.2) * n + math.sin(0.2) * o
+    error = s_d - math.tan(0.2)
+    task.update_target(data, target, measured, 0.0, pyramid)  # no new sample: P only
+    np.testing.assert_allclose(data.direction_ratio, [s_d + 0.5 * error, 0.0], atol=1e-12)
+    ratios = []
+    for _ in range(5):
+        task.update_target(data, target, measured, 0.01, pyramid)
+        ratios.append(data.direction_ratio[0])
+    assert np.all(np.diff(ratios) > 0.0)
+    np.testing.assert_allclose(ratios[-1], s_d + 0.5 * error + 2.0 * 5 * 0.01 * error, atol=1e-12)
+    assert abs(data.direction_ratio[1]) < 1e-12
+    # an error along t is corrected along t
+    task.reset()
+    side = tilted(n, 0.3, 0.0)
+    side = math.cos(0.3) * n + math.sin(0.3) * (math.cos(0.2) * o - math.sin(0.2) * t)
+    task.update_target(data, target, side, 0.01, pyramid)
+    assert data.direction_ratio[1] > 0.0
+    # anti-windup: a target on the cone boundary with a measurement that asks for more is
+    # clamped into the pyramid and the integral does not grow
+    task.reset()
+    edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o
+    for _ in range(50):
+        assert task.update_target(data, edge, n, 0.01, pyramid)
+    assert pyramid.margin_to_boundary(n + data.tangents @ data.direction_ratio, n,
+                                      data.tangents, data.friction) >= -1e-12  # fmt: skip
+    assert task._integral_W == (0.0, 0.0, 0.0)
