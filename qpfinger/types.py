@@ -180,6 +180,9 @@ class Observation:
             defines it relative to the first stable measured direction and that is not known yet.
         normal_force_target: desired normal force [N] (controllers that track it).
         friction_estimate: friction coefficient the controller is told (an estimate) [-].
+        sensor_fault: "" when the tactile stream is healthy, else the fault the loop detected
+            (``non_finite``, ``saturated``, ``stale``, ``frozen``, ``late``, ``noisy``); the
+            contact estimate is then None and the stability y = 0.
     """
 
     t: float
@@ -193,6 +196,7 @@ class Observation:
     desired_direction_W: FloatArray | None
     normal_force_target: float = 0.5
     friction_estimate: float = 0.8
+    sensor_fault: str = ""
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,20 @@ import numpy as np
 
 from qpfinger.simulation.episode_log import EpisodeLog
 
-SENSOR_FAULTS = ("nan_frames", "drop_frames", "freeze_sensor", "saturate")
+DETECTED_AS: dict[str, tuple[str, ...]] = {
+    "nan_frames": ("non_finite",),
+    "drop_frames": ("stale",),
+    "freeze_sensor": ("frozen", "stale"),
+    "saturate": ("saturated",),
+    "extra_latency": ("late",),
+    "noise": ("noisy",),
+    "friction_drop": ("contact_unstable",),
+    "bump": ("contact_unstable",),
+    "solver_fail": ("solver_failure",),
+}
+"""Which events of the loop count as detecting each injected fault."""
+
+DETECTION_WINDOW = 0.5  # [s] after the end of a fault, a detection still counts
 
 
 def fault_rows(log: EpisodeLog, formulation: str) -> list[dict[str, Any]]:
@@ -26,12 +39,11 @@ def fault_rows(log: EpisodeLog, formulation: str) -> list[dict[str, Any]]:
     worst = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
     rows = []
     for name, (start, end) in windows.items():
-        end = t[-1] if end < 0 else end
-        detections = [e["t"] for e in events if e["t"] >= start - 1e-9]
-        detected = bool(detections) or bool(np.any(s["phase"][(t >= start) & (t <= end)] == 2))
-        if not detections and detected:
-            idx = np.flatnonzero((t >= start) & (s["phase"] == 2))
-            detections = [float(t[idx[0]])] if idx.size else []
+        end = float(t[-1]) if end < 0 else end
+        kinds = DETECTED_AS.get(name, ())
+        detections = [e["t"] for e in events if e["what"] in kinds
+                      and start - 1e-9 <= e["t"] <= end + DETECTION_WINDOW]
+        detected = bool(detections)
         after = t > max(end, start) + 0.2
         recovered = bool(np.any(s["in_contact"][after] > 0.5)) if np.any(after) else False
         rows.append({

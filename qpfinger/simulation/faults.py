@@ -106,9 +106,15 @@ class FaultInjector:
         if self._in("drop_frames", t):
             return self._last_out
         if self._in("freeze_sensor", t):
+            # a stuck driver: new frames keep coming, with the same counts
             if self._frozen is None:
                 self._frozen = self._last_out or out
-            return self._frozen
+            if out.timestamp != self._frozen.timestamp and (
+                self._last_out is None or out.timestamp != self._last_out.timestamp
+            ):
+                self._last_out = replace(self._frozen, timestamp=out.timestamp,
+                                         received=out.received)
+            return self._last_out
         self._frozen = None
         if self._in("nan_frames", t):
             out = replace(out, counts=np.full_like(out.counts, np.nan))

@@ -30,6 +30,7 @@ from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import build_episode
 from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.tactile.sensor_monitor import SensorMonitor
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
 from qpfinger.types import Command, ContactEstimate, Observation, Stability
@@ -138,6 +139,8 @@ def run_episode(
     sensor = XelaSensor(layout, sensor_settings(scenario))
     estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
     faults = FaultInjector(scenario.faults, world, sensor)
+    monitor = SensorMonitor(sensor.settings.rate_hz, sensor.settings.full_scale,
+                            sensor.settings.noise_std)
     controller.reset()
     stability.reset()
     world.reset(setup.q_start)
@@ -171,11 +174,25 @@ def run_episode(
             st = world.joint_state()
             hand.update(st.q, st.v)
             new = faults.filter_frame(latest, t)
-            if new is not None and new is not frame:
+            health = monitor.check(new, t)
+            if not health.ok:
+                contact = None
+                stab = Stability(0.0, 0, f"sensor fault: {health.fault}")
+                if health.new_frame:
+                    frame = new
+                    stability.reset()
+                if not fault_events or fault_events[-1]["what"] != health.fault:
+                    fault_events.append({"t": t, "what": health.fault})
+            elif new is not None and new is not frame:
+                if health.fault and (not fault_events or fault_events[-1]["what"] != health.fault):
+                    fault_events.append({"t": t, "what": health.fault})  # a warning
                 frame = new
                 _, R_WE = hand.tip_pose(finger)
                 contact = _estimate(estimator, frame, R_WE)
+                y_before = stab.y
                 stab = stability.update(frame, t)
+                if y_before == 1 and stab.y == 0 and f_d is not None:
+                    fault_events.append({"t": t, "what": "contact_unstable"})
                 if record_frames:
                     frames.append((frame.timestamp, frame.counts.tolist()))
             point_E = contact.position_E if (contact is not None and contact.valid) else pad_E
@@ -192,7 +209,7 @@ def run_episode(
                 t=t, finger=finger, kinematics=kin, limits=limits, tactile=frame,
                 contact=contact, stability=stab, q_target=setup.q_target,
                 desired_direction_W=f_d, normal_force_target=scenario.target.normal_force,
-                friction_estimate=mu_est,
+                friction_estimate=mu_est, sensor_fault=health.fault,
             )
             faults.before_compute(controller, t)
             try:
@@ -236,9 +253,11 @@ def run_episode(
                 fault_active=float(faults.active(t)), tick_us=tick_us,
             )
             last_info = cmd.info
-            ev = cmd.info.get("fault")
+            ev = "solver_failure" if cmd.info.get("solver_failure") else ""
+            if bad:
+                ev = "nonfinite_command"
             if ev and (not fault_events or fault_events[-1]["what"] != ev):
-                fault_events.append({"t": t, "what": str(ev)})
+                fault_events.append({"t": t, "what": ev})
         world.step(tau16)
     meta: dict[str, Any] = {
         "scenario": scenario.model_dump(mode="json"),

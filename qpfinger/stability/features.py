@@ -161,11 +161,22 @@ class FeatureExtractor:
         M[:, :, :3] = np.transpose(R, (0, 2, 1))  # counts_k . R_Ek^T[:, i] = (R_Ek counts_k)_i
         M[:, 2, 3] = 1.0
         self._M = np.ascontiguousarray(M.reshape(3 * n, 4))
-        self._pad_centre = P.mean(axis=0)
+        self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
+        self._shape = (n, 3)
         N = self.settings.window
+        # ring buffers written twice (at h and h + N) so that [h, h + N) is the window in order
         self._ring = np.zeros((2 * N, _N_SUMMARY))
-        self._times = np.zeros(2 * N)
         self._wring = np.zeros((2 * N, n))
+        self._times = np.zeros(2 * N)
+        # rows of the window operator: OLS slope weights (set per tick), first, prev, last,
+        # and the N - 2 second differences
+        ops = np.zeros((4 + N - 2, N))
+        ops[1, 0] = 1.0
+        ops[2, N - 2] = 1.0
+        ops[3, N - 1] = 1.0
+        for i in range(N - 2):
+            ops[4 + i, i : i + 3] = (1.0, -2.0, 1.0)
+        self._ops = ops
         self.reset()
 
     @classmethod
@@ -180,7 +191,7 @@ class FeatureExtractor:
     def reset(self) -> None:
         """Empty the window."""
         self._count = 0
-        self._head = 0  # index of the next write in [0, N)
+        self._head = 0  # next write position in [0, N)
 
     @property
     def window(self) -> int:
@@ -207,28 +218,27 @@ class FeatureExtractor:
 
     # -- per frame ---------------------------------------------------------------------
     def summarise(self, counts: FloatArray) -> tuple[list[float], FloatArray]:
-        """The per-frame numbers of one frame (see the module docstring) and its loads w_k."""
+        """The per-frame numbers of one frame (see the module docstring) and its normalised
+        load pattern w_k / (W + s_0)."""
         st = self.settings
-        C = counts
-        z = C[:, 2]
-        w = z - st.activity_threshold
+        w = counts[:, 2] - st.activity_threshold
         np.maximum(w, 0.0, out=w)
         wsum = (w @ self._B).tolist()
-        lin = (C.reshape(-1) @ self._M).tolist()
+        fx, fy, fz, S = (counts.reshape(-1) @ self._M).tolist()
         active = float(np.count_nonzero(w))
         W = wsum[0]
         if W > 0.0:
             cx, cy, cz = wsum[1] / W, wsum[2] / W, wsum[3] / W
         else:
-            cx, cy, cz = (float(v) for v in self._pad_centre)
+            cx, cy, cz = self._pad_centre_list
         nx, ny, nz = wsum[4], wsum[5], wsum[6]
         nn = math.sqrt(nx * nx + ny * ny + nz * nz)
         if nn > 0.0:
             nx, ny, nz = nx / nn, ny / nn, nz / nn
-        fx, fy, fz, S = lin
         fn = fx * nx + fy * ny + fz * nz
         tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
         ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
+        w *= 1.0 / (W + st.signal_scale)
         return [S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active], w
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
@@ -245,12 +255,15 @@ class FeatureExtractor:
         Raises:
             InputError: wrong shape.
         """
-        C = np.asarray(counts, dtype=float)
-        if C.shape != (self.n_taxels, 3):
+        C = counts if type(counts) is np.ndarray and counts.dtype == np.float64 else np.asarray(
+            counts, dtype=float
+        )
+        if C.shape != self._shape:
             raise InputError(
                 f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}"
             )
-        if not (math.isfinite(timestamp) and np.isfinite(C).all()):
+        # NaN and Inf propagate through the sum (Inf - Inf is NaN)
+        if not (math.isfinite(timestamp) and math.isfinite(float(C.sum()))):
             self.reset()
             return False
         row, w = self.summarise(C)
@@ -262,7 +275,7 @@ class FeatureExtractor:
         self._wring[h + N] = w
         self._times[h] = timestamp
         self._times[h + N] = timestamp
-        self._head = (h + 1) % N
+        self._head = h + 1 if h + 1 < N else 0
         self._count += 1
         return True
 
@@ -275,54 +288,54 @@ class FeatureExtractor:
         """
         N = self.settings.window
         if self._count < N:
-            raise InputError(
-                f"the feature window needs {N} frames, it holds {self.filled}"
-            )
+            raise InputError(f"the feature window needs {N} frames, it holds {self.filled}")
+        return np.array(self.feature_list())
+
+    def feature_list(self) -> list[float]:
+        """:meth:`features` as a list of floats (the classifier's fast path); the window must
+        be full."""
         st = self.settings
         s0 = st.signal_scale
+        N = st.window
         h = self._head
         win = self._ring[h : h + N]  # oldest first
         t = self._times[h : h + N]
-        tc = t - t.mean()
+        # one product gives the slopes, the first/prev/last rows and the second differences
+        tc = t - t.sum() / N
         den = float(tc @ tc)
-        slopes = (tc @ win) / den if den > 0.0 else np.zeros(_N_SUMMARY)
+        self._ops[0] = tc
+        self._ops[0] *= 1.0 / den if den > 0.0 else 0.0
+        G = self._ops @ win
+        slope, first, prev, last = G[:4].tolist()
+        d2 = G[4:, _TX : _TZ + 1]
+        e2 = float(np.einsum("ij,ij->", d2, d2))
         S = win[:, _S]
-        S_pos = np.maximum(S, 0.0)
-        s_mean = float(S_pos.mean()) + s0
-        first = win[0].tolist()
-        prev = win[N - 2].tolist()
-        last = win[N - 1].tolist()
-        sl = slopes.tolist()
-        s_last = max(last[_S], 0.0)
-        s_min = float(S_pos.min())
-        in_contact = float(win[:, _W].min()) > st.min_contact_weight
+        s_pos_sum = float(np.maximum(S, 0.0).sum())
+        s_min = max(float(S.min()), 0.0)
+        w_min = float(win[:, _W].min())
+        s_mean = s_pos_sum / N + s0
+        s_last = last[_S] if last[_S] > 0.0 else 0.0
         x = [0.0] * N_FEATURES
         x[0] = math.log1p(s_last / s0)
         x[1] = math.log1p(s_min / s0)
-        x[2] = 1.0 if in_contact else 0.0
-        x[3] = min(max(sl[_S] / s_mean, -20.0), 20.0)
-        if in_contact:
-            x[4] = min(last[_RATIO], 3.0)
-            x[5] = min(max(sl[_RATIO], -30.0), 30.0)
-            v = math.sqrt(sl[_CX] ** 2 + sl[_CY] ** 2 + sl[_CZ] ** 2)  # [m/s]
-            x[6] = math.log1p(v * 1e3)
-            d = math.sqrt(
-                (last[_CX] - prev[_CX]) ** 2
-                + (last[_CY] - prev[_CY]) ** 2
-                + (last[_CZ] - prev[_CZ]) ** 2
-            )
-            x[7] = math.log1p(d * 1e4)
-            x[8] = math.log1p(_angle_deg(first[_NX : _NZ + 1], last[_NX : _NZ + 1]))
-            x[9] = math.log1p(_angle_deg(first[_FX : _FZ + 1], last[_FX : _FZ + 1]))
-            Ft = win[:, _TX : _TZ + 1]
-            d2 = Ft[2:] - 2.0 * Ft[1:-1] + Ft[:-2]
-            x[10] = math.log1p(100.0 * math.sqrt(float(np.einsum("ij,ij->", d2, d2)) / (N - 2))
-                               / s_mean)
-            wa = self._wring[h]
-            wb = self._wring[h + N - 1]
-            x[11] = float(np.abs(wb / (last[_W] + s0) - wa / (first[_W] + s0)).sum())
+        x[3] = min(max(slope[_S] / s_mean, -20.0), 20.0)
         x[12] = last[_ACT] / 10.0
-        return np.array(x)
+        if not w_min > st.min_contact_weight:
+            return x
+        x[2] = 1.0
+        x[4] = min(last[_RATIO], 3.0)
+        x[5] = min(max(slope[_RATIO], -30.0), 30.0)
+        vx, vy, vz = slope[_CX], slope[_CY], slope[_CZ]
+        x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * 1e3)
+        dx = last[_CX] - prev[_CX]
+        dy = last[_CY] - prev[_CY]
+        dz = last[_CZ] - prev[_CZ]
+        x[7] = math.log1p(math.sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
+        x[8] = math.log1p(_angle_deg(first[_NX : _NZ + 1], last[_NX : _NZ + 1]))
+        x[9] = math.log1p(_angle_deg(first[_FX : _FZ + 1], last[_FX : _FZ + 1]))
+        x[10] = math.log1p(100.0 * math.sqrt(e2 / (N - 2)) / s_mean)
+        x[11] = float(np.abs(self._wring[h + N - 1] - self._wring[h]).sum())
+        return x
 
 
 def _angle_deg(a: list[float], b: list[float]) -> float:

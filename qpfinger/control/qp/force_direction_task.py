@@ -12,10 +12,11 @@ The target ratio is the feed-forward of the (feasible) desired direction u_d plu
 correction on the error between desired and MEASURED ratios:
 
     s_d = T^T u_d / (n^T u_d),      s_m = T^T u_m / (n^T u_m),      e = s_d - s_m,
-    s*  = clamp_pyramid( s_d + Kp e + Ki integral(e dt) ),
+    s*  = s_d + a (Kp e + Ki integral(e dt)),   a in [0, 1] the largest inside the pyramid,
 
 so that model errors (inertia, friction, sensor) are corrected by what the tactile sensor
-sees. The integral advances only when a NEW tactile sample arrives, is stored in {W} so that
+sees. Only the correction is shortened at the pyramid's boundary: the feed-forward of a
+clamped target (a vertex of the pyramid) is kept. The integral advances only when a NEW tactile sample arrives, is stored in {W} so that
 a change of tangent basis does not scramble it, is limited to ``max_correction`` and is not
 advanced when the result had to be clamped into the pyramid (anti-windup).
 """
@@ -133,7 +134,7 @@ class ForceDirectionTask(Task):
         if size > self.max_correction:
             k = self.max_correction / size
             c0, c1 = c0 * k, c1 * k
-        ratio, clamped = pyramid.clamp_ratio((s_d[0] + c0, s_d[1] + c1), data.friction)
+        ratio, clamped = pyramid.clamp_correction(s_d, (c0, c1), data.friction)
         if not clamped and candidate is not integral:
             # keep only the in-plane part, so the integral does not grow along n
             self._integral_W = (

@@ -109,6 +109,33 @@ class FrictionPyramid(Constraint):
         k = mu_in / worst
         return (s0 * k, s1 * k), True
 
+    def clamp_correction(
+        self,
+        base: tuple[float, float],
+        correction: tuple[float, float],
+        mu: float,
+    ) -> tuple[tuple[float, float], bool]:
+        """``base + a correction`` with the largest a in [0, 1] that stays in the pyramid.
+
+        ``base`` (a feasible ratio, e.g. the feed-forward of a clamped target, which sits on
+        a vertex) is kept and only the correction is shortened, so that a correction that
+        points out of the cone does not drag the force off the closest feasible direction
+        (a radial rescale would). A ``base`` outside the pyramid is rescaled first.
+
+        Returns:
+            (ratio, was_clamped) with was_clamped True when the correction was shortened.
+        """
+        (b0, b1), base_clamped = self.clamp_ratio(base, mu)
+        c0, c1 = float(correction[0]), float(correction[1])
+        mu_in = self.inner_coefficient(mu)
+        alpha = 1.0
+        for fc, fs in self._facets_2d:
+            rate = fc * c0 + fs * c1
+            if rate > 0.0:
+                room = mu_in - (fc * b0 + fs * b1)
+                alpha = min(alpha, max(room, 0.0) / rate)
+        return (b0 + alpha * c0, b1 + alpha * c1), base_clamped or alpha < 1.0
+
     def closest_feasible_direction(
         self,
         direction: VecLike,

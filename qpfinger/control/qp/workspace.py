@@ -4,7 +4,8 @@ The dimensions of a formulation are fixed (11 variables on the Allegro, ``n_eq``
 rows, ``n_in`` inequality rows, box bounds), so the proxsuite object is built once, ``init``
 on the first tick and ``update`` on the following ones, and with
 ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT`` each solve starts from the previous tick's
-primal and dual solution. After a failure the next tick starts cold again.
+primal and dual solution. After a failure (or :meth:`ProxsuiteWorkspace.reset`) the next
+tick starts cold, on a fresh proxsuite object.
 
 Measured on the QPs of ``formulations/qp_direction.toml`` (see ``benchmarks/bench_qp.py``):
 when no inequality is active, proxsuite's equality-constrained initial guess is already the
@@ -119,6 +120,10 @@ class ProxsuiteWorkspace:
             SolverError: proxsuite rejected the problem (e.g. wrong dimensions).
         """
         t0 = time.perf_counter()
+        if not self._initialised:
+            # a fresh object (2 us): a re-init of the old one would warm-start from the failed
+            # result and can report a feasible problem as infeasible
+            self._qp = self._build()
         qp = self._qp
         try:
             if self._initialised:

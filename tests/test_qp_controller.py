@@ -1,0 +1,310 @@
+"""Tests of the QP controller: phases, clamped targets, solver failures, garbage inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpfinger.control.qp import QPController, load_recipe
+from qpfinger.control.qp.synthetic import SyntheticFinger, SyntheticTick, tilted
+from qpfinger.types import (
+    ContactEstimate,
+    FingerKinematics,
+    Observation,
+    Stability,
+    TactileFrame,
+)
+
+ALPHA_MAX = math.atan(0.8 - 0.1)  # friction estimate 0.8 minus the recipe's margin 0.1
+
+
+@pytest.fixture(scope="module")
+def finger() -> SyntheticFinger:
+    return SyntheticFinger("index", seed=21)
+
+
+@pytest.fixture()
+def controller() -> QPController:
+    return QPController.from_recipe(load_recipe("qp_direction.toml"))
+
+
+def observation(
+    tick: SyntheticTick,
+    t: float = 0.0,
+    y: int = 1,
+    desired: np.ndarray | None | str = "tick",
+    valid: bool = True,
+    normal_force: float | None = None,
+    q_target: np.ndarray | None = None,
+) -> Observation:
+    kin = tick.kinematics
+    contact = ContactEstimate(
+        valid=valid,
+        position_E=kin.point_E,
+        R_EC=np.eye(3),
+        force_C=np.array([0.0, 0.0, 1.0]),
+        force_W=3.0 * tick.measured,  # pseudo-force: any scale
+        normal_W=tick.normal,
+        active_taxels=8,
+        total_signal=3.0,
+    )
+    return Observation(
+        t=t,
+        finger=kin.finger,
+        kinematics=kin,
+        limits=tick.limits,
+        tactile=TactileFrame(timestamp=t, finger=kin.finger, counts=np.zeros((30, 3))),
+        contact=contact,
+        stability=Stability(0.9 if y else 0.1, y),
+        q_target=kin.q + 0.2 if q_target is None else q_target,
+        desired_direction_W=tick.desired if isinstance(desired, str) else desired,
+        normal_force_target=tick.normal_force if normal_force is None else normal_force,
+        friction_estimate=tick.friction,
+    )
+
+
+def lam_of(controller: QPController) -> np.ndarray:
+    assert controller.last_solution is not None
+    return controller.last_solution.x[controller.layout.lam]
+
+
+def angle(a: np.ndarray, b: np.ndarray) -> float:
+    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
+
+
+def test_approach_phase_is_pd_with_gravity_compensation(controller, finger) -> None:
+    tick = finger.tick()
+    kin = tick.kinematics
+    cmd = controller.compute(observation(tick, y=0))
+    assert cmd.info["phase"] == "approach"
+    expected = kin.M @ (400.0 * 0.2 * np.ones(4) - 40.0 * kin.v) + kin.g
+    np.testing.assert_allclose(
+        cmd.tau, np.clip(expected, -tick.limits.tau_max, tick.limits.tau_max)
+    )
+    # a stable classification without a valid contact estimate does not start the QP
+    cmd = controller.compute(observation(tick, y=1, valid=False))
+    assert cmd.info["phase"] == "approach"
+
+
+def test_direction_phase_starts_on_stable_contact_and_records_anchor(controller, finger) -> None:
+    tick = finger.tick(measured_tilt=0.2, desired_tilt=0.3)
+    cmd = controller.compute(observation(tick))
+    assert cmd.info["phase"] == "direction" and cmd.info["phase_change"] == "direction"
+    assert controller._data is not None
+    np.testing.assert_allclose(controller._data.anchor, tick.kinematics.p_point)
+    np.testing.assert_allclose(controller._first_direction, tick.measured)
+    assert "fallback" not in cmd.info and cmd.info["target_clamped"] is False
+    assert cmd.info["theta"] == pytest.approx(angle(tick.measured, tick.desired))
+
+
+def test_feasible_target_is_tracked_by_the_force(controller, finger) -> None:
+    for _ in range(20):
+        controller.reset()
+        tick = finger.tick(desired_tilt=float(finger.rng.uniform(0.0, ALPHA_MAX - 0.02)))
+        tick = dataclasses.replace(tick, measured=tick.desired)  # no measured error
+        cmd = controller.compute(observation(tick))
+        assert "fallback" not in cmd.info and not cmd.info["target_clamped"]
+        lam = lam_of(controller)
+        assert angle(lam, tick.desired) < 1e-4
+        assert lam @ tick.normal == pytest.approx(tick.normal_force, rel=1e-4)
+        assert np.all(np.abs(cmd.tau) <= tick.limits.tau_max)
+
+
+@pytest.mark.parametrize("name", ["index", "thumb"])
+def test_infeasible_target_is_clamped_to_the_cone_boundary(name: str) -> None:
+    controller = QPController.from_recipe(load_recipe("qp_direction.toml"))
+    f = SyntheticFinger(name, seed=22)
+    for k in range(20):
+        controller.reset()
+        tilt = float(f.rng.uniform(ALPHA_MAX + 0.05, math.pi))
+        tick = f.tick(desired_tilt=tilt, measured_tilt=0.1)
+        cmd = controller.compute(observation(tick))
+        assert cmd.info["target_clamped"] is True, k
+        assert "fallback" not in cmd.info
+        lam = lam_of(controller)
+        n, d = tick.normal, tick.desired
+        # the force sits on the boundary of the margin cone, in the plane of (n, desired),
+        # on the desired side: the closest feasible direction
+        assert angle(lam, n) == pytest.approx(ALPHA_MAX, abs=2e-3)
+        assert abs(np.cross(n, d) @ lam) / np.linalg.norm(lam) < 2e-3
+        assert (lam - (lam @ n) * n) @ (d - (d @ n) * n) > 0.0
+        closest = tilted(n, ALPHA_MAX, 0.0)  # any boundary direction: compare to the best one
+        best = max(
+            (tilted(n, ALPHA_MAX, phi) for phi in np.linspace(0, 2 * math.pi, 361)),
+            key=lambda c: float(c @ d),
+        )
+        assert angle(lam, best) < 0.02, closest
+        assert lam @ n >= 0.5 * tick.normal_force - 1e-6  # the contact is kept
+        assert np.all(np.abs(cmd.tau) <= tick.limits.tau_max)
+        assert cmd.info["theta_desired"] >= cmd.info["theta"] - 1e-12
+
+
+def test_no_solution_falls_back_safely_and_retries(controller, finger) -> None:
+    tick = finger.tick(measured_tilt=0.1, desired_tilt=0.2)
+    assert "fallback" not in controller.compute(observation(tick)).info
+    # 100 N of normal force cannot be produced within the torque limits: no solution
+    cmd = controller.compute(observation(tick, t=0.003, normal_force=100.0))
+    assert cmd.info["fallback"].startswith("proxsuite_warm")
+    assert cmd.info["fallback_count"] == 1 and cmd.info["solver_failures"] == 1
+    kin = tick.kinematics
+    push = kin.g + kin.J_v.T @ (0.3 * tick.normal)
+    np.testing.assert_allclose(cmd.tau, np.clip(push, -tick.limits.tau_max, tick.limits.tau_max))
+    assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= tick.limits.tau_max)
+    assert cmd.info["phase"] == "direction"  # the contact is kept, the QP is tried again
+    cmd = controller.compute(observation(tick, t=0.006, normal_force=100.0))
+    assert cmd.info["fallback_count"] == 2
+    cmd = controller.compute(observation(tick, t=0.009))
+    assert "fallback" not in cmd.info
+    assert cmd.info["fallback_count"] == 2 and cmd.info["solver_failures"] == 2
+    assert lam_of(controller) @ tick.normal == pytest.approx(tick.normal_force, rel=1e-4)
+
+
+def test_contact_loss_returns_to_approach(controller, finger) -> None:
+    tick = finger.tick()
+    controller.compute(observation(tick))
+    for k in range(5):  # lost_ticks = 5: the QP holds on with the last normal
+        cmd = controller.compute(observation(tick, t=0.003 * (k + 1), valid=False))
+        assert cmd.info["phase"] == "direction" and "fallback" not in cmd.info
+    cmd = controller.compute(observation(tick, t=0.02, valid=False))
+    assert cmd.info["phase"] == "approach" and cmd.info["phase_change"] == "approach"
+
+
+def test_missing_desired_direction_holds_the_first_stable_direction(controller, finger) -> None:
+    tick = finger.tick(measured_tilt=0.25)
+    cmd = controller.compute(observation(tick, desired=None))
+    assert cmd.info["theta"] == pytest.approx(0.0, abs=1e-12)
+    assert angle(lam_of(controller), tick.measured) < 1e-4
+    # a zero desired vector is also replaced (and reported)
+    cmd = controller.compute(observation(tick, t=0.003, desired=np.zeros(3)))
+    assert cmd.info["target_invalid"] is True and "fallback" not in cmd.info
+
+
+def test_measured_error_is_integrated(controller, finger) -> None:
+    """Closed on the MEASURED direction: a persistent error moves the QP's force target."""
+    tick = finger.tick(measured_tilt=0.05, desired_tilt=0.35, azimuths=(1.0, 1.0))
+    lam_angles = []
+    for k in range(30):
+        controller.compute(observation(tick, t=0.007 * k))  # a new tactile sample each tick
+        lam_angles.append(angle(lam_of(controller), tick.normal))
+    # the measurement says "not tilted enough": the commanded tilt grows beyond the target's
+    assert lam_angles[0] > 0.35
+    assert np.all(np.diff(lam_angles) > 0.0)
+    assert lam_angles[-1] <= ALPHA_MAX + 1e-6  # ... but never beyond the cone
+
+
+def test_reset_and_no_pivot_ablation(finger) -> None:
+    for recipe in ("qp_direction.toml", "qp_no_pivot.toml"):
+        c = QPController.from_recipe(load_recipe(recipe))
+        tick = finger.tick()
+        c.compute(observation(tick))
+        c.compute(observation(tick, normal_force=100.0))
+        assert c.fallback_count == 1
+        c.reset()
+        assert c.phase == "approach" and c.fallback_count == 0 and c.last_solution is None
+        cmd = c.compute(observation(tick))
+        assert "fallback" not in cmd.info
+    assert c.pivot is None and c.describe()["name"] == "qp_no_pivot"
+
+
+# -- garbage never gives NaN -----------------------------------------------------------------
+
+BAD = st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0])
+KIN_FIELDS = ["M", "h", "g", "J_v", "J_w", "dJv_v", "dJw_v", "q", "v", "p_point"]
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    field=st.sampled_from(
+        KIN_FIELDS
+        + [
+            "normal",
+            "force",
+            "desired",
+            "friction",
+            "force_target",
+            "q_target",
+            "tau_max",
+            "timestamp",
+            "none_contact",
+            "none_tactile",
+        ]
+    ),  # fmt: skip
+    bad=BAD,
+    index=st.integers(0, 15),
+    y=st.sampled_from([0, 1]),
+    warm=st.booleans(),
+)
+def test_garbage_observations_never_give_nan(field, bad, index, y, warm, finger) -> None:
+    controller = QPController.from_recipe(load_recipe("qp_direction.toml"))
+    tick = finger.tick()
+    if warm:  # garbage during the direction phase, not only before it
+        controller.compute(observation(tick))
+    obs = observation(tick, y=y, t=0.003)
+    kin = obs.kinematics
+    limits = obs.limits
+    if field in KIN_FIELDS:
+        arr = np.array(getattr(kin, field), dtype=float)
+        arr.reshape(-1)[index % arr.size] = bad
+        obs = dataclasses.replace(obs, kinematics=dataclasses.replace(kin, **{field: arr}))
+    elif field in ("normal", "force"):
+        c = obs.contact
+        assert c is not None
+        key = "normal_W" if field == "normal" else "force_W"
+        arr = np.array(getattr(c, key))
+        arr[index % 3] = bad
+        obs = dataclasses.replace(obs, contact=dataclasses.replace(c, **{key: arr}))
+    elif field == "desired":
+        arr = np.array(tick.desired)
+        arr[index % 3] = bad
+        obs = dataclasses.replace(obs, desired_direction_W=arr)
+    elif field == "friction":
+        obs = dataclasses.replace(obs, friction_estimate=bad)
+    elif field == "force_target":
+        obs = dataclasses.replace(obs, normal_force_target=bad)
+    elif field == "q_target":
+        arr = np.array(obs.q_target)
+        arr[index % 4] = bad
+        obs = dataclasses.replace(obs, q_target=arr)
+    elif field == "tau_max":
+        arr = np.array(limits.tau_max)
+        arr[index % 4] = bad
+        limits = dataclasses.replace(limits, tau_max=arr)
+        obs = dataclasses.replace(obs, limits=limits)
+    elif field == "timestamp":
+        assert obs.tactile is not None
+        obs = dataclasses.replace(obs, tactile=dataclasses.replace(obs.tactile, timestamp=bad))
+    elif field == "none_contact":
+        obs = dataclasses.replace(obs, contact=None)
+    else:
+        obs = dataclasses.replace(obs, tactile=None)
+    for _ in range(2):  # and the tick after
+        cmd = controller.compute(obs)
+        tau = cmd.tau
+        assert tau.shape == (4,)
+        assert np.all(np.isfinite(tau))
+        tau_max = np.where(np.isfinite(limits.tau_max) & (limits.tau_max >= 0), limits.tau_max, 0.0)
+        assert np.all(np.abs(tau) <= tau_max)
+        assert "error" not in cmd.info, cmd.info.get("error")  # handled, not by the catch-all
+        for value in cmd.info.values():
+            assert isinstance(value, str | int | float | bool | list)
+
+
+def test_non_finite_kinematics_fall_back(controller, finger) -> None:
+    tick = finger.tick()
+    kin = tick.kinematics
+    bad = dataclasses.replace(kin, M=np.full((4, 4), np.nan))
+    obs = dataclasses.replace(observation(tick), kinematics=bad)
+    cmd = controller.compute(obs)
+    assert cmd.info["fallback"] == "non-finite kinematics"
+    np.testing.assert_allclose(cmd.tau, np.clip(kin.g, -tick.limits.tau_max, tick.limits.tau_max))
+    both = dataclasses.replace(kin, M=np.full((4, 4), np.nan), g=np.full(4, np.nan))
+    cmd = controller.compute(dataclasses.replace(obs, kinematics=both))
+    assert cmd.info["fallback_torque"] == "zero" and not cmd.tau.any()
+    assert isinstance(kin, FingerKinematics)
