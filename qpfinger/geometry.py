@@ -24,6 +24,18 @@ from qpfinger.types import FloatArray
 _EPS = 1e-12
 
 
+def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b for 3-vectors (``np.cross`` costs about 10 us on arrays this small)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def norm3(a: FloatArray) -> float:
+    """Euclidean norm of a 3-vector (faster than ``np.linalg.norm`` on small arrays)."""
+    return math.sqrt(float(a[0]) * float(a[0]) + float(a[1]) * float(a[1])
+                     + float(a[2]) * float(a[2]))
+
+
 def skew(w: FloatArray) -> FloatArray:
     """Return S(w), the 3x3 matrix with S(w) x = w x x."""
     x, y, z = float(w[0]), float(w[1]), float(w[2])
@@ -62,7 +74,7 @@ def axis_angle_to_matrix(axis: FloatArray, angle: float) -> FloatArray:
     A zero axis gives the identity.
     """
     a = np.asarray(axis, dtype=float)
-    n = float(np.linalg.norm(a))
+    n = float(norm3(a))
     if n < _EPS or abs(angle) < _EPS:
         return np.eye(3)
     S = skew(a / n)
@@ -80,7 +92,7 @@ def matrix_to_axis_angle(R: FloatArray) -> tuple[FloatArray, float]:
     """
     Rm = np.asarray(R, dtype=float)
     w = np.array([Rm[2, 1] - Rm[1, 2], Rm[0, 2] - Rm[2, 0], Rm[1, 0] - Rm[0, 1]])
-    s = 0.5 * float(np.linalg.norm(w))
+    s = 0.5 * float(norm3(w))
     c = max(-1.0, min(1.0, 0.5 * (float(np.trace(Rm)) - 1.0)))
     theta = math.atan2(s, c)
     if c > 0.0 and s < 1e-15:
@@ -89,7 +101,7 @@ def matrix_to_axis_angle(R: FloatArray) -> tuple[FloatArray, float]:
         B = (0.5 * (Rm + Rm.T) - c * np.eye(3)) / (1.0 - c)  # = r r^T
         k = int(np.argmax(np.diag(B)))
         r = B[:, k] / math.sqrt(max(B[k, k], _EPS))
-        r = r / np.linalg.norm(r)
+        r = r / norm3(r)
         if float(r @ w) < 0.0:
             r = -r
         return r, theta
@@ -99,13 +111,13 @@ def matrix_to_axis_angle(R: FloatArray) -> tuple[FloatArray, float]:
 def any_perpendicular(v: FloatArray) -> FloatArray:
     """A unit vector perpendicular to ``v`` (v need not be normalised; zero gives x)."""
     a = np.asarray(v, dtype=float)
-    n = float(np.linalg.norm(a))
+    n = float(norm3(a))
     if n < _EPS:
         return np.array([1.0, 0.0, 0.0])
     a = a / n
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    p = np.cross(a, helper)
-    return p / np.linalg.norm(p)
+    p = cross3(a, helper)
+    return p / norm3(p)
 
 
 def rotation_between(
@@ -146,8 +158,8 @@ def rotation_between(
         raise InputError(
             f"f and f_d must be finite, got f={fa.tolist()} and f_d={fb.tolist()}"
         )
-    na = float(np.linalg.norm(fa))
-    nb = float(np.linalg.norm(fb))
+    na = float(norm3(fa))
+    nb = float(norm3(fb))
     if nb < eps:
         raise InputError(
             f"the desired direction f_d must be a non-zero vector (|f_d| >= {eps}), "
@@ -158,8 +170,8 @@ def rotation_between(
     u = fa / na
     ud = fb / nb
     c = max(-1.0, min(1.0, float(u @ ud)))
-    w = np.cross(u, ud)
-    s = float(np.linalg.norm(w))
+    w = cross3(u, ud)
+    s = float(norm3(w))
     theta = math.atan2(s, c)
     if s < 1e-12:
         r = any_perpendicular(u)
@@ -167,7 +179,7 @@ def rotation_between(
             return np.eye(3), 0.0, r
         return axis_angle_to_matrix(r, math.pi), math.pi, r
     r = w - float(w @ u) * u
-    r = r / np.linalg.norm(r)
+    r = r / norm3(r)
     S = skew(r)
     R = np.eye(3) + s * S + (1.0 - c) * (S @ S)
     return R, theta, r
@@ -175,17 +187,17 @@ def rotation_between(
 
 def angle_between(a: FloatArray, b: FloatArray) -> float:
     """Angle in [0, pi] between two vectors; NaN when either is (near) zero or non-finite."""
-    na = float(np.linalg.norm(a))
-    nb = float(np.linalg.norm(b))
+    na = float(norm3(a))
+    nb = float(norm3(b))
     if not (math.isfinite(na) and math.isfinite(nb)) or na < 1e-12 or nb < 1e-12:
         return float("nan")
-    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b)))
+    return math.atan2(float(norm3(cross3(a, b))), float(np.dot(a, b)))
 
 
 def unit(v: FloatArray, name: str = "vector") -> FloatArray:
     """Return v/|v|; raise InputError for a zero or non-finite vector."""
     a = np.asarray(v, dtype=float)
-    n = float(np.linalg.norm(a))
+    n = float(norm3(a))
     if not math.isfinite(n) or n < _EPS:
         raise InputError(f"{name} must be a finite non-zero vector, got {a.tolist()}")
     return a / n
@@ -199,8 +211,8 @@ def frame_from_normal(n: FloatArray, hint: FloatArray | None = None) -> FloatArr
     nz = unit(n, "normal")
     h = any_perpendicular(nz) if hint is None else np.asarray(hint, dtype=float)
     o = h - (h @ nz) * nz
-    if np.linalg.norm(o) < 1e-9:
+    if norm3(o) < 1e-9:
         o = any_perpendicular(nz)
-    o = o / np.linalg.norm(o)
-    t = np.cross(nz, o)
+    o = o / norm3(o)
+    t = cross3(nz, o)
     return np.column_stack([o, t, nz])

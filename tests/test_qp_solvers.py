@@ -208,9 +208,13 @@ def test_unknown_backend_lists_the_valid_ones() -> None:
 def test_workspace_is_persistent(formulation) -> None:
     solver = _solver(formulation, "proxsuite_warm")
     assert isinstance(solver, ProxsuiteWorkspace)
-    problems = _problems(formulation, SyntheticFinger("index", seed=3).trajectory(3))
+    problems = _problems(formulation, SyntheticFinger("index", seed=3).trajectory(5))
+    solver.solve(problems[0])
     qp = solver._qp
-    for p in problems:
+    for p in problems[1:]:
         solver.solve(p)
     assert solver._qp is qp  # one proxsuite object, updated in place
+    solver.reset()
+    solver.solve(problems[0])
+    assert solver._qp is not qp  # ... until a reset (or a failure): then a fresh, cold one
     assert qpsolvers.available_solvers  # the generic path has backends

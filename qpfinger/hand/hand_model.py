@@ -16,11 +16,18 @@ import numpy as np
 import pinocchio as pin
 
 from qpfinger.exceptions import InputError, ModelError, require_finite
-from qpfinger.geometry import skew
+from qpfinger.geometry import cross3, skew
 from qpfinger.hand.hand_description import HandDescription
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _finite16(name: str, x: FloatArray) -> FloatArray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (16,) or not np.isfinite(arr).all():
+        return require_finite(name, x, (16,))  # raises with the precise message
+    return arr
 
 
 class HandModel:
@@ -73,6 +80,11 @@ class HandModel:
         self._v = np.zeros(self.model.nv)
         self._zero_a = np.zeros(self.model.nv)
         self._M = np.zeros((self.model.nv, self.model.nv))
+        self._lower = np.tril_indices(self.model.nv, -1)
+        self._finger_block = {
+            f: np.ix_(self._finger_v[f], self._finger_v[f]) for f in FINGERS
+        }
+        self._finger_q = {f: self.idx_q[self.description.finger_slice(f)] for f in FINGERS}
         self._g = np.zeros(self.model.nv)
         self._h = np.zeros(self.model.nv)
         self.update(self.neutral(), np.zeros(16))
@@ -107,14 +119,14 @@ class HandModel:
         Raises:
             InputError: wrong length or non-finite values.
         """
-        q = require_finite("q", q, (16,))
-        v = require_finite("v", v, (16,))
+        q = _finite16("q", q)
+        v = _finite16("v", v)
         m, d = self.model, self.data
         self._q[self.idx_q] = q
         self._v[self.idx_v] = v
-        pin.crba(m, d, self._q)
-        M = d.M
-        self._M[:] = np.triu(M) + np.triu(M, 1).T
+        pin.crba(m, d, self._q)  # fills the upper triangle
+        self._M[:] = d.M
+        self._M[self._lower] = self._M.T[self._lower]
         self._h[:] = pin.nonLinearEffects(m, d, self._q, self._v)
         self._g[:] = pin.computeGeneralizedGravity(m, d, self._q)
         # first-order kinematics with zero acceleration: data.a holds the drift dJ v
@@ -145,7 +157,9 @@ class HandModel:
             point_E: point in {E} [m] (default: the tip frame origin).
         """
         self._check_finger(finger)
-        point = np.zeros(3) if point_E is None else require_finite("point_E", point_E, (3,))
+        point = np.zeros(3) if point_E is None else np.asarray(point_E, dtype=float)
+        if point.shape != (3,) or not np.isfinite(point).all():
+            point = require_finite("point_E", point_E, (3,))
         fid = self.tip_frame_id[finger]
         m, d = self.model, self.data
         cols = self._finger_v[finger]
@@ -159,12 +173,13 @@ class HandModel:
         vel = pin.getFrameVelocity(m, d, fid, _LWA)
         w = vel.angular
         alpha = acc.angular
-        dJv_v = acc.linear + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+        w_r = cross3(w, r)
+        dJv_v = acc.linear + cross3(alpha, r) + cross3(w, w_r)
         return FingerKinematics(
             finger=finger,
-            q=self._q[self.idx_q[self.description.finger_slice(finger)]].copy(),
-            v=self._v[cols].copy(),
-            M=self._M[np.ix_(cols, cols)].copy(),
+            q=self._q[self._finger_q[finger]],
+            v=self._v[cols],
+            M=self._M[self._finger_block[finger]],
             h=self._h[cols].copy(),
             g=self._g[cols].copy(),
             p_tip=oMf.translation.copy(),

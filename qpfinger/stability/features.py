@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from operator import mul as _mul
 from typing import Any
 
 import numpy as np
@@ -88,9 +89,6 @@ FEATURE_SCHEMA: tuple[str, ...] = (
 
 N_FEATURES = len(FEATURE_SCHEMA)
 
-# per-frame summary layout (columns of the ring buffer)
-_S, _W, _CX, _CY, _CZ, _NX, _NY, _NZ, _FX, _FY, _FZ, _FN, _TX, _TY, _TZ, _RATIO, _ACT = range(17)
-_N_SUMMARY = 17
 _RAD2DEG = 180.0 / math.pi
 
 
@@ -163,20 +161,12 @@ class FeatureExtractor:
         self._M = np.ascontiguousarray(M.reshape(3 * n, 4))
         self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
-        N = self.settings.window
-        # ring buffers written twice (at h and h + N) so that [h, h + N) is the window in order
-        self._ring = np.zeros((2 * N, _N_SUMMARY))
-        self._wring = np.zeros((2 * N, n))
-        self._times = np.zeros(2 * N)
-        # rows of the window operator: OLS slope weights (set per tick), first, prev, last,
-        # and the N - 2 second differences
-        ops = np.zeros((4 + N - 2, N))
-        ops[1, 0] = 1.0
-        ops[2, N - 2] = 1.0
-        ops[3, N - 1] = 1.0
-        for i in range(N - 2):
-            ops[4 + i, i : i + 3] = (1.0, -2.0, 1.0)
-        self._ops = ops
+        # the window: per-frame numbers, load patterns and timestamps, oldest first
+        self._rows: list[tuple[float, ...]] = []
+        self._patterns: list[FloatArray] = []
+        self._ft: list[tuple[float, float, float]] = []
+        # columns: t, S, S^+, W, c_x, c_y, c_z, shear ratio, |second difference of F_t|^2
+        self._cols: tuple[list[float], ...] = tuple([] for _ in range(9))
         self.reset()
 
     @classmethod
@@ -191,7 +181,11 @@ class FeatureExtractor:
     def reset(self) -> None:
         """Empty the window."""
         self._count = 0
-        self._head = 0  # next write position in [0, N)
+        self._rows.clear()
+        self._patterns.clear()
+        self._ft.clear()
+        for col in self._cols:
+            col.clear()
 
     @property
     def window(self) -> int:
@@ -211,27 +205,23 @@ class FeatureExtractor:
     @property
     def last_timestamp(self) -> float:
         """Timestamp of the newest frame [s] (-inf when empty)."""
-        if self._count == 0:
-            return -math.inf
-        N = self.settings.window
-        return float(self._times[(self._head - 1) % N])
+        return self._cols[0][-1] if self._cols[0] else -math.inf
 
     # -- per frame ---------------------------------------------------------------------
-    def summarise(self, counts: FloatArray) -> tuple[list[float], FloatArray]:
-        """The per-frame numbers of one frame (see the module docstring) and its normalised
-        load pattern w_k / (W + s_0)."""
+    def summarise(self, counts: FloatArray) -> tuple[tuple[float, ...], FloatArray]:
+        """The per-frame numbers of one frame (see the module docstring), as the tuple
+        (S, W, c_x, c_y, c_z, n_x, n_y, n_z, F_x, F_y, F_z, F_n, F_t,x, F_t,y, F_t,z, ratio,
+        m), and its normalised load pattern w_k / (W + s_0)."""
         st = self.settings
         w = counts[:, 2] - st.activity_threshold
         np.maximum(w, 0.0, out=w)
-        wsum = (w @ self._B).tolist()
+        W, px, py, pz, nx, ny, nz = (w @ self._B).tolist()
         fx, fy, fz, S = (counts.reshape(-1) @ self._M).tolist()
         active = float(np.count_nonzero(w))
-        W = wsum[0]
         if W > 0.0:
-            cx, cy, cz = wsum[1] / W, wsum[2] / W, wsum[3] / W
+            cx, cy, cz = px / W, py / W, pz / W
         else:
             cx, cy, cz = self._pad_centre_list
-        nx, ny, nz = wsum[4], wsum[5], wsum[6]
         nn = math.sqrt(nx * nx + ny * ny + nz * nz)
         if nn > 0.0:
             nx, ny, nz = nx / nn, ny / nn, nz / nn
@@ -239,7 +229,8 @@ class FeatureExtractor:
         tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
         ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
         w *= 1.0 / (W + st.signal_scale)
-        return [S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active], w
+        row = (S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active)
+        return row, w
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
         """Add one frame to the window.
@@ -267,15 +258,29 @@ class FeatureExtractor:
             self.reset()
             return False
         row, w = self.summarise(C)
-        N = self.settings.window
-        h = self._head
-        self._ring[h] = row
-        self._ring[h + N] = row
-        self._wring[h] = w
-        self._wring[h + N] = w
-        self._times[h] = timestamp
-        self._times[h + N] = timestamp
-        self._head = h + 1 if h + 1 < N else 0
+        S, W, cx, cy, cz = row[0], row[1], row[2], row[3], row[4]
+        tx, ty, tz = row[12], row[13], row[14]
+        cols = self._cols
+        if self._count >= 2:  # newest second difference of the shear F_t
+            (ax, ay, az), (bx, by, bz) = self._ft[-2], self._ft[-1]
+            ux = tx - 2.0 * bx + ax
+            uy = ty - 2.0 * by + ay
+            uz = tz - 2.0 * bz + az
+            d2 = ux * ux + uy * uy + uz * uz
+        else:
+            d2 = 0.0
+        values = (float(timestamp), S, S if S > 0.0 else 0.0, W, cx, cy, cz, row[15], d2)
+        if len(self._rows) == self.settings.window:
+            for col in cols:
+                del col[0]
+            del self._rows[0]
+            del self._patterns[0]
+            del self._ft[0]
+        for col, v in zip(cols, values, strict=True):
+            col.append(v)
+        self._rows.append(row)
+        self._patterns.append(w)
+        self._ft.append((tx, ty, tz))
         self._count += 1
         return True
 
@@ -292,59 +297,54 @@ class FeatureExtractor:
         return np.array(self.feature_list())
 
     def feature_list(self) -> list[float]:
-        """:meth:`features` as a list of floats (the classifier's fast path); the window must
-        be full."""
+        """:meth:`features` as a list of floats (the classifier's fast path, plain Python
+        arithmetic on the window's per-frame numbers); the window must be full."""
         st = self.settings
         s0 = st.signal_scale
-        N = st.window
-        h = self._head
-        win = self._ring[h : h + N]  # oldest first
-        t = self._times[h : h + N]
-        # one product gives the slopes, the first/prev/last rows and the second differences
-        tc = t - t.sum() / N
-        den = float(tc @ tc)
-        self._ops[0] = tc
-        self._ops[0] *= 1.0 / den if den > 0.0 else 0.0
-        G = self._ops @ win
-        slope, first, prev, last = G[:4].tolist()
-        d2 = G[4:, _TX : _TZ + 1]
-        e2 = float(np.einsum("ij,ij->", d2, d2))
-        S = win[:, _S]
-        s_pos_sum = float(np.maximum(S, 0.0).sum())
-        s_min = max(float(S.min()), 0.0)
-        w_min = float(win[:, _W].min())
-        s_mean = s_pos_sum / N + s0
-        s_last = last[_S] if last[_S] > 0.0 else 0.0
+        ts, S, Sp, W, cx, cy, cz, ratio, d2 = self._cols
+        N = len(ts)
+        tm = sum(ts) / N
+        tc = [t - tm for t in ts]
+        den = sum(map(_mul, tc, tc))
+        inv = 1.0 / den if den > 0.0 else 0.0
+        s_mean = sum(Sp) / N + s0
+        rows = self._rows
+        first = rows[0]
+        prev = rows[N - 2]
+        last = rows[N - 1]
         x = [0.0] * N_FEATURES
-        x[0] = math.log1p(s_last / s0)
-        x[1] = math.log1p(s_min / s0)
-        x[3] = min(max(slope[_S] / s_mean, -20.0), 20.0)
-        x[12] = last[_ACT] / 10.0
-        if not w_min > st.min_contact_weight:
+        x[0] = math.log1p(Sp[-1] / s0)
+        x[1] = math.log1p(min(Sp) / s0)
+        x[3] = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
+        x[12] = last[16] / 10.0
+        if not min(W) > st.min_contact_weight:
             return x
         x[2] = 1.0
-        x[4] = min(last[_RATIO], 3.0)
-        x[5] = min(max(slope[_RATIO], -30.0), 30.0)
-        vx, vy, vz = slope[_CX], slope[_CY], slope[_CZ]
-        x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * 1e3)
-        dx = last[_CX] - prev[_CX]
-        dy = last[_CY] - prev[_CY]
-        dz = last[_CZ] - prev[_CZ]
+        x[4] = min(last[15], 3.0)
+        x[5] = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
+        vx = sum(map(_mul, tc, cx))
+        vy = sum(map(_mul, tc, cy))
+        vz = sum(map(_mul, tc, cz))
+        x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
+        dx = last[2] - prev[2]
+        dy = last[3] - prev[3]
+        dz = last[4] - prev[4]
         x[7] = math.log1p(math.sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
-        x[8] = math.log1p(_angle_deg(first[_NX : _NZ + 1], last[_NX : _NZ + 1]))
-        x[9] = math.log1p(_angle_deg(first[_FX : _FZ + 1], last[_FX : _FZ + 1]))
-        x[10] = math.log1p(100.0 * math.sqrt(e2 / (N - 2)) / s_mean)
-        x[11] = float(np.abs(self._wring[h + N - 1] - self._wring[h]).sum())
+        x[8] = math.log1p(_angle_deg(first[5], first[6], first[7], last[5], last[6], last[7]))
+        x[9] = math.log1p(_angle_deg(first[8], first[9], first[10], last[8], last[9], last[10]))
+        x[10] = math.log1p(100.0 * math.sqrt(sum(d2[2:]) / (N - 2)) / s_mean)
+        d = self._patterns[-1] - self._patterns[0]
+        x[11] = float(np.abs(d, out=d).sum())
         return x
 
 
-def _angle_deg(a: list[float], b: list[float]) -> float:
+def _angle_deg(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> float:
     """Angle between two 3-vectors [deg] (0 when either is zero), via atan2 (accurate near 0)."""
-    cx = a[1] * b[2] - a[2] * b[1]
-    cy = a[2] * b[0] - a[0] * b[2]
-    cz = a[0] * b[1] - a[1] * b[0]
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
     s = math.sqrt(cx * cx + cy * cy + cz * cz)
-    c = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    c = ax * bx + ay * by + az * bz
     if s == 0.0 and c == 0.0:
         return 0.0
     return math.atan2(s, c) * _RAD2DEG
