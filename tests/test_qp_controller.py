@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ def observation(
     tick: SyntheticTick,
     t: float = 0.0,
     y: int = 1,
-    desired: np.ndarray | None | str = "tick",
+    desired: np.ndarray | str | None = "tick",
     valid: bool = True,
     normal_force: float | None = None,
     q_target: np.ndarray | None = None,
@@ -155,7 +156,8 @@ def test_no_solution_falls_back_safely_and_retries(controller, finger) -> None:
     push = kin.g + kin.J_v.T @ (0.3 * tick.normal)
     np.testing.assert_allclose(cmd.tau, np.clip(push, -tick.limits.tau_max, tick.limits.tau_max))
     assert np.all(np.isfinite(cmd.tau)) and np.all(np.abs(cmd.tau) <= tick.limits.tau_max)
-    assert cmd.info["phase"] == "direction"  # the contact is kept, the QP is tried again
+    assert cmd.info["phase"] == "fallback" and cmd.info["solver_failure"] is True
+    assert controller.phase == "direction"  # the contact is kept, the QP is tried again
     cmd = controller.compute(observation(tick, t=0.006, normal_force=100.0))
     assert cmd.info["fallback_count"] == 2
     cmd = controller.compute(observation(tick, t=0.009))
@@ -215,27 +217,15 @@ def test_reset_and_no_pivot_ablation(finger) -> None:
 
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0])
 KIN_FIELDS = ["M", "h", "g", "J_v", "J_w", "dJv_v", "dJw_v", "q", "v", "p_point"]
+OTHER_FIELDS = ["normal", "force", "desired", "friction", "force_target", "q_target", "tau_max"]
+OTHER_FIELDS += ["timestamp", "none_contact", "none_tactile"]
 
 
 @settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
-    field=st.sampled_from(
-        KIN_FIELDS
-        + [
-            "normal",
-            "force",
-            "desired",
-            "friction",
-            "force_target",
-            "q_target",
-            "tau_max",
-            "timestamp",
-            "none_contact",
-            "none_tactile",
-        ]
-    ),  # fmt: skip
+    field=st.sampled_from(KIN_FIELDS + OTHER_FIELDS),
     bad=BAD,
     index=st.integers(0, 15),
     y=st.sampled_from([0, 1]),
@@ -252,14 +242,16 @@ def test_garbage_observations_never_give_nan(field, bad, index, y, warm, finger)
     if field in KIN_FIELDS:
         arr = np.array(getattr(kin, field), dtype=float)
         arr.reshape(-1)[index % arr.size] = bad
-        obs = dataclasses.replace(obs, kinematics=dataclasses.replace(kin, **{field: arr}))
+        changes: dict[str, Any] = {field: arr}
+        obs = dataclasses.replace(obs, kinematics=dataclasses.replace(kin, **changes))
     elif field in ("normal", "force"):
         c = obs.contact
         assert c is not None
         key = "normal_W" if field == "normal" else "force_W"
         arr = np.array(getattr(c, key))
         arr[index % 3] = bad
-        obs = dataclasses.replace(obs, contact=dataclasses.replace(c, **{key: arr}))
+        changes = {key: arr}
+        obs = dataclasses.replace(obs, contact=dataclasses.replace(c, **changes))
     elif field == "desired":
         arr = np.array(tick.desired)
         arr[index % 3] = bad
@@ -285,7 +277,8 @@ def test_garbage_observations_never_give_nan(field, bad, index, y, warm, finger)
     else:
         obs = dataclasses.replace(obs, tactile=None)
     for _ in range(2):  # and the tick after
-        cmd = controller.compute(obs)
+        with np.errstate(over="ignore", invalid="ignore"):  # 1e300 inputs overflow on purpose
+            cmd = controller.compute(obs)
         tau = cmd.tau
         assert tau.shape == (4,)
         assert np.all(np.isfinite(tau))

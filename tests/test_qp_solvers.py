@@ -69,6 +69,7 @@ def _solver(formulation, backend: str):
 
 
 def _check_feasible(p: Problem, x: np.ndarray, tol: float) -> None:
+    assert p.A is not None and p.G is not None and p.lb is not None and p.ub is not None
     assert np.abs(p.A @ x - p.b).max() <= tol
     assert (p.G @ x - p.h).max() <= tol
     assert np.all(x >= p.lb - tol) and np.all(x <= p.ub + tol)
@@ -78,6 +79,7 @@ def test_fast_path_and_qpsolvers_agree_on_random_ticks(formulation) -> None:
     problems = _problems(formulation, _random_ticks(120), random_anchor=True)
     warm = _solver(formulation, "proxsuite_warm")
     daqp = _solver(formulation, "qpsolvers:daqp")
+    direct = _solver(formulation, "daqp")
     proxqp = make_solver(
         "qpsolvers:proxqp", n=11, n_eq=4, n_in=6, box=True,
         options={"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True},
@@ -87,7 +89,13 @@ def test_fast_path_and_qpsolvers_agree_on_random_ticks(formulation) -> None:
         x_fast = warm.solve(p).x
         x_daqp = daqp.solve(p).x
         x_prox = proxqp.solve(p).x
-        worst = max(worst, np.abs(x_fast - x_daqp).max(), np.abs(x_prox - x_daqp).max())
+        x_direct = direct.solve(p).x
+        worst = max(
+            worst,
+            np.abs(x_fast - x_daqp).max(),
+            np.abs(x_prox - x_daqp).max(),
+            np.abs(x_direct - x_daqp).max(),
+        )
         _check_feasible(p, x_fast, TOL)
     assert len(problems) >= 100
     assert worst <= TOL
@@ -137,10 +145,11 @@ def test_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> N
         assert it_warm <= it_cold + len(problems)
 
 
-def test_solutions_respect_friction_cone_and_torque_limits(formulation) -> None:
+@pytest.mark.parametrize("backend", ["proxsuite_warm", "daqp"])
+def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend: str) -> None:
     _, tasks, constraints, pyramid = formulation
     buffers = QPBuffers(LAYOUT, tasks, constraints)
-    solver = _solver(formulation, "proxsuite_warm")
+    solver = _solver(formulation, backend)
     rng = np.random.default_rng(7)
     fingers = [SyntheticFinger(n, seed=200 + i) for i, n in enumerate(("index", "thumb"))]
     for k in range(200):
@@ -170,7 +179,7 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation) -> None:
 
 
 @pytest.mark.parametrize(
-    "backend", ["proxsuite_warm", "proxsuite_cold", "qpsolvers:daqp", "qpsolvers:proxqp"]
+    "backend", ["proxsuite_warm", "proxsuite_cold", "daqp", "qpsolvers:daqp", "qpsolvers:proxqp"]
 )
 def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulation, backend) -> None:
     _, tasks, constraints, pyramid = formulation

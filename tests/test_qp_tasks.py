@@ -62,7 +62,7 @@ def all_blocks() -> tuple[list, list]:
 
 def test_layout() -> None:
     assert LAYOUT.size == 11
-    assert (QDD, LAM, TAU) == (slice(0, 4), slice(4, 7), slice(7, 11))
+    assert (slice(0, 4), slice(4, 7), slice(7, 11)) == (QDD, LAM, TAU)
     assert len(LAYOUT.names()) == 11
     with pytest.raises(ValueError):
         VariableLayout(0)
@@ -106,7 +106,7 @@ def test_blocks_have_right_shapes_and_columns(finger: SyntheticFinger) -> None:
         M, v = c.matrices(data)
         if c.kind == "bounds":
             assert M.shape == v.shape == (c.dim,)
-            assert np.all(M <= v), c.name
+            assert np.all(v >= M), c.name
         else:
             assert M.shape == (c.dim, 11) and v.shape == (c.dim,), c.name
         if c.name in COLUMNS:
@@ -124,6 +124,8 @@ def test_assembly_equals_sum_of_task_costs(finger: SyntheticFinger) -> None:
     q = sum(t.cost(data)[1] for t in tasks)
     np.testing.assert_allclose(problem.P, P, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(problem.q, q, rtol=1e-12, atol=1e-12)
+    assert problem.A is not None and problem.G is not None
+    assert problem.lb is not None and problem.ub is not None
     assert problem.A.shape == (4, 11) and problem.G.shape == (4 + 2, 11)
     assert np.all(np.isinf(problem.lb[LAM])) and np.all(np.isinf(problem.ub[LAM]))
     # the slow path (fresh buffers) gives the same problem
@@ -217,7 +219,7 @@ def test_rotation_task_matches_finite_differences(finger: SyntheticFinger) -> No
         alpha_model = A @ x - b + target
         hh = 1e-5
 
-        def omega(s: float) -> np.ndarray:
+        def omega(s: float, q=q, v=v, qdd=qdd, point=point) -> np.ndarray:
             k = _at(finger, q + v * s + 0.5 * qdd * s * s, v + qdd * s, point)
             return k.J_w @ (v + qdd * s)
 
@@ -296,13 +298,13 @@ def test_closest_feasible_direction() -> None:
     fallback = np.array([1.0, 0.0, 0.0])
     alpha_max = math.atan(0.7)
     inside = tilted(n, 0.5, 1.0)
-    out, clamped = pyr.closest_feasible_direction(inside, n, 0.8, fallback)
+    kept, clamped = pyr.closest_feasible_direction(inside, n, 0.8, fallback)
     assert not clamped
-    np.testing.assert_allclose(out, inside)
+    np.testing.assert_allclose(kept, inside)
     for tilt in (0.7, 1.2, 2.0, 3.0):
         d = tilted(n, tilt, 0.4)
-        out, clamped = pyr.closest_feasible_direction(d, n, 0.8, fallback)
-        out = np.asarray(out)
+        boundary, clamped = pyr.closest_feasible_direction(d, n, 0.8, fallback)
+        out = np.asarray(boundary)
         assert clamped
         assert np.linalg.norm(out) == pytest.approx(1.0)
         assert math.acos(out @ n) == pytest.approx(alpha_max, abs=1e-12)
@@ -314,16 +316,16 @@ def test_closest_feasible_direction() -> None:
             c = tilted(n, alpha_max, phi)
             assert c @ d <= out @ d + 1e-12
     # anti-parallel: any boundary direction is closest; the fallback tangent decides
-    out, clamped = pyr.closest_feasible_direction(-n, n, 0.8, fallback)
+    anti, clamped = pyr.closest_feasible_direction(-n, n, 0.8, fallback)
     assert clamped
-    np.testing.assert_allclose(out, math.cos(alpha_max) * n + math.sin(alpha_max) * fallback)
+    np.testing.assert_allclose(anti, math.cos(alpha_max) * n + math.sin(alpha_max) * fallback)
     # zero effective friction: only the normal is feasible
-    out, clamped = pyr.closest_feasible_direction(tilted(n, 0.2, 0.0), n, 0.05, fallback)
+    only_n, clamped = pyr.closest_feasible_direction(tilted(n, 0.2, 0.0), n, 0.05, fallback)
     assert clamped
-    np.testing.assert_allclose(out, n, atol=1e-12)
+    np.testing.assert_allclose(only_n, n, atol=1e-12)
 
 
-def test_clamp_ratio() -> None:
+def test_clamp_ratio_and_correction() -> None:
     pyr = FrictionPyramid(LAYOUT, 4, 0.1)
     mu_in = pyr.inner_coefficient(0.8)
     s, clamped = pyr.clamp_ratio((0.3, 0.0), 0.8)
@@ -331,6 +333,15 @@ def test_clamp_ratio() -> None:
     s, clamped = pyr.clamp_ratio((0.0, 2.0), 0.8)
     assert clamped
     assert max(c * s[0] + si * s[1] for c, si in pyr._facets_2d) == pytest.approx(mu_in)
+    # a correction is shortened, the feasible base is kept: at the vertex (0.7, 0) any
+    # outward correction vanishes, an inward one is kept whole
+    vertex = (0.7, 0.0)
+    s, clamped = pyr.clamp_correction(vertex, (0.2, 0.1), 0.8)
+    assert clamped and s == pytest.approx(vertex)
+    s, clamped = pyr.clamp_correction(vertex, (-0.2, 0.05), 0.8)
+    assert not clamped and s == pytest.approx((0.5, 0.05))
+    s, clamped = pyr.clamp_correction((0.0, 0.0), (0.0, 1.0), 0.8)
+    assert clamped and s == pytest.approx((0.0, 0.7))  # up to the vertex along t
 
 
 def test_pyramid_rejects_bad_parameters() -> None:
@@ -364,8 +375,9 @@ def test_joint_limit_bounds_keep_the_joints_inside_over_the_horizon(
             assert np.all(np.abs(v_next[ok]) <= lim.v_max[ok] + 1e-9)
     # beyond the upper limit and still going up: the bounds ask to come back down
     q = lim.q_max + 0.01
-    lo, hi = jl.acceleration_bounds(q, np.full(4, 0.5), lim)
-    assert np.all(np.asarray(hi) < 0.0) and np.all(np.asarray(lo) <= np.asarray(hi))
+    lo_list, hi_list = jl.acceleration_bounds(q, np.full(4, 0.5), lim)
+    assert np.all(np.asarray(hi_list) < 0.0)
+    assert np.all(np.asarray(lo_list) <= np.asarray(hi_list))
     # crossing intervals (too fast to stop within v_max): the position interval wins
     q = lim.q_max - 1e-4
     v = np.full(4, 6.9)
@@ -375,8 +387,8 @@ def test_joint_limit_bounds_keep_the_joints_inside_over_the_horizon(
     np.testing.assert_allclose(hi, 2 * (lim.q_max - pred) / dt**2)
     # the cap keeps them finite
     capped = JointLimits(LAYOUT, horizon=0.001, max_acceleration=100.0)
-    lo, hi = capped.acceleration_bounds(lim.q_max + 1.0, np.zeros(4), lim)
-    assert np.all(np.abs(lo) <= 100.0) and np.all(np.abs(hi) <= 100.0)
+    lo_list, hi_list = capped.acceleration_bounds(lim.q_max + 1.0, np.zeros(4), lim)
+    assert max(map(abs, lo_list)) <= 100.0 and max(map(abs, hi_list)) <= 100.0
 
 
 def test_torque_bounds(finger: SyntheticFinger) -> None:

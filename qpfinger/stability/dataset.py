@@ -43,9 +43,14 @@ contact points and v_s the normal-force weighted mean sliding speed at those poi
   threshold sits above that creep, so that creeping inside the cone is stable;
 * unstable (label 0): sliding (v_s >= threshold) or not in contact, AFTER the first contact
   of the episode;
-* unlabelled (label -1): frames before the first contact; they are neither stable nor
-  unstable and are left out of training and scoring (the classifier still runs over them,
-  so that its window is filled as in the closed loop).
+* unlabelled (label -1): frames before the first contact, which are neither stable nor
+  unstable; and in-contact frames whose contact the taxels barely sense: the share of a
+  load at the centre of pressure that reaches the taxels (the sensor's own spreading kernel,
+  :meth:`XelaSensor.force_shares`) is below ``min_coverage`` (0.5), e.g. when the finger has
+  slid or rolled onto the bare proximal end of its capsule. No tactile classifier can judge
+  a contact its sensor does not see. Unlabelled frames are left out of training and scoring
+  (the classifier still runs over them, so that its window is filled as in the closed loop);
+  the dataset keeps their ``coverage``.
 
 Onsets: a ground-truth onset is a step where the 1 kHz label changes from stable (held for at
 least ``onset_min_stable_s``, 30 ms) to unstable (held for at least ``onset_min_unstable_s``,
@@ -58,7 +63,9 @@ File format
 ==================  =====================  ==================================================
 key                 shape, dtype           meaning
 ==================  =====================  ==================================================
-counts              (F, 30, 3) float32     the frames' counts (:class:`TactileFrame.counts`)
+counts              (F, 30, 3) int16       the frames' counts (:class:`TactileFrame.counts`);
+                    or float32             int16 when they are whole counts (the default
+                                           quantisation of 1 count), float32 otherwise
 timestamp           (F,) float64           sample time of each frame [s]
 received            (F,) float64           delivery time (timestamp + latency) [s]
 episode             (F,) int32             episode id of each frame (frames are grouped and
@@ -105,8 +112,17 @@ EVENTS: tuple[str, ...] = ("hold", "push", "friction_drop", "retract", "unload")
 ONSET_KINDS: tuple[str, ...] = ("slip", "loss")
 
 _ARRAY_KEYS = (
-    "counts", "timestamp", "received", "episode", "label", "normal_force", "slip_speed",
-    "coverage", "onset_episode", "onset_time", "onset_kind",
+    "counts",
+    "timestamp",
+    "received",
+    "episode",
+    "label",
+    "normal_force",
+    "slip_speed",
+    "coverage",
+    "onset_episode",
+    "onset_time",
+    "onset_kind",
 )
 
 
@@ -168,9 +184,11 @@ class GeneratorSettings:
         lo, hi = self.friction_range
         if not (0.0 < lo <= hi <= 5.0):
             raise ConfigError(f"friction_range must satisfy 0 < lo <= hi <= 5, got {lo, hi}")
-        if len(self.event_weights) != len(EVENTS) or min(self.event_weights) < 0 or sum(
-            self.event_weights
-        ) <= 0:
+        if (
+            len(self.event_weights) != len(EVENTS)
+            or min(self.event_weights) < 0
+            or sum(self.event_weights) <= 0
+        ):
             raise ConfigError(
                 f"event_weights takes {len(EVENTS)} non-negative weights ({', '.join(EVENTS)})"
             )
@@ -190,8 +208,11 @@ class GeneratorSettings:
         names = {f for f in cls.__dataclass_fields__}
         bad = sorted(set(d) - names)
         if bad:
-            raise ConfigError(f"unknown generator settings {bad}; valid: {', '.join(sorted(names))}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+            raise ConfigError(
+                f"unknown generator settings {bad}; valid: {', '.join(sorted(names))}"
+            )
+        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kwargs)
 
 
 @dataclass(frozen=True)
@@ -372,13 +393,16 @@ class _EpisodeRunner:
         desc = hand.description
         self.sl = desc.finger_slice(spec.finger)
         q0 = hand.neutral()
-        q0[self.sl] = np.clip(q0[self.sl] + np.asarray(spec.q_offset), hand.q_min[self.sl] + 0.05,
-                              hand.q_max[self.sl] - 0.05)
+        q0[self.sl] = np.clip(
+            q0[self.sl] + np.asarray(spec.q_offset),
+            hand.q_min[self.sl] + 0.05,
+            hand.q_max[self.sl] - 0.05,
+        )
         self.q0 = q0
         layout = TaxelLayout.load(spec.finger, description=desc)
         surf = layout.surface
         assert surf is not None
-        phi_t, s_t = surf.to_chart(layout.positions)
+        _, s_t = surf.to_chart(layout.positions)
         s_lo, s_hi = float(s_t.min()), float(s_t.max())
         s_aim = s_lo + spec.aim_s * (s_hi - s_lo)
         p_aim, n_aim = surf.from_chart(np.array([spec.aim_phi]), np.array([s_aim]))
@@ -395,18 +419,21 @@ class _EpisodeRunner:
         ca, sa = math.cos(spec.axis_angle), math.sin(spec.axis_angle)
         a1 = ca * z + sa * y
         a2 = np.cross(n, a1)
-        if spec.shape == "box":
-            centre = p + n * (spec.size[0] + spec.gap)
+        # box: x (its half-size size[0]) along n; sphere: any; cylinder/capsule: axis z along a1
+        centre = p + n * (spec.size[0] + spec.gap)
+        if spec.shape in ("box", "sphere"):
             Ro = np.column_stack([n, a1, a2])
-        elif spec.shape == "sphere":
-            centre = p + n * (spec.size[0] + spec.gap)
-            Ro = np.column_stack([n, a1, a2])
-        else:  # cylinder/capsule axis (z of the object) along a1
-            centre = p + n * (spec.size[0] + spec.gap)
+        else:
             Ro = np.column_stack([n, a2, a1])
+        rpy = matrix_to_rpy(Ro)
         self.obj = ObjectSpec(
-            name="object", shape=spec.shape, size=spec.size, position=tuple(centre),
-            rpy=tuple(float(x) for x in matrix_to_rpy(Ro)), friction=spec.friction, fixed=True,
+            name="object",
+            shape=spec.shape,
+            size=spec.size,
+            position=tuple(centre),
+            rpy=(float(rpy[0]), float(rpy[1]), float(rpy[2])),
+            friction=spec.friction,
+            fixed=True,
         )
         self.world = World(desc, [self.obj], WorldSettings(timestep=settings.physics_timestep))
         self.world.reset(q0)
@@ -414,8 +441,12 @@ class _EpisodeRunner:
         self.sensor = XelaSensor(
             layout,
             TactileSensorSettings(
-                rate_hz=settings.sensor_rate_hz, latency_s=settings.sensor_latency_s,
-                noise_std=ns, offset_std=1.5 * ns, drift_std=0.5 * ns, seed=spec.sensor_seed,
+                rate_hz=settings.sensor_rate_hz,
+                latency_s=settings.sensor_latency_s,
+                noise_std=ns,
+                offset_std=1.5 * ns,
+                drift_std=0.5 * ns,
+                seed=spec.sensor_seed,
             ),
         )
 
@@ -432,7 +463,7 @@ class _EpisodeRunner:
         world, hand, sensor = self.world, self.hand, self.sensor
         dt = world.timestep
         mu = spec.friction
-        n_max = int(round(st.max_duration / dt))
+        n_max = round(st.max_duration / dt)
         fn_gt = np.zeros(n_max + 1)
         vs_gt = np.zeros(n_max + 1)
         cov_gt = np.ones(n_max + 1)
@@ -481,9 +512,9 @@ class _EpisodeRunner:
             tau = hand.gravity_torques()
             others = np.ones(16, dtype=bool)
             others[self.sl] = False
-            tau[others] += self.KP_HOLD * (self.q0[others] - jst.q[others]) - self.KD_HOLD * jst.v[
-                others
-            ]
+            tau[others] += (
+                self.KP_HOLD * (self.q0[others] - jst.q[others]) - self.KD_HOLD * jst.v[others]
+            )
             in_contact = fn >= 0.01
             if in_contact:
                 point_E = R.T @ (pc - p_tip)
@@ -516,8 +547,9 @@ class _EpisodeRunner:
                         rho_end, ramp, restick, slide = prm
                         rho_c = _interp(te, [0.0, ramp], [rho_c, rho_end * mu])
                         if restick > 0.5 and te > ramp + slide:
-                            rho_c = _interp(te, [ramp + slide, ramp + slide + 0.05],
-                                            [rho_end * mu, 0.2 * mu])
+                            rho_c = _interp(
+                                te, [ramp + slide, ramp + slide + 0.05], [rho_end * mu, 0.2 * mu]
+                            )
                     elif ev == "friction_drop":
                         ratio, restore, t_restore = prm
                         if not ev_done:
@@ -530,7 +562,7 @@ class _EpisodeRunner:
                             world.set_object_friction("object", mu)
                             friction_restore_at = math.inf
                     elif ev == "retract":
-                        f_r, again, t_off = prm
+                        _, again, t_off = prm
                         if not ev_done:
                             ev_done = True
                             retract_start = t
@@ -558,8 +590,11 @@ class _EpisodeRunner:
                                     q_hold = jst.q.copy()
                                 mode = "free"
                 if mode == "retract":
-                    f_cmd = -spec.event_params[0] * (R @ self.aim_n_E) if spec.event == "retract" \
+                    f_cmd = (
+                        -spec.event_params[0] * (R @ self.aim_n_E)
+                        if spec.event == "retract"
                         else -0.3 * (R @ self.aim_n_E)
+                    )
                 elif mode == "free":
                     free_hold = True
                 elif mode == "reapproach":
@@ -572,7 +607,9 @@ class _EpisodeRunner:
                 J = kin.J_v
                 Nproj = np.eye(4) - J.T @ np.linalg.pinv(J.T)
                 tau[self.sl] = (
-                    kin.g + J.T @ f_cmd - self.D * kin.v
+                    kin.g
+                    + J.T @ f_cmd
+                    - self.D * kin.v
                     + Nproj @ (self.K0 * (self.q0[self.sl] - kin.q) - self.D0 * kin.v)
                 )
             world.step(tau)
@@ -583,9 +620,15 @@ class _EpisodeRunner:
         vs_gt = vs_gt[:n_steps]
         cov_gt = cov_gt[:n_steps]
         return self._package(
-            np.array(frames_counts, dtype=np.float32).reshape(-1, 30, 3),
-            np.array(frames_t), np.array(frames_r), fn_gt, vs_gt, cov_gt, dt,
-            t_contact if t_contact is not None else math.inf, world.time,
+            np.array(frames_counts, dtype=np.float64).reshape(-1, 30, 3),
+            np.array(frames_t),
+            np.array(frames_r),
+            fn_gt,
+            vs_gt,
+            cov_gt,
+            dt,
+            t_contact if t_contact is not None else math.inf,
+            world.time,
         )
 
     def _ground_truth(self, cs: list[Any]) -> tuple[float, float, FloatArray, FloatArray]:
@@ -612,27 +655,57 @@ class _EpisodeRunner:
         return float(shares.sum(axis=0) @ (R.T @ nc))
 
     def _package(
-        self, counts: FloatArray, ts: FloatArray, rs: FloatArray, fn_gt: FloatArray,
-        vs_gt: FloatArray, cov_gt: FloatArray, dt: float, t_contact: float, duration: float,
+        self,
+        counts: FloatArray,
+        ts: FloatArray,
+        rs: FloatArray,
+        fn_gt: FloatArray,
+        vs_gt: FloatArray,
+        cov_gt: FloatArray,
+        dt: float,
+        t_contact: float,
+        duration: float,
     ) -> EpisodeData:
         st = self.settings
-        lab_steps = step_labels(fn_gt, vs_gt, st.contact_force_threshold, st.slip_speed_threshold,
-                                cov_gt, st.min_coverage)
+        lab_steps = step_labels(
+            fn_gt,
+            vs_gt,
+            st.contact_force_threshold,
+            st.slip_speed_threshold,
+            cov_gt,
+            st.min_coverage,
+        )
         idx = np.clip(np.round(ts / dt).astype(int), 0, len(fn_gt) - 1)
-        on_t, on_k = find_onsets(lab_steps, fn_gt >= st.contact_force_threshold, dt,
-                                 st.onset_min_stable_s, st.onset_min_unstable_s)
+        on_t, on_k = find_onsets(
+            lab_steps,
+            fn_gt >= st.contact_force_threshold,
+            dt,
+            st.onset_min_stable_s,
+            st.onset_min_unstable_s,
+        )
         return EpisodeData(
-            spec=self.spec, counts=counts, timestamp=ts, received=rs,
-            label=lab_steps[idx].astype(np.int8), normal_force=fn_gt[idx].astype(np.float32),
-            slip_speed=vs_gt[idx].astype(np.float32), coverage=cov_gt[idx].astype(np.float32),
-            onset_time=on_t, onset_kind=on_k,
-            first_contact=t_contact, duration=duration,
+            spec=self.spec,
+            counts=counts,
+            timestamp=ts,
+            received=rs,
+            label=lab_steps[idx].astype(np.int8),
+            normal_force=fn_gt[idx].astype(np.float32),
+            slip_speed=vs_gt[idx].astype(np.float32),
+            coverage=cov_gt[idx].astype(np.float32),
+            onset_time=on_t,
+            onset_kind=on_k,
+            first_contact=t_contact,
+            duration=duration,
         )
 
 
 def step_labels(
-    normal_force: FloatArray, slip_speed: FloatArray, force_threshold: float,
-    speed_threshold: float, coverage: FloatArray | None = None, min_coverage: float = 0.0,
+    normal_force: FloatArray,
+    slip_speed: FloatArray,
+    force_threshold: float,
+    speed_threshold: float,
+    coverage: FloatArray | None = None,
+    min_coverage: float = 0.0,
 ) -> np.ndarray:
     """Ground-truth labels per physics step: 1 stable, 0 unstable after contact, -1 before
     the first contact or while the contact is off the taxels.
@@ -671,9 +744,12 @@ def find_onsets(
     for i in range(1, len(starts)):
         a, b = starts[i], ends[i]
         pa, pb = starts[i - 1], ends[i - 1]
-        if lab[a] == 0 and lab[pa] == 1 and (pb - pa) * dt >= min_stable - 1e-12 and (
-            b - a
-        ) * dt >= min_unstable - 1e-12:
+        if (
+            lab[a] == 0
+            and lab[pa] == 1
+            and (pb - pa) * dt >= min_stable - 1e-12
+            and (b - a) * dt >= min_unstable - 1e-12
+        ):
             times.append(a * dt)
             kinds.append(0 if contact[a] else 1)
     return np.array(times), np.array(kinds, dtype=np.int8)
@@ -754,7 +830,12 @@ class StabilityDataset:
             p = p.with_suffix(".npz")
         p.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.metadata, indent=1, sort_keys=True)
-        np.savez_compressed(p, metadata=np.array(text), **self.arrays)
+        arrays = dict(self.arrays)
+        c = arrays["counts"]
+        if c.size and np.all(np.abs(c) < 32767) and np.all(c == np.round(c)):
+            arrays["counts"] = c.astype(np.int16)  # whole counts: exact and half the size
+        arrays["metadata"] = np.array(text)
+        np.savez_compressed(p, **arrays)  # type: ignore[arg-type]
         p.with_suffix(".json").write_text(text + "\n")
         return p
 
@@ -776,6 +857,7 @@ class StabilityDataset:
                 if missing:
                     raise DataFileError(f"stability dataset {p} lacks the arrays {missing}")
                 arrays = {k: z[k] for k in _ARRAY_KEYS}
+                arrays["counts"] = arrays["counts"].astype(np.float32)
                 meta = json.loads(str(z["metadata"]))
         except (OSError, ValueError) as exc:
             raise DataFileError(f"stability dataset {p} cannot be read: {exc}") from exc
@@ -794,16 +876,25 @@ class StabilityDataset:
 def _episode_record(e: EpisodeData) -> dict[str, Any]:
     s = e.spec
     return {
-        "id": s.id, "seed": s.seed, "finger": s.finger, "shape": s.shape,
-        "size": list(s.size), "friction": s.friction, "noise_std": s.noise_std,
-        "sensor_seed": s.sensor_seed, "event": s.event, "heldout": s.heldout,
+        "id": s.id,
+        "seed": s.seed,
+        "finger": s.finger,
+        "shape": s.shape,
+        "size": list(s.size),
+        "friction": s.friction,
+        "noise_std": s.noise_std,
+        "sensor_seed": s.sensor_seed,
+        "event": s.event,
+        "heldout": s.heldout,
         "first_contact": e.first_contact if math.isfinite(e.first_contact) else None,
-        "duration": e.duration, "n_frames": int(e.timestamp.shape[0]),
+        "duration": e.duration,
+        "n_frames": int(e.timestamp.shape[0]),
     }
 
 
 def assemble(episodes: list[EpisodeData], settings: GeneratorSettings) -> StabilityDataset:
     """Concatenate simulated episodes into a :class:`StabilityDataset`."""
+
     def cat(xs: list[np.ndarray], dtype: Any, shape: tuple[int, ...] = ()) -> np.ndarray:
         return np.concatenate(xs).astype(dtype) if xs else np.zeros((0, *shape), dtype=dtype)
 
@@ -816,8 +907,9 @@ def assemble(episodes: list[EpisodeData], settings: GeneratorSettings) -> Stabil
         "normal_force": cat([e.normal_force for e in episodes], np.float32),
         "slip_speed": cat([e.slip_speed for e in episodes], np.float32),
         "coverage": cat([e.coverage for e in episodes], np.float32),
-        "onset_episode": cat([np.full(e.onset_time.shape[0], e.spec.id) for e in episodes],
-                             np.int32),
+        "onset_episode": cat(
+            [np.full(e.onset_time.shape[0], e.spec.id) for e in episodes], np.int32
+        ),
         "onset_time": cat([e.onset_time for e in episodes], np.float64),
         "onset_kind": cat([e.onset_kind for e in episodes], np.int8),
     }
@@ -864,3 +956,28 @@ def generate_dataset(
 def with_overrides(settings: GeneratorSettings, **kwargs: Any) -> GeneratorSettings:
     """A copy of ``settings`` with some fields replaced (validated)."""
     return replace(settings, **kwargs)
+
+
+def merge(sets: list[StabilityDataset]) -> StabilityDataset:
+    """Concatenate datasets (episode ids must be distinct; the first one's generator settings
+    are kept, all of them listed under ``merged_generators``).
+
+    Raises:
+        ConfigError: two datasets share an episode id.
+    """
+    if not sets:
+        raise ConfigError("nothing to merge")
+    seen: set[int] = set()
+    for s in sets:
+        ids = set(s.episode_ids().tolist())
+        if seen & ids:
+            raise ConfigError(
+                f"datasets share episode ids {sorted(seen & ids)[:5]}...: generate them with "
+                "distinct --first-id"
+            )
+        seen |= ids
+    arrays = {k: np.concatenate([s.arrays[k] for s in sets]) for k in _ARRAY_KEYS}
+    meta = dict(sets[0].metadata)
+    meta["episodes"] = [e for s in sets for e in s.episodes]
+    meta["merged_generators"] = [s.metadata.get("generator", {}) for s in sets]
+    return StabilityDataset(arrays, meta)

@@ -11,13 +11,15 @@ normal and rotation in {E}, a the activity threshold [counts] and s_0 the signal
 * c = sum_k w_k p_k / W: the contact centroid in {E} [m] (the pad centre when W = 0);
 * n = sum_k w_k n_k / ||.||: the contact normal in {E};
 * F = sum_k R_Ek counts_k: the pseudo-force in {E}; F_n = F . n, F_t = F - F_n n;
-* m = #{k : z_k > a}: the active taxels.
+* m = #{k : z_k > a}: the active taxels;
+* rho = sqrt(sum_k w_k |p_k|^2 / W - |c|^2): the spread of the load about c [m].
 
-A window is "in contact" when W > ``min_contact_weight`` in EVERY frame of it; the features
-that need a contact (ratio, motion, turns, high-frequency energy, pattern change) are 0 when
-it is not, so that noise on an empty pad never looks like motion. Slopes are ordinary
-least-squares slopes over the window's timestamps, so that a dropped frame does not distort
-them.
+A frame is in contact when W > ``min_contact_weight``. The features that need a contact
+(ratio, motion, turns, high-frequency energy, spread change) are computed over the TRAILING
+run of L frames in contact (the newest frames), and are 0 when L < 3, so that noise on an
+empty pad never looks like motion and a contact that has just formed is judged on its own
+frames, not on the empty ones before it. Slopes are ordinary least-squares slopes over the
+frames' timestamps, so that a dropped frame does not distort them.
 
 The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contact:
 
@@ -25,7 +27,8 @@ The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contac
    unloading contact slides sooner (the friction bound mu F_n shrinks).
 1. ``log_signal_min`` = log(1 + min_window S^+ / s_0): a drop-out anywhere in the window
    (bouncing, chattering contact while sliding over an edge).
-2. ``in_contact`` = 1 if the whole window is in contact, else 0.
+2. ``contact_frames`` = L / N: how long the contact has lasted within the window (1: at least
+   the whole window); a new contact is still settling, a vanished one is 0.
 3. ``signal_rate`` = slope(S) / (mean S^+ + s_0) [1/s], clipped to +-20: a contact that is
    forming (impact, first millimetres) or being lost (retraction, unloading) changes its
    normal load fast; a stable press changes it slowly.
@@ -46,8 +49,9 @@ The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contac
 10. ``shear_hf`` = log(1 + 100 rms(second difference of F_t) / (mean S^+ + s_0)): the
     high-frequency energy of the shear: slip makes a tactile skin vibrate (stick-slip,
     texture); in the simulator it marks the jerks of breaking loose and of sticking again.
-11. ``pattern_change`` = sum_k |w_k / (W + s_0) at the last frame - at the first frame|: the
-    shape of the pressure pattern changes when the contact moves or its area changes.
+11. ``spread_change`` = log(1 + |rho_last - rho_first| / 0.1 mm): the contact patch grows,
+    shrinks or splits (two contact points) when the contact moves, rolls onto an edge or
+    loses its seat; a stable press keeps its footprint.
 12. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
     edge or a vanishing contact few.
 
@@ -73,7 +77,7 @@ FEATURE_SCHEMA_VERSION = 1
 FEATURE_SCHEMA: tuple[str, ...] = (
     "log_signal",
     "log_signal_min",
-    "in_contact",
+    "contact_frames",
     "signal_rate",
     "shear_ratio",
     "shear_ratio_rate",
@@ -82,7 +86,7 @@ FEATURE_SCHEMA: tuple[str, ...] = (
     "normal_turn",
     "force_turn",
     "shear_hf",
-    "pattern_change",
+    "spread_change",
     "active_taxels",
 )
 """Names of the features, in the order of the feature vector."""
@@ -152,8 +156,10 @@ class FeatureExtractor:
         self.settings = settings or FeatureSettings()
         self.n_taxels = int(P.shape[0])
         n = self.n_taxels
-        # weighted sums of w_k: [W, c numerator (3), n numerator (3)]
-        self._B = np.ascontiguousarray(np.column_stack([np.ones(n), P, R[:, :, 2]]))
+        # weighted sums of w_k: [W, c numerator (3), n numerator (3), sum w_k |p_k|^2]
+        self._B = np.ascontiguousarray(
+            np.column_stack([np.ones(n), P, R[:, :, 2], np.einsum("ij,ij->i", P, P)])
+        )
         # F = sum_k R_Ek counts_k and S = sum_k z_k as one (90, 4) product of the flat counts
         M = np.zeros((n, 3, 4))
         M[:, :, :3] = np.transpose(R, (0, 2, 1))  # counts_k . R_Ek^T[:, i] = (R_Ek counts_k)_i
@@ -163,7 +169,6 @@ class FeatureExtractor:
         self._shape = (n, 3)
         # the window: per-frame numbers, load patterns and timestamps, oldest first
         self._rows: list[tuple[float, ...]] = []
-        self._patterns: list[FloatArray] = []
         self._ft: list[tuple[float, float, float]] = []
         # columns: t, S, S^+, W, c_x, c_y, c_z, shear ratio, |second difference of F_t|^2
         self._cols: tuple[list[float], ...] = tuple([] for _ in range(9))
@@ -182,7 +187,6 @@ class FeatureExtractor:
         """Empty the window."""
         self._count = 0
         self._rows.clear()
-        self._patterns.clear()
         self._ft.clear()
         for col in self._cols:
             col.clear()
@@ -208,29 +212,31 @@ class FeatureExtractor:
         return self._cols[0][-1] if self._cols[0] else -math.inf
 
     # -- per frame ---------------------------------------------------------------------
-    def summarise(self, counts: FloatArray) -> tuple[tuple[float, ...], FloatArray]:
-        """The per-frame numbers of one frame (see the module docstring), as the tuple
+    def summarise(self, counts: FloatArray) -> tuple[float, ...]:
+        """The per-frame numbers of one frame (see the module docstring): the tuple
         (S, W, c_x, c_y, c_z, n_x, n_y, n_z, F_x, F_y, F_z, F_n, F_t,x, F_t,y, F_t,z, ratio,
-        m), and its normalised load pattern w_k / (W + s_0)."""
+        m, rho) with rho the load's spread about c [m]. NaN or Inf in ``counts`` give a
+        non-finite S or W (they propagate through the products)."""
         st = self.settings
         w = counts[:, 2] - st.activity_threshold
         np.maximum(w, 0.0, out=w)
-        W, px, py, pz, nx, ny, nz = (w @ self._B).tolist()
+        W, px, py, pz, nx, ny, nz, p2 = (w @ self._B).tolist()
         fx, fy, fz, S = (counts.reshape(-1) @ self._M).tolist()
         active = float(np.count_nonzero(w))
         if W > 0.0:
             cx, cy, cz = px / W, py / W, pz / W
+            r2 = p2 / W - cx * cx - cy * cy - cz * cz
+            rho = math.sqrt(r2) if r2 > 0.0 else 0.0
         else:
             cx, cy, cz = self._pad_centre_list
+            rho = 0.0
         nn = math.sqrt(nx * nx + ny * ny + nz * nz)
         if nn > 0.0:
             nx, ny, nz = nx / nn, ny / nn, nz / nn
         fn = fx * nx + fy * ny + fz * nz
         tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
         ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
-        w *= 1.0 / (W + st.signal_scale)
-        row = (S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active)
-        return row, w
+        return (S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active, rho)
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
         """Add one frame to the window.
@@ -246,18 +252,20 @@ class FeatureExtractor:
         Raises:
             InputError: wrong shape.
         """
-        C = counts if type(counts) is np.ndarray and counts.dtype == np.float64 else np.asarray(
-            counts, dtype=float
+        C = (
+            counts
+            if type(counts) is np.ndarray and counts.dtype == np.float64
+            else np.asarray(counts, dtype=float)
         )
         if C.shape != self._shape:
-            raise InputError(
-                f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}"
-            )
-        # NaN and Inf propagate through the sum (Inf - Inf is NaN)
-        if not (math.isfinite(timestamp) and math.isfinite(float(C.sum()))):
+            raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
+        row = self.summarise(C)
+        # NaN and Inf in any reading propagate through the products into S + F or W
+        if not (
+            math.isfinite(timestamp) and math.isfinite(row[0] + row[1] + row[8] + row[9] + row[10])
+        ):
             self.reset()
             return False
-        row, w = self.summarise(C)
         S, W, cx, cy, cz = row[0], row[1], row[2], row[3], row[4]
         tx, ty, tz = row[12], row[13], row[14]
         cols = self._cols
@@ -274,12 +282,10 @@ class FeatureExtractor:
             for col in cols:
                 del col[0]
             del self._rows[0]
-            del self._patterns[0]
             del self._ft[0]
         for col, v in zip(cols, values, strict=True):
             col.append(v)
         self._rows.append(row)
-        self._patterns.append(w)
         self._ft.append((tx, ty, tz))
         self._count += 1
         return True
@@ -317,9 +323,28 @@ class FeatureExtractor:
         x[1] = math.log1p(min(Sp) / s0)
         x[3] = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
         x[12] = last[16] / 10.0
-        if not min(W) > st.min_contact_weight:
+        # the trailing run of frames in contact: the contact features use only those frames
+        thr = st.min_contact_weight
+        L = 0
+        for w in reversed(W):
+            if not w > thr:
+                break
+            L += 1
+        x[2] = L / N
+        if L < 3:
             return x
-        x[2] = 1.0
+        if L < N:
+            tsL = ts[N - L :]
+            tmL = sum(tsL) / L
+            tc = [t - tmL for t in tsL]
+            den = sum(map(_mul, tc, tc))
+            inv = 1.0 / den if den > 0.0 else 0.0
+            ratio, cx, cy, cz = ratio[N - L :], cx[N - L :], cy[N - L :], cz[N - L :]
+            first = rows[N - L]
+            sL = Sp[N - L :]
+            s_run = sum(sL) / L + s0
+        else:
+            s_run = s_mean
         x[4] = min(last[15], 3.0)
         x[5] = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
         vx = sum(map(_mul, tc, cx))
@@ -332,9 +357,8 @@ class FeatureExtractor:
         x[7] = math.log1p(math.sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
         x[8] = math.log1p(_angle_deg(first[5], first[6], first[7], last[5], last[6], last[7]))
         x[9] = math.log1p(_angle_deg(first[8], first[9], first[10], last[8], last[9], last[10]))
-        x[10] = math.log1p(100.0 * math.sqrt(sum(d2[2:]) / (N - 2)) / s_mean)
-        d = self._patterns[-1] - self._patterns[0]
-        x[11] = float(np.abs(d, out=d).sum())
+        x[10] = math.log1p(100.0 * math.sqrt(sum(d2[N - L + 2 :]) / (L - 2)) / s_run)
+        x[11] = math.log1p(abs(last[17] - first[17]) * 1e4)
         return x
 
 

@@ -9,6 +9,7 @@ the whole tick from a formulation recipe (``formulations/qp_*.toml``).
 
 from qpfinger.control.qp.assembly import QPBuffers, assemble
 from qpfinger.control.qp.base import Constraint, Task
+from qpfinger.control.qp.daqp_workspace import DaqpWorkspace
 from qpfinger.control.qp.dynamics import DynamicsConstraint
 from qpfinger.control.qp.force_direction_task import ForceDirectionTask
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
@@ -31,6 +32,7 @@ __all__ = [
     "FINGER_LAYOUT",
     "TASKS",
     "Constraint",
+    "DaqpWorkspace",
     "DynamicsConstraint",
     "ForceDirectionTask",
     "FrictionPyramid",

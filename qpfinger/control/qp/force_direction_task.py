@@ -16,9 +16,10 @@ correction on the error between desired and MEASURED ratios:
 
 so that model errors (inertia, friction, sensor) are corrected by what the tactile sensor
 sees. Only the correction is shortened at the pyramid's boundary: the feed-forward of a
-clamped target (a vertex of the pyramid) is kept. The integral advances only when a NEW tactile sample arrives, is stored in {W} so that
-a change of tangent basis does not scramble it, is limited to ``max_correction`` and is not
-advanced when the result had to be clamped into the pyramid (anti-windup).
+clamped target (a vertex of the pyramid) is kept. The integral advances only when a NEW
+tactile sample arrives, is stored in {W} so that a change of tangent basis does not scramble
+it, is limited to ``max_correction`` and is not advanced when the correction had to be
+shortened (anti-windup).
 """
 
 from __future__ import annotations

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-import numpy as np
-
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -48,18 +46,21 @@ class PivotTask(Task):
         self.kd = float(kd)
         self.anchor_reset = float(anchor_reset)
         self._qdd = layout.qdd
-        self._tmp = np.zeros(3)
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_c, 0, 0]`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
         kin = data.kinematics
         A[:, self._qdd] = kin.J_v
-        np.matmul(kin.J_v, kin.v, out=b)
-        b *= -self.kd
-        b -= kin.dJv_v
-        tmp = np.subtract(kin.p_point, data.anchor, out=self._tmp)
-        tmp *= self.kp
-        b -= tmp
+        # plain floats: fewer numpy calls for 3 rows (this runs every tick)
+        kp, kd = self.kp, self.kd
+        vc = kin.J_v.dot(kin.v).tolist()  # contact point velocity
+        d = kin.dJv_v.tolist()
+        e = (kin.p_point - data.anchor).tolist()
+        b[:] = (
+            -kd * vc[0] - d[0] - kp * e[0],
+            -kd * vc[1] - d[1] - kp * e[1],
+            -kd * vc[2] - d[2] - kp * e[2],
+        )
 
     def update_anchor(self, anchor: FloatArray, contact_point: FloatArray) -> bool:
         """Move ``anchor`` (in place) to ``contact_point`` if they are farther than

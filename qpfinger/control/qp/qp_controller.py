@@ -57,11 +57,26 @@ from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, 
 
 _MAX_SAMPLE_DT = 0.1
 """Longest tactile sample interval the direction integral accepts [s]."""
+_MAX_KINEMATICS = 1.0e6
+"""Largest magnitude of any kinematic entry that is not garbage (M, h, J, v, p, ...)."""
+_MAX_FRICTION = 10.0
+"""Largest friction estimate taken seriously [-]."""
+_MAX_FORCE_TARGET = 1.0e3
+"""Largest normal force target taken seriously [N]."""
+_MAX_TORQUE_LIMIT = 1.0e3
+"""Largest torque limit taken seriously [N m] (larger, non-finite or negative: 0)."""
 
 
-def _all_finite(*arrays: FloatArray) -> bool:
-    """True when every entry of every array is finite (one concatenation, one reduction)."""
-    return math.isfinite(float(np.concatenate(arrays, axis=None).sum()))
+def _all_sane(*arrays: FloatArray) -> bool:
+    """True when every entry is finite and below ``_MAX_KINEMATICS`` in magnitude.
+
+    One concatenation and one reduction; NaN fails the comparison. Absurd magnitudes
+    (1e300) are rejected as well as NaN and Inf: they would not make the QP fail quickly, they
+    would make it iterate for a long time.
+    """
+    c = np.concatenate(arrays, axis=None)
+    # sum of squares: NaN and Inf propagate, and it bounds every |entry| by _MAX_KINEMATICS
+    return bool(c.dot(c) <= _MAX_KINEMATICS * _MAX_KINEMATICS)
 
 
 def _unit_of(v: object) -> Vec3 | None:
@@ -78,10 +93,25 @@ def _unit_of(v: object) -> Vec3 | None:
 class QPController(Controller):
     """Torque controller of one finger that solves the recipe's QP at every tick.
 
+    ``Command.info`` keys: ``phase`` ("approach", "direction" or "fallback" on a fallback
+    tick), ``phase_change``, ``stable``, ``target_clamped``, ``theta`` (measured vs feasible
+    target) [rad], ``theta_desired`` (measured vs desired) [rad], ``ratio_clamped``,
+    ``anchor_reset``, ``target_invalid``, ``qp_time_us`` (assembly + solve) [us],
+    ``solver_iterations``, ``normal_force_qp`` (n^T lam of the solution) [N], ``fallback``
+    (reason), ``fallback_torque``, ``solver_failure``, ``solver_status``, ``fallback_count``,
+    ``solver_failures``, ``clipped``, ``error`` (an unexpected exception, also a fallback).
+
     Args:
         recipe: a validated recipe (see :func:`~qpfinger.control.qp.recipe.validate_recipe`;
             use :meth:`from_recipe` for a raw dict).
         nv: number of joints of the finger.
+
+    Attributes:
+        phase: "approach" or "direction".
+        fallback_count: fallback commands since the last :meth:`reset`.
+        solver_failures: ticks whose QP had no solution since the last :meth:`reset`.
+        last_solution: the last QP solution (x = [qdd, lam, tau]), None after a failure.
+        tasks, constraints, solver, buffers: the formulation's blocks, backend and arrays.
     """
 
     def __init__(self, recipe: QPRecipe, nv: int = 4) -> None:
@@ -133,6 +163,7 @@ class QPController(Controller):
             "tasks": [t.describe() for t in self.tasks],
             "constraints": [c.describe() for c in self.constraints],
             "approach": dict(self.recipe.approach),
+            "friction_margin": self.pyramid.margin,
         }
 
     def reset(self) -> None:
@@ -155,11 +186,14 @@ class QPController(Controller):
 
     # -- helpers -------------------------------------------------------------------------
     def _safe_limits(self, limits: FingerLimits) -> FingerLimits:
-        """Limits with non-finite or negative torque limits replaced by 0 (cached per object)."""
+        """Limits with non-finite, negative or absurd torque limits replaced by 0.
+
+        Cached per limits object: pass the same :class:`FingerLimits` at every tick.
+        """
         if self._limits_id == id(limits) and self._limits_safe is not None:
             return self._limits_safe
         tau_max = np.asarray(limits.tau_max, dtype=float)
-        ok = np.isfinite(tau_max) & (tau_max >= 0.0)
+        ok = np.isfinite(tau_max) & (tau_max >= 0.0) & (tau_max <= _MAX_TORQUE_LIMIT)
         safe = (
             limits
             if ok.all()
@@ -173,7 +207,7 @@ class QPController(Controller):
         try:
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
-            return _all_finite(
+            return _all_sane(
                 kin.M, kin.h, kin.g, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
                 kin.p_point,
             )  # fmt: skip
@@ -218,7 +252,7 @@ class QPController(Controller):
             info["error"] = f"{type(exc).__name__}: {exc}"
             tau = self._fallback(kin, limits, "internal error", info)
         tau_safe, modified = safe_torque(tau, limits)
-        info["phase"] = self.phase
+        info["phase"] = "fallback" if "fallback" in info else self.phase
         info["clipped"] = modified
         info["fallback_count"] = self.fallback_count
         info["solver_failures"] = self.solver_failures
@@ -304,8 +338,8 @@ class QPController(Controller):
         assert data is not None and n is not None
         mu = float(obs.friction_estimate)
         f_n = float(obs.normal_force_target)
-        if not (math.isfinite(mu) and mu >= 0.0 and math.isfinite(f_n) and f_n >= 0.0):
-            return self._fallback(kin, limits, "non-finite friction or force target", info)
+        if not (0.0 <= mu <= _MAX_FRICTION and 0.0 <= f_n <= _MAX_FORCE_TARGET):  # NaN fails
+            return self._fallback(kin, limits, "invalid friction estimate or force target", info)
         data.kinematics = kin
         data.limits = limits
         data.friction = mu
@@ -365,6 +399,7 @@ class QPController(Controller):
             self.solver_failures += 1
             status = exc.status if isinstance(exc, NoSolutionFound) else "error"
             info["solver_status"] = status
+            info["solver_failure"] = True
             return self._fallback(kin, limits, f"{self.solver.name}: {status}", info)
         info["qp_time_us"] = (time.perf_counter() - t0) * 1e6
         info["solver_iterations"] = solution.iterations

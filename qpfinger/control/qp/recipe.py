@@ -51,7 +51,7 @@ from qpfinger.control.qp.normal_force_task import NormalForceBounds, NormalForce
 from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.control.qp.regularization import Regularization
 from qpfinger.control.qp.rotation_task import RotationTask
-from qpfinger.control.qp.solvers import valid_backends
+from qpfinger.control.qp.solvers import check_options, valid_backends
 from qpfinger.control.qp.torque_bounds import TorqueBounds
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
 
@@ -209,6 +209,7 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
         raise ConfigError(f"unknown key(s) {sorted(solver)} in [solver]; valid: backend, options")
     if backend not in valid_backends():
         raise UnknownNameError("solver backend", backend, valid_backends())
+    check_options(str(backend), options)
     sections = {
         key: _params(key, _table(key, recipe.get(key, {})), schema)
         for key, schema in SECTIONS.items()

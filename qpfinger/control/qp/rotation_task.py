@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-import numpy as np
-
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -40,17 +38,22 @@ class RotationTask(Task):
         self.k_theta = float(k_theta)
         self.k_omega = float(k_omega)
         self._qdd = layout.qdd
-        self._tmp = np.zeros(3)
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_w, 0, 0]`` and ``K_theta theta r - K_w J_w v - dJ_w v``."""
         kin = data.kinematics
         A[:, self._qdd] = kin.J_w
-        np.matmul(kin.J_w, kin.v, out=b)
-        b *= -self.k_omega
-        b -= kin.dJw_v
-        tmp = np.multiply(data.axis, self.k_theta * data.theta, out=self._tmp)
-        b += tmp
+        # plain floats: fewer numpy calls for 3 rows (this runs every tick)
+        kw = self.k_omega
+        kt = self.k_theta * data.theta
+        w = kin.J_w.dot(kin.v).tolist()  # angular velocity
+        d = kin.dJw_v.tolist()
+        r = data.axis.tolist()
+        b[:] = (
+            kt * r[0] - kw * w[0] - d[0],
+            kt * r[1] - kw * w[1] - d[1],
+            kt * r[2] - kw * w[2] - d[2],
+        )
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

@@ -3,6 +3,9 @@
 * ``"proxsuite_warm"``: the fast path, a persistent ``proxsuite.proxqp.dense.QP`` updated and
   warm-started from the previous tick (:class:`~qpfinger.control.qp.workspace.ProxsuiteWorkspace`).
 * ``"proxsuite_cold"``: the same persistent object, solved cold each tick (for comparison).
+* ``"daqp"``: DAQP called directly on persistent stacked buffers
+  (:class:`~qpfinger.control.qp.daqp_workspace.DaqpWorkspace`): an exact active-set
+  solver, the fastest path measured on these QPs.
 * ``"qpsolvers:<name>"``: the generic path, ``qpsolvers.solve_problem(problem, solver=name)``
   for any backend in ``qpsolvers.available_solvers`` (``daqp``, ``proxqp``, ``osqp``, ...),
   optionally warm-started with the previous primal solution.
@@ -21,12 +24,19 @@ import numpy as np
 import qpsolvers
 from qpsolvers import Problem
 
+from qpfinger.control.qp.daqp_workspace import DaqpWorkspace
 from qpfinger.control.qp.solution import QPSolution, copy_problem
 from qpfinger.control.qp.workspace import ProxsuiteWorkspace
 from qpfinger.exceptions import ConfigError, NoSolutionFound, SolverError, UnknownNameError
 
 QPSOLVERS_PREFIX = "qpsolvers:"
 PROXSUITE_BACKENDS = ("proxsuite_warm", "proxsuite_cold")
+DIRECT_BACKENDS = (*PROXSUITE_BACKENDS, "daqp")
+PROXSUITE_OPTIONS = (
+    "check_duality_gap", "eps_abs", "eps_rel", "max_iter", "max_iter_in", "precondition",
+    "reinit_after",
+)  # fmt: skip
+"""Keyword options of :class:`~qpfinger.control.qp.workspace.ProxsuiteWorkspace`."""
 
 _DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     # tight tolerances, so that backends agree on the (unique) solution
@@ -51,7 +61,7 @@ class QPSolver(Protocol):
 
 def valid_backends() -> tuple[str, ...]:
     """Every backend name accepted here, with the qpsolvers backends installed now."""
-    return PROXSUITE_BACKENDS + tuple(QPSOLVERS_PREFIX + s for s in qpsolvers.available_solvers)
+    return DIRECT_BACKENDS + tuple(QPSOLVERS_PREFIX + s for s in qpsolvers.available_solvers)
 
 
 class QpsolversSolver:
@@ -124,6 +134,20 @@ def _iterations(sol: qpsolvers.Solution) -> int:
     return int(it) if isinstance(it, int | np.integer) else -1
 
 
+def check_options(backend: str, options: Mapping[str, Any]) -> None:
+    """Raise ConfigError for an option the proxsuite backends do not know (qpsolvers backends
+    take any keyword: they are forwarded to the solver)."""
+    if backend == "daqp" and options:
+        raise ConfigError(f"solver 'daqp' takes no options, got {sorted(options)}")
+    if backend in PROXSUITE_BACKENDS:
+        unknown = sorted(set(options) - set(PROXSUITE_OPTIONS))
+        if unknown:
+            raise ConfigError(
+                f"unknown option(s) {unknown} for solver {backend!r}; "
+                f"valid: {list(PROXSUITE_OPTIONS)}"
+            )
+
+
 def make_solver(
     backend: str,
     *,
@@ -136,10 +160,11 @@ def make_solver(
     """Build the backend named ``backend`` for a QP of the given dimensions.
 
     Args:
-        backend: ``"proxsuite_warm"``, ``"proxsuite_cold"`` or ``"qpsolvers:<name>"``.
+        backend: ``"proxsuite_warm"``, ``"proxsuite_cold"``, ``"daqp"`` or
+            ``"qpsolvers:<name>"``.
         n, n_eq, n_in, box: dimensions of the formulation (proxsuite needs them up front).
         options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``,
-            ``precondition``, ``check_duality_gap``, ``reinit_after``;
+            ``max_iter_in``, ``precondition``, ``check_duality_gap``, ``reinit_after``;
             qpsolvers: ``warm_start`` (bool) and anything the backend accepts.
 
     Raises:
@@ -148,17 +173,14 @@ def make_solver(
     """
     opts = dict(options or {})
     if backend in PROXSUITE_BACKENDS:
-        allowed = {
-            "eps_abs", "eps_rel", "max_iter", "precondition", "check_duality_gap", "reinit_after",
-        }  # fmt: skip
-        unknown = sorted(set(opts) - allowed)
-        if unknown:
-            raise ConfigError(
-                f"unknown option(s) {unknown} for solver {backend!r}; valid: {sorted(allowed)}"
-            )
+        check_options(backend, opts)
         return ProxsuiteWorkspace(
             n, n_eq, n_in, box, warm_start=backend == "proxsuite_warm", name=backend, **opts
         )
+    if backend == "daqp":
+        if opts:
+            raise ConfigError(f"solver 'daqp' takes no options, got {sorted(opts)}")
+        return DaqpWorkspace(n, n_eq, n_in, box)
     if backend.startswith(QPSOLVERS_PREFIX):
         name = backend[len(QPSOLVERS_PREFIX) :]
         if name not in qpsolvers.available_solvers:

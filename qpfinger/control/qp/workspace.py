@@ -41,7 +41,10 @@ class ProxsuiteWorkspace:
             proxsuite's equality-constrained initial guess).
         eps_abs: absolute stopping tolerance on the primal and dual residuals.
         eps_rel: relative stopping tolerance.
-        max_iter: iteration cap (reaching it is a failure).
+        max_iter: cap on proxsuite's outer iterations (reaching it is a failure).
+        max_iter_in: cap on the inner iterations of each outer one. The worst-case solve
+            time is about ``max_iter * max_iter_in`` inner iterations of ~3 us, so both are
+            kept small; the ticks of this project need at most ~12 iterations in all.
         precondition: let proxsuite equilibrate the problem (Ruiz) at init. The QPs of this
             project are small and reasonably scaled: without it the warm solve takes fewer
             iterations (about 2 instead of 3.5 at eps_abs = 1e-9) and gives the same answer.
@@ -68,7 +71,8 @@ class ProxsuiteWorkspace:
         warm_start: bool = True,
         eps_abs: float = 1e-9,
         eps_rel: float = 0.0,
-        max_iter: int = 1000,
+        max_iter: int = 50,
+        max_iter_in: int = 10,
         precondition: bool = False,
         check_duality_gap: bool | None = None,
         reinit_after: int = 50,
@@ -79,6 +83,7 @@ class ProxsuiteWorkspace:
         self.eps_abs = float(eps_abs)
         self.eps_rel = float(eps_rel)
         self.max_iter = int(max_iter)
+        self.max_iter_in = int(max_iter_in)
         self.precondition = bool(precondition)
         self.check_duality_gap = (
             not self.warm_start if check_duality_gap is None else bool(check_duality_gap)
@@ -100,6 +105,7 @@ class ProxsuiteWorkspace:
         s.eps_abs = self.eps_abs
         s.eps_rel = self.eps_rel
         s.max_iter = self.max_iter
+        s.max_iter_in = self.max_iter_in
         s.verbose = False
         s.check_duality_gap = self.check_duality_gap
         s.eps_duality_gap_abs = self.eps_abs

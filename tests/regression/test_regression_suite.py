@@ -1,0 +1,88 @@
+"""The regression suite: both controllers on ``sim/suites/regression.toml``, against
+committed golden metrics (``golden_metrics.json``) with the tolerances stated below.
+
+Regenerate the golden file after an intended change of behaviour with
+``python tests/regression/make_golden.py`` and explain the change in the CHANGELOG.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from qpfinger.control.factory import default_formulations
+from qpfinger.experiments.compare import make_jobs, run_jobs
+from qpfinger.experiments.scenario import load_suite
+
+GOLDEN = Path(__file__).with_name("golden_metrics.json")
+FORMULATIONS = ("paper_proportional", "qp_direction")
+
+ANGLE_TOLERANCE = 0.03  # [rad] final angles may move this much from the golden run
+FORCE_TOLERANCE = 0.10  # [-] normal-force relative error may move this much
+QP_THETA_BAR = 0.05  # [rad] the QP controller's bar on theta_meas_final (issue targets)
+QP_FORCE_BAR = 0.20  # [-] normal force within +-20 % of its target
+
+
+@pytest.fixture(scope="module")
+def episodes() -> dict[tuple[str, str], dict]:
+    forms = [p for p in default_formulations() if p.stem in FORMULATIONS]
+    jobs = make_jobs([load_suite("regression.toml")], forms)
+    results = run_jobs(jobs, out_dir=None, n_jobs=2)
+    return {(e["scenario"], e["formulation"]): e for e in results}
+
+
+@pytest.mark.regression
+def test_no_episode_crashed(episodes: dict) -> None:
+    assert len(episodes) == 6
+    errors = {k: e["error"] for k, e in episodes.items() if e.get("error")}
+    assert not errors
+
+
+@pytest.mark.regression
+def test_safety_holds_everywhere(episodes: dict) -> None:
+    for key, e in episodes.items():
+        assert e["nonfinite_commands"] == 0, key
+        assert e["max_torque_ratio"] <= 1.0 + 1e-12, key
+        assert e["mujoco_warnings"] == 0, key
+
+
+@pytest.mark.regression
+def test_qp_meets_its_bars(episodes: dict) -> None:
+    for (scenario, form), e in episodes.items():
+        if form != "qp_direction":
+            continue
+        assert e["contact_losses"] == 0, scenario
+        assert e["slip_fraction"] == 0.0, scenario
+        assert e["theta_meas_final_rad"] <= QP_THETA_BAR, (scenario, e["theta_meas_final_rad"])
+        assert e["normal_force_rel_error"] <= QP_FORCE_BAR, scenario
+        if e["calibrated"]:
+            assert e["theta_true_final_rad"] <= QP_THETA_BAR, scenario
+
+
+@pytest.mark.regression
+def test_qp_beats_the_baseline(episodes: dict) -> None:
+    import numpy as np
+
+    def med(form: str) -> float:
+        return float(np.median([e["theta_meas_final_rad"] for (s, f), e in episodes.items()
+                                if f == form]))
+
+    assert med("qp_direction") < med("paper_proportional")
+    losses = {f: sum(e["contact_losses"] for (s, ff), e in episodes.items() if ff == f)
+              for f in FORMULATIONS}
+    assert losses["qp_direction"] <= losses["paper_proportional"]
+
+
+@pytest.mark.regression
+def test_matches_the_golden_metrics(episodes: dict) -> None:
+    golden = json.loads(GOLDEN.read_text())
+    for g in golden["episodes"]:
+        e = episodes[(g["scenario"], g["formulation"])]
+        key = (g["scenario"], g["formulation"])
+        assert e["success"] == g["success"], key
+        assert e["contact_losses"] == g["contact_losses"], key
+        for name in ("theta_meas_final_rad", "theta_true_final_rad"):
+            assert abs(e[name] - g[name]) <= ANGLE_TOLERANCE, (key, name, e[name], g[name])
+        assert abs(e["normal_force_rel_error"] - g["normal_force_rel_error"]) <= FORCE_TOLERANCE

@@ -1,0 +1,166 @@
+"""Tactile stability features: schema, streaming window, what each feature responds to."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from qpfinger.exceptions import ConfigError, InputError
+from qpfinger.stability.features import (
+    FEATURE_SCHEMA,
+    N_FEATURES,
+    FeatureExtractor,
+    FeatureSettings,
+)
+from qpfinger.tactile import TaxelLayout
+
+PERIOD = 1.0 / 150.0
+
+
+@pytest.fixture(scope="module")
+def layout() -> TaxelLayout:
+    return TaxelLayout.load("index")
+
+
+def _press(
+    layout: TaxelLayout, centre_E: np.ndarray, force_E: np.ndarray, sigma: float = 0.0025
+) -> np.ndarray:
+    """Counts of a point load (Gaussian share over the taxels), in each taxel's frame."""
+    d = np.linalg.norm(layout.positions - centre_E, axis=1)
+    w = np.exp(-(d**2) / (2 * sigma**2))
+    share = w[:, None] * force_E[None, :]  # [N] in {E}
+    local = np.einsum("kji,kj->ki", layout.rotations, share)
+    return 1000.0 * local
+
+
+def _fill(fx: FeatureExtractor, frames: list[np.ndarray], t0: float = 0.0) -> np.ndarray:
+    for i, c in enumerate(frames):
+        assert fx.push(c, t0 + i * PERIOD)
+    return fx.features()
+
+
+def test_schema_is_named_and_complete() -> None:
+    assert len(FEATURE_SCHEMA) == N_FEATURES == len(set(FEATURE_SCHEMA))
+    assert "shear_ratio" in FEATURE_SCHEMA and "centroid_speed" in FEATURE_SCHEMA
+
+
+def test_window_fills_and_slides(layout: TaxelLayout) -> None:
+    fx = FeatureExtractor(layout.positions, layout.rotations, FeatureSettings(window=5))
+    c = np.zeros((30, 3))
+    for i in range(4):
+        fx.push(c, i * PERIOD)
+        assert not fx.ready and fx.filled == i + 1
+        with pytest.raises(InputError, match="needs 5 frames"):
+            fx.features()
+    fx.push(c, 4 * PERIOD)
+    assert fx.ready and fx.filled == 5
+    for i in range(5, 20):
+        fx.push(c, i * PERIOD)
+        assert fx.filled == 5
+    assert fx.last_timestamp == pytest.approx(19 * PERIOD)
+    fx.reset()
+    assert fx.filled == 0 and not fx.ready
+
+
+def test_empty_pad_has_no_contact_features(layout: TaxelLayout) -> None:
+    fx = FeatureExtractor.for_finger("index")
+    rng = np.random.default_rng(0)
+    x = _fill(fx, [rng.normal(0.0, 2.0, (30, 3)) for _ in range(fx.window)])
+    named = dict(zip(FEATURE_SCHEMA, x, strict=True))
+    assert named["contact_frames"] == 0.0
+    for k in ("shear_ratio", "centroid_speed", "normal_turn", "force_turn", "shear_hf"):
+        assert named[k] == 0.0
+    assert named["log_signal"] < 0.5
+
+
+def test_a_still_press_against_a_sliding_one(layout: TaxelLayout) -> None:
+    """A contact that moves across the pad raises the centroid speed; a still one does not;
+    a sheared one raises the shear ratio."""
+    fx = FeatureExtractor(layout.positions, layout.rotations)
+    p0 = layout.positions[12]
+    n0 = layout.normals[12]
+    still = [_press(layout, p0, n0) for _ in range(fx.window)]
+    x_still = dict(zip(FEATURE_SCHEMA, _fill(fx, still), strict=True))
+    fx.reset()
+    t_dir = np.cross(n0, [0.0, 0.0, 1.0])
+    t_dir /= np.linalg.norm(t_dir)
+    moving = [_press(layout, p0 + t_dir * 0.0005 * i, n0) for i in range(fx.window)]
+    x_move = dict(zip(FEATURE_SCHEMA, _fill(fx, moving), strict=True))
+    fx.reset()
+    sheared = [_press(layout, p0, n0 + 0.5 * t_dir) for _ in range(fx.window)]
+    x_shear = dict(zip(FEATURE_SCHEMA, _fill(fx, sheared), strict=True))
+    assert x_still["contact_frames"] == x_move["contact_frames"] == 1.0
+    assert x_shear["contact_frames"] == 1.0
+    assert x_still["centroid_speed"] < 0.05 and x_shear["centroid_speed"] < 0.05
+    assert x_move["centroid_speed"] > 3.0  # ~75 mm/s of centroid motion: log(1 + 75) = 4.3
+    assert x_move["normal_turn"] > 2.0  # the normal turns by ~17 deg over the window
+    assert x_still["shear_ratio"] < 0.01
+    assert x_shear["shear_ratio"] == pytest.approx(0.5, abs=0.06)
+
+
+def test_unloading_gives_a_negative_signal_rate(layout: TaxelLayout) -> None:
+    fx = FeatureExtractor(layout.positions, layout.rotations)
+    p0, n0 = layout.positions[12], layout.normals[12]
+    frames = [_press(layout, p0, n0 * (1.5 - 0.15 * i)) for i in range(fx.window)]
+    x = dict(zip(FEATURE_SCHEMA, _fill(fx, frames), strict=True))
+    assert x["signal_rate"] < -5.0  # [1/s]
+
+
+def test_slopes_use_timestamps(layout: TaxelLayout) -> None:
+    """The same motion sampled twice as fast gives twice the centroid speed."""
+    p0, n0 = layout.positions[12], layout.normals[12]
+    t_dir = np.cross(n0, [0.0, 0.0, 1.0])
+    frames = [_press(layout, p0 + t_dir * 0.0003 * i, n0) for i in range(8)]
+    speeds = []
+    for dt in (PERIOD, PERIOD / 2):
+        fx = FeatureExtractor(layout.positions, layout.rotations)
+        for i, c in enumerate(frames):
+            fx.push(c, i * dt)
+        speeds.append(
+            math.expm1(dict(zip(FEATURE_SCHEMA, fx.features(), strict=True))["centroid_speed"])
+        )
+    assert speeds[1] == pytest.approx(2 * speeds[0], rel=1e-6)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_entries_anywhere_are_caught(layout: TaxelLayout, bad: float) -> None:
+    """NaN or Inf at ANY taxel and axis is detected (and empties the window)."""
+    fx = FeatureExtractor(layout.positions, layout.rotations)
+    base = _press(layout, layout.positions[12], layout.normals[12])
+    for k in range(30):
+        for a in range(3):
+            fx.push(base, 0.0)
+            c = base.copy()
+            c[k, a] = bad
+            assert fx.push(c, PERIOD) is False, (k, a)
+            assert fx.filled == 0
+    assert fx.push(base, float("nan")) is False
+
+
+def test_bad_shapes_and_settings(layout: TaxelLayout) -> None:
+    fx = FeatureExtractor(layout.positions, layout.rotations)
+    with pytest.raises(InputError, match=r"\(30, 3\)"):
+        fx.push(np.zeros((29, 3)), 0.0)
+    with pytest.raises(InputError):
+        FeatureExtractor(layout.positions[:, :2], layout.rotations)
+    with pytest.raises(ConfigError, match="window"):
+        FeatureSettings(window=2)
+    with pytest.raises(ConfigError, match="signal_scale"):
+        FeatureSettings(signal_scale=0.0)
+
+
+def test_features_equal_on_any_input_dtype(layout: TaxelLayout) -> None:
+    rng = np.random.default_rng(1)
+    frames = [
+        _press(layout, layout.positions[8], layout.normals[8]) + rng.normal(0, 2, (30, 3))
+        for _ in range(8)
+    ]
+    a = FeatureExtractor(layout.positions, layout.rotations)
+    b = FeatureExtractor(layout.positions, layout.rotations)
+    xa = _fill(a, frames)
+    xb = _fill(b, [f.astype(np.float32).astype(np.float64) for f in frames])
+    np.testing.assert_allclose(xa, xb, rtol=1e-4, atol=1e-6)
+    assert np.all(np.isfinite(xa))
