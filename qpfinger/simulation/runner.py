@@ -149,6 +149,8 @@ def run_episode(
     control_every = max(1, int(round(1.0 / (scenario.control.control_hz * dt))))
     limits = hand.limits(finger)
     mu_est = scenario.friction_estimate
+    # the cone a controller may use: the estimate less the controller's own safety margin
+    mu_ref = max(1e-3, mu_est - float(controller.describe().get("friction_margin", 0.0)))
     log = LogBuilder(n_steps // control_every + 2)
 
     tau16 = np.zeros(16)
@@ -203,7 +205,7 @@ def run_episode(
                 f_d = _desired_direction(scenario, contact.force_W, kin.R_WE)
                 cs = world.contacts(finger)
                 n_true = (np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W)
-                f_ref, feasible = reference_direction(f_d, n_true, mu_est)
+                f_ref, feasible = reference_direction(f_d, n_true, mu_ref)
                 t_direction = t
             obs = Observation(
                 t=t, finger=finger, kinematics=kin, limits=limits, tactile=frame,
@@ -268,6 +270,7 @@ def run_episode(
         "feasible": feasible,
         "t_direction": t_direction,
         "friction_estimate": mu_est,
+        "reference_friction": mu_ref,
         "normal_force_target": scenario.target.normal_force,
         "slip_threshold": SLIP_THRESHOLD,
         "mujoco_warnings": world.warnings(),
