@@ -42,13 +42,23 @@ class Controller(ABC):
 def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool]:
     """Clip torques to ``[-tau_max, tau_max]`` and replace non-finite entries by 0.
 
+    A torque vector of the wrong shape becomes zeros; a non-finite or non-positive limit
+    allows no torque on its joint. The result is always finite and within the limits.
+
     Returns:
         (tau_safe, was_modified): ``was_modified`` is True when any entry was clipped or
         replaced, so callers can record it.
     """
-    t = np.asarray(tau, dtype=float).reshape(-1)
-    lim = np.asarray(limits.tau_max, dtype=float)
+    lim = np.asarray(limits.tau_max, dtype=float).reshape(-1)
+    lim = np.where(np.isfinite(lim) & (lim > 0.0), lim, 0.0)  # a bad limit allows nothing
+    try:
+        t = np.asarray(tau, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return np.zeros_like(lim), True
+    if t.shape != lim.shape:
+        return np.zeros_like(lim), True
     bad = ~np.isfinite(t)
-    t = np.where(bad, 0.0, t)
-    clipped = np.clip(t, -lim, lim)
-    return clipped, bool(bad.any() or np.any(clipped != t))
+    if bad.any():
+        t = np.where(bad, 0.0, t)
+    clipped = np.minimum(np.maximum(t, -lim), lim)
+    return clipped, bool(bad.any() or (clipped != t).any())

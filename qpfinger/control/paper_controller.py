@@ -102,6 +102,17 @@ class PaperController(Controller):
                 "gains": {f: vars(g) for f, g in self.gains.items()}}
 
     def compute(self, obs: Observation) -> Command:
+        try:
+            return self._compute(obs)
+        except Exception as exc:  # garbage in: a safe command out, and the reason
+            g = np.asarray(getattr(obs.kinematics, "g", np.zeros(4)), dtype=float)
+            tau, _ = safe_torque(g if g.shape == (4,) else np.zeros(4), obs.limits)
+            return Command(tau, {"phase": "fallback",
+                                 "fallback": f"invalid observation: {type(exc).__name__}: {exc}"})
+
+    def _compute(self, obs: Observation) -> Command:
+        if obs.finger not in self.gains:
+            raise UnknownNameError("finger", obs.finger, self.gains)
         g = self.gains[obs.finger]
         kin = obs.kinematics
         info: dict[str, Any] = {}
@@ -113,8 +124,13 @@ class PaperController(Controller):
             tau, _ = safe_torque(np.zeros(4), obs.limits)
             return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
         contact = obs.contact
-        valid = contact is not None and contact.valid and bool(np.all(np.isfinite(contact.force_W)))
-        y = 1 if (obs.stability.y == 1 and valid and obs.desired_direction_W is not None) else 0
+        valid = (contact is not None and contact.valid
+                 and bool(np.all(np.isfinite(contact.force_W)))
+                 and bool(np.all(np.isfinite(contact.normal_W))))
+        f_d = obs.desired_direction_W
+        f_d_ok = f_d is not None and bool(np.all(np.isfinite(f_d))) and float(
+            np.linalg.norm(f_d)) > 1e-9
+        y = 1 if (obs.stability.y == 1 and valid and f_d_ok) else 0
         tau = kin.g.copy()
         if y == 0:
             e = np.asarray(obs.q_target) - kin.q
@@ -122,8 +138,8 @@ class PaperController(Controller):
             info["phase"] = "approach"
             info["theta"] = float("nan")
         else:
-            assert contact is not None and obs.desired_direction_W is not None
-            _, theta, r = rotation_between(contact.force_W, obs.desired_direction_W)
+            assert contact is not None and f_d is not None
+            _, theta, r = rotation_between(contact.force_W, f_d)
             n_W = contact.normal_W
             tau += kin.J_w.T @ (g.k_theta * theta * r)
             J_n = kin.J_v if self.normal_jacobian == "linear" else kin.J_w

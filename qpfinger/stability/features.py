@@ -103,14 +103,15 @@ class FeatureSettings:
     Attributes:
         window: frames per window N [-] (8 frames: 53 ms at 150 Hz).
         activity_threshold: a taxel's normal count must exceed this to count as loaded
-            [counts] (15: about 4x the default noise plus offset).
+            [counts] (10: 2-5x the white noise of the default sensor levels; a higher
+            threshold drops the light edges of the pattern and makes the centroid jumpier).
         signal_scale: s_0, the scale of the normal signal [counts] (50: 50 mN at the nominal
             gain); it keeps ratios finite on an empty pad.
         min_contact_weight: W above which a frame is in contact [counts] (150).
     """
 
     window: int = 8
-    activity_threshold: float = 15.0
+    activity_threshold: float = 10.0
     signal_scale: float = 50.0
     min_contact_weight: float = 150.0
 

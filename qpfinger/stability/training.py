@@ -83,16 +83,17 @@ class TrainSettings:
         seed: seed of the episode split [-].
         test_size: share of the (not held-out) episodes kept for testing [-].
         C: inverse L2 regularisation strength of the logistic regression [-].
-        class_weight: "balanced" (default: both classes weigh equally in the fit, whatever
-            their frame counts; it raises the recall of slip and the precision of "stable") or
-            None (every frame weighs the same).
+        class_weight: None (default: every frame weighs the same, the paper's plain logistic
+            regression) or "balanced" (both classes weigh the same in the fit; it trades a
+            few points of stable recall, i.e. more false "unstable" during stable pressing,
+            for recall of slip).
         features: feature extractor settings.
     """
 
     seed: int = 0
     test_size: float = 0.25
     C: float = 1.0
-    class_weight: str | None = "balanced"
+    class_weight: str | None = None
     features: FeatureSettings = field(default_factory=FeatureSettings)
 
     def __post_init__(self) -> None:
