@@ -97,6 +97,8 @@ def run_job(job: EpisodeJob, out_dir: Path | None, figures: bool = True,
 def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
     """Every (scenario, formulation) pair, in suite order."""
     recipes = [load_formulation(f) for f in formulations]
+    for r in recipes:  # an unknown task, solver or gain is an error now, not in every episode
+        build_controller(r)
     names = [r["name"] for r in recipes]
     if len(set(names)) != len(names):
         raise DataFileError(f"formulation names must be unique, got {names}")
