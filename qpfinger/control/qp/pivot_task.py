@@ -1,4 +1,4 @@
-"""Pivot task: the contact point does not move (the fingertip rotates around it)."""
+"""Pivot task: the fingertip rotates (rolls) about the contact without sliding on the object."""
 
 from __future__ import annotations
 
@@ -11,24 +11,43 @@ from qpfinger.types import FloatArray
 
 
 class PivotTask(Task):
-    """Contact-point acceleration task with a PD on the contact point's position.
+    """Contact-point acceleration task: the material point at the contact does not slide.
 
     Residual (3 rows, [m/s^2]):
 
         J_c qdd + dJ_c v  -  ( -Kp (p_c - p_c0) - Kd v_c ),     v_c = J_c v,
 
-    with J_c the linear Jacobian of the contact point (``kinematics.J_v``), ``p_c`` its
-    position ``kinematics.p_point`` and ``p_c0`` the anchor ``data.anchor``. With Kd
-    acting on the MATERIAL point's velocity this does not oppose rolling (a rolling contact's
-    material point is momentarily at rest); Kp pulls the contact back to the anchor.
+    with J_c the linear Jacobian of the contact point (``kinematics.J_v``, at the ESTIMATED
+    contact), ``p_c`` its position ``kinematics.p_point`` and ``p_c0`` the anchor
+    ``data.anchor``.
+
+    A round fingertip cannot pivot about a material point of its skin without sinking into
+    (or lifting off) the object: turning it about the contact is ROLLING, which moves the
+    contact point over both surfaces while the material point at the contact is momentarily
+    at rest. The task therefore holds the material point's velocity (Kd on v_c does not
+    oppose rolling) and the anchor is the point ON THE OBJECT where the contact would be had
+    the fingertip only rolled: :meth:`update_anchor` moves it every tick by the contact
+    point's displacement less the material point's own motion,
+
+        p_c0 <- p_c0 + (p_c(t) - p_c(t - dt)) - v_c dt,
+
+    so that ``p_c - p_c0 = integral(v_c dt)`` is the SLIP of the fingertip on the object,
+    whatever the rolling (and whatever jumps of the contact estimate along the skin). A
+    world-fixed anchor would pull a rolling contact back and make it slide.
+
+    While the contact sticks, the physical contact holds the point: a non-zero Kp then only
+    turns the (estimation) error ``p_c - p_c0`` into a tangential force disturbance of about
+    Lambda Kp (p_c - p_c0) (Lambda the operational-space inertia), which the force-direction
+    loop has to fight. Kp = 0 is the recommended value; with Kd the task is the rigid-contact
+    acceleration model that keeps the QP's (qdd, lam) consistent with a contact that holds.
 
     Args:
         layout: the variable layout.
         weight: weight [cost]/[m/s^2]^2.
-        kp: position gain Kp [1/s^2].
-        kd: velocity gain Kd [1/s].
-        anchor_reset: when the contact point moves farther than this from the anchor (the
-            estimate jumped, or the contact rolled), the anchor is moved to it [m].
+        kp: position gain Kp on the slip displacement [1/s^2].
+        kd: velocity gain Kd on the material point's velocity [1/s].
+        anchor_reset: when the slip displacement exceeds this, the anchor is moved to the
+            contact point (the contact slid: it is not dragged back) [m].
     """
 
     name: ClassVar[str] = "pivot"
@@ -46,6 +65,11 @@ class PivotTask(Task):
         self.kd = float(kd)
         self.anchor_reset = float(anchor_reset)
         self._qdd = layout.qdd
+        self._last_point: list[float] | None = None
+
+    def reset(self) -> None:
+        """Forget the previous contact point (new episode or new contact)."""
+        self._last_point = None
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_c, 0, 0]`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
@@ -55,19 +79,46 @@ class PivotTask(Task):
         kp, kd = self.kp, self.kd
         vc = kin.J_v.dot(kin.v).tolist()  # contact point velocity
         d = kin.dJv_v.tolist()
-        e = (kin.p_point - data.anchor).tolist()
-        b[:] = (
-            -kd * vc[0] - d[0] - kp * e[0],
-            -kd * vc[1] - d[1] - kp * e[1],
-            -kd * vc[2] - d[2] - kp * e[2],
-        )
+        if kp != 0.0:
+            e = (kin.p_point - data.anchor).tolist()
+            b[:] = (
+                -kd * vc[0] - d[0] - kp * e[0],
+                -kd * vc[1] - d[1] - kp * e[1],
+                -kd * vc[2] - d[2] - kp * e[2],
+            )
+        else:
+            b[:] = (-kd * vc[0] - d[0], -kd * vc[1] - d[1], -kd * vc[2] - d[2])
 
-    def update_anchor(self, anchor: FloatArray, contact_point: FloatArray) -> bool:
-        """Move ``anchor`` (in place) to ``contact_point`` if they are farther than
-        ``anchor_reset`` apart; return True when it moved."""
-        d = contact_point - anchor
-        if float(d @ d) > self.anchor_reset * self.anchor_reset:
-            anchor[:] = contact_point
+    def update_anchor(
+        self,
+        anchor: FloatArray,
+        contact_point: FloatArray,
+        contact_velocity: FloatArray | None = None,
+        dt: float = 0.0,
+    ) -> bool:
+        """Roll ``anchor`` (in place) with the contact; reset it after a slip.
+
+        Args:
+            anchor: (3,) the anchor p_c0 in {W} [m], updated in place.
+            contact_point: (3,) the contact point p_c in {W} at this tick [m].
+            contact_velocity: (3,) the material point's velocity v_c = J_c v [m/s]; None
+                (or ``dt`` = 0) keeps the anchor fixed in {W} for this tick.
+            dt: time since the previous call [s].
+
+        Returns:
+            True when the slip displacement exceeded ``anchor_reset`` and the anchor was
+            moved onto the contact point.
+        """
+        p = contact_point.tolist()
+        last = self._last_point
+        self._last_point = p
+        if last is not None and contact_velocity is not None and dt > 0.0:
+            v = contact_velocity.tolist()
+            anchor += (p[0] - last[0] - v[0] * dt, p[1] - last[1] - v[1] * dt,
+                       p[2] - last[2] - v[2] * dt)  # fmt: skip
+        e0, e1, e2 = p[0] - anchor[0], p[1] - anchor[1], p[2] - anchor[2]
+        if e0 * e0 + e1 * e1 + e2 * e2 > self.anchor_reset * self.anchor_reset:
+            anchor[:] = p
             return True
         return False
 
