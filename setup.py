@@ -5,8 +5,8 @@ They live at the top of the repository (the project's fixed layout) and are copi
 An editable install or a source checkout reads them in place.
 """
 
-from pathlib import Path
 import shutil
+from pathlib import Path
 
 from setuptools import setup
 from setuptools.command.build_py import build_py

@@ -32,10 +32,12 @@ def _cmd_check_model(args: argparse.Namespace) -> int:
             print("  upstream  example-robot-data is not installed: FK against it not checked")
         else:
             flag = "ok" if up <= UPSTREAM_FK_BOUND else "FAIL"
-            print(f"  upstream  fingertip FK max abs diff {up:.3e}  "
-                  f"(bound {UPSTREAM_FK_BOUND:.0e})  {flag}")
+            print(
+                f"  upstream  fingertip FK max abs diff {up:.3e}  "
+                f"(bound {UPSTREAM_FK_BOUND:.0e})  {flag}"
+            )
         for scene, warns in report.scene_warnings.items():
-            print(f"  scene {scene}: {'ok' if not warns else warns}")
+            print(f"  scene {scene}: {warns if warns else 'ok'}")
     return 0 if report.ok else 1
 
 
@@ -60,19 +62,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _register_experiments(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _register_experiments(sub: argparse._SubParsersAction) -> None:
     from qpfinger.experiments.cli import register
 
     register(sub)
 
 
-def _register_tactile(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _register_tactile(sub: argparse._SubParsersAction) -> None:
     from qpfinger.tactile.evaluation import register_cli
 
     register_cli(sub)
 
 
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [  # type: ignore[type-arg]
+_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_experiments,
     _register_tactile,
 ]

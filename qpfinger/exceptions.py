@@ -41,7 +41,7 @@ class UnknownNameError(QPFingerError, KeyError):
 
 
 class InputError(QPFingerError, ValueError):
-    """An array or number passed to the API has the wrong shape, is not finite, or is out of range."""
+    """An array or number has the wrong shape, is not finite, or is out of range."""
 
 
 class SolverError(QPFingerError):

@@ -26,14 +26,16 @@ _EPS = 1e-12
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
     """a x b for 3-vectors (``np.cross`` costs about 10 us on arrays this small)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def norm3(a: FloatArray) -> float:
     """Euclidean norm of a 3-vector (faster than ``np.linalg.norm`` on small arrays)."""
-    return math.sqrt(float(a[0]) * float(a[0]) + float(a[1]) * float(a[1])
-                     + float(a[2]) * float(a[2]))
+    return math.sqrt(
+        float(a[0]) * float(a[0]) + float(a[1]) * float(a[1]) + float(a[2]) * float(a[2])
+    )
 
 
 def skew(w: FloatArray) -> FloatArray:
@@ -155,9 +157,7 @@ def rotation_between(
     if fa.shape != (3,) or fb.shape != (3,):
         raise InputError(f"f and f_d must be 3-vectors, got shapes {fa.shape} and {fb.shape}")
     if not (np.all(np.isfinite(fa)) and np.all(np.isfinite(fb))):
-        raise InputError(
-            f"f and f_d must be finite, got f={fa.tolist()} and f_d={fb.tolist()}"
-        )
+        raise InputError(f"f and f_d must be finite, got f={fa.tolist()} and f_d={fb.tolist()}")
     na = float(norm3(fa))
     nb = float(norm3(fb))
     if nb < eps:

@@ -29,7 +29,7 @@ FINGER_PREFIX: dict[str, str] = {"index": "ff", "middle": "mf", "ring": "rf", "t
 
 @dataclass(frozen=True)
 class JointState:
-    """Joint positions ``q`` [rad] and velocities ``v`` [rad/s] of the 16 joints at time ``t`` [s]."""
+    """Joint positions ``q`` [rad] and velocities ``v`` [rad/s] of the 16 joints at ``t`` [s]."""
 
     q: FloatArray
     v: FloatArray

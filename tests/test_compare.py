@@ -37,14 +37,35 @@ target = { angle = 0.3 }
 """
 
 EPISODE_KEYS = {
-    "scenario", "formulation", "finger", "feasible", "calibrated", "success",
-    "theta_meas_final_rad", "theta_true_final_rad", "settle_time_s", "contact_losses",
-    "slip_fraction", "normal_force_rel_error", "max_torque_ratio", "friction_ratio_max",
-    "solver_failures", "nonfinite_commands", "mujoco_warnings", "tick_us_median", "tick_us_p99",
+    "scenario",
+    "formulation",
+    "finger",
+    "feasible",
+    "calibrated",
+    "success",
+    "theta_meas_final_rad",
+    "theta_true_final_rad",
+    "settle_time_s",
+    "contact_losses",
+    "slip_fraction",
+    "normal_force_rel_error",
+    "max_torque_ratio",
+    "friction_ratio_max",
+    "solver_failures",
+    "nonfinite_commands",
+    "mujoco_warnings",
+    "tick_us_median",
+    "tick_us_p99",
 }
 SUMMARY_KEYS = {
-    "episodes", "success_rate", "median_theta_true_final_rad", "p90_theta_true_final_rad",
-    "median_theta_meas_final_rad", "contact_losses", "slip_episodes", "tick_us_median",
+    "episodes",
+    "success_rate",
+    "median_theta_true_final_rad",
+    "p90_theta_true_final_rad",
+    "median_theta_meas_final_rad",
+    "contact_losses",
+    "slip_episodes",
+    "tick_us_median",
     "tick_us_p99",
 }
 
@@ -57,27 +78,49 @@ def tiny_suite(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _compare(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "qpfinger.cli", "compare", *args],
-                          capture_output=True, text=True, check=False, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "qpfinger.cli", "compare", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
 
 
 def test_compare_writes_the_report_and_resumes(tiny_suite: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = _compare("--suite", str(tiny_suite), "--formulation", "paper_proportional.toml",
-                 "--formulation", "qp_direction.toml", "--out", str(out), "--json",
-                 str(tmp_path / "m.json"), "--quiet", "--jobs", "2")
+    r = _compare(
+        "--suite",
+        str(tiny_suite),
+        "--formulation",
+        "paper_proportional.toml",
+        "--formulation",
+        "qp_direction.toml",
+        "--out",
+        str(out),
+        "--json",
+        str(tmp_path / "m.json"),
+        "--quiet",
+        "--jobs",
+        "2",
+    )
     assert r.returncode == 0, r.stderr
     data = json.loads((tmp_path / "m.json").read_text())
     assert data["formulations"] == ["paper_proportional", "qp_direction"]
     assert len(data["episodes"]) == 4
     for e in data["episodes"]:
-        assert EPISODE_KEYS <= set(e), EPISODE_KEYS - set(e)
+        assert set(e) >= EPISODE_KEYS, EPISODE_KEYS - set(e)
         assert e["error"] is None
     assert set(data["summary"]) == {"paper_proportional", "qp_direction"}
     for s in data["summary"].values():
-        assert SUMMARY_KEYS <= set(s)
-    for name in ("report.md", "metrics.json", "metrics.csv", "theta_true_overview.png",
-                 "success_by_finger.png"):
+        assert set(s) >= SUMMARY_KEYS
+    for name in (
+        "report.md",
+        "metrics.json",
+        "metrics.csv",
+        "theta_true_overview.png",
+        "success_by_finger.png",
+    ):
         assert (out / name).is_file(), name
     assert len(list((out / "figures").glob("*.png"))) == 4
     assert "| formulation |" in (out / "report.md").read_text()
@@ -86,8 +129,17 @@ def test_compare_writes_the_report_and_resumes(tiny_suite: Path, tmp_path: Path)
     kept = out / "episodes" / "tiny__tiny_thumb__paper_proportional.json"
     done.unlink()
     before = kept.stat().st_mtime_ns
-    r = _compare("--suite", str(tiny_suite), "--formulation", "paper_proportional.toml",
-                 "--formulation", "qp_direction.toml", "--resume", str(out), "--quiet")
+    r = _compare(
+        "--suite",
+        str(tiny_suite),
+        "--formulation",
+        "paper_proportional.toml",
+        "--formulation",
+        "qp_direction.toml",
+        "--resume",
+        str(out),
+        "--quiet",
+    )
     assert r.returncode == 0, r.stderr
     assert done.is_file()
     assert kept.stat().st_mtime_ns == before

@@ -35,7 +35,7 @@ def test_damaged_files_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(DataFileError, match=r"ep\.npz.*truncated or corrupted"):
         EpisodeLog.load(p)
     p.write_bytes(b"garbage")
-    with pytest.raises(DataFileError, match="ep.npz"):
+    with pytest.raises(DataFileError, match=r"ep\.npz"):
         EpisodeLog.load(p)
     with pytest.raises(DataFileError, match="does not exist"):
         EpisodeLog.load(tmp_path / "missing.npz")

@@ -10,8 +10,9 @@ from qpfinger.simulation.episode_log import SERIES_SHAPES, EpisodeLog
 from qpfinger.simulation.runner import reference_direction
 
 
-def _log(n: int = 400, dt: float = 0.003, calibrated: bool = False, **series: np.ndarray
-         ) -> EpisodeLog:
+def _log(
+    n: int = 400, dt: float = 0.003, calibrated: bool = False, **series: np.ndarray
+) -> EpisodeLog:
     s = {k: np.zeros((n, *shape)) for k, shape in SERIES_SHAPES.items()}
     s["t"] = np.arange(n) * dt
     s["phase"][100:] = 1
@@ -23,10 +24,15 @@ def _log(n: int = 400, dt: float = 0.003, calibrated: bool = False, **series: np
     s.update(series)
     meta = {
         "scenario": {"name": "syn", "sensor": {"calibrated": calibrated}},
-        "controller": {"name": "c"}, "finger": "index", "feasible": True,
-        "normal_force_target": 0.5, "slip_threshold": 1e-3,
-        "limits_tau_max": [0.2, 0.2, 0.2, 0.2], "object": {"friction": 0.8},
-        "counts": {}, "mujoco_warnings": {},
+        "controller": {"name": "c"},
+        "finger": "index",
+        "feasible": True,
+        "normal_force_target": 0.5,
+        "slip_threshold": 1e-3,
+        "limits_tau_max": [0.2, 0.2, 0.2, 0.2],
+        "object": {"friction": 0.8},
+        "counts": {},
+        "mujoco_warnings": {},
     }
     return EpisodeLog(s, meta)
 

@@ -38,7 +38,9 @@ def test_every_scene_steps_one_second_without_warnings() -> None:
 def test_check_model_cli_prints_the_json() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "qpfinger.cli", "check-model", "--json", "--configurations", "20"],
-        capture_output=True, text=True, check=False,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)

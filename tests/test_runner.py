@@ -10,9 +10,15 @@ from qpfinger.experiments.metrics import episode_metrics
 from qpfinger.experiments.scenario import parse_suite
 from qpfinger.simulation.runner import run_episode
 
-BASE = {"name": "s", "finger": "index", "duration": 2.0, "seed": 3,
-        "object": {"shape": "box", "size": [0.02, 0.02, 0.01], "friction": 0.8},
-        "approach": {"q_contact": [0.0, 0.6, 0.6, 0.5]}, "target": {"angle": 0.3}}
+BASE = {
+    "name": "s",
+    "finger": "index",
+    "duration": 2.0,
+    "seed": 3,
+    "object": {"shape": "box", "size": [0.02, 0.02, 0.01], "friction": 0.8},
+    "approach": {"q_contact": [0.0, 0.6, 0.6, 0.5]},
+    "target": {"angle": 0.3},
+}
 
 
 def _scenario(**over: object):
@@ -22,8 +28,7 @@ def _scenario(**over: object):
 
 @pytest.fixture(scope="module")
 def baseline_log():
-    return run_episode(_scenario(), build_controller("paper_proportional.toml"),
-                       record_frames=True)
+    return run_episode(_scenario(), build_controller("paper_proportional.toml"), record_frames=True)
 
 
 def test_rates_and_series(baseline_log) -> None:
@@ -53,13 +58,15 @@ def test_the_loop_makes_contact_and_switches_to_direction_control(baseline_log) 
 
 
 def test_measured_direction_matches_truth_with_a_calibrated_sensor() -> None:
-    log = run_episode(_scenario(sensor={"calibrated": True}),
-                      build_controller("paper_proportional.toml"))
+    log = run_episode(
+        _scenario(sensor={"calibrated": True}), build_controller("paper_proportional.toml")
+    )
     sel = log["phase"] == 1
     from qpfinger.geometry import angle_between
 
-    err = [angle_between(a, b) for a, b in zip(log["f_meas_W"][sel], log["f_true_W"][sel],
-                                               strict=True)]
+    err = [
+        angle_between(a, b) for a, b in zip(log["f_meas_W"][sel], log["f_true_W"][sel], strict=True)
+    ]
     assert np.median(err) < 0.1
 
 
@@ -67,8 +74,9 @@ def test_nan_frames_are_detected_and_never_reach_the_hand() -> None:
     sc = _scenario(faults={"nan_frames_at": 1.2, "nan_frames_duration": 0.1})
     for recipe in ("paper_proportional.toml", "qp_direction.toml"):
         log = run_episode(sc, build_controller(recipe))
-        assert any(e["what"] == "non_finite" and 1.2 <= e["t"] <= 1.35
-                   for e in log.meta["fault_events"]), log.meta["fault_events"]
+        assert any(
+            e["what"] == "non_finite" and 1.2 <= e["t"] <= 1.35 for e in log.meta["fault_events"]
+        ), log.meta["fault_events"]
         assert np.all(np.isfinite(log["tau"]))
         m = episode_metrics(log)
         assert m.nonfinite_commands == 0 and m.mujoco_warnings == 0

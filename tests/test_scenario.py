@@ -54,13 +54,13 @@ def test_unknown_key_lists_the_valid_keys() -> None:
 
 
 def test_out_of_range_values_are_rejected() -> None:
-    with pytest.raises(ConfigError, match="object.friction"):
+    with pytest.raises(ConfigError, match=r"object\.friction"):
         parse_suite(_suite(object={"friction": -0.2}))
     with pytest.raises(ConfigError, match="duration"):
         parse_suite(_suite(duration=0.0))
     with pytest.raises(ConfigError, match="finger"):
         parse_suite(_suite(finger="pinky"))
-    with pytest.raises(ConfigError, match="sensor.rate_hz"):
+    with pytest.raises(ConfigError, match=r"sensor\.rate_hz"):
         parse_suite(_suite(sensor={"rate_hz": -5}))
     with pytest.raises(ConfigError, match="missing key 'approach'"):
         parse_suite({"scenario": [{"name": "x", "finger": "index"}]})
@@ -80,8 +80,12 @@ def test_files_errors(tmp_path: Path) -> None:
 
 
 def test_defaults_merge_under_scenarios() -> None:
-    suite = parse_suite({"defaults": {"duration": 2.0, "sensor": {"calibrated": True}},
-                         "scenario": [MINIMAL, {**MINIMAL, "name": "t", "duration": 3.0}]})
+    suite = parse_suite(
+        {
+            "defaults": {"duration": 2.0, "sensor": {"calibrated": True}},
+            "scenario": [MINIMAL, {**MINIMAL, "name": "t", "duration": 3.0}],
+        }
+    )
     assert [s.duration for s in suite.scenarios] == [2.0, 3.0]
     assert all(s.sensor.calibrated for s in suite.scenarios)
 
@@ -96,10 +100,18 @@ def test_contact_points_lie_on_the_capsule(location: str) -> None:
     assert n[0] > 0.5  # on the palmar (sensorised) side
 
 
-@pytest.mark.parametrize("shape,size", [("box", (0.02, 0.02, 0.01)), ("sphere", (0.02,)),
-                                        ("cylinder", (0.015, 0.03)), ("capsule", (0.01, 0.02))])
-def test_object_is_placed_touching_the_fingertip(hand_model: HandModel, shape: str,
-                                                  size: tuple) -> None:
+@pytest.mark.parametrize(
+    "shape,size",
+    [
+        ("box", (0.02, 0.02, 0.01)),
+        ("sphere", (0.02,)),
+        ("cylinder", (0.015, 0.03)),
+        ("capsule", (0.01, 0.02)),
+    ],
+)
+def test_object_is_placed_touching_the_fingertip(
+    hand_model: HandModel, shape: str, size: tuple
+) -> None:
     suite = parse_suite(_suite(object={"shape": shape, "size": list(size), "gap": -1e-4}))
     sc = suite.scenarios[0]
     setup = build_episode(sc, hand_model)

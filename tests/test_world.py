@@ -64,8 +64,14 @@ def _object_in_front_of_index_pad(hand: HandModel, q: np.ndarray) -> ObjectSpec:
     from qpfinger.geometry import matrix_to_rpy
 
     R = np.column_stack([kin.R_WE[:, 1], kin.R_WE[:, 2], kin.R_WE[:, 0]])
-    return ObjectSpec(name="block", shape="box", size=(0.02, 0.02, 0.02),
-                      position=tuple(centre), rpy=tuple(matrix_to_rpy(R)), friction=0.8)
+    return ObjectSpec(
+        name="block",
+        shape="box",
+        size=(0.02, 0.02, 0.02),
+        position=tuple(centre),
+        rpy=tuple(matrix_to_rpy(R)),
+        friction=0.8,
+    )
 
 
 def test_contact_ground_truth_is_the_force_of_the_tip_on_the_object(hand_model: HandModel) -> None:
@@ -117,14 +123,20 @@ def test_bad_world_inputs(hand_model: HandModel) -> None:
     with pytest.raises(UnknownNameError):
         world.contacts("pinky")
     with pytest.raises(ConfigError, match="torque_offset"):
-        World(hand_model.description, settings=WorldSettings(
-            mismatch=WorldMismatch(torque_offset=(0.1, 0.2))))
+        World(
+            hand_model.description,
+            settings=WorldSettings(mismatch=WorldMismatch(torque_offset=(0.1, 0.2))),
+        )
     assert world.warnings() == {}
 
 
 def test_mismatch_changes_the_simulated_hand_only(hand_model: HandModel) -> None:
-    world = World(hand_model.description, settings=WorldSettings(
-        mismatch=WorldMismatch(link_mass_scale=1.2, joint_friction=0.01, torque_offset=(0.02,))))
+    world = World(
+        hand_model.description,
+        settings=WorldSettings(
+            mismatch=WorldMismatch(link_mass_scale=1.2, joint_friction=0.01, torque_offset=(0.02,))
+        ),
+    )
     nominal = World(hand_model.description)
     b = world.hand_bodies
     np.testing.assert_allclose(world.model.body_mass[b], 1.2 * nominal.model.body_mass[b])

@@ -82,10 +82,13 @@ class PaperController(Controller):
             g = {**default, **raw.get(f, {})}
             bad = set(g) - {"kp", "kd", "k_theta", "k_s"}
             if bad:
-                raise ConfigError(f"unknown gains {sorted(bad)} for {f}; valid: kp, kd, k_theta, k_s")
+                raise ConfigError(
+                    f"unknown gains {sorted(bad)} for {f}; valid: kp, kd, k_theta, k_s"
+                )
             try:
-                pg = PaperGains(float(g["kp"]), float(g["kd"]), float(g["k_theta"]),
-                                float(g["k_s"]))
+                pg = PaperGains(
+                    float(g["kp"]), float(g["kd"]), float(g["k_theta"]), float(g["k_s"])
+                )
             except KeyError as exc:
                 raise ConfigError(f"gains of finger {f} lack {exc}") from None
             if min(pg.kp, pg.kd, pg.k_theta, pg.k_s) < 0 or not np.all(
@@ -93,13 +96,19 @@ class PaperController(Controller):
             ):
                 raise ConfigError(f"gains of finger {f} must be finite and >= 0, got {pg}")
             gains[f] = pg
-        return cls(gains, recipe.get("normal_jacobian", "linear"),
-                   str(recipe.get("name", "paper_proportional")))
+        return cls(
+            gains,
+            recipe.get("normal_jacobian", "linear"),
+            str(recipe.get("name", "paper_proportional")),
+        )
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "controller": "paper_proportional",
-                "normal_jacobian": self.normal_jacobian,
-                "gains": {f: vars(g) for f, g in self.gains.items()}}
+        return {
+            "name": self.name,
+            "controller": "paper_proportional",
+            "normal_jacobian": self.normal_jacobian,
+            "gains": {f: vars(g) for f, g in self.gains.items()},
+        }
 
     def compute(self, obs: Observation) -> Command:
         try:
@@ -107,8 +116,13 @@ class PaperController(Controller):
         except Exception as exc:  # garbage in: a safe command out, and the reason
             g = np.asarray(getattr(obs.kinematics, "g", np.zeros(4)), dtype=float)
             tau, _ = safe_torque(g if g.shape == (4,) else np.zeros(4), obs.limits)
-            return Command(tau, {"phase": "fallback",
-                                 "fallback": f"invalid observation: {type(exc).__name__}: {exc}"})
+            return Command(
+                tau,
+                {
+                    "phase": "fallback",
+                    "fallback": f"invalid observation: {type(exc).__name__}: {exc}",
+                },
+            )
 
     def _compute(self, obs: Observation) -> Command:
         if obs.finger not in self.gains:
@@ -117,19 +131,25 @@ class PaperController(Controller):
         kin = obs.kinematics
         info: dict[str, Any] = {}
         finite_state = bool(
-            np.all(np.isfinite(kin.q)) and np.all(np.isfinite(kin.v)) and np.all(np.isfinite(kin.M))
+            np.all(np.isfinite(kin.q))
+            and np.all(np.isfinite(kin.v))
+            and np.all(np.isfinite(kin.M))
             and np.all(np.isfinite(kin.g))
         )
         if not finite_state:
             tau, _ = safe_torque(np.zeros(4), obs.limits)
             return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
         contact = obs.contact
-        valid = (contact is not None and contact.valid
-                 and bool(np.all(np.isfinite(contact.force_W)))
-                 and bool(np.all(np.isfinite(contact.normal_W))))
+        valid = (
+            contact is not None
+            and contact.valid
+            and bool(np.all(np.isfinite(contact.force_W)))
+            and bool(np.all(np.isfinite(contact.normal_W)))
+        )
         f_d = obs.desired_direction_W
-        f_d_ok = f_d is not None and bool(np.all(np.isfinite(f_d))) and float(
-            np.linalg.norm(f_d)) > 1e-9
+        f_d_ok = (
+            f_d is not None and bool(np.all(np.isfinite(f_d))) and float(np.linalg.norm(f_d)) > 1e-9
+        )
         y = 1 if (obs.stability.y == 1 and valid and f_d_ok) else 0
         tau = kin.g.copy()
         if y == 0:

@@ -73,8 +73,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.jobs == 0 or args.jobs < -1:
         raise ConfigError(f"--jobs must be >= 1 or -1 (all cores), got {args.jobs}")
-    suites = [_with_seed(load_suite(s), args.seed)
-              for s in (args.suite or [str(default_suite_path())])]
+    suites = [
+        _with_seed(load_suite(s), args.seed) for s in (args.suite or [str(default_suite_path())])
+    ]
     forms = args.formulation or [str(p) for p in default_formulations()]
     jobs = make_jobs(suites, forms)
     if args.resume:
@@ -94,10 +95,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 flag = "ok" if m.get("success") else ("ERROR" if m.get("error") else "fail")
                 progress.console.print(f"  {m['scenario']:<32} {m['formulation']:<20} {flag}")
 
-        episodes = run_jobs(jobs, out, n_jobs=args.jobs, resume=bool(args.resume),
-                            progress=tick, video=args.video)
+        episodes = run_jobs(
+            jobs, out, n_jobs=args.jobs, resume=bool(args.resume), progress=tick, video=args.video
+        )
     recipes = list(dict.fromkeys(j.formulation for j in jobs))
-    result = {
+    result: dict[str, Any] = {
         "suite": ",".join(s.name for s in suites),
         "formulations": recipes,
         "episodes": episodes,
@@ -113,22 +115,40 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _emit_json(result, args.json)
     if not args.quiet:
         table = Table(title=f"compare-controllers: {result['suite']}")
-        for col in ("formulation", "episodes", "success", "median θ_true", "p90 θ_true",
-                    "median θ_meas", "losses", "slip eps", "tick µs"):
+        for col in (
+            "formulation",
+            "episodes",
+            "success",
+            "median θ_true",
+            "p90 θ_true",
+            "median θ_meas",
+            "losses",
+            "slip eps",
+            "tick µs",
+        ):
             table.add_column(col)
         for name, s in result["summary"].items():
+
             def f(v: Any) -> str:
                 return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
-            table.add_row(name, str(s["episodes"]), f"{s['success_rate']:.0%}",
-                          f(s["median_theta_true_final_rad"]), f(s["p90_theta_true_final_rad"]),
-                          f(s["median_theta_meas_final_rad"]), str(s["contact_losses"]),
-                          str(s["slip_episodes"]), f(s["tick_us_median"]))
+
+            table.add_row(
+                name,
+                str(s["episodes"]),
+                f"{s['success_rate']:.0%}",
+                f(s["median_theta_true_final_rad"]),
+                f(s["p90_theta_true_final_rad"]),
+                f(s["median_theta_meas_final_rad"]),
+                str(s["contact_losses"]),
+                str(s["slip_episodes"]),
+                f(s["tick_us_median"]),
+            )
         console.print(table)
         console.print(f"report: {out / 'report.md'}")
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     """Add ``run`` and ``compare`` to the ``qpfinger`` parser."""
     p = sub.add_parser("run", help="run one episode of a suite with one formulation")
     p.add_argument("suite", help="suite TOML (path, or name in sim/suites/)")
@@ -149,8 +169,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def add_compare_arguments(c: argparse.ArgumentParser) -> None:
     """Options of ``compare-controllers``."""
     c.add_argument("--suite", action="append", help="suite TOML (repeatable; default: default)")
-    c.add_argument("--formulation", action="append",
-                   help="recipe TOML (repeatable; default: every recipe in formulations/)")
+    c.add_argument(
+        "--formulation",
+        action="append",
+        help="recipe TOML (repeatable; default: every recipe in formulations/)",
+    )
     c.add_argument("--jobs", type=int, default=-1, help="parallel episodes (-1: all cores)")
     c.add_argument("--out", help="output folder (default runs/<timestamp>/)")
     c.add_argument("--json", metavar="FILE", help="write the JSON there ('-' for stdout)")

@@ -61,14 +61,20 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def run_job(job: EpisodeJob, out_dir: Path | None, figures: bool = True,
-            video: bool = False) -> dict[str, Any]:
+def run_job(
+    job: EpisodeJob, out_dir: Path | None, figures: bool = True, video: bool = False
+) -> dict[str, Any]:
     """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash)."""
     from qpfinger.experiments.metrics import episode_metrics
     from qpfinger.simulation.runner import run_episode
 
-    base = {"suite": job.suite, "scenario": job.scenario.name, "formulation": job.formulation,
-            "finger": job.scenario.finger, "calibrated": job.scenario.sensor.calibrated}
+    base = {
+        "suite": job.suite,
+        "scenario": job.scenario.name,
+        "formulation": job.formulation,
+        "finger": job.scenario.finger,
+        "calibrated": job.scenario.sensor.calibrated,
+    }
     try:
         controller = build_controller(job.recipe)
         log = run_episode(job.scenario, controller)
@@ -86,8 +92,12 @@ def run_job(job: EpisodeJob, out_dir: Path | None, figures: bool = True,
 
                 render_episode(job.scenario, log, out_dir / "videos" / f"{job.key}.mp4")
     except Exception as exc:  # recorded, never fatal to the other episodes
-        m = {**base, "success": False, "error": f"{type(exc).__name__}: {exc}",
-             "traceback": traceback.format_exc(limit=8)}
+        m = {
+            **base,
+            "success": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=8),
+        }
     m = _clean(m)
     if out_dir is not None:
         write_json_atomic(out_dir / "episodes" / f"{job.key}.json", m)
@@ -140,8 +150,9 @@ def run_jobs(
     return [results[i] for i in range(len(jobs))]
 
 
-def _indexed(i: int, job: EpisodeJob, out_dir: Path | None, video: bool
-             ) -> tuple[int, dict[str, Any]]:
+def _indexed(
+    i: int, job: EpisodeJob, out_dir: Path | None, video: bool
+) -> tuple[int, dict[str, Any]]:
     return i, run_job(job, out_dir, video=video)
 
 
@@ -156,24 +167,41 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
         tt = vals("theta_true_final_rad")
         tm = vals("theta_meas_final_rad")
-        out[name] = _clean({
-            "episodes": len(sel),
-            "success_rate": float(np.mean([bool(e.get("success")) for e in sel])),
-            "median_theta_true_final_rad": float(np.median(tt)) if tt.size else None,
-            "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
-            "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
-            "contact_losses": int(vals("contact_losses").sum()),
-            "slip_episodes": int(np.sum(vals("slip_fraction") > 0)),
-            "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
-            "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
-            "errors": sum(1 for e in sel if e.get("error")),
-        })
+        out[name] = _clean(
+            {
+                "episodes": len(sel),
+                "success_rate": float(np.mean([bool(e.get("success")) for e in sel])),
+                "median_theta_true_final_rad": float(np.median(tt)) if tt.size else None,
+                "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
+                "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
+                "contact_losses": int(vals("contact_losses").sum()),
+                "slip_episodes": int(np.sum(vals("slip_fraction") > 0)),
+                "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
+                "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
+                "errors": sum(1 for e in sel if e.get("error")),
+            }
+        )
     return out
 
 
 EPISODE_KEYS = (
-    "scenario", "formulation", "finger", "feasible", "calibrated", "success",
-    "theta_meas_final_rad", "theta_true_final_rad", "settle_time_s", "contact_losses",
-    "slip_fraction", "normal_force_rel_error", "max_torque_ratio", "friction_ratio_max",
-    "solver_failures", "nonfinite_commands", "mujoco_warnings", "tick_us_median", "tick_us_p99",
+    "scenario",
+    "formulation",
+    "finger",
+    "feasible",
+    "calibrated",
+    "success",
+    "theta_meas_final_rad",
+    "theta_true_final_rad",
+    "settle_time_s",
+    "contact_losses",
+    "slip_fraction",
+    "normal_force_rel_error",
+    "max_torque_ratio",
+    "friction_ratio_max",
+    "solver_failures",
+    "nonfinite_commands",
+    "mujoco_warnings",
+    "tick_us_median",
+    "tick_us_p99",
 )

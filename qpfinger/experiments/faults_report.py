@@ -41,17 +41,25 @@ def fault_rows(log: EpisodeLog, formulation: str) -> list[dict[str, Any]]:
     for name, (start, end) in windows.items():
         end = float(t[-1]) if end < 0 else end
         kinds = DETECTED_AS.get(name, ())
-        detections = [e["t"] for e in events if e["what"] in kinds
-                      and start - 1e-9 <= e["t"] <= end + DETECTION_WINDOW]
+        detections = [
+            e["t"]
+            for e in events
+            if e["what"] in kinds and start - 1e-9 <= e["t"] <= end + DETECTION_WINDOW
+        ]
         detected = bool(detections)
         after = t > max(end, start) + 0.2
         recovered = bool(np.any(s["in_contact"][after] > 0.5)) if np.any(after) else False
-        rows.append({
-            "scenario": log.meta["scenario"]["name"], "formulation": formulation,
-            "fault": name, "detected": detected,
-            "time_to_detect_s": (detections[0] - start) if detections else None,
-            "recovered": recovered, "worst_torque_ratio": worst,
-        })
+        rows.append(
+            {
+                "scenario": log.meta["scenario"]["name"],
+                "formulation": formulation,
+                "fault": name,
+                "detected": detected,
+                "time_to_detect_s": (detections[0] - start) if detections else None,
+                "recovered": recovered,
+                "worst_torque_ratio": worst,
+            }
+        )
     return rows
 
 

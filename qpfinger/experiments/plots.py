@@ -44,7 +44,9 @@ def paper_figure(log: EpisodeLog, path: str | Path, title: str | None = None) ->
     ax[2].set_ylim(-0.1, 1.1)
     ax[2].legend(fontsize=7)
     sc = log.meta.get("scenario", {})
-    fig.suptitle(title or f"{sc.get('name', '')} - {log.meta.get('controller', {}).get('name', '')}")
+    fig.suptitle(
+        title or f"{sc.get('name', '')} - {log.meta.get('controller', {}).get('name', '')}"
+    )
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -57,8 +59,9 @@ def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
     """theta_true over time (from the start of the direction phase) for all episodes, one
     panel per formulation."""
     names = list(logs)
-    fig, axes = plt.subplots(1, max(1, len(names)), figsize=(4.5 * max(1, len(names)), 3.6),
-                             sharey=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, max(1, len(names)), figsize=(4.5 * max(1, len(names)), 3.6), sharey=True, squeeze=False
+    )
     for ax, name in zip(axes[0], names, strict=True):
         for log in logs[name]:
             s = log.series
@@ -66,7 +69,7 @@ def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
             if idx.size == 0:
                 continue
             t0 = s["t"][idx[0]]
-            ax.plot(s["t"][idx[0]:] - t0, s["theta_true_ref"][idx[0]:], lw=0.9, alpha=0.8)
+            ax.plot(s["t"][idx[0] :] - t0, s["theta_true_ref"][idx[0] :], lw=0.9, alpha=0.8)
         ax.axhline(0.05, color="k", ls=":", lw=0.8)
         ax.set_title(name)
         ax.set_xlabel("time in direction phase [s]")

@@ -38,21 +38,42 @@ def _fmt(v: Any) -> str:
 
 def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
     """Markdown table: one row per formulation."""
-    cols = ("episodes", "success_rate", "median_theta_true_final_rad", "p90_theta_true_final_rad",
-            "median_theta_meas_final_rad", "contact_losses", "slip_episodes", "tick_us_median",
-            "tick_us_p99")
+    cols = (
+        "episodes",
+        "success_rate",
+        "median_theta_true_final_rad",
+        "p90_theta_true_final_rad",
+        "median_theta_meas_final_rad",
+        "contact_losses",
+        "slip_episodes",
+        "tick_us_median",
+        "tick_us_p99",
+    )
     head = "| formulation | " + " | ".join(cols) + " |"
     sep = "|---" * (len(cols) + 1) + "|"
-    rows = [f"| {n} | " + " | ".join(_fmt(s.get(c)) for c in cols) + " |"
-            for n, s in summary.items()]
+    rows = [
+        f"| {n} | " + " | ".join(_fmt(s.get(c)) for c in cols) + " |" for n, s in summary.items()
+    ]
     return "\n".join([head, sep, *rows])
 
 
 def episodes_table_md(episodes: Sequence[dict[str, Any]]) -> str:
     """Markdown table: one row per episode."""
-    cols = ("scenario", "formulation", "finger", "feasible", "calibrated", "success",
-            "theta_meas_final_rad", "theta_true_final_rad", "settle_time_s", "contact_losses",
-            "slip_fraction", "normal_force_rel_error", "max_torque_ratio")
+    cols = (
+        "scenario",
+        "formulation",
+        "finger",
+        "feasible",
+        "calibrated",
+        "success",
+        "theta_meas_final_rad",
+        "theta_true_final_rad",
+        "settle_time_s",
+        "contact_losses",
+        "slip_fraction",
+        "normal_force_rel_error",
+        "max_torque_ratio",
+    )
     head = "| " + " | ".join(cols) + " | why not |"
     sep = "|---" * (len(cols) + 1) + "|"
     rows = []
@@ -103,17 +124,29 @@ def write_report(
         summary_table_md(result["summary"]),
         "",
     ]
-    for p in pics:
-        lines += [f"![{p}]({p})", ""]
+    for pic in pics:
+        lines += [f"![{pic}]({pic})", ""]
     if result.get("faults"):
-        lines += ["## Faults", "", "| " + " | ".join(FAULT_KEYS) + " |",
-                  "|---" * len(FAULT_KEYS) + "|"]
-        lines += ["| " + " | ".join(_fmt(r.get(k)) for k in FAULT_KEYS) + " |"
-                  for r in result["faults"]]
+        lines += [
+            "## Faults",
+            "",
+            "| " + " | ".join(FAULT_KEYS) + " |",
+            "|---" * len(FAULT_KEYS) + "|",
+        ]
+        lines += [
+            "| " + " | ".join(_fmt(r.get(k)) for k in FAULT_KEYS) + " |" for r in result["faults"]
+        ]
         lines.append("")
-    lines += ["## Episodes", "", episodes_table_md(result["episodes"]), "",
-              "Per-episode figures (the paper's three panels) are in `figures/`, logs in "
-              "`episodes/`.", "", "## Versions", ""]
+    lines += [
+        "## Episodes",
+        "",
+        episodes_table_md(result["episodes"]),
+        "",
+        "Per-episode figures (the paper's three panels) are in `figures/`, logs in `episodes/`.",
+        "",
+        "## Versions",
+        "",
+    ]
     lines += [f"- {k}: {v}" for k, v in versions().items()]
     (out_dir / "report.md").write_text("\n".join(lines) + "\n")
     return out_dir / "report.md"

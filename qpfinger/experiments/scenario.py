@@ -281,7 +281,9 @@ def contact_point_on_tip(
             a = math.radians(45.0)
             n = np.array([math.cos(a), math.sin(a), 0.0])
             return np.array([0.0, 0.0, centre_z]) + radius * n, n
-        raise ConfigError(f"unknown contact_location {location!r}; valid: pad_centre, near_tip, side")
+        raise ConfigError(
+            f"unknown contact_location {location!r}; valid: pad_centre, near_tip, side"
+        )
     p = np.asarray(location, dtype=float)
     z = float(np.clip(p[2], centre_z - half_length, centre_z + half_length))
     axis_pt = np.array([0.0, 0.0, z])

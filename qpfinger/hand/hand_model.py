@@ -81,9 +81,7 @@ class HandModel:
         self._zero_a = np.zeros(self.model.nv)
         self._M = np.zeros((self.model.nv, self.model.nv))
         self._lower = np.tril_indices(self.model.nv, -1)
-        self._finger_block = {
-            f: np.ix_(self._finger_v[f], self._finger_v[f]) for f in FINGERS
-        }
+        self._finger_block = {f: np.ix_(self._finger_v[f], self._finger_v[f]) for f in FINGERS}
         self._finger_q = {f: self.idx_q[self.description.finger_slice(f)] for f in FINGERS}
         self._g = np.zeros(self.model.nv)
         self._h = np.zeros(self.model.nv)
@@ -195,8 +193,9 @@ class HandModel:
     def limits(self, finger: str) -> FingerLimits:
         """Torque [N m], position [rad] and velocity [rad/s] limits of a finger's joints."""
         s = self.description.finger_slice(finger)
-        return FingerLimits(self.tau_max[s].copy(), self.q_min[s].copy(), self.q_max[s].copy(),
-                            self.v_max[s].copy())
+        return FingerLimits(
+            self.tau_max[s].copy(), self.q_min[s].copy(), self.q_max[s].copy(), self.v_max[s].copy()
+        )
 
     # -- whole hand (parity checks, runner) --------------------------------------------
     def mass_matrix(self) -> FloatArray:

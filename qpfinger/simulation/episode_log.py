@@ -81,7 +81,9 @@ class EpisodeLog:
         os.close(fd)
         try:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, meta_json=np.array(json.dumps(self.meta)), **self.series)
+                arrays: dict[str, Any] = {"meta_json": np.array(json.dumps(self.meta)),
+                                          **self.series}
+                np.savez_compressed(fh, **arrays)
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
@@ -114,9 +116,7 @@ class LogBuilder:
     """Preallocated arrays filled one control tick at a time."""
 
     def __init__(self, capacity: int) -> None:
-        self._data = {
-            k: np.full((capacity, *shape), np.nan) for k, shape in SERIES_SHAPES.items()
-        }
+        self._data = {k: np.full((capacity, *shape), np.nan) for k, shape in SERIES_SHAPES.items()}
         self._i = 0
 
     def append(self, **values: Any) -> None:

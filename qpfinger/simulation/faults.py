@@ -72,7 +72,11 @@ class FaultInjector:
     def before_step(self, t: float) -> None:
         """Apply world faults due at time ``t``."""
         c = self.cfg
-        if "friction_drop" in self.windows and not self._friction_dropped and t >= c.friction_drop_at:
+        if (
+            "friction_drop" in self.windows
+            and not self._friction_dropped
+            and t >= c.friction_drop_at
+        ):
             self.world.set_object_friction(SCENARIO_OBJECT, c.friction_drop_to)
             self._friction_dropped = True
         if "bump" in self.windows:
@@ -101,7 +105,9 @@ class FaultInjector:
             out = ready
         if c.noise_multiplier > 1.0 and out is not self._last_out:
             std = float(self.sensor.settings.noise_std)
-            extra = self._rng.normal(0.0, std * np.sqrt(c.noise_multiplier**2 - 1.0), out.counts.shape)
+            extra = self._rng.normal(
+                0.0, std * np.sqrt(c.noise_multiplier**2 - 1.0), out.counts.shape
+            )
             out = replace(out, counts=out.counts + extra)
         if self._in("drop_frames", t):
             return self._last_out
@@ -112,8 +118,9 @@ class FaultInjector:
             if out.timestamp != self._frozen.timestamp and (
                 self._last_out is None or out.timestamp != self._last_out.timestamp
             ):
-                self._last_out = replace(self._frozen, timestamp=out.timestamp,
-                                         received=out.received)
+                self._last_out = replace(
+                    self._frozen, timestamp=out.timestamp, received=out.received
+                )
             return self._last_out
         self._frozen = None
         if self._in("nan_frames", t):

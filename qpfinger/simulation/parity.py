@@ -26,8 +26,12 @@ UPSTREAM_FK_BOUND = 1e-9
 
 # Upstream (example-robot-data) names of the joints and tip frames, in the project's order.
 UPSTREAM_JOINTS = [f"joint_{i}.0" for i in range(16)]
-UPSTREAM_TIPS = {"index": "link_3.0_tip", "middle": "link_7.0_tip", "ring": "link_11.0_tip",
-                 "thumb": "link_15.0_tip"}
+UPSTREAM_TIPS = {
+    "index": "link_3.0_tip",
+    "middle": "link_7.0_tip",
+    "ring": "link_11.0_tip",
+    "thumb": "link_15.0_tip",
+}
 
 
 @dataclass
@@ -139,8 +143,9 @@ def upstream_fk_difference(hand: HandModel, configurations: int, seed: int = 0) 
         for f in FINGERS:
             p, R = hand.tip_pose(f)
             o = ud.oMf[tips[f]]
-            worst = max(worst, float(np.abs(p - o.translation).max()),
-                        float(np.abs(R - o.rotation).max()))
+            worst = max(
+                worst, float(np.abs(p - o.translation).max()), float(np.abs(R - o.rotation).max())
+            )
     return worst
 
 
@@ -152,13 +157,14 @@ def scene_warnings(duration: float = 1.0) -> dict[str, dict[str, int]]:
     for scene in sorted((data_dir("sim") / "scenes").glob("*.xml")):
         world = World(hand.description, settings=WorldSettings(scene=scene.stem))
         world.reset(hand.neutral())
-        world.step(np.zeros(16), int(round(duration / world.timestep)))
+        world.step(np.zeros(16), round(duration / world.timestep))
         out[scene.stem] = world.warnings()
     return out
 
 
-def check_parity(configurations: int = 100, seed: int = 0, upstream_configurations: int = 200
-                 ) -> ParityReport:
+def check_parity(
+    configurations: int = 100, seed: int = 0, upstream_configurations: int = 200
+) -> ParityReport:
     """Run all parity checks (see the module docstring) and return their figures."""
     hand = HandModel()
     world = World(hand.description)

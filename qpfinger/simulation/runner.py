@@ -89,9 +89,7 @@ def _estimate(estimator: ContactEstimator, frame: Any, R_WE: np.ndarray) -> Cont
         return None
 
 
-def _desired_direction(
-    scenario: Scenario, f_first: np.ndarray, R_WE: np.ndarray
-) -> np.ndarray:
+def _desired_direction(scenario: Scenario, f_first: np.ndarray, R_WE: np.ndarray) -> np.ndarray:
     tg = scenario.target
     if tg.frame == "world":
         assert tg.direction is not None
@@ -139,14 +137,15 @@ def run_episode(
     sensor = XelaSensor(layout, sensor_settings(scenario))
     estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
     faults = FaultInjector(scenario.faults, world, sensor)
-    monitor = SensorMonitor(sensor.settings.rate_hz, sensor.settings.full_scale,
-                            sensor.settings.noise_std)
+    monitor = SensorMonitor(
+        sensor.settings.rate_hz, sensor.settings.full_scale, sensor.settings.noise_std
+    )
     controller.reset()
     stability.reset()
     world.reset(setup.q_start)
     dt = world.timestep
-    n_steps = int(round(scenario.duration / dt))
-    control_every = max(1, int(round(1.0 / (scenario.control.control_hz * dt))))
+    n_steps = round(scenario.duration / dt)
+    control_every = max(1, round(1.0 / (scenario.control.control_hz * dt)))
     limits = hand.limits(finger)
     mu_est = scenario.friction_estimate
     # the cone a controller may use: the estimate less the controller's own safety margin
@@ -199,26 +198,40 @@ def run_episode(
                     frames.append((frame.timestamp, frame.counts.tolist()))
             point_E = contact.position_E if (contact is not None and contact.valid) else pad_E
             kin = hand.finger_kinematics(finger, point_E)
-            if f_d is None and contact is not None and contact.valid and stab.y == 1 and (
-                scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0
+            if (
+                f_d is None
+                and contact is not None
+                and contact.valid
+                and stab.y == 1
+                and (scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0)
             ):
                 f_d = _desired_direction(scenario, contact.force_W, kin.R_WE)
                 cs = world.contacts(finger)
-                n_true = (np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W)
+                n_true = np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W
                 f_ref, feasible = reference_direction(f_d, n_true, mu_ref)
                 t_direction = t
             obs = Observation(
-                t=t, finger=finger, kinematics=kin, limits=limits, tactile=frame,
-                contact=contact, stability=stab, q_target=setup.q_target,
-                desired_direction_W=f_d, normal_force_target=scenario.target.normal_force,
-                friction_estimate=mu_est, sensor_fault=health.fault,
+                t=t,
+                finger=finger,
+                kinematics=kin,
+                limits=limits,
+                tactile=frame,
+                contact=contact,
+                stability=stab,
+                q_target=setup.q_target,
+                desired_direction_W=f_d,
+                normal_force_target=scenario.target.normal_force,
+                friction_estimate=mu_est,
+                sensor_fault=health.fault,
             )
             faults.before_compute(controller, t)
             try:
                 cmd = controller.compute(obs)
             except Exception as exc:  # a controller bug must not reach the hand
-                cmd = Command(np.full(4, np.nan), {"phase": "fallback",
-                                                   "fallback": f"controller raised {exc!r}"})
+                cmd = Command(
+                    np.full(4, np.nan),
+                    {"phase": "fallback", "fallback": f"controller raised {exc!r}"},
+                )
             faults.after_compute(controller, t)
             tau_f, modified = safe_torque(cmd.tau, limits)
             bad = not np.all(np.isfinite(cmd.tau))
@@ -242,17 +255,27 @@ def run_episode(
             f_meas = contact.force_W if (contact is not None and contact.valid) else np.zeros(3)
             phase = str(cmd.info.get("phase", "approach"))
             log.append(
-                t=t, q=st.q[fs], v=st.v[fs], tau=tau_f, f_meas_W=f_meas, f_true_W=f_true,
+                t=t,
+                q=st.q[fs],
+                v=st.v[fs],
+                tau=tau_f,
+                f_meas_W=f_meas,
+                f_true_W=f_true,
                 normal_true_W=n_true,
                 theta_meas=angle_between(f_meas, f_d) if f_d is not None else np.nan,
                 theta_true=angle_between(f_true, f_d) if f_d is not None else np.nan,
                 theta_meas_ref=angle_between(f_meas, f_ref) if f_ref is not None else np.nan,
                 theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else np.nan,
-                p=stab.p, y=stab.y, in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
-                slip_speed=slip, contact_valid=float(contact is not None and contact.valid),
-                phase=PHASES.get(phase, 0), nonfinite=float(bad),
+                p=stab.p,
+                y=stab.y,
+                in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
+                slip_speed=slip,
+                contact_valid=float(contact is not None and contact.valid),
+                phase=PHASES.get(phase, 0),
+                nonfinite=float(bad),
                 solver_failure=float(bool(cmd.info.get("solver_failure"))),
-                fault_active=float(faults.active(t)), tick_us=tick_us,
+                fault_active=float(faults.active(t)),
+                tick_us=tick_us,
             )
             last_info = cmd.info
             ev = "solver_failure" if cmd.info.get("solver_failure") else ""
@@ -279,8 +302,11 @@ def run_episode(
         "faults": faults.summary(),
         "fault_events": fault_events,
         "last_info": {k: v for k, v in last_info.items() if isinstance(v, (int, float, str, bool))},
-        "object": {"shape": setup.obj.shape, "position": list(setup.obj.position),
-                   "friction": setup.obj.friction},
+        "object": {
+            "shape": setup.obj.shape,
+            "position": list(setup.obj.position),
+            "friction": setup.obj.friction,
+        },
     }
     if record_frames:
         meta["frames"] = frames

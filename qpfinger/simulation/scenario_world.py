@@ -119,9 +119,14 @@ def support_under(obj: ObjectSpec) -> ObjectSpec:
         reach = obj.size[1] * axis_z + obj.size[0] * float(np.sqrt(max(0.0, 1 - axis_z**2)))
     x, y, z = obj.position
     top = z - reach
-    return ObjectSpec(name="support", shape="box", size=SUPPORT_HALF_SIZE,
-                      position=(x, y, top - SUPPORT_HALF_SIZE[2]), friction=obj.friction,
-                      fixed=True)
+    return ObjectSpec(
+        name="support",
+        shape="box",
+        size=SUPPORT_HALF_SIZE,
+        position=(x, y, top - SUPPORT_HALF_SIZE[2]),
+        friction=obj.friction,
+        fixed=True,
+    )
 
 
 def build_episode(scenario: Scenario, hand: HandModel) -> EpisodeSetup:

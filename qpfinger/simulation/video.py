@@ -29,8 +29,14 @@ def _arrow(scene: mujoco.MjvScene, start: np.ndarray, vec: np.ndarray, rgba: lis
     if scene.ngeom >= scene.maxgeom or not np.all(np.isfinite(vec)) or np.linalg.norm(vec) < 1e-6:
         return
     g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.zeros(9),
-                        np.asarray(rgba, dtype=np.float32))
+    mujoco.mjv_initGeom(
+        g,
+        mujoco.mjtGeom.mjGEOM_ARROW,
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(9),
+        np.asarray(rgba, dtype=np.float32),
+    )
     # the arrow ends AT the contact: a force of the fingertip pushing on the object
     mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.0012, start - vec, start)
     scene.ngeom += 1
@@ -65,7 +71,7 @@ def render_episode(
     cam.azimuth = 60.0
     cam.elevation = -20.0
     try:
-        step = max(1, int(round(1.0 / (fps * max(np.median(np.diff(t)), 1e-6))))) if len(t) > 1 else 1
+        step = max(1, round(1.0 / (fps * max(np.median(np.diff(t)), 1e-6)))) if len(t) > 1 else 1
         for i in range(0, len(t), step):
             q = setup.q_hold.copy()
             q[fs] = s["q"][i]
@@ -74,10 +80,16 @@ def render_episode(
             renderer.update_scene(d, camera=cam)
             cs = world.contacts(scenario.finger)
             p_tip, R = world.tip_pose(scenario.finger)
-            origin = np.mean([c.position for c in cs], axis=0) if cs else p_tip + R @ setup.contact_point_E
+            origin = (
+                np.mean([c.position for c in cs], axis=0)
+                if cs
+                else p_tip + R @ setup.contact_point_E
+            )
             fm = s["f_meas_W"][i]
             if np.linalg.norm(fm) > 0:
-                _arrow(renderer.scene, origin, ARROW_LENGTH * fm / np.linalg.norm(fm), [1, 0.5, 0, 1])
+                _arrow(
+                    renderer.scene, origin, ARROW_LENGTH * fm / np.linalg.norm(fm), [1, 0.5, 0, 1]
+                )
             if f_d is not None and s["phase"][i] >= 1:
                 _arrow(renderer.scene, origin, ARROW_LENGTH * np.asarray(f_d), [0.1, 0.8, 0.1, 1])
             _arrow(renderer.scene, origin, TRUE_FORCE_SCALE * s["f_true_W"][i], [0.2, 0.3, 1, 1])
@@ -89,7 +101,7 @@ def render_episode(
     try:
         import imageio.v2 as imageio
 
-        imageio.mimwrite(path, frames, fps=fps)  # type: ignore[arg-type]
+        imageio.mimwrite(path, frames, fps=fps)
         return path
     except Exception:  # no imageio / no ffmpeg backend: GIF through Pillow
         from PIL import Image

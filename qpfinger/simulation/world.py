@@ -112,7 +112,9 @@ class ObjectSpec:
         if any(not math.isfinite(s) or s <= 0 for s in self.size):
             raise ConfigError(f"object {self.name!r}: sizes must be finite and > 0 [m]")
         if not (0.0 < self.friction <= 5.0):
-            raise ConfigError(f"object {self.name!r}: friction must be in (0, 5], got {self.friction}")
+            raise ConfigError(
+                f"object {self.name!r}: friction must be in (0, 5], got {self.friction}"
+            )
         if self.mass <= 0:
             raise ConfigError(f"object {self.name!r}: mass must be > 0 [kg]")
 
@@ -314,9 +316,11 @@ class World:
         m.body_mass[hb] = self._nominal_mass[hb] * mm.link_mass_scale
         m.body_inertia[hb] = self._nominal_inertia[hb] * mm.link_mass_scale
         m.dof_frictionloss[self.dof_adr] = mm.joint_friction
-        offset = np.broadcast_to(np.asarray(mm.torque_offset, dtype=float), (16,)) if len(
-            mm.torque_offset
-        ) in (1, 16) else None
+        offset = (
+            np.broadcast_to(np.asarray(mm.torque_offset, dtype=float), (16,))
+            if len(mm.torque_offset) in (1, 16)
+            else None
+        )
         if offset is None:
             raise ConfigError("mismatch torque_offset takes 1 or 16 values [N m]")
         self.torque_offset = np.array(offset)

@@ -29,7 +29,6 @@ import numpy as np
 from qpfinger.exceptions import InputError
 from qpfinger.types import TactileFrame
 
-
 BLOCKING_FAULTS = frozenset({"non_finite", "saturated", "stale", "frozen"})
 WARNING_FAULTS = frozenset({"late", "noisy"})
 
@@ -72,8 +71,15 @@ class SensorMonitor:
         noise_factor: float = 3.0,
         quiet_counts: float = 60.0,
     ) -> None:
-        if not (rate_hz > 0 and full_scale > 0 and noise_std >= 0 and stale_periods > 1
-                and frozen_frames >= 2 and max_age_s > 0 and noise_factor > 1):
+        if not (
+            rate_hz > 0
+            and full_scale > 0
+            and noise_std >= 0
+            and stale_periods > 1
+            and frozen_frames >= 2
+            and max_age_s > 0
+            and noise_factor > 1
+        ):
             raise InputError(
                 "SensorMonitor needs rate_hz > 0, full_scale > 0, noise_std >= 0, "
                 "stale_periods > 1, frozen_frames >= 2, max_age_s > 0, noise_factor > 1"

@@ -9,8 +9,16 @@ from qpfinger.control.factory import default_formulations
 from qpfinger.experiments.compare import make_jobs, run_jobs
 from qpfinger.experiments.scenario import load_suite
 
-KEYS = ("scenario", "formulation", "success", "contact_losses", "theta_meas_final_rad",
-        "theta_true_final_rad", "normal_force_rel_error", "slip_fraction")
+KEYS = (
+    "scenario",
+    "formulation",
+    "success",
+    "contact_losses",
+    "theta_meas_final_rad",
+    "theta_true_final_rad",
+    "normal_force_rel_error",
+    "slip_fraction",
+)
 
 if __name__ == "__main__":
     forms = [p for p in default_formulations() if p.stem in ("paper_proportional", "qp_direction")]

@@ -66,12 +66,15 @@ def test_qp_beats_the_baseline(episodes: dict) -> None:
     import numpy as np
 
     def med(form: str) -> float:
-        return float(np.median([e["theta_meas_final_rad"] for (s, f), e in episodes.items()
-                                if f == form]))
+        return float(
+            np.median([e["theta_meas_final_rad"] for (s, f), e in episodes.items() if f == form])
+        )
 
     assert med("qp_direction") < med("paper_proportional")
-    losses = {f: sum(e["contact_losses"] for (s, ff), e in episodes.items() if ff == f)
-              for f in FORMULATIONS}
+    losses = {
+        f: sum(e["contact_losses"] for (s, ff), e in episodes.items() if ff == f)
+        for f in FORMULATIONS
+    }
     assert losses["qp_direction"] <= losses["paper_proportional"]
 
 

@@ -41,7 +41,11 @@ class QPData:
         theta: angle of the rotation that takes the MEASURED force direction onto the
             (feasible) target direction [rad], in [0, pi].
         axis: (3,) unit axis r of that rotation in {W}.
-        anchor: (3,) pivot anchor p_c0 in {W} [m]: where the contact point should stay.
+        anchor: (3,) pivot anchor p_c0 in {W} [m]: the point on the object where the contact
+            would be had the fingertip only rolled (see :class:`~qpfinger.control.qp.PivotTask`).
+        orientation: (3, 3) reference orientation of the fingertip frame {E} in {W} (the
+            rotation task's orientation servo holds it): the orientation at the start of the
+            direction phase.
     """
 
     kinematics: FingerKinematics
@@ -54,3 +58,4 @@ class QPData:
     theta: float = 0.0
     axis: FloatArray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     anchor: FloatArray = field(default_factory=lambda: _zeros(3))
+    orientation: FloatArray = field(default_factory=lambda: np.eye(3))

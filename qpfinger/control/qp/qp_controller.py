@@ -174,6 +174,7 @@ class QPController(Controller):
         self._tangent: Vec3 | None = None
         self._first_direction: Vec3 | None = None
         self._last_sample_t: float | None = None
+        self._last_tick_t: float | None = None
         self._invalid_ticks = 0
         self._limits_id: int | None = None
         self._limits_safe: FingerLimits | None = None
@@ -311,6 +312,10 @@ class QPController(Controller):
         if self._data is None:
             self._data = QPData(kinematics=kin, limits=limits)
         self._data.anchor[:] = kin.p_point
+        self._data.orientation[:] = kin.R_WE
+        self._last_tick_t = None
+        if self.pivot is not None:
+            self.pivot.reset()
         self.solver.reset()
         if self.direction_task is not None:
             self.direction_task.reset()
@@ -370,8 +375,14 @@ class QPController(Controller):
         else:
             data.theta = 0.0
 
-        # pivot anchor
-        if self.pivot is not None and self.pivot.update_anchor(data.anchor, kin.p_point):
+        # pivot anchor: rolls with the contact, so that p_c - p_c0 is the slip
+        t_now = float(obs.t)
+        last_t = self._last_tick_t
+        tick_dt = t_now - last_t if last_t is not None and math.isfinite(t_now) else 0.0
+        self._last_tick_t = t_now if math.isfinite(t_now) else last_t
+        if self.pivot is not None and self.pivot.update_anchor(
+            data.anchor, kin.p_point, kin.J_v @ kin.v, min(max(tick_dt, 0.0), _MAX_SAMPLE_DT)
+        ):
             info["anchor_reset"] = True
 
         # closed loop on the measured direction (integral advances on new tactile samples)

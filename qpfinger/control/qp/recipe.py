@@ -60,8 +60,11 @@ REQUIRED = object()
 
 # name -> (class, {key: default}); the order here is the order of the blocks in the QP.
 TASKS: dict[str, tuple[type[Task], dict[str, Any]]] = {
-    "pivot": (PivotTask, {"weight": REQUIRED, "kp": 400.0, "kd": 40.0, "anchor_reset": 0.004}),
-    "rotation": (RotationTask, {"weight": REQUIRED, "k_theta": 20.0, "k_omega": 5.0}),
+    "pivot": (PivotTask, {"weight": REQUIRED, "kp": 0.0, "kd": 40.0, "anchor_reset": 0.004}),
+    "rotation": (
+        RotationTask,
+        {"weight": REQUIRED, "k_theta": 20.0, "k_omega": 5.0, "k_orientation": 0.0},
+    ),
     "normal_force": (NormalForceTask, {"weight": REQUIRED}),
     "force_direction": (
         ForceDirectionTask,
