@@ -70,15 +70,16 @@ def main(argv: list[str] | None = None) -> dict[str, tuple[float, float]]:
     frames = stream(args.repeat + 400)
     clf = StabilityClassifier.default("index")
     it = iter(frames)
+    seen: list[TactileFrame] = []
 
     def new_frame() -> object:
         fr = next(it)
+        seen[:] = [fr]
         return clf.update(fr, fr.received)
 
     rows: dict[str, tuple[float, float]] = {}
     rows["update, new frame (features + prediction)"] = timeit(new_frame, args.repeat)
-    last = frames[-1]
-    clf.update(last, last.received)
+    last = seen[0]
     rows["update, same frame (control tick between samples)"] = timeit(
         lambda: clf.update(last, last.received), args.repeat
     )

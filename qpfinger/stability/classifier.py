@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from operator import mul as _mul
 from pathlib import Path
 from typing import Any
 
@@ -306,6 +307,7 @@ class StabilityClassifier:
         self.model = model
         self._w, self._b = model.weights()
         self._threshold = model.threshold
+        self._max_gap = model.max_gap
         self._extractors: dict[str, FeatureExtractor] = {}
         self.finger: str | None = None
         if finger is not None:
@@ -388,13 +390,15 @@ class StabilityClassifier:
                 )
         fx = self._fx
         ts = frame.timestamp
-        self._last_received = max(self._last_received, frame.received, frame.timestamp)
+        rec = frame.received if frame.received > ts else ts
+        if rec > self._last_received:
+            self._last_received = rec
         if ts < self._last_ts:
             fx.reset()
             self._last_ts = ts
             fx.push(frame.counts, ts)
             return Stability(0.0, 0, REASON_ORDER)
-        gap = ts - self._last_ts > self.model.max_gap and fx.filled > 0
+        gap = ts - self._last_ts > self._max_gap and fx._count > 0
         if gap:
             fx.reset()
         self._last_ts = ts
@@ -403,10 +407,7 @@ class StabilityClassifier:
         if not fx.ready:
             why = REASON_GAP if gap else REASON_SHORT
             return Stability(0.0, 0, f"{why}: {fx.filled} of {fx.window} frames")
-        x = fx.feature_list()
-        z = self._b
-        for wi, xi in zip(self._w, x, strict=True):
-            z += wi * xi
+        z = self._b + sum(map(_mul, self._w, fx.feature_list()))
         if z >= 0.0:
             p = 1.0 / (1.0 + math.exp(-z))
         elif z > -745.0:

@@ -63,7 +63,9 @@ refuses a model of another schema.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
+from itertools import islice
 from operator import mul as _mul
 from typing import Any
 
@@ -169,10 +171,10 @@ class FeatureExtractor:
         self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
         # the window: per-frame numbers, load patterns and timestamps, oldest first
-        self._rows: list[tuple[float, ...]] = []
-        self._ft: list[tuple[float, float, float]] = []
+        N = self.settings.window
+        self._rows: deque[tuple[float, ...]] = deque(maxlen=N)
         # columns: t, S, S^+, W, c_x, c_y, c_z, shear ratio, |second difference of F_t|^2
-        self._cols: tuple[list[float], ...] = tuple([] for _ in range(9))
+        self._cols: tuple[deque[float], ...] = tuple(deque(maxlen=N) for _ in range(9))
         self.reset()
 
     @classmethod
@@ -188,7 +190,7 @@ class FeatureExtractor:
         """Empty the window."""
         self._count = 0
         self._rows.clear()
-        self._ft.clear()
+        self._ft1 = self._ft2 = (0.0, 0.0, 0.0)  # F_t one and two frames back
         for col in self._cols:
             col.clear()
 
@@ -253,11 +255,7 @@ class FeatureExtractor:
         Raises:
             InputError: wrong shape.
         """
-        C = (
-            counts
-            if type(counts) is np.ndarray and counts.dtype == np.float64
-            else np.asarray(counts, dtype=float)
-        )
+        C = np.asarray(counts, dtype=float)
         if C.shape != self._shape:
             raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
         row = self.summarise(C)
@@ -267,27 +265,29 @@ class FeatureExtractor:
         ):
             self.reset()
             return False
-        S, W, cx, cy, cz = row[0], row[1], row[2], row[3], row[4]
+        S = row[0]
         tx, ty, tz = row[12], row[13], row[14]
-        cols = self._cols
         if self._count >= 2:  # newest second difference of the shear F_t
-            (ax, ay, az), (bx, by, bz) = self._ft[-2], self._ft[-1]
+            (bx, by, bz), (ax, ay, az) = self._ft1, self._ft2
             ux = tx - 2.0 * bx + ax
             uy = ty - 2.0 * by + ay
             uz = tz - 2.0 * bz + az
             d2 = ux * ux + uy * uy + uz * uz
         else:
             d2 = 0.0
-        values = (float(timestamp), S, S if S > 0.0 else 0.0, W, cx, cy, cz, row[15], d2)
-        if len(self._rows) == self.settings.window:
-            for col in cols:
-                del col[0]
-            del self._rows[0]
-            del self._ft[0]
-        for col, v in zip(cols, values, strict=True):
-            col.append(v)
+        self._ft2 = self._ft1
+        self._ft1 = (tx, ty, tz)
+        c_t, c_s, c_sp, c_w, c_x, c_y, c_z, c_r, c_d2 = self._cols  # deques of length <= N
+        c_t.append(float(timestamp))
+        c_s.append(S)
+        c_sp.append(S if S > 0.0 else 0.0)
+        c_w.append(row[1])
+        c_x.append(row[2])
+        c_y.append(row[3])
+        c_z.append(row[4])
+        c_r.append(row[15])
+        c_d2.append(d2)
         self._rows.append(row)
-        self._ft.append((tx, ty, tz))
         self._count += 1
         return True
 
@@ -334,16 +334,16 @@ class FeatureExtractor:
         x[2] = L / N
         if L < 3:
             return x
-        if L < N:
-            tsL = ts[N - L :]
+        k = N - L
+        if k:
+            tsL = list(islice(ts, k, None))
             tmL = sum(tsL) / L
             tc = [t - tmL for t in tsL]
             den = sum(map(_mul, tc, tc))
             inv = 1.0 / den if den > 0.0 else 0.0
-            ratio, cx, cy, cz = ratio[N - L :], cx[N - L :], cy[N - L :], cz[N - L :]
-            first = rows[N - L]
-            sL = Sp[N - L :]
-            s_run = sum(sL) / L + s0
+            ratio, cx, cy, cz = (list(islice(c, k, None)) for c in (ratio, cx, cy, cz))
+            first = rows[k]
+            s_run = sum(islice(Sp, k, None)) / L + s0
         else:
             s_run = s_mean
         x[4] = min(last[15], 3.0)
@@ -358,7 +358,9 @@ class FeatureExtractor:
         x[7] = math.log1p(math.sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
         x[8] = math.log1p(_angle_deg(first[5], first[6], first[7], last[5], last[6], last[7]))
         x[9] = math.log1p(_angle_deg(first[8], first[9], first[10], last[8], last[9], last[10]))
-        x[10] = math.log1p(100.0 * math.sqrt(sum(d2[N - L + 2 :]) / (L - 2)) / s_run)
+        # the first two second differences of the run reach frames before it: left out
+        e2 = sum(islice(d2, k + 2, None))
+        x[10] = math.log1p(100.0 * math.sqrt(e2 / (L - 2)) / s_run)
         x[11] = math.log1p(abs(last[17] - first[17]) * 1e4)
         return x
 

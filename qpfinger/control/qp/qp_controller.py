@@ -34,6 +34,7 @@ import numpy as np
 from qpfinger.control.controller import Controller, safe_torque
 from qpfinger.control.qp._vec3 import (
     Vec3,
+    axpy,
     cross,
     dot,
     perpendicular,
@@ -136,6 +137,10 @@ class QPController(Controller):
         self.kp_approach = float(recipe.approach["kp"])
         self.kd_approach = float(recipe.approach["kd"])
         self.lost_ticks = int(recipe.contact["lost_ticks"])
+        self.settle_speed = float(recipe.contact.get("settle_speed", 0.0))
+        self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
+        self.normal_filter = float(recipe.contact.get("normal_filter", 0.0))
+        self.inject_solver_failure = False
         self.normal_push = float(recipe.fallback["normal_push"])
         self._tau_slice = self.layout.tau
         self._lam_slice = self.layout.lam
@@ -175,6 +180,8 @@ class QPController(Controller):
         self._first_direction: Vec3 | None = None
         self._last_sample_t: float | None = None
         self._last_tick_t: float | None = None
+        self._stable_since: float | None = None
+        self._last_normal_t: float | None = None
         self._invalid_ticks = 0
         self._limits_id: int | None = None
         self._limits_safe: FingerLimits | None = None
@@ -275,10 +282,12 @@ class QPController(Controller):
         normal, measured = self._contact_state(obs)
         stable = obs.stability.y == 1
         if self.phase == "approach":
-            if stable and normal is not None:
+            if stable and normal is not None and self._settled(obs.t, kin, normal, info):
                 self._enter_direction_phase(kin, limits, normal, measured)
                 info["phase_change"] = "direction"
             else:
+                if not stable or normal is None:
+                    self._stable_since = None
                 return self._approach(obs, kin, limits, info)
         if normal is None:
             self._invalid_ticks += 1
@@ -288,9 +297,47 @@ class QPController(Controller):
                 return self._approach(obs, kin, limits, info)
         else:
             self._invalid_ticks = 0
-            self._normal = normal
+            self._normal = self._filtered_normal(normal, float(obs.t))
         info["stable"] = bool(stable)
         return self._direction(obs, kin, limits, measured, info)
+
+    def _filtered_normal(self, normal: Vec3, t: float) -> Vec3:
+        """First-order low-pass of the contact normal estimate (time constant
+        ``normal_filter``), renormalised.
+
+        The QP builds the planned force on the normal (lam = f_n (n + T s*)), so the noise of
+        a single frame's normal estimate (a few 0.01 rad) would go straight into the force's
+        direction; the true normal turns slowly (rolling, creep over a curved object).
+        """
+        tau = self.normal_filter
+        prev = self._normal
+        last = self._last_normal_t
+        self._last_normal_t = t
+        if tau <= 0.0 or prev is None or last is None or not (t > last):
+            return normal
+        a = min(1.0, (t - last) / tau)
+        m = unit_or_none(axpy(a, axpy(-1.0, prev, normal), prev))
+        return m if m is not None else normal
+
+    def _settled(self, t: float, kin: FingerKinematics, normal: Vec3, info: dict[str, Any]) -> bool:
+        """True when the contact point has stopped sliding (joint encoders), or it has been
+        classified stable for ``settle_timeout``.
+
+        The classifier sees the taxels through a window and a latency: right after an impact
+        it may call a contact stable while the fingertip still slides at a few mm/s. The
+        tangential velocity of the material point at the estimated contact, ``J_c v`` less
+        its normal part, tells it from the joint encoders at no cost.
+        """
+        if self.settle_speed <= 0.0:
+            return True
+        if self._stable_since is None or not math.isfinite(self._stable_since):
+            self._stable_since = float(t)
+        vt = reject(vec(kin.J_v.dot(kin.v).tolist()), normal)
+        speed = math.sqrt(dot(vt, vt))
+        if speed <= self.settle_speed or float(t) - self._stable_since >= self.settle_timeout:
+            return True
+        info["settling"] = speed
+        return False
 
     def _approach(
         self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
@@ -306,6 +353,7 @@ class QPController(Controller):
     ) -> None:
         self.phase = "direction"
         self._normal = normal
+        self._last_normal_t = None
         self._invalid_ticks = 0
         if self._first_direction is None:
             self._first_direction = measured if measured is not None else normal
@@ -404,6 +452,13 @@ class QPController(Controller):
         t0 = time.perf_counter()
         problem = assemble(data, self.tasks, self.constraints, self.buffers)
         try:
+            if self.inject_solver_failure:
+                # fault injection: the same path as a real failure (which also leaves the
+                # backend to start cold at the next solve)
+                self.solver.reset()
+                raise NoSolutionFound(
+                    self.solver.name, "injected", problem=self.buffers.snapshot()
+                )
             solution = self.solver.solve(problem)
         except (NoSolutionFound, SolverError) as exc:
             self.last_solution = None

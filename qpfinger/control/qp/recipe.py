@@ -16,6 +16,8 @@ A recipe is a TOML table (see ``formulations/qp_direction.toml``)::
 
     [contact]
     lost_ticks = 5                   # ticks without a valid contact before re-approaching
+    settle_speed = 8e-4              # [m/s] start only once the contact point has stopped sliding
+    settle_timeout = 0.1             # [s] ... or after this long of stable classification
 
     [fallback]
     normal_push = 0.3                # [N] pressing force of the fallback command
@@ -88,7 +90,7 @@ unbounded torques)."""
 
 SECTIONS: dict[str, dict[str, Any]] = {
     "approach": {"kp": 100.0, "kd": 20.0},
-    "contact": {"lost_ticks": 5},
+    "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1, "normal_filter": 0.0},
     "fallback": {"normal_push": 0.3},
 }
 TOP_LEVEL = (
@@ -108,7 +110,7 @@ class QPRecipe:
         backend: solver backend name (see :func:`~qpfinger.control.qp.solvers.valid_backends`).
         solver_options: options forwarded to the backend.
         approach: ``{"kp": [1/s^2], "kd": [1/s]}`` of the approach PD.
-        contact: ``{"lost_ticks": int}``.
+        contact: ``{"lost_ticks": int, "settle_speed": [m/s], "settle_timeout": [s]}``.
         fallback: ``{"normal_push": [N]}``.
         tasks: task name -> parameters (defaults filled in), in QP order.
         constraints: constraint name -> parameters, in QP order.

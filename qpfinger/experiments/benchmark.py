@@ -1,0 +1,990 @@
+"""Stage benchmarks of the control loop: ``qpfinger bench [--json] [--quick] [--scaling] [--tsid]``.
+
+Every stage is timed in ONE process, after a warm-up, over many calls, with the garbage
+collector off during the timed calls; the numbers reported are the median and the 99th
+percentile of the wall time of one call [us]. Ratios are taken between paths measured in the
+same run (and, for the solvers, interleaved on the same assembled problems), so that they do
+not depend on how busy the machine was.
+
+Stages (``result["stages"]``):
+
+* ``tactile_sensor``: one sample of the simulated uSkin (:meth:`XelaSensor.measure`, one
+  contact, 30 taxels): the cost at every tactile sample (150 Hz).
+* ``contact_estimation``: :meth:`ContactEstimator.estimate` of one frame (raw counts, the
+  suite's default uncalibrated sensor).
+* ``stability``: :meth:`StabilityClassifier.update` with a NEW frame (window, features,
+  logistic regression).
+* ``qp_assembly``: :func:`~qpfinger.control.qp.assemble` of the ``qp_direction`` recipe
+  (11 variables) on smooth synthetic trajectories of the real hand model.
+* ``qp_solve_fast``: the solve alone on the persistent warm-started proxsuite QP (the
+  controller's default path).
+* ``qp_solve_qpsolvers_proxqp``: the solve alone through ``qpsolvers.solve_problem(...,
+  solver="proxqp")`` (one-shot, nothing reused; same tolerance as the fast path).
+* ``qp_solve_qpsolvers_daqp``: the solve alone through ``qpsolvers`` with DAQP.
+* ``qp_solve_daqp_direct``, ``qp_solve_proxsuite_cold``: the project's other two direct
+  backends, for reference.
+* ``control_tick_qp``: everything the loop does for the controller at a control tick where a
+  new tactile frame arrived: ``HandModel.update`` (16 joints), the tip pose, contact
+  estimation, the stability classifier, ``finger_kinematics`` at the estimated contact, the
+  :class:`Observation` and ``QPController.compute`` (assembly + warm solve + checks), in the
+  direction phase. States and frames are replayed from a closed-loop episode of the default
+  suite, so the contact, the stability output and the controller's phase are the real ones.
+* ``control_tick_qp_any``: the same over every direction-phase tick (control 333 Hz, tactile
+  150 Hz: on about half of the ticks no frame arrives and estimation is skipped, as in the
+  runner).
+* ``control_tick_baseline`` (and ``_any``): the same replay with the paper's law, over the
+  ticks of every phase (its cost hardly depends on the phase, and with the QP episode's
+  states its own classifier-gated phase is mostly "approach").
+* ``hand_model_update``: ``HandModel.update`` + ``finger_kinematics`` alone.
+
+``closed_loop_rtf``: simulated seconds per wall second of one episode of the default suite
+(``index_flat_pad``, MuJoCo 1 kHz, control 333 Hz, tactile 150 Hz) with the QP controller,
+the world built inside the timed call, the hand model and classifier given.
+
+``--scaling`` adds ``result["scaling"]``: the tick with 1, 2 and 4 fingers controlled at once
+(one 11-variable QP per finger vs one stacked block-diagonal QP for all; the project uses one
+QP per finger) and 30 vs 120 taxels per fingertip for sensor + estimation. ``--tsid`` adds
+``result["tsid"]`` (see :mod:`qpfinger.experiments.tsid_peer`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from qpfinger.exceptions import ConfigError, QPFingerError
+from qpfinger.types import FINGERS, ContactPoint, Observation, Stability, TactileFrame
+
+REFERENCE_SCENARIO = "index_flat_pad"
+"""The default-suite scenario of the closed-loop stages."""
+QP_RECIPE = "qp_direction.toml"
+BASELINE_RECIPE = "paper_proportional.toml"
+
+TARGETS: dict[str, tuple[str, str, float]] = {
+    "control_tick_qp median <= 100 us": ("stages.control_tick_qp.median_us", "<=", 100.0),
+    "control_tick_qp p99 <= 300 us": ("stages.control_tick_qp.p99_us", "<=", 300.0),
+    "qp_fast_vs_qpsolvers_proxqp >= 5": ("ratios.qp_fast_vs_qpsolvers_proxqp", ">=", 5.0),
+    "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
+    "4 fingers at once <= 300 us median": (
+        "scaling.fingers.per_finger_qp.4.median_us", "<=", 300.0,
+    ),
+    "our tick no slower than TSID's": ("tsid.timing.ours_vs_tsid", "<=", 1.0),
+}  # fmt: skip
+"""Targets of issue 8: name -> (path in the result, comparison, bound)."""
+
+
+# -- settings and timing ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class BenchSettings:
+    """How much to measure.
+
+    Attributes:
+        samples: timed calls per micro-stage (tactile, estimation, stability) [-].
+        warmup: untimed calls before them [-].
+        qp_ticks: ticks per synthetic QP trajectory [-].
+        qp_rounds: passes over the QP trajectories [-].
+        replay_rounds: passes over the replayed closed-loop episode [-].
+        episode_duration: duration of the closed-loop episode [s] (None: the scenario's).
+        scaling_ticks: ticks per finger-count in the scaling study [-].
+        tsid_states: random finger states of the TSID comparison [-].
+        seed: random seed of the synthetic data.
+    """
+
+    samples: int = 5000
+    warmup: int = 300
+    qp_ticks: int = 300
+    qp_rounds: int = 3
+    replay_rounds: int = 4
+    episode_duration: float | None = None
+    scaling_ticks: int = 1500
+    tsid_states: int = 200
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> BenchSettings:
+        """A run of a few seconds (for tests and smoke checks; numbers are noisy)."""
+        return cls(samples=150, warmup=20, qp_ticks=60, qp_rounds=1, replay_rounds=1,
+                   episode_duration=1.2, scaling_ticks=80, tsid_states=100)  # fmt: skip
+
+
+def time_calls(fn: Callable[[int], object], n: int, warmup: int = 0) -> np.ndarray:
+    """Wall time of ``fn(k)`` for k in range(n) [us], after ``warmup`` untimed calls.
+
+    The garbage collector is off during the timed calls (a collection is not the cost of the
+    stage; the project's hot path allocates little).
+    """
+    for k in range(warmup):
+        fn(k)
+    out = np.empty(n)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        clock = time.perf_counter_ns
+        for k in range(n):
+            t0 = clock()
+            fn(k)
+            out[k] = clock() - t0
+    finally:
+        if enabled:
+            gc.enable()
+    return out * 1e-3
+
+
+def summary(samples_us: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """``{"median_us", "p99_us", "n"}`` of a list of timings [us]."""
+    a = np.asarray(samples_us, dtype=float)
+    if a.size == 0:
+        return {"median_us": math.nan, "p99_us": math.nan, "n": 0}
+    return {
+        "median_us": round(float(np.median(a)), 2),
+        "p99_us": round(float(np.percentile(a, 99)), 2),
+        "n": int(a.size),
+    }
+
+
+class _Clock:
+    """Accumulates timed samples per name (for loops that time several things per item)."""
+
+    def __init__(self) -> None:
+        self.samples: dict[str, list[float]] = {}
+
+    def add(self, name: str, us: float) -> None:
+        self.samples.setdefault(name, []).append(us)
+
+    def stats(self) -> dict[str, dict[str, float]]:
+        return {k: summary(v) for k, v in self.samples.items()}
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU, cores, Python and the versions of the numerical packages."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    versions: dict[str, str] = {}
+    for mod, name in (("numpy", "numpy"), ("pinocchio", "pin"), ("mujoco", "mujoco"),
+                      ("proxsuite", "proxsuite"), ("qpsolvers", "qpsolvers"), ("daqp", "daqp"),
+                      ("sklearn", "scikit-learn"), ("tsid", "tsid")):  # fmt: skip
+        try:
+            m = __import__(mod)
+            versions[name] = str(getattr(m, "__version__", "?"))
+        except ImportError:
+            versions[name] = "not installed"
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "machine": platform.machine(),
+        "system": platform.system(),
+        "python": platform.python_version(),
+        "versions": versions,
+    }
+
+
+# -- tactile stages -----------------------------------------------------------------------------
+def _tip_pose() -> tuple[np.ndarray, np.ndarray]:
+    from qpfinger.geometry import rpy_to_matrix
+
+    return np.array([0.09, 0.04, 0.05]), rpy_to_matrix(0.3, -0.6, 1.2)
+
+
+def _press(layout: Any, phi: float, s: float, f_n: float, shear: Sequence[float]) -> ContactPoint:
+    """A contact on the skin at chart (phi, s) in {W} for the pose of :func:`_tip_pose`."""
+    p_tip, R = _tip_pose()
+    p, n = layout.surface.from_chart(np.array([phi]), np.array([s]))
+    f = f_n * n[0] + np.asarray(shear, dtype=float)
+    return ContactPoint(p_tip + R @ p[0], R @ n[0], R @ f, 0.0)
+
+
+def dense_layout(finger: str = "index", description: Any = None) -> Any:
+    """A 120-taxel layout on the same fingertip capsule (half the pitch of the 30-taxel one).
+
+    Cylinder: 8 rings alternating 10 and 9 taxels (phi every 12 deg within +-54 deg); tip
+    dome: rings at polar angles 84, 72, ..., 0 deg with 10, 9, 8, 6, 5, 3, 2, 1 taxels,
+    76 + 44 = 120. Only for the scaling study (the bundled sensor has 30).
+    """
+    from qpfinger.tactile.taxel_layout import TaxelLayout, taxel_frames
+
+    base = TaxelLayout.load(finger, description=description)
+    surf = base.surface
+    assert surf is not None
+    deg = math.pi / 180.0
+    r, L = surf.radius, surf.half_length
+    s0, _ = surf.s_cylinder
+    ten = [-54.0 + 12.0 * i for i in range(10)]
+    nine = [-48.0 + 12.0 * i for i in range(9)]
+    band = 2.0 * L / 8.0
+    rows: list[tuple[float, list[float]]] = []
+    for i in range(8):
+        rows.append((s0 + 2.0 * L - band * (i + 0.5), ten if i % 2 == 0 else nine))
+    for polar, count in ((84, 10), (72, 9), (60, 8), (48, 6), (36, 5), (24, 3), (12, 2), (0, 1)):
+        cols = [0.0] if count == 1 else list(np.linspace(-54.0, 54.0, count))
+        rows.append((r * polar * deg, cols))
+    phi = np.array([c * deg for _, cols in rows for c in cols])
+    s = np.array([sv for sv, cols in rows for _ in cols])
+    pos, n = surf.from_chart(phi, s)
+    return TaxelLayout(finger, pos, taxel_frames(n), surf)
+
+
+def bench_tactile(settings: BenchSettings, layout: Any = None) -> dict[str, dict[str, float]]:
+    """``tactile_sensor`` and ``contact_estimation`` for one fingertip layout."""
+    from qpfinger.tactile import ContactEstimator, TactileSensorSettings, TaxelLayout, XelaSensor
+
+    layout = layout or TaxelLayout.load("index")
+    sensor = XelaSensor(layout, TactileSensorSettings(seed=settings.seed))
+    estimator = ContactEstimator.from_sensor(sensor, calibrated=False)
+    p_tip, R = _tip_pose()
+    contacts = [_press(layout, 0.2, 0.025, 1.0, (0.0, 0.1, 0.2))]
+    period = 1.0 / 150.0
+
+    def sample(k: int) -> object:
+        return sensor.measure(k * period, contacts, p_tip, R)
+
+    out = {"tactile_sensor": summary(time_calls(sample, settings.samples, settings.warmup))}
+    frame = sensor.measure(1.0, contacts, p_tip, R)
+    if not estimator.estimate(frame, R).valid:  # pragma: no cover - a broken sensor model
+        raise QPFingerError("benchmark frame gave an invalid contact estimate")
+    out["contact_estimation"] = summary(
+        time_calls(lambda k: estimator.estimate(frame, R), settings.samples, settings.warmup)
+    )
+    return out
+
+
+def _stability_stream(n: int, seed: int) -> list[TactileFrame]:
+    """Frames of the index fingertip that press, load, slide and release (150 Hz)."""
+    from qpfinger.tactile import TactileSensorSettings, TaxelLayout, XelaSensor
+
+    layout = TaxelLayout.load("index")
+    sensor = XelaSensor(layout, TactileSensorSettings(seed=seed + 3))
+    p_tip, R = _tip_pose()
+    frames = []
+    for i in range(n):
+        phase = (i % 150) / 150.0
+        cs: list[ContactPoint] = []
+        if phase <= 0.85:
+            s = 0.02 + 0.01 * max(0.0, phase - 0.5)
+            cs = [_press(layout, 0.1, s, 0.3 + 1.5 * phase, (0.0, 0.1 * phase, 0.3 * phase))]
+        frames.append(sensor.measure(i / 150.0, cs, p_tip, R))
+    return frames
+
+
+def bench_stability(settings: BenchSettings) -> dict[str, float]:
+    """``stability``: one classifier update with a new frame."""
+    from qpfinger.stability import StabilityClassifier
+
+    frames = _stability_stream(settings.samples + settings.warmup, settings.seed)
+    clf = StabilityClassifier.default("index")
+
+    def update(k: int) -> object:
+        fr = frames[k % len(frames)]
+        return clf.update(fr, fr.received)
+
+    for k in range(settings.warmup):
+        update(k)
+    return summary(time_calls(lambda k: update(k + settings.warmup), settings.samples))
+
+
+# -- QP stages ------------------------------------------------------------------------------------
+def _qp_trajectories(settings: BenchSettings) -> list[list[Any]]:
+    """Smooth synthetic ticks: index and thumb, targets inside and outside the cone."""
+    from qpfinger.control.qp.synthetic import SyntheticFinger, tilted
+
+    out = []
+    for i, finger in enumerate(("index", "thumb")):
+        traj = SyntheticFinger(finger, seed=40 + i + settings.seed).trajectory(settings.qp_ticks)
+        out.append(traj)
+        out.append([replace(t, desired=tilted(t.normal, 1.2, 0.5)) for t in traj])
+    return out
+
+
+def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
+    """The QP stages, the solvers interleaved on the same assembled problems.
+
+    Returns:
+        (stages, extras) with extras the mean iteration counts and the problem size.
+    """
+    from qpfinger.control.qp import FrictionPyramid, QPBuffers, VariableLayout, assemble
+    from qpfinger.control.qp import load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp.synthetic import qp_data
+
+    recipe = validate_recipe(load_recipe(QP_RECIPE))
+    layout = VariableLayout(4)
+    tasks, constraints = recipe.build(layout)
+    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
+    buffers = QPBuffers(layout, tasks, constraints)
+    dims: dict[str, Any] = {
+        "n": layout.size, "n_eq": buffers.n_eq, "n_in": buffers.n_in, "box": True,
+    }  # fmt: skip
+    datas = [
+        [qp_data(t, pyramid, rng=np.random.default_rng(settings.seed)) for t in traj]
+        for traj in _qp_trajectories(settings)
+    ]
+    clock = _Clock()
+    iterations: dict[str, list[int]] = {"fast": [], "cold": []}
+    perf = time.perf_counter_ns
+    for rnd in range(settings.qp_rounds + 1):  # round 0: warm-up
+        for traj in datas:
+            paths = {
+                "qp_solve_fast": make_solver("proxsuite_warm", **dims,
+                                             options=recipe.solver_options),
+                "qp_solve_proxsuite_cold": make_solver("proxsuite_cold", **dims,
+                                                       options=recipe.solver_options),
+                "qp_solve_daqp_direct": make_solver("daqp", **dims),
+                "qp_solve_qpsolvers_proxqp": make_solver("qpsolvers:proxqp", **dims),
+                "qp_solve_qpsolvers_daqp": make_solver("qpsolvers:daqp", **dims),
+            }  # fmt: skip
+            gc.disable()
+            try:
+                for data in traj:
+                    t0 = perf()
+                    problem = assemble(data, tasks, constraints, buffers)
+                    t1 = perf()
+                    if rnd:
+                        clock.add("qp_assembly", (t1 - t0) * 1e-3)
+                    for name, solver in paths.items():
+                        t0 = perf()
+                        sol = solver.solve(problem)
+                        t1 = perf()
+                        if rnd:
+                            clock.add(name, (t1 - t0) * 1e-3)
+                            if name == "qp_solve_fast":
+                                iterations["fast"].append(sol.iterations)
+                            elif name == "qp_solve_proxsuite_cold":
+                                iterations["cold"].append(sol.iterations)
+            finally:
+                gc.enable()
+    extras = {
+        "variables": layout.size,
+        "equalities": buffers.n_eq,
+        "inequalities": buffers.n_in,
+        "bounds": layout.size,
+        "iterations_fast_mean": round(float(np.mean(iterations["fast"])), 2),
+        "iterations_cold_mean": round(float(np.mean(iterations["cold"])), 2),
+    }
+    return clock.stats(), extras
+
+
+# -- the closed loop ------------------------------------------------------------------------------
+@dataclass
+class EpisodeReplay:
+    """What a closed-loop episode gives the control-tick benchmarks.
+
+    Attributes:
+        scenario: the scenario that was run.
+        log: its :class:`~qpfinger.simulation.episode_log.EpisodeLog` (with frames).
+        wall_s: wall time of ``run_episode`` [s].
+    """
+
+    scenario: Any
+    log: Any
+    wall_s: float
+
+    @property
+    def rtf(self) -> float:
+        """Simulated seconds per wall second."""
+        return float(self.scenario.duration) / self.wall_s
+
+
+def run_reference_episode(settings: BenchSettings, hand: Any = None) -> EpisodeReplay:
+    """One episode of :data:`REFERENCE_SCENARIO` with the QP controller, timed."""
+    from qpfinger.control.factory import build_controller
+    from qpfinger.experiments.scenario import default_suite_path, load_suite
+    from qpfinger.hand import HandModel
+    from qpfinger.simulation.runner import run_episode
+    from qpfinger.stability import StabilityClassifier
+
+    scenario = load_suite(default_suite_path()).get(REFERENCE_SCENARIO)
+    if settings.episode_duration is not None:
+        scenario = scenario.model_copy(update={"duration": settings.episode_duration})
+    hand = hand or HandModel()
+    stability = StabilityClassifier.default(scenario.finger)
+    controller = build_controller(QP_RECIPE)
+    t0 = time.perf_counter()
+    log = run_episode(scenario, controller, hand=hand, stability=stability, record_frames=True)
+    wall = time.perf_counter() - t0
+    return EpisodeReplay(scenario, log, wall)
+
+
+def _replay_ticks(
+    replay: EpisodeReplay, recipe: str, rounds: int, hand: Any, direction_only: bool = True
+) -> tuple[dict[str, list[float]], dict[str, Any]]:
+    """Replay the episode's states and frames through the loop's per-tick work.
+
+    Args:
+        replay: the recorded episode.
+        recipe: the formulation to run.
+        rounds: timed passes over the episode (one untimed pass first).
+        hand: the controller's hand model.
+        direction_only: keep only the ticks the controller spent in the direction phase.
+
+    Returns:
+        ({"new_frame": [...], "any": [...], "model": [...]} tick times [us], counts of ticks
+        per phase).
+    """
+    from qpfinger.control.factory import build_controller
+    from qpfinger.simulation.runner import sensor_settings
+    from qpfinger.simulation.scenario_world import build_episode
+    from qpfinger.stability import StabilityClassifier
+    from qpfinger.tactile import ContactEstimator, TaxelLayout, XelaSensor
+
+    scenario, log = replay.scenario, replay.log
+    finger = scenario.finger
+    fs = hand.description.finger_slice(finger)
+    setup = build_episode(scenario, hand)
+    layout = TaxelLayout.load(finger, description=hand.description)
+    sensor = XelaSensor(layout, sensor_settings(scenario))
+    estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
+    latency = sensor.settings.latency_s
+    frames = [TactileFrame(ts, finger, np.asarray(c, dtype=float), ts + latency)
+              for ts, c in log.meta["frames"]]  # fmt: skip
+    received = np.array([f.received for f in frames])
+    t_log = np.asarray(log["t"])
+    latest = np.searchsorted(received, t_log + 1e-9, side="right") - 1  # -1: none yet
+    f_d_meta = log.meta.get("desired_direction_W")
+    f_d = None if f_d_meta is None else np.asarray(f_d_meta, dtype=float)
+    limits = hand.limits(finger)
+    pad_E = setup.contact_point_E
+    q16s, v16s = [], []
+    for k in range(len(t_log)):
+        q16 = setup.q_hold.copy()
+        v16 = np.zeros(16)
+        q16[fs] = log["q"][k]
+        v16[fs] = log["v"][k]
+        q16s.append(q16)
+        v16s.append(v16)
+    controller = build_controller(recipe)
+    stability = StabilityClassifier.default(finger)
+    times: dict[str, list[float]] = {"new_frame": [], "any": [], "model": []}
+    phases = {"approach": 0, "direction": 0, "fallback": 0}
+    perf = time.perf_counter_ns
+    mu = scenario.friction_estimate
+    f_n = scenario.target.normal_force
+    for rnd in range(rounds + 1):  # round 0: warm-up
+        controller.reset()
+        stability.reset()
+        contact = None
+        stab = Stability(0.0, 0, "no frame yet")
+        frame: TactileFrame | None = None
+        f_d_now: np.ndarray | None = None  # fixed at the first stable valid contact
+        gc.disable()
+        try:
+            for k in range(len(t_log)):
+                t = float(t_log[k])
+                j = int(latest[k])
+                new = j >= 0 and (frame is None or frames[j] is not frame)
+                t0 = perf()
+                hand.update(q16s[k], v16s[k])
+                t1 = perf()
+                if new:
+                    frame = frames[j]
+                    _, R_WE = hand.tip_pose(finger)
+                    contact = estimator.estimate(frame, R_WE)
+                    stab = stability.update(frame, t)
+                valid = contact is not None and contact.valid
+                point_E = contact.position_E if (contact is not None and valid) else pad_E
+                if f_d_now is None and valid and stab.y == 1:
+                    f_d_now = f_d
+                t2 = perf()
+                kin = hand.finger_kinematics(finger, point_E)
+                t3 = perf()
+                obs = Observation(
+                    t=t, finger=finger, kinematics=kin, limits=limits, tactile=frame,
+                    contact=contact, stability=stab, q_target=setup.q_target,
+                    desired_direction_W=f_d_now,
+                    normal_force_target=f_n, friction_estimate=mu,
+                )  # fmt: skip
+                cmd = controller.compute(obs)
+                t4 = perf()
+                phase = str(cmd.info.get("phase", "approach"))
+                if rnd:
+                    phases[phase] = phases.get(phase, 0) + 1
+                    if phase == "direction" or not direction_only:
+                        us = (t4 - t0) * 1e-3
+                        times["any"].append(us)
+                        if new:
+                            times["new_frame"].append(us)
+                        times["model"].append(((t1 - t0) + (t3 - t2)) * 1e-3)
+        finally:
+            gc.enable()
+    return times, {"ticks_per_round": len(t_log), "phases": phases}
+
+
+def bench_control_ticks(
+    settings: BenchSettings, replay: EpisodeReplay, hand: Any
+) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
+    """``control_tick_qp``, ``control_tick_baseline`` (and their ``_any`` variants)."""
+    stages: dict[str, dict[str, float]] = {}
+    info: dict[str, Any] = {}
+    for name, recipe in (("qp", QP_RECIPE), ("baseline", BASELINE_RECIPE)):
+        # the QP runs only in the direction phase; the paper's law costs the same in both
+        times, counts = _replay_ticks(replay, recipe, settings.replay_rounds, hand,
+                                      direction_only=name == "qp")  # fmt: skip
+        stages[f"control_tick_{name}"] = summary(times["new_frame"])
+        stages[f"control_tick_{name}_any"] = summary(times["any"])
+        if name == "qp":
+            stages["hand_model_update"] = summary(times["model"])
+        info[name] = counts
+    return stages, info
+
+
+# -- scaling ---------------------------------------------------------------------------------------
+FINGER_SETS: dict[int, tuple[str, ...]] = {
+    1: ("index",),
+    2: ("index", "middle"),
+    4: ("index", "middle", "ring", "thumb"),
+}
+
+
+def _finger_ticks(n_ticks: int, seed: int) -> dict[str, list[Any]]:
+    from qpfinger.control.qp.synthetic import SyntheticFinger
+
+    return {f: SyntheticFinger(f, seed=seed + 7 * i).trajectory(n_ticks)
+            for i, f in enumerate(FINGERS)}  # fmt: skip
+
+
+class StackedQP:
+    """One block-diagonal QP for several fingers, on one persistent warm proxsuite object.
+
+    The fingers of the hand are independent chains on a fixed palm, so the stacked QP is the
+    per-finger QPs side by side: P, A, G block-diagonal, the vectors concatenated. Each tick
+    copies every finger's assembled blocks into the stacked arrays and solves once.
+
+    Args:
+        buffers: the per-finger :class:`~qpfinger.control.qp.QPBuffers` (same formulation).
+        options: proxsuite options (the recipe's).
+    """
+
+    def __init__(self, buffers: Sequence[Any], options: dict[str, Any]) -> None:
+        from qpsolvers import Problem
+
+        from qpfinger.control.qp import make_solver
+
+        b0 = buffers[0]
+        self.k = len(buffers)
+        nx, ne, ni = b0.layout.size, b0.n_eq, b0.n_in
+        self.nx, self.ne, self.ni = nx, ne, ni
+        k = self.k
+        self.P = np.zeros((k * nx, k * nx))
+        self.q = np.zeros(k * nx)
+        self.A = np.zeros((k * ne, k * nx))
+        self.b = np.zeros(k * ne)
+        self.G = np.zeros((k * ni, k * nx))
+        self.h = np.zeros(k * ni)
+        self.lb = np.zeros(k * nx)
+        self.ub = np.zeros(k * nx)
+        self.problem = Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
+        self.solver = make_solver("proxsuite_warm", n=k * nx, n_eq=k * ne, n_in=k * ni,
+                                  box=True, options=options)  # fmt: skip
+        self._views = []
+        for i in range(k):
+            x = slice(i * nx, (i + 1) * nx)
+            e = slice(i * ne, (i + 1) * ne)
+            g = slice(i * ni, (i + 1) * ni)
+            self._views.append((self.P[x, x], self.q[x], self.A[e, x], self.b[e], self.G[g, x],
+                                self.h[g], self.lb[x], self.ub[x]))  # fmt: skip
+
+    def solve(self, problems: Sequence[Any]) -> list[np.ndarray]:
+        """Copy the fingers' problems in, solve once, return each finger's x."""
+        for p, (P, q, A, b, G, h, lb, ub) in zip(problems, self._views, strict=True):
+            P[:] = p.P
+            q[:] = p.q
+            A[:] = p.A
+            b[:] = p.b
+            G[:] = p.G
+            h[:] = p.h
+            lb[:] = p.lb
+            ub[:] = p.ub
+        x = self.solver.solve(self.problem).x
+        return [x[i * self.nx : (i + 1) * self.nx] for i in range(self.k)]
+
+
+def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
+    """The tick with 1, 2, 4 fingers: per-finger QPs vs one stacked QP, and whole ticks.
+
+    * ``qp_per_finger``: HandModel.update + per finger (finger_kinematics + assemble + warm
+      solve of its 11-variable QP);
+    * ``qp_stacked``: HandModel.update + per finger (finger_kinematics + assemble) + one warm
+      solve of the stacked 11N-variable QP;
+    * ``per_finger_qp``: the whole tick as the loop would run it for N fingers at once, every
+      fingertip with a new frame: HandModel.update + per finger (tip pose, estimation,
+      stability, finger_kinematics, ``QPController.compute``). The frames are synthetic
+      presses, which the classifier does not always call stable: its output is computed
+      (and timed) but the observation says stable, so that every finger runs its QP.
+    """
+    from qpfinger.control.qp import FrictionPyramid, QPBuffers, QPController, VariableLayout
+    from qpfinger.control.qp import assemble, load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp.synthetic import qp_data
+    from qpfinger.stability import StabilityClassifier
+    from qpfinger.tactile import ContactEstimator, TactileSensorSettings, TaxelLayout, XelaSensor
+
+    n = settings.scaling_ticks
+    ticks = _finger_ticks(n, settings.seed)
+    recipe = validate_recipe(load_recipe(QP_RECIPE))
+    layout = VariableLayout(4)
+    slices = {f: hand.description.finger_slice(f) for f in FINGERS}
+    q16 = np.zeros((n, 16))
+    v16 = np.zeros((n, 16))
+    for f in FINGERS:
+        for k, tk in enumerate(ticks[f]):
+            q16[k, slices[f]] = tk.kinematics.q
+            v16[k, slices[f]] = tk.kinematics.v
+    out: dict[str, Any] = {"qp_per_finger": {}, "qp_stacked": {}, "per_finger_qp": {}}
+    perf = time.perf_counter_ns
+
+    # (1) and (2): the QP part, separate vs stacked
+    for count, fingers in FINGER_SETS.items():
+        blocks = {}
+        for f in fingers:
+            tasks, constraints = recipe.build(layout)
+            pyr = next(c for c in constraints if isinstance(c, FrictionPyramid))
+            buf = QPBuffers(layout, tasks, constraints)
+            datas = [qp_data(t, pyr, rng=np.random.default_rng(settings.seed)) for t in ticks[f]]
+            blocks[f] = (tasks, constraints, buf, datas)
+        dims = {"n": layout.size, "n_eq": blocks[fingers[0]][2].n_eq,
+                "n_in": blocks[fingers[0]][2].n_in, "box": True}  # fmt: skip
+        separate = {f: make_solver("proxsuite_warm", **dims, options=recipe.solver_options)
+                    for f in fingers}  # fmt: skip
+        stacked = StackedQP([blocks[f][2] for f in fingers], dict(recipe.solver_options))
+        sep_t: list[float] = []
+        stk_t: list[float] = []
+        max_dx = 0.0
+        gc.disable()
+        try:
+            for rnd in range(2):
+                for k in range(n):
+                    # separate QPs
+                    t0 = perf()
+                    hand.update(q16[k], v16[k])
+                    xs = []
+                    for f in fingers:
+                        tasks, constraints, buf, datas = blocks[f]
+                        d = datas[k]
+                        d.kinematics = hand.finger_kinematics(f, d.kinematics.point_E)
+                        xs.append(separate[f].solve(assemble(d, tasks, constraints, buf)).x)
+                    t1 = perf()
+                    # one stacked QP (assemblies into the per-finger buffers, then one solve)
+                    hand.update(q16[k], v16[k])
+                    problems = []
+                    for f in fingers:
+                        tasks, constraints, buf, datas = blocks[f]
+                        d = datas[k]
+                        d.kinematics = hand.finger_kinematics(f, d.kinematics.point_E)
+                        problems.append(assemble(d, tasks, constraints, buf))
+                    xk = stacked.solve(problems)
+                    t2 = perf()
+                    if rnd:
+                        sep_t.append((t1 - t0) * 1e-3)
+                        stk_t.append((t2 - t1) * 1e-3)
+                        for a, b in zip(xs, xk, strict=True):
+                            max_dx = max(max_dx, float(np.abs(a[-4:] - b[-4:]).max()))
+        finally:
+            gc.enable()
+        out["qp_per_finger"][str(count)] = summary(sep_t)
+        out["qp_stacked"][str(count)] = summary(stk_t)
+        out["qp_stacked"][str(count)]["max_tau_difference_Nm"] = max_dx
+
+    # (3): whole ticks, one QPController per finger
+    for count, fingers in FINGER_SETS.items():
+        per: dict[str, Any] = {}
+        for i, f in enumerate(fingers):
+            tl = TaxelLayout.load(f, description=hand.description)
+            sensor = XelaSensor(tl, TactileSensorSettings(seed=settings.seed + i))
+            est = ContactEstimator.from_sensor(sensor, calibrated=False)
+            frames = []
+            for k, tk in enumerate(ticks[f]):
+                kin = tk.kinematics
+                force = tk.normal_force * tk.measured / float(tk.measured @ tk.normal)
+                cp = ContactPoint(kin.p_point, tk.normal, force, 0.0)
+                frames.append(sensor.measure(k / 150.0, [cp], kin.p_tip, kin.R_WE))
+            per[f] = (est, StabilityClassifier.default(f), QPController(recipe), frames)
+        samples: list[float] = []
+        stable = 0
+        total = 0
+        gc.disable()
+        try:
+            for rnd in range(2):
+                for f in fingers:
+                    per[f][1].reset()
+                    per[f][2].reset()
+                for k in range(n):
+                    t_k = k / 150.0 + 0.005
+                    t0 = perf()
+                    hand.update(q16[k], v16[k])
+                    for f in fingers:
+                        est, clf, ctrl, frames = per[f]
+                        tk = ticks[f][k]
+                        frame = frames[k]
+                        _, R_WE = hand.tip_pose(f)
+                        contact = est.estimate(frame, R_WE)
+                        stab = clf.update(frame, t_k)
+                        if stab.y != 1:  # synthetic frames: run every finger's QP anyway
+                            stab = Stability(0.9, 1)
+                        point = contact.position_E if contact.valid else tk.kinematics.point_E
+                        kin = hand.finger_kinematics(f, point)
+                        obs = Observation(
+                            t=t_k, finger=f, kinematics=kin, limits=tk.limits, tactile=frame,
+                            contact=contact, stability=stab, q_target=kin.q,
+                            desired_direction_W=tk.desired, normal_force_target=tk.normal_force,
+                            friction_estimate=tk.friction,
+                        )  # fmt: skip
+                        cmd = ctrl.compute(obs)
+                        if rnd:
+                            total += 1
+                            stable += cmd.info.get("phase") == "direction"
+                    t1 = perf()
+                    if rnd:
+                        samples.append((t1 - t0) * 1e-3)
+        finally:
+            gc.enable()
+        s = summary(samples)
+        s["direction_phase_share"] = round(stable / max(total, 1), 3)
+        out["per_finger_qp"][str(count)] = s
+    out["project_uses"] = "per_finger_qp"
+    return out
+
+
+def bench_scaling_taxels(settings: BenchSettings) -> dict[str, Any]:
+    """Sensor sample + contact estimation with 30 and 120 taxels per fingertip."""
+    from qpfinger.tactile import TaxelLayout
+
+    out: dict[str, Any] = {}
+    for label, layout in (("30", TaxelLayout.load("index")), ("120", dense_layout("index"))):
+        r = bench_tactile(settings, layout)
+        out[label] = {
+            "tactile_sensor": r["tactile_sensor"],
+            "contact_estimation": r["contact_estimation"],
+            "sensor_plus_estimation_median_us": round(
+                r["tactile_sensor"]["median_us"] + r["contact_estimation"]["median_us"], 2
+            ),
+        }
+    return out
+
+
+# -- profile ---------------------------------------------------------------------------------------
+def profile_control_tick(settings: BenchSettings, interval: float = 1e-4) -> str:
+    """A pyinstrument profile of the replayed ``control_tick_qp`` loop (text).
+
+    Raises:
+        MissingDependencyError: pyinstrument is not installed (it is in the ``dev`` extra).
+    """
+    try:
+        from pyinstrument import Profiler
+    except ImportError as exc:
+        from qpfinger.experiments.tsid_peer import MissingDependencyError
+
+        raise MissingDependencyError("pyinstrument", "the profile", "dev") from exc
+    from qpfinger.hand import HandModel
+
+    hand = HandModel()
+    replay = run_reference_episode(settings, hand)
+    profiler = Profiler(interval=interval)
+    profiler.start()
+    _replay_ticks(replay, QP_RECIPE, max(1, settings.replay_rounds), hand)
+    profiler.stop()
+    return str(profiler.output_text(unicode=False, color=False, show_all=False))
+
+
+# -- the whole run ---------------------------------------------------------------------------------
+def _lookup(result: dict[str, Any], path: str) -> float | None:
+    node: Any = result
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return float(node) if isinstance(node, int | float) else None
+
+
+def check_targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Each target of issue 8 with its measured value and whether it is met (None: not run)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, (path, op, bound) in TARGETS.items():
+        value = _lookup(result, path)
+        met = None if value is None else (value <= bound if op == "<=" else value >= bound)
+        out[name] = {"value": value, "met": met}
+    return out
+
+
+def run_benchmarks(
+    settings: BenchSettings | None = None,
+    scaling: bool = False,
+    tsid: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Every stage; optionally the scaling study and the TSID comparison.
+
+    Returns:
+        ``{"machine", "settings", "stages", "ratios", "closed_loop_rtf", "qp_problem",
+        "episode", ["scaling"], ["tsid"], "targets"}`` (times in us).
+
+    Raises:
+        MissingDependencyError: ``tsid`` requested and TSID is not installed.
+    """
+    from qpfinger.hand import HandModel
+
+    settings = settings or BenchSettings()
+    say = progress or (lambda _msg: None)
+    if tsid:  # fail before the long part
+        from qpfinger.experiments.tsid_peer import import_tsid
+
+        import_tsid()
+    result: dict[str, Any] = {"machine": machine_info(), "settings": vars(settings).copy()}
+    stages: dict[str, dict[str, float]] = {}
+    say("tactile sensor and contact estimation")
+    stages.update(bench_tactile(settings))
+    say("stability classifier")
+    stages["stability"] = bench_stability(settings)
+    say("QP assembly and solvers")
+    qp_stages, qp_extra = bench_qp(settings)
+    stages.update(qp_stages)
+    hand = HandModel()
+    say("closed-loop episode")
+    replay = run_reference_episode(settings, hand)
+    say("control ticks (replay)")
+    tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
+    stages.update(tick_stages)
+    order = ["tactile_sensor", "contact_estimation", "stability", "qp_assembly", "qp_solve_fast",
+             "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
+             "control_tick_baseline"]  # fmt: skip
+    result["stages"] = {k: stages[k] for k in order} | {
+        k: v for k, v in stages.items() if k not in order
+    }
+    fast = stages["qp_solve_fast"]["median_us"]
+    result["ratios"] = {
+        "qp_fast_vs_qpsolvers_proxqp": round(stages["qp_solve_qpsolvers_proxqp"]["median_us"]
+                                             / fast, 2),
+        "qp_fast_plus_assembly_vs_qpsolvers_proxqp_plus_assembly": round(
+            (stages["qp_solve_qpsolvers_proxqp"]["median_us"]
+             + stages["qp_assembly"]["median_us"])
+            / (fast + stages["qp_assembly"]["median_us"]), 2),
+        "qp_fast_vs_qpsolvers_daqp": round(stages["qp_solve_qpsolvers_daqp"]["median_us"]
+                                           / fast, 2),
+        "control_tick_qp_vs_baseline": round(stages["control_tick_qp"]["median_us"]
+                                             / stages["control_tick_baseline"]["median_us"], 2),
+    }  # fmt: skip
+    result["closed_loop_rtf"] = round(replay.rtf, 2)
+    result["qp_problem"] = qp_extra
+    meta = replay.log.meta
+    result["episode"] = {
+        "scenario": replay.scenario.name,
+        "duration_s": float(replay.scenario.duration),
+        "wall_s": round(replay.wall_s, 3),
+        "physics_hz": float(replay.scenario.control.physics_hz),
+        "control_hz": float(replay.scenario.control.control_hz),
+        "tactile_hz": float(replay.scenario.sensor.rate_hz),
+        "runner_tick_us_median": round(float(np.median(replay.log["tick_us"])), 2),
+        "solver_failures": int(meta["counts"]["solver_failures"]),
+        "replay": tick_info,
+    }
+    if scaling:
+        say("scaling: fingers")
+        result["scaling"] = {"fingers": bench_scaling_fingers(settings, hand)}
+        say("scaling: taxels")
+        result["scaling"]["taxels"] = bench_scaling_taxels(settings)
+    if tsid:
+        from qpfinger.experiments.tsid_peer import compare_with_tsid
+
+        say("TSID comparison")
+        result["tsid"] = compare_with_tsid(n_states=settings.tsid_states, seed=settings.seed,
+                                           timing_ticks=max(settings.qp_ticks, 100))  # fmt: skip
+    result["targets"] = check_targets(result)
+    return result
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """A human-readable summary of :func:`run_benchmarks`'s result."""
+    m = result["machine"]
+    lines = [f"qpfinger bench: {m['cpu']}, {m['cores']} cores, python {m['python']}", ""]
+    lines.append(f"{'stage':<34}{'median [us]':>12}{'p99 [us]':>11}{'n':>8}")
+    for name, s in result["stages"].items():
+        lines.append(f"{name:<34}{s['median_us']:>12.1f}{s['p99_us']:>11.1f}{s['n']:>8d}")
+    lines.append("")
+    for name, v in result["ratios"].items():
+        lines.append(f"ratio {name}: {v:.2f}")
+    lines.append(f"closed_loop_rtf: {result['closed_loop_rtf']:.1f} "
+                 f"({result['episode']['scenario']}, {result['episode']['duration_s']} s "
+                 f"simulated in {result['episode']['wall_s']} s)")  # fmt: skip
+    sc = result.get("scaling")
+    if sc:
+        lines += ["", "fingers at once   per-finger QPs   stacked QP   whole tick (per-finger QPs)"]
+        fg = sc["fingers"]
+        for c in ("1", "2", "4"):
+            lines.append(f"{c:>15}   {fg['qp_per_finger'][c]['median_us']:>10.1f} us"
+                         f"   {fg['qp_stacked'][c]['median_us']:>8.1f} us"
+                         f"   {fg['per_finger_qp'][c]['median_us']:>8.1f} us"
+                         f" (p99 {fg['per_finger_qp'][c]['p99_us']:.1f})")  # fmt: skip
+        lines.append("taxels   sensor [us]   estimation [us]")
+        for c, s in sc["taxels"].items():
+            lines.append(f"{c:>6}   {s['tactile_sensor']['median_us']:>11.1f}"
+                         f"   {s['contact_estimation']['median_us']:>15.1f}")  # fmt: skip
+    ts = result.get("tsid")
+    if ts:
+        lines += ["", "TSID comparison (torque difference max [N m], per-tick median [us])"]
+        for cfg, a in ts["agreement"].items():
+            lines.append(f"  {cfg:<16} states {a['states']:>4}  max |dtau| {a['tau_max_abs']:.2e}"
+                         f"  median {a['tau_median_abs']:.2e}")  # fmt: skip
+        for k, v in ts["timing"].items():
+            if isinstance(v, dict):
+                lines.append(f"  {k:<38} median {v['median_us']:>8.1f}  p99 {v['p99_us']:>8.1f}")
+        lines.append(f"  ours / TSID: {ts['timing']['ours_vs_tsid']:.2f}")
+    lines += ["", "targets:"]
+    for name, t in result["targets"].items():
+        flag = "not run" if t["met"] is None else ("ok" if t["met"] else "MISSED")
+        val = "-" if t["value"] is None else f"{t['value']:.2f}"
+        lines.append(f"  [{flag}] {name} (measured {val})")
+    return "\n".join(lines)
+
+
+# -- command line ----------------------------------------------------------------------------------
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``qpfinger bench``: run, print the report (or the JSON), return 0."""
+    import sys
+
+    if args.repeat is not None and args.repeat < 10:
+        raise ConfigError(f"--repeat must be >= 10, got {args.repeat}")
+    settings = BenchSettings.quick() if args.quick else BenchSettings()
+    if args.repeat is not None:
+        settings = replace(settings, samples=args.repeat)
+    if args.profile:
+        print(profile_control_tick(settings))
+        return 0
+
+    def say(msg: str) -> None:
+        if not args.json:
+            print(f"... {msg}", file=sys.stderr, flush=True)
+
+    result = run_benchmarks(settings, scaling=args.scaling, tsid=args.tsid, progress=say)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(format_report(result))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``qpfinger bench [--json] [--quick] [--scaling] [--tsid] [--profile]``."""
+    p = subparsers.add_parser("bench", help="the cost of every stage of the loop")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quick", action="store_true", help="few iterations (seconds; noisy)")
+    p.add_argument("--scaling", action="store_true",
+                   help="also 1/2/4 fingers at once and 30 vs 120 taxels")  # fmt: skip
+    p.add_argument("--tsid", action="store_true",
+                   help="also compare with TSID (needs the bench extra: tsid)")  # fmt: skip
+    p.add_argument("--profile", action="store_true",
+                   help="print a pyinstrument profile of control_tick_qp instead")  # fmt: skip
+    p.add_argument("--repeat", type=int, help="timed calls per micro-stage (default 5000)")
+    p.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+    p.set_defaults(handler=cmd_bench)
