@@ -164,3 +164,26 @@ def test_features_equal_on_any_input_dtype(layout: TaxelLayout) -> None:
     xb = _fill(b, [f.astype(np.float32).astype(np.float64) for f in frames])
     np.testing.assert_allclose(xa, xb, rtol=1e-4, atol=1e-6)
     assert np.all(np.isfinite(xa))
+
+
+def test_a_new_contact_is_judged_on_its_own_frames(layout: TaxelLayout) -> None:
+    """After an empty pad, the contact features use only the trailing frames in contact: the
+    same as a window of just those frames."""
+    rng = np.random.default_rng(4)
+    p0, n0 = layout.positions[12], layout.normals[12]
+    t_dir = np.cross(n0, [0.0, 0.0, 1.0])
+    press = [
+        _press(layout, p0 + t_dir * 0.0002 * i, n0 * (1.0 + 0.1 * i) + 0.3 * t_dir)
+        + rng.normal(0, 2, (30, 3))
+        for i in range(5)
+    ]
+    empty = [rng.normal(0, 2, (30, 3)) for _ in range(3)]
+    long = FeatureExtractor(layout.positions, layout.rotations, FeatureSettings(window=8))
+    x_long = dict(zip(FEATURE_SCHEMA, _fill(long, empty + press), strict=True))
+    short = FeatureExtractor(layout.positions, layout.rotations, FeatureSettings(window=5))
+    x_short = dict(zip(FEATURE_SCHEMA, _fill(short, press, t0=3 * PERIOD), strict=True))
+    assert x_long["contact_frames"] == pytest.approx(5 / 8)
+    assert x_short["contact_frames"] == 1.0
+    for name in FEATURE_SCHEMA[4:12]:
+        assert x_long[name] == pytest.approx(x_short[name], rel=1e-9, abs=1e-12), name
+    assert x_long["centroid_speed"] > 0.5 and x_long["shear_ratio"] > 0.1

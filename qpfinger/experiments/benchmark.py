@@ -317,8 +317,15 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
     Returns:
         (stages, extras) with extras the mean iteration counts and the problem size.
     """
-    from qpfinger.control.qp import FrictionPyramid, QPBuffers, VariableLayout, assemble
-    from qpfinger.control.qp import load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp import (
+        FrictionPyramid,
+        QPBuffers,
+        VariableLayout,
+        assemble,
+        load_recipe,
+        make_solver,
+        validate_recipe,
+    )
     from qpfinger.control.qp.synthetic import qp_data
 
     recipe = validate_recipe(load_recipe(QP_RECIPE))
@@ -625,8 +632,16 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
       presses, which the classifier does not always call stable: its output is computed
       (and timed) but the observation says stable, so that every finger runs its QP.
     """
-    from qpfinger.control.qp import FrictionPyramid, QPBuffers, QPController, VariableLayout
-    from qpfinger.control.qp import assemble, load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp import (
+        FrictionPyramid,
+        QPBuffers,
+        QPController,
+        VariableLayout,
+        assemble,
+        load_recipe,
+        make_solver,
+        validate_recipe,
+    )
     from qpfinger.control.qp.synthetic import qp_data
     from qpfinger.stability import StabilityClassifier
     from qpfinger.tactile import ContactEstimator, TactileSensorSettings, TaxelLayout, XelaSensor
@@ -654,7 +669,7 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
             buf = QPBuffers(layout, tasks, constraints)
             datas = [qp_data(t, pyr, rng=np.random.default_rng(settings.seed)) for t in ticks[f]]
             blocks[f] = (tasks, constraints, buf, datas)
-        dims = {"n": layout.size, "n_eq": blocks[fingers[0]][2].n_eq,
+        dims: dict[str, Any] = {"n": layout.size, "n_eq": blocks[fingers[0]][2].n_eq,
                 "n_in": blocks[fingers[0]][2].n_in, "box": True}  # fmt: skip
         separate = {f: make_solver("proxsuite_warm", **dims, options=recipe.solver_options)
                     for f in fingers}  # fmt: skip
@@ -974,7 +989,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``qpfinger bench [--json] [--quick] [--scaling] [--tsid] [--profile]``."""
     p = subparsers.add_parser("bench", help="the cost of every stage of the loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -51,6 +51,7 @@ configurations.
 
 from __future__ import annotations
 
+import functools
 import gc
 import math
 import time
@@ -67,7 +68,7 @@ CONFIGURATIONS = ("reduced", "reduced_motion", "full")
 """Configurations of the comparison (see the module docstring)."""
 
 TSID_HESSIAN_REGULARIZATION = 1e-8
-"""eiquadprog-fast's diagonal Hessian regularisation in TSID (``DEFAULT_HESSIAN_REGULARIZATION``)."""
+"""eiquadprog-fast's diagonal Hessian regularisation (TSID's DEFAULT_HESSIAN_REGULARIZATION)."""
 
 DIFFERENCES: dict[str, str] = {
     "friction_pyramid": (
@@ -115,11 +116,58 @@ class MissingDependencyError(QPFingerError, ImportError):
         )
 
 
-def import_tsid() -> ModuleType:
+class IncompatibleDependencyError(QPFingerError, ImportError):
+    """An optional package is installed but does not work with the installed pinocchio."""
+
+
+_PROBE = """
+import sys, warnings
+warnings.simplefilter("ignore")
+import numpy as np, pinocchio as pin, tsid
+m = pin.buildModelFromUrdf(sys.argv[1])
+r = tsid.RobotWrapper(m, tsid.FIXED_BASE_SYSTEM, False)
+d = r.data()
+r.computeAllTerms(d, pin.neutral(m), np.zeros(m.nv))
+print(r.nv, float(r.mass(d)[0, 0]))
+"""
+
+
+@functools.lru_cache(maxsize=1)
+def _probe_tsid() -> str:
+    """ "" when TSID works with this pinocchio, else why not (run in a child process).
+
+    TSID's Python module is compiled against one pinocchio release; with another one its
+    objects do not have the same layout and the first ``RobotWrapper`` corrupts the heap and
+    aborts the interpreter (seen with the PyPI tsid 1.10.0 wheel and pin 4.1.0). The probe
+    builds one in a child process so that this never takes the caller down.
+    """
+    import subprocess
+    import sys
+
+    from qpfinger.hand import HandDescription
+
+    urdf = str(HandDescription.load().urdf_path)
+    try:
+        run = subprocess.run([sys.executable, "-c", _PROBE, urdf], capture_output=True,
+                             text=True, timeout=120, check=False)  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"the probe could not run: {exc}"
+    if run.returncode == 0:
+        return ""
+    tail = (run.stderr.strip().splitlines() or [f"exit code {run.returncode}"])[-1]
+    return f"exit code {run.returncode}: {tail}"
+
+
+def import_tsid(check: bool = True) -> ModuleType:
     """The ``tsid`` module.
+
+    Args:
+        check: also make sure (once per process, in a child process) that TSID's compiled
+            module works with the installed pinocchio.
 
     Raises:
         MissingDependencyError: TSID is not installed (it is in the ``bench`` extra).
+        IncompatibleDependencyError: TSID is installed but built against another pinocchio.
     """
     try:
         with warnings.catch_warnings():
@@ -128,19 +176,29 @@ def import_tsid() -> ModuleType:
             import tsid
     except ImportError as exc:
         raise MissingDependencyError("tsid", "the TSID comparison", "bench") from exc
+    if check:
+        why = _probe_tsid()
+        if why:
+            import pinocchio as pin
+
+            raise IncompatibleDependencyError(
+                f"the installed tsid does not work with pinocchio {pin.__version__} ({why}); "
+                "TSID's compiled module must be built against the installed pinocchio "
+                "(see benchmarks/README.md)"
+            )
     return tsid
 
 
 def tsid_available() -> bool:
-    """True when ``tsid`` can be imported."""
+    """True when ``tsid`` is installed and works with the installed pinocchio."""
     try:
         import_tsid()
-    except MissingDependencyError:
+    except (MissingDependencyError, IncompatibleDependencyError):
         return False
     return True
 
 
-# -- the shared parameters ---------------------------------------------------------------------------
+# -- the shared parameters -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PeerParameters:
     """Weights and gains shared by both formulations (:meth:`from_recipe`: a recipe's).
@@ -203,7 +261,7 @@ def tsid_tangents(n_tsid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1 / np.linalg.norm(t1), t2 / np.linalg.norm(t2)
 
 
-# -- our side ------------------------------------------------------------------------------------------
+# -- our side --------------------------------------------------------------------------------------
 def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any]]:
     """Our tasks and constraints for a configuration (``full``: the qp_direction recipe)."""
     from qpfinger.control.qp import (
@@ -232,8 +290,9 @@ def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any
     tasks: list[Any] = []
     if config == "reduced_motion":
         tasks += [
-            PivotTask(layout, params.pivot_weight, params.pivot_kp, params.pivot_kd,
-                      anchor_reset=math.inf),  # fmt: skip
+            PivotTask(
+                layout, params.pivot_weight, params.pivot_kp, params.pivot_kd, anchor_reset=math.inf
+            ),
             RotationTask(layout, params.rotation_weight, params.k_theta, params.k_omega),
         ]
     tasks += [
@@ -287,7 +346,7 @@ def make_state(tick: Any, config: str, pyramid: Any, rng: np.random.Generator) -
     return PeerState(tick, data, tick.normal_force * n, mu_tsid)
 
 
-# -- TSID's side ------------------------------------------------------------------------------------
+# -- TSID's side -----------------------------------------------------------------------------------
 class FingerPeerModel:
     """The finger's reduced pinocchio model with contact frames, wrapped for TSID.
 
@@ -300,7 +359,7 @@ class FingerPeerModel:
     def __init__(self, hand: Any, finger: str, points_E: list[np.ndarray]) -> None:
         import pinocchio as pin
 
-        tsid = import_tsid()
+        tsid = import_tsid(check=False)
         full = hand.model
         names = hand.description.joint_names
         keep = set(np.asarray(names)[hand.description.finger_slice(finger)].tolist())
@@ -345,7 +404,7 @@ class TSIDFinger:
         self, peer: FingerPeerModel, frame: str, config: str, params: PeerParameters,
         tau_max: np.ndarray,
     ) -> None:  # fmt: skip
-        tsid = import_tsid()
+        tsid = import_tsid(check=False)
         self._tsid = tsid
         robot = peer.robot
         self.peer = peer
@@ -412,7 +471,9 @@ class TSIDFinger:
         s.value(np.concatenate([M.translation, M.rotation.flatten(order="F")]))
         return s
 
-    def solve(self, t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def solve(
+        self, t: float, q: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau [N m], dv [rad/s^2], f on the OBJECT [N]) at (q, v) in the reduced order.
 
         Raises:
@@ -428,7 +489,7 @@ class TSIDFinger:
         return np.array(tau), np.array(dv), -np.array(f)
 
 
-# -- the comparison ---------------------------------------------------------------------------------
+# -- the comparison --------------------------------------------------------------------------------
 def _pad_contact(rng: np.random.Generator) -> tuple[float, float]:
     """(polar, azimuth) [rad] of a contact on the palmar pad of the tip dome ({E} +x side)."""
     return float(rng.uniform(0.35, 1.25)), float(rng.uniform(-0.9, 0.9))
@@ -563,7 +624,8 @@ def compare_timing(
         kin, d = s.tick.kinematics, s.data
         R_ref = pin.exp3(float(d.theta) * np.asarray(d.axis)) @ kin.R_WE
         refs.append((-np.asarray(s.tick.normal), -s.force_ref,
-                     pin.SE3(kin.R_WE, np.asarray(d.anchor)), tf._se3_sample(pin.SE3(R_ref, kin.p_tip)),
+                     pin.SE3(kin.R_WE, np.asarray(d.anchor)),
+                     tf._se3_sample(pin.SE3(R_ref, kin.p_tip)),
                      s.tick.normal_force))  # fmt: skip
     hand = HandModel()
     buffers, prox = _our_solver(tasks, constraints, "proxsuite_warm")
@@ -652,7 +714,8 @@ def compare_with_tsid(
     timing_full = compare_timing(ticks=timing_ticks, seed=seed, finger=finger, config="full")
     version = getattr(tsid, "__version__", None)
     if version is None:
-        from importlib.metadata import PackageNotFoundError, version as pkg_version
+        from importlib.metadata import PackageNotFoundError
+        from importlib.metadata import version as pkg_version
 
         try:
             version = pkg_version("tsid")

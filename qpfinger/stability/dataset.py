@@ -262,13 +262,23 @@ class EpisodeData:
 
 
 def package_version(name: str) -> str:
-    """Installed version of a distribution, or ``"unknown"`` (e.g. a source checkout)."""
+    """Installed version of a distribution; for qpfinger run from a source checkout, the
+    version in its ``pyproject.toml``; else ``"unknown"``."""
     from importlib import metadata
 
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
-        return "unknown"
+        pass
+    if name == "qpfinger":
+        import tomllib
+
+        pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
+        try:
+            return str(tomllib.loads(pyproject.read_text())["project"]["version"])
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            pass
+    return "unknown"
 
 
 def _is_heldout(settings: GeneratorSettings, shape: str, friction: float) -> bool:

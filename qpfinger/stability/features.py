@@ -19,7 +19,8 @@ A frame is in contact when W > ``min_contact_weight``. The features that need a 
 run of L frames in contact (the newest frames), and are 0 when L < 3, so that noise on an
 empty pad never looks like motion and a contact that has just formed is judged on its own
 frames, not on the empty ones before it. Slopes are ordinary least-squares slopes over the
-frames' timestamps, so that a dropped frame does not distort them.
+frames' timestamps, so that a dropped frame does not distort them; "first" below is the first
+frame of that run, "last" and "prev" the newest two frames.
 
 The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contact:
 
@@ -341,16 +342,16 @@ class FeatureExtractor:
             tc = [t - tmL for t in tsL]
             den = sum(map(_mul, tc, tc))
             inv = 1.0 / den if den > 0.0 else 0.0
-            ratio, cx, cy, cz = (list(islice(c, k, None)) for c in (ratio, cx, cy, cz))
             first = rows[k]
             s_run = sum(islice(Sp, k, None)) / L + s0
         else:
             s_run = s_mean
         x[4] = min(last[15], 3.0)
-        x[5] = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
-        vx = sum(map(_mul, tc, cx))
-        vy = sum(map(_mul, tc, cy))
-        vz = sum(map(_mul, tc, cz))
+        # the run's samples (tc has L entries; the columns N): islice skips the first k
+        x[5] = min(max(sum(map(_mul, tc, islice(ratio, k, None))) * inv, -30.0), 30.0)
+        vx = sum(map(_mul, tc, islice(cx, k, None)))
+        vy = sum(map(_mul, tc, islice(cy, k, None)))
+        vz = sum(map(_mul, tc, islice(cz, k, None)))
         x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
         dx = last[2] - prev[2]
         dy = last[3] - prev[3]

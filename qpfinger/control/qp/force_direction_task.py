@@ -18,8 +18,9 @@ so that model errors (inertia, friction, sensor) are corrected by what the tacti
 sees. Only the correction is shortened at the pyramid's boundary: the feed-forward of a
 clamped target (a vertex of the pyramid) is kept. The integral advances only when a NEW
 tactile sample arrives, is stored in {W} so that a change of tangent basis does not scramble
-it, is limited to ``max_correction`` and is not advanced when the correction had to be
-shortened (anti-windup).
+it, and, when the correction had to be shortened (``max_correction`` or the pyramid), is set
+back to the value that gives the correction actually applied (anti-windup by
+back-calculation: a frozen integral would stay stuck at the boundary).
 """
 
 from __future__ import annotations
@@ -132,11 +133,19 @@ class ForceDirectionTask(Task):
         c0 = self.kp * e0 + self.ki * i0
         c1 = self.kp * e1 + self.ki * i1
         size = math.hypot(c0, c1)
-        if size > self.max_correction:
+        limited = size > self.max_correction
+        if limited:
             k = self.max_correction / size
             c0, c1 = c0 * k, c1 * k
         ratio, clamped = pyramid.clamp_correction(s_d, (c0, c1), data.friction)
-        if not clamped and candidate is not integral:
+        if candidate is not integral:
+            if (clamped or limited) and self.ki != 0.0:
+                # anti-windup by back-calculation: the integral that, with this P part,
+                # gives the correction actually applied (on the boundary), so that it is
+                # neither frozen at a stale value nor wound up beyond the boundary
+                (b0, b1), _ = pyramid.clamp_ratio(s_d, data.friction)
+                i0 = (ratio[0] - b0 - self.kp * e0) / self.ki
+                i1 = (ratio[1] - b1 - self.kp * e1) / self.ki
             # keep only the in-plane part, so the integral does not grow along n
             self._integral_W = (
                 o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1,

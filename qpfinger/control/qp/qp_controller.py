@@ -286,13 +286,12 @@ class QPController(Controller):
                 self._enter_direction_phase(kin, limits, normal, measured)
                 info["phase_change"] = "direction"
             else:
-                if not stable or normal is None:
-                    self._stable_since = None
                 return self._approach(obs, kin, limits, info)
         if normal is None:
             self._invalid_ticks += 1
             if self._invalid_ticks > self.lost_ticks:
                 self.phase = "approach"
+                self._stable_since = None
                 info["phase_change"] = "approach"
                 return self._approach(obs, kin, limits, info)
         else:
@@ -320,8 +319,8 @@ class QPController(Controller):
         return m if m is not None else normal
 
     def _settled(self, t: float, kin: FingerKinematics, normal: Vec3, info: dict[str, Any]) -> bool:
-        """True when the contact point has stopped sliding (joint encoders), or it has been
-        classified stable for ``settle_timeout``.
+        """True when the contact point has stopped sliding (joint encoders), or the contact
+        was first classified stable at least ``settle_timeout`` ago.
 
         The classifier sees the taxels through a window and a latency: right after an impact
         it may call a contact stable while the fingertip still slides at a few mm/s. The
