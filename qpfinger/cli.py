@@ -74,9 +74,16 @@ def _register_tactile(sub: argparse._SubParsersAction) -> None:
     register_cli(sub)
 
 
+def _register_stability(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from qpfinger.stability.cli import register
+
+    register(sub)
+
+
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_experiments,
     _register_tactile,
+    _register_stability,
 ]
 
 

@@ -169,6 +169,12 @@ class FeatureExtractor:
         M[:, :, :3] = np.transpose(R, (0, 2, 1))  # counts_k . R_Ek^T[:, i] = (R_Ek counts_k)_i
         M[:, 2, 3] = 1.0
         self._M = np.ascontiguousarray(M.reshape(3 * n, 4))
+        self._n3 = 3 * n
+        self._BM = np.zeros((4 * n, 12))
+        self._BM[: 3 * n, :4] = self._M
+        self._BM[3 * n :, 4:] = self._B
+        self._v = np.zeros(4 * n)
+        self._w = self._v[3 * n :]  # a view: the thresholded loads w_k
         self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
         # the window: per-frame numbers, load patterns and timestamps, oldest first
@@ -222,10 +228,13 @@ class FeatureExtractor:
         m, rho) with rho the load's spread about c [m]. NaN or Inf in ``counts`` give a
         non-finite S or W (they propagate through the products)."""
         st = self.settings
-        w = counts[:, 2] - st.activity_threshold
+        # one product of [flat counts, w] with the block matrix [[M, 0], [0, B]]
+        v = self._v
+        v[: self._n3] = counts.reshape(-1)
+        w = self._w
+        np.subtract(counts[:, 2], st.activity_threshold, out=w)
         np.maximum(w, 0.0, out=w)
-        W, px, py, pz, nx, ny, nz, p2 = (w @ self._B).tolist()
-        fx, fy, fz, S = (counts.reshape(-1) @ self._M).tolist()
+        fx, fy, fz, S, W, px, py, pz, nx, ny, nz, p2 = (v @ self._BM).tolist()
         active = float(np.count_nonzero(w))
         if W > 0.0:
             cx, cy, cz = px / W, py / W, pz / W
@@ -347,11 +356,12 @@ class FeatureExtractor:
         else:
             s_run = s_mean
         x[4] = min(last[15], 3.0)
-        # the run's samples (tc has L entries; the columns N): islice skips the first k
-        x[5] = min(max(sum(map(_mul, tc, islice(ratio, k, None))) * inv, -30.0), 30.0)
-        vx = sum(map(_mul, tc, islice(cx, k, None)))
-        vy = sum(map(_mul, tc, islice(cy, k, None)))
-        vz = sum(map(_mul, tc, islice(cz, k, None)))
+        if k:  # the run's samples: tc has L entries, the columns N; skip the first k
+            ratio, cx, cy, cz = (islice(c, k, None) for c in (ratio, cx, cy, cz))  # type: ignore[assignment]
+        x[5] = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
+        vx = sum(map(_mul, tc, cx))
+        vy = sum(map(_mul, tc, cy))
+        vz = sum(map(_mul, tc, cz))
         x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
         dx = last[2] - prev[2]
         dy = last[3] - prev[3]
