@@ -80,10 +80,17 @@ def _register_stability(sub: argparse._SubParsersAction) -> None:  # type: ignor
     register(sub)
 
 
+def _register_bench(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from qpfinger.experiments.benchmark import register
+
+    register(sub)
+
+
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_experiments,
     _register_tactile,
     _register_stability,
+    _register_bench,
 ]
 
 

@@ -181,10 +181,14 @@ def machine_info() -> dict[str, Any]:
                       ("proxsuite", "proxsuite"), ("qpsolvers", "qpsolvers"), ("daqp", "daqp"),
                       ("sklearn", "scikit-learn"), ("tsid", "tsid")):  # fmt: skip
         try:
-            m = __import__(mod)
-            versions[name] = str(getattr(m, "__version__", "?"))
-        except ImportError:
-            versions[name] = "not installed"
+            from importlib.metadata import version
+
+            versions[name] = version(name)
+        except Exception:  # not installed, or installed without metadata
+            try:
+                versions[name] = str(getattr(__import__(mod), "__version__", "?"))
+            except ImportError:
+                versions[name] = "not installed"
     return {
         "cpu": cpu,
         "cores": os.cpu_count(),
@@ -192,6 +196,8 @@ def machine_info() -> dict[str, Any]:
         "system": platform.system(),
         "python": platform.python_version(),
         "versions": versions,
+        # other work on the machine during the run inflates every number (2 cores)
+        "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
     }
 
 

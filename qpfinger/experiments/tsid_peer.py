@@ -32,7 +32,9 @@ Configurations (:data:`CONFIGURATIONS`):
   1, same weight and gains, reference = the anchor with the frame's current orientation)
   and our rotation task as an angular ``TaskSE3Equality`` on the tip frame (reference = the
   current orientation turned by theta about r, so that TSID's log3 error is exactly
-  theta r).
+  theta r); the force reference is TILTED along the desired direction (often outside the
+  cone, so that the friction pyramid is active), on our side a 3-row task
+  ``lam - lam_ref`` (:func:`force_reference_task`) written against our Task base.
 * ``full``: our ``qp_direction`` recipe as it runs against the closest TSID formulation: TSID's
   own friction pyramid with the same mu, the force reference along the (clamped) target
   direction, the contact as TSID's default hard motion constraint (priority 0), the rotation
@@ -62,7 +64,7 @@ from typing import Any
 
 import numpy as np
 
-from qpfinger.exceptions import QPFingerError, SolverError
+from qpfinger.exceptions import NoSolutionFound, QPFingerError, SolverError
 
 CONFIGURATIONS = ("reduced", "reduced_motion", "full")
 """Configurations of the comparison (see the module docstring)."""
@@ -262,6 +264,29 @@ def tsid_tangents(n_tsid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- our side --------------------------------------------------------------------------------------
+
+
+def force_reference_task(layout: Any, weight: float) -> Any:
+    """A :class:`~qpfinger.control.qp.Task` with residual ``lam - reference`` (3 rows)."""
+    from qpfinger.control.qp import Task
+
+    class _ForceReference(Task):
+        name = "force_reference"
+
+        def __init__(self) -> None:
+            super().__init__(layout, weight, 3)
+            self.reference = np.zeros(3)
+            self._lam = layout.lam
+
+        def initialize(self, A: np.ndarray, b: np.ndarray) -> None:
+            A[:, self._lam] = np.eye(3)
+
+        def fill(self, data: Any, A: np.ndarray, b: np.ndarray) -> None:
+            b[:] = self.reference
+
+    return _ForceReference()
+
+
 def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any]]:
     """Our tasks and constraints for a configuration (``full``: the qp_direction recipe)."""
     from qpfinger.control.qp import (
@@ -295,11 +320,14 @@ def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any
             ),
             RotationTask(layout, params.rotation_weight, params.k_theta, params.k_omega),
         ]
-    tasks += [
-        NormalForceTask(layout, params.force_weight),
-        ForceDirectionTask(layout, params.force_weight),
-        Regularization(layout, qdd=params.qdd_weight + eps, lam=eps, tau=0.0),
-    ]
+    if config == "reduced_motion":  # TSID's force reference, tilted
+        tasks.append(force_reference_task(layout, params.force_weight))
+    else:  # our own blocks: together exactly w ||lam - f* n||^2
+        tasks += [
+            NormalForceTask(layout, params.force_weight),
+            ForceDirectionTask(layout, params.force_weight),
+        ]
+    tasks.append(Regularization(layout, qdd=params.qdd_weight + eps, lam=eps, tau=0.0))
     constraints = [
         DynamicsConstraint(layout),
         FrictionPyramid(layout, facets=4, margin=0.0),
@@ -343,6 +371,9 @@ def make_state(tick: Any, config: str, pyramid: Any, rng: np.random.Generator) -
     data.tangents[:, 1] = (t1 + t2) / math.sqrt(2.0)
     data.direction_ratio[:] = 0.0
     mu_tsid = float(tick.friction) * math.cos(math.pi / 4.0)
+    if config == "reduced_motion":  # the desired direction, unclamped: often outside the cone
+        d = np.asarray(tick.desired, dtype=float)
+        return PeerState(tick, data, tick.normal_force * d / float(d @ n), mu_tsid)
     return PeerState(tick, data, tick.normal_force * n, mu_tsid)
 
 
@@ -457,7 +488,7 @@ class TSIDFinger:
         c.setContactNormal(-np.asarray(tick.normal, dtype=float))
         c.setFrictionCoefficient(state.mu_tsid)
         f_min, f_max = p.normal_bounds(tick.normal_force)
-        c.setMaxNormalForce(max(f_max, c.getMinNormalForce()))
+        c.setMaxNormalForce(1e9)  # TSID checks f_min <= f_max at each call
         c.setMinNormalForce(f_min)
         c.setMaxNormalForce(f_max)
         c.setForceReference(-np.asarray(state.force_ref, dtype=float))
@@ -490,6 +521,12 @@ class TSIDFinger:
 
 
 # -- the comparison --------------------------------------------------------------------------------
+def _set_force_reference(tasks: list[Any], force_ref: np.ndarray) -> None:
+    for t in tasks:
+        if t.name == "force_reference":
+            t.reference[:] = force_ref
+
+
 def _pad_contact(rng: np.random.Generator) -> tuple[float, float]:
     """(polar, azimuth) [rad] of a contact on the palmar pad of the tip dome ({E} +x side)."""
     return float(rng.uniform(0.35, 1.25)), float(rng.uniform(-0.9, 0.9))
@@ -514,8 +551,8 @@ def compare_agreement(
 
     Returns:
         configuration -> {"states", "tau_max_abs", "tau_median_abs", "tau_max_rel_limit",
-        "force_max_abs", "qdd_max_abs", "tau_max_abs_proxsuite", "active_pyramid",
-        "active_torque_bounds"}.
+        "force_max_abs", "qdd_max_abs", "tau_max_abs_proxsuite", "proxsuite_failures",
+        "active_pyramid", "active_torque_bounds"} (differences against DAQP unless named).
     """
     from qpfinger.control.qp import FrictionPyramid, assemble
     from qpfinger.control.qp.synthetic import SyntheticFinger
@@ -535,19 +572,25 @@ def compare_agreement(
         buffers, daqp = _our_solver(tasks, constraints, "daqp")
         _, prox = _our_solver(tasks, constraints, "proxsuite_warm")
         d_tau, d_tau_prox, d_f, d_qdd, rel = [], [], [], [], []
-        act_pyr = act_tau = 0
+        act_pyr = act_tau = prox_failures = 0
         for i, tick in enumerate(ticks):
             state = make_state(tick, config, pyramid, np.random.default_rng(seed + i))
+            _set_force_reference(tasks, state.force_ref)
             problem = assemble(state.data, tasks, constraints, buffers)
             x = daqp.solve(problem).x
-            x_prox = prox.solve(problem).x
+            try:
+                x_prox: np.ndarray | None = prox.solve(problem).x
+            except NoSolutionFound:
+                x_prox = None
+                prox_failures += 1
             tf = TSIDFinger(peer, peer.frame_names[i], config, params, tick.limits.tau_max)
             tf.set_references(state)
             q, v = peer.state(tick.kinematics.q, tick.kinematics.v)
             tau_t, dv_t, f_t = tf.solve(0.0, q, v)
             tau_o = x[7:11]
             d_tau.append(float(np.abs(tau_o - tau_t).max()))
-            d_tau_prox.append(float(np.abs(x_prox[7:11] - tau_t).max()))
+            if x_prox is not None:
+                d_tau_prox.append(float(np.abs(x_prox[7:11] - tau_t).max()))
             rel.append(float((np.abs(tau_o - tau_t) / tick.limits.tau_max).max()))
             d_f.append(float(np.abs(x[4:7] - f_t).max()))
             d_qdd.append(float(np.abs(x[0:4] - dv_t).max()))
@@ -560,7 +603,8 @@ def compare_agreement(
             "tau_max_abs": float(np.max(d_tau)),
             "tau_median_abs": float(np.median(d_tau)),
             "tau_max_rel_limit": float(np.max(rel)),
-            "tau_max_abs_proxsuite": float(np.max(d_tau_prox)),
+            "tau_max_abs_proxsuite": float(np.max(d_tau_prox)) if d_tau_prox else math.nan,
+            "proxsuite_failures": prox_failures,
             "force_max_abs": float(np.max(d_f)),
             "qdd_max_abs": float(np.max(d_qdd)),
             "active_pyramid": int(act_pyr),
@@ -635,9 +679,9 @@ def compare_timing(
                                      ("tsid_tick", "tsid_solve", "ours_tick", "ours_tick_daqp",
                                       "ours_qp")}  # fmt: skip
     perf = time.perf_counter_ns
-    max_d = 0.0
+    max_d = max_dd = 0.0
     # our data objects are reused as the controller does: copy the per-tick numbers in
-    ours = states[0].data
+    ours = make_state(tick_list[0], config, pyramid, np.random.default_rng(seed)).data
 
     def fill_ours(k: int, kin: Any) -> None:
         d = states[k].data
@@ -650,6 +694,7 @@ def compare_timing(
         ours.theta = d.theta
         ours.axis[:] = d.axis
         ours.anchor[:] = d.anchor
+        _set_force_reference(tasks, states[k].force_ref)
 
     for rnd in range(rounds + 1):
         gc.disable()
@@ -660,9 +705,9 @@ def compare_timing(
                 t0 = perf()
                 c.setContactNormal(n_t)
                 c.setFrictionCoefficient(states[k].mu_tsid)
-                c.setMinNormalForce(min(f_min, c.getMaxNormalForce()))
-                c.setMaxNormalForce(f_max)
+                c.setMaxNormalForce(1e9)  # TSID checks f_min <= f_max at each call
                 c.setMinNormalForce(f_min)
+                c.setMaxNormalForce(f_max)
                 c.setForceReference(f_ref)
                 c.setReference(M_c)
                 if tf.rotation is not None:
@@ -683,7 +728,7 @@ def compare_timing(
                 hand.update(q16s[k], v16s[k])
                 kin = hand.finger_kinematics(finger, point_E)
                 fill_ours(k, kin)
-                daqp.solve(assemble(ours, tasks, constraints, buffers))
+                tau_d = daqp.solve(assemble(ours, tasks, constraints, buffers)).x[7:11]
                 t6 = perf()
                 if rnd:
                     times["tsid_tick"].append((t3 - t0) * 1e-3)
@@ -692,12 +737,14 @@ def compare_timing(
                     times["ours_qp"].append((t5 - t4) * 1e-3)
                     times["ours_tick_daqp"].append((t6 - t5) * 1e-3)
                     max_d = max(max_d, float(np.abs(np.asarray(tau_t) - tau_o).max()))
+                    max_dd = max(max_dd, float(np.abs(np.asarray(tau_t) - tau_d).max()))
         finally:
             gc.enable()
     out: dict[str, Any] = {k: summary(v) for k, v in times.items()}
     out["ours_vs_tsid"] = round(out["ours_tick"]["median_us"] / out["tsid_tick"]["median_us"], 3)
     out["config"] = config
     out["tau_max_abs"] = max_d
+    out["tau_max_abs_daqp"] = max_dd
     return out
 
 
