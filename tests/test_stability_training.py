@@ -192,10 +192,9 @@ def test_bundled_model_figures_on_the_committed_evaluation_set(bundled) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="the simulated uSkin is a quasi-static force map: a "
-    "contact that slides with a steady footprint on the pad reads like one that "
-    "sticks, so slow slides (after a friction drop) are missed; see 'Limits' in "
-    "qpfinger.stability.training",
+    reason="slow slides just above the 1 mm/s label threshold, with a steady footprint on "
+    "the pad, vibrate little and read like sticking contacts, so they are missed (accuracy "
+    "94.9 %, target 98 %); see 'Limits' in qpfinger.stability.training",
 )
 def test_bundled_model_meets_the_targets(bundled) -> None:
     _, ev = bundled

@@ -287,3 +287,23 @@ def test_bad_input(layout: TaxelLayout) -> None:
         sensor.measure(0.2, [], np.zeros(2), I3)
     with pytest.raises(InputError, match="NaN"):
         sensor.measure(0.2, [], Z3, np.full((3, 3), np.nan))
+
+
+def test_a_sliding_contact_vibrates_in_shear_a_sticking_one_does_not() -> None:
+    """Slip vibration: the shear of a sliding contact fluctuates far above the noise."""
+    from qpfinger.tactile import TactileSensorSettings, TaxelLayout, XelaSensor
+    from qpfinger.types import ContactPoint
+
+    layout = TaxelLayout.load("index")
+    p, n = layout.pad_centre()
+    force = 0.5 * n + np.array([0.0, 0.0, 0.2])  # pressing (along the outward normal) + shear
+
+    def shear_spread(slip_speed: float) -> float:
+        sensor = XelaSensor(layout, TactileSensorSettings(noise_std=0.0, drift_std=0.0, seed=1))
+        contact = ContactPoint(position=p, normal=n, force=force, slip_speed=slip_speed)
+        frames = [sensor.measure(0.01 * i, [contact], np.zeros(3), np.eye(3)).counts
+                  for i in range(40)]
+        return float(np.std(np.array(frames)[:, :, :2], axis=0).max())
+
+    assert shear_spread(0.0) <= 1.0  # quantisation only
+    assert shear_spread(0.01) > 20.0

@@ -152,7 +152,6 @@ def run_episode(
     mu_ref = max(1e-3, mu_est - float(controller.describe().get("friction_margin", 0.0)))
     log = LogBuilder(n_steps // control_every + 2)
 
-    tau16 = np.zeros(16)
     frame = None
     contact: ContactEstimate | None = None
     stab = Stability(0.0, 0, "no frame yet")
@@ -169,7 +168,9 @@ def run_episode(
         t = world.time
         faults.before_step(t)
         p_tip_w, R_tip_w = world.tip_pose(finger)
-        latest = sensor.update(t, world.contacts(finger), p_tip_w, R_tip_w)
+        # the ground truth is read only when the sensor samples (150 Hz, not 1 kHz)
+        due = t >= sensor.next_sample_time - 1e-9
+        latest = sensor.update(t, world.contacts(finger) if due else [], p_tip_w, R_tip_w)
         if k % control_every == 0:
             t0 = time.perf_counter()
             st = world.joint_state()
@@ -247,6 +248,7 @@ def run_episode(
             tau16 = g_all + HOLD_KP * (setup.q_hold - st.q) - HOLD_KD * st.v
             tau16[fs] = tau_f
             tau16 = np.clip(tau16, -hand.tau_max, hand.tau_max)
+            world.set_torques(tau16)
             tick_us = (time.perf_counter() - t0) * 1e6
             cs = world.contacts(finger)
             f_true = np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
@@ -283,7 +285,7 @@ def run_episode(
                 ev = "nonfinite_command"
             if ev and (not fault_events or fault_events[-1]["what"] != ev):
                 fault_events.append({"t": t, "what": ev})
-        world.step(tau16)
+        world.step_physics()
     meta: dict[str, Any] = {
         "scenario": scenario.model_dump(mode="json"),
         "controller": controller.describe(),

@@ -368,8 +368,20 @@ class World:
         Raises:
             InputError: wrong length or non-finite torques (never passed to MuJoCo).
         """
+        self.set_torques(tau)
+        self.step_physics(n_steps)
+
+    def set_torques(self, tau: FloatArray) -> None:
+        """Set the motor commands [N m] (16, project order), saturated at the torque caps.
+
+        Raises:
+            InputError: wrong length or non-finite torques (never passed to MuJoCo).
+        """
         tau = require_finite("tau", tau, (16,))
         self.data.ctrl[self.act_ids] = np.clip(tau, -self.tau_max, self.tau_max)
+
+    def step_physics(self, n_steps: int = 1) -> None:
+        """Step the physics with the motor commands already set by :meth:`set_torques`."""
         for _ in range(n_steps):
             mujoco.mj_step(self.model, self.data)
 

@@ -110,13 +110,15 @@ class FeatureSettings:
             threshold drops the light edges of the pattern and makes the centroid jumpier).
         signal_scale: s_0, the scale of the normal signal [counts] (50: 50 mN at the nominal
             gain); it keeps ratios finite on an empty pad.
-        min_contact_weight: W above which a frame is in contact [counts] (150).
+        min_contact_weight: W above which a frame is in contact [counts] (60: a light press
+            of 0.3-0.5 N at the edge of the taxel array, where part of the load falls beside
+            it, gives W of about 100-150; the noise of an empty pad stays near 0).
     """
 
     window: int = 8
     activity_threshold: float = 10.0
     signal_scale: float = 50.0
-    min_contact_weight: float = 150.0
+    min_contact_weight: float = 60.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 3:

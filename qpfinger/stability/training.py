@@ -25,17 +25,15 @@ frame of every episode, as in the control loop, and scores the labelled frames:
 
 Limits of what the simulated sensor can tell
 --------------------------------------------
-The simulated uSkin (:class:`qpfinger.tactile.XelaSensor`) is a quasi-static map from the
-contact forces and their location on the pad to the taxel readings: it has no slip-induced
-vibration (stick-slip, texture), which is how real tactile skins sense sliding. A contact
-that slides over the object while its footprint on the FINGER stays put (the fingertip
-translates without rolling), at a steady load, reads exactly as a sticking one: its shear
-ratio sits at mu, which a stable hold on a more slippery object shares. Such frames are the
-bulk of the classifier's errors; they come mostly from slow slides after a friction drop,
-where the shear released is small. The onset of slip (the ratio saturating, the shear
-collapsing or jumping, the centroid starting to move), contact loss and re-contact are
-detected within a few frames. A slip-vibration model in the sensor would make sliding
-visible to ``shear_hf``; the features and the schema would not change, only the training.
+The simulated uSkin (:class:`qpfinger.tactile.XelaSensor`) maps the contact forces and their
+location on the pad to the taxel readings, plus a slip vibration on the shear axes whose
+amplitude grows with the sliding speed up to 5 mm/s (``slip_vibration``). A slow slide, just
+above the 1 mm/s label threshold, at a steady load and with a steady footprint on the finger,
+vibrates little and otherwise reads as a sticking contact: its shear ratio sits at mu, which a
+stable hold on a more slippery object shares. Such frames, mostly from slow slides after a
+friction drop, are the bulk of the classifier's errors. The onset of slip (the ratio
+saturating, the shear collapsing or jumping, the centroid starting to move), contact loss and
+re-contact are detected within a few frames.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ data is degraded but still the best there is, so it is used, and the fault is re
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
 from dataclasses import dataclass
 
@@ -130,7 +131,7 @@ class SensorMonitor:
                 self._fault = "frozen"
             elif t - frame.timestamp > self.max_age_s:
                 self._fault = "late"
-            elif len(self._diffs) >= 4 and float(np.median(self._diffs)) > self.noise_limit:
+            elif len(self._diffs) >= 4 and statistics.median(self._diffs) > self.noise_limit:
                 self._fault = "noisy"
             else:
                 self._fault = ""

@@ -26,7 +26,8 @@ expressed in {E}):
    ~ N(0, crosstalk^2)) the cross-talk between axes. A calibrated sensor has G_k = g_n I.
 3. Baseline: a residual offset o_k ~ N(0, offset_std^2) left by the tare, plus a slow drift
    b_k(t) (random walk: b_k(t + dt) = b_k(t) + drift_std sqrt(dt) N(0, 1)).
-4. White noise n_k ~ N(0, noise_std^2) per sample.
+4. White noise n_k ~ N(0, noise_std^2) per sample, and, while a contact slides, a shear
+   vibration (``slip_vibration``: stick-slip and texture).
 5. Saturation to +-full_scale and quantisation to multiples of ``quantisation`` counts:
 
        counts_k = q round(clip(r_k + o_k + b_k + n_k, -full_scale, full_scale) / q)
@@ -88,6 +89,14 @@ class TactileSensorSettings:
         full_scale: saturation of the reading [counts]. 5000: with gain_normal 1000 the normal
             axis saturates at 5 N on one taxel, above the safe 3 N per taxel of the uSkin, so
             that saturation flags an overload (shear saturates at 3.3 N).
+        slip_vibration: shear vibration while the contact slides [-]. 0.3: a sliding
+            elastomer contact does not glide smoothly; stick-slip and surface texture modulate
+            the friction force by tens of percent at 10^2 Hz, which is how tactile skins sense
+            slip. Each sample adds to the shear axes of the taxels under a contact a random
+            force of standard deviation slip_vibration |F_t| min(v / slip_speed_ref, 1), with
+            |F_t| the contact's tangential load and v its sliding speed, shared by the same
+            kernel as the load (modelling choice). Zero while the contact sticks.
+        slip_speed_ref: sliding speed at which the vibration is full [m/s]. 0.005 (5 mm/s).
         calibrated: True gives an ideal, calibrated sensor: every axis of every taxel has
             the gain g_n (no spread, no cross-talk, no shear/normal difference), so
             counts / gain_normal are Newtons. Offset, drift, noise, quantisation, saturation,
@@ -107,6 +116,8 @@ class TactileSensorSettings:
     noise_std: float = 2.0
     quantisation: float = 1.0
     full_scale: float = 5000.0
+    slip_vibration: float = 0.3
+    slip_speed_ref: float = 0.005
     calibrated: bool = False
     seed: int = 0
 
@@ -119,7 +130,8 @@ class TactileSensorSettings:
                 raise ConfigError(
                     f"tactile sensor setting {f.name} must be a finite number, got {v!r}"
                 )
-        positive = ("rate_hz", "kernel_sigma", "gain_normal", "gain_shear", "full_scale")
+        positive = ("rate_hz", "kernel_sigma", "gain_normal", "gain_shear", "full_scale",
+                    "slip_speed_ref")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(
@@ -133,6 +145,7 @@ class TactileSensorSettings:
             "drift_std",
             "noise_std",
             "quantisation",
+            "slip_vibration",
         )
         for name in non_negative:
             if getattr(self, name) < 0:
@@ -186,6 +199,8 @@ class XelaSensor:
         # counts_k = G_k R_Ek^T s_k: one (n, 3, 3) matrix per taxel
         self._M = np.ascontiguousarray(np.einsum("kij,klj->kil", G, layout.rotations))
         self._offset0 = s.offset_std * rng.standard_normal((n, 3))
+        self._N_taxel = np.ascontiguousarray(layout.rotations[:, :, 2])  # (n, 3) normals in {E}
+        self._shear_gain = s.gain_normal if s.calibrated else s.gain_shear  # [counts/N]
         self._rng_state = rng.bit_generator.state
         self._rng = rng
         self.reset()
@@ -217,6 +232,11 @@ class XelaSensor:
         return self._latest
 
     @property
+    def next_sample_time(self) -> float:
+        """Time [s] at which :meth:`update` takes its next sample (-inf before the first)."""
+        return self._next_sample
+
+    @property
     def period(self) -> float:
         """Sampling period [s]."""
         return 1.0 / self.settings.rate_hz
@@ -244,9 +264,16 @@ class XelaSensor:
             p_tip: fingertip frame origin in {W} [m].
             R_WE: rotation of {E} in {W}.
         """
+        w, frc_E, _ = self._kernel(contacts, p_tip, R_WE)
+        return np.asarray(w.T @ frc_E)
+
+    def _kernel(
+        self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Kernel weights w (m, n), contact forces in {E} (m, 3) and slip speeds (m,)."""
         m = len(contacts)
         if m == 0:
-            return np.zeros((self._n, 3))
+            return np.zeros((0, self._n)), np.zeros((0, 3)), np.zeros(0)
         pos = np.empty((m, 3))
         frc = np.empty((m, 3))
         try:
@@ -265,7 +292,8 @@ class XelaSensor:
         if self._surface is not None:
             pos_E, _ = self._surface.closest_point(pos_E)
         w = self._amplitude * np.exp(-(self._distance(pos_E) ** 2) * self._inv_2s2)
-        return np.asarray(w.T @ frc_E)
+        slip = np.array([float(c.slip_speed) for c in contacts])
+        return w, frc_E, np.where(np.isfinite(slip), slip, 0.0)
 
     def ideal_counts(
         self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
@@ -285,7 +313,10 @@ class XelaSensor:
         """
         p, R = self._check_pose(p_tip, R_WE)
         s = self.settings
-        counts = np.einsum("kij,kj->ki", self._M, self.force_shares(contacts, p, R))
+        w, frc_E, slip = self._kernel(contacts, p, R)
+        counts = np.einsum("kij,kj->ki", self._M, w.T @ frc_E)
+        if s.slip_vibration > 0.0 and np.any(slip > 0.0):
+            counts += self._slip_vibration(w, frc_E, slip)
         if self._t_last_sample is not None and s.drift_std > 0.0:
             dt = max(t - self._t_last_sample, 0.0)
             self._drift += (s.drift_std * math.sqrt(dt)) * self._rng.standard_normal((self._n, 3))
@@ -301,6 +332,23 @@ class XelaSensor:
         return TactileFrame(
             timestamp=t, finger=self.finger, counts=counts, received=t + s.latency_s
         )
+
+    def _slip_vibration(self, w: FloatArray, frc_E: FloatArray, slip: FloatArray) -> FloatArray:
+        """(n, 3) shear vibration of sliding contacts [counts] (see ``slip_vibration``)."""
+        s = self.settings
+        amp = np.zeros(len(slip))
+        for i in range(len(slip)):
+            # tangential load about the surface normal under the contact (kernel-weighted)
+            n_i = self._N_taxel.T @ w[i]
+            nn = float(np.linalg.norm(n_i))
+            f = frc_E[i]
+            f_t = f - (f @ n_i) * n_i / (nn * nn) if nn > 0 else f
+            amp[i] = s.slip_vibration * float(np.linalg.norm(f_t)) * min(slip[i] / s.slip_speed_ref,
+                                                                         1.0)
+        std = w.T @ amp  # [N] per taxel
+        out = np.zeros((self._n, 3))
+        out[:, :2] = (std * self._shear_gain)[:, None] * self._rng.standard_normal((self._n, 2))
+        return out
 
     def update(
         self, t: float, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
