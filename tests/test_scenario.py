@@ -31,10 +31,12 @@ def test_default_suite_covers_what_it_promises() -> None:
     assert sum(s.sensor.calibrated for s in sc) >= 3
     assert sum(not s.sensor.calibrated for s in sc) > len(sc) / 2
     assert all(0.5 <= s.object.friction <= 1.0 for s in sc)
-    outside = [s for s in sc if abs(s.target.angle) > math.atan(s.friction_estimate)]
-    inside = [s for s in sc if abs(s.target.angle) <= math.atan(s.friction_estimate)]
+    outside = [s for s in sc if s.target.frame == "normal"
+               and abs(s.target.angle) > math.atan(s.friction_estimate)]
+    relative = [s for s in sc if s.target.frame == "relative"]
     assert len(outside) >= 2
-    assert all(0.2 <= abs(s.target.angle) <= 0.6 for s in inside)
+    assert all(0.2 <= abs(s.target.angle) <= 0.6 for s in relative)
+    assert all(abs(s.target.angle) < math.atan(s.friction_estimate) for s in relative)
 
 
 def test_every_shipped_suite_loads() -> None:

@@ -69,10 +69,13 @@ class TargetConfig(_Strict):
 
     ``frame = "relative"``: f_d is the first stable MEASURED direction rotated by ``angle``
     about ``axis`` (``tip_x``, ``tip_y``, ``tip_z``: axes of {E} at that moment; or a vector
-    in {W}), made perpendicular to that direction. ``frame = "world"``: f_d = ``direction``.
+    in {W}), made perpendicular to that direction. ``frame = "normal"``: the same rotation of
+    the first stable ESTIMATED contact normal (so ``angle`` is the target's angle from the
+    normal, which decides whether it lies in the friction cone). ``frame = "world"``:
+    f_d = ``direction``.
     """
 
-    frame: Literal["relative", "world"] = "relative"
+    frame: Literal["relative", "normal", "world"] = "relative"
     angle: float = Field(0.3, ge=-math.pi / 2, le=math.pi / 2)  # [rad], sign: about +axis
     axis: Literal["tip_x", "tip_y", "tip_z"] | tuple[float, float, float] = "tip_y"
     direction: tuple[float, float, float] | None = None  # {W}, for frame = "world"

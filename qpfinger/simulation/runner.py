@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.exceptions import EpisodeError
 from qpfinger.experiments.scenario import Scenario
 from qpfinger.geometry import angle_between, axis_angle_to_matrix, unit
 from qpfinger.hand.hand_model import HandModel
@@ -89,12 +90,21 @@ def _estimate(estimator: ContactEstimator, frame: Any, R_WE: np.ndarray) -> Cont
         return None
 
 
-def _desired_direction(scenario: Scenario, f_first: np.ndarray, R_WE: np.ndarray) -> np.ndarray:
+def _desired_direction(
+    scenario: Scenario, contact: ContactEstimate, R_WE: np.ndarray
+) -> np.ndarray:
+    """f_d of the scenario, fixed at the first stable contact (see ``TargetConfig``)."""
     tg = scenario.target
     if tg.frame == "world":
-        assert tg.direction is not None
+        if tg.direction is None:
+            raise EpisodeError(
+                f"scenario {scenario.name}: target.frame = 'world' needs target.direction"
+            )
         return unit(np.asarray(tg.direction, dtype=float), "target.direction")
-    u = unit(f_first, "first stable measured force")
+    if tg.frame == "normal":
+        u = unit(contact.normal_W, "estimated contact normal")
+    else:
+        u = unit(contact.force_W, "first stable measured force")
     if isinstance(tg.axis, str):
         axis = R_WE[:, "xyz".index(tg.axis[-1])]
     else:
@@ -206,7 +216,7 @@ def run_episode(
                 and stab.y == 1
                 and (scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0)
             ):
-                f_d = _desired_direction(scenario, contact.force_W, kin.R_WE)
+                f_d = _desired_direction(scenario, contact, kin.R_WE)
                 cs = world.contacts(finger)
                 n_true = np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W
                 f_ref, feasible = reference_direction(f_d, n_true, mu_ref)
