@@ -17,7 +17,7 @@ BASE = {
     "seed": 3,
     "object": {"shape": "box", "size": [0.02, 0.02, 0.01], "friction": 0.8},
     "approach": {"q_contact": [0.0, 0.6, 0.6, 0.5]},
-    "target": {"angle": 0.3},
+    "target": {"frame": "normal", "angle": 0.3},
 }
 
 
