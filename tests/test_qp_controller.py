@@ -29,9 +29,19 @@ def finger() -> SyntheticFinger:
     return SyntheticFinger("index", seed=21)
 
 
+def make_controller(recipe: str = "qp_direction.toml", settle: bool = False) -> QPController:
+    """The controller of a shipped recipe; without ``settle`` the settle gate is off, so that
+    the random joint velocities of the synthetic ticks do not delay the direction phase
+    (the gate has its own test)."""
+    r = load_recipe(recipe)
+    if not settle:
+        r.setdefault("contact", {})["settle_speed"] = 0.0
+    return QPController.from_recipe(r)
+
+
 @pytest.fixture()
 def controller() -> QPController:
-    return QPController.from_recipe(load_recipe("qp_direction.toml"))
+    return make_controller()
 
 
 def observation(
@@ -118,7 +128,7 @@ def test_feasible_target_is_tracked_by_the_force(controller, finger) -> None:
 
 @pytest.mark.parametrize("name", ["index", "thumb"])
 def test_infeasible_target_is_clamped_to_the_cone_boundary(name: str) -> None:
-    controller = QPController.from_recipe(load_recipe("qp_direction.toml"))
+    controller = make_controller()
     f = SyntheticFinger(name, seed=22)
     for k in range(20):
         controller.reset()
@@ -166,6 +176,67 @@ def test_no_solution_falls_back_safely_and_retries(controller, finger) -> None:
     assert lam_of(controller) @ tick.normal == pytest.approx(tick.normal_force, rel=1e-4)
 
 
+def test_injected_solver_failure_takes_the_real_failure_path(controller, finger) -> None:
+    """``inject_solver_failure`` (the closed loop's solver fault) behaves exactly as a solver
+    that raised NoSolutionFound: counted, fallback command, ``info["solver_failure"]``."""
+    assert controller.inject_solver_failure is False
+    tick = finger.tick(measured_tilt=0.1, desired_tilt=0.2)
+    assert "fallback" not in controller.compute(observation(tick)).info
+    real = make_controller()
+    real.compute(observation(tick))
+    controller.inject_solver_failure = True
+    cmds = [controller.compute(observation(tick, t=0.003 * (k + 1))) for k in range(3)]
+    # the reference: a problem without solution (100 N cannot be reached within the limits)
+    ref = real.compute(observation(tick, t=0.003, normal_force=100.0))
+    for k, cmd in enumerate(cmds):
+        assert cmd.info["phase"] == "fallback" and cmd.info["solver_failure"] is True
+        assert cmd.info["fallback"] == "proxsuite_warm: injected"
+        assert cmd.info["solver_status"] == "injected"
+        assert cmd.info["solver_failures"] == k + 1 and cmd.info["fallback_count"] == k + 1
+        assert cmd.info["fallback_torque"] == ref.info["fallback_torque"]
+        np.testing.assert_allclose(cmd.tau, ref.tau)
+        assert set(ref.info) - {"solver_status", "fallback"} <= set(cmd.info)
+    assert controller.last_solution is None and controller.phase == "direction"
+    controller.inject_solver_failure = False
+    cmd = controller.compute(observation(tick, t=0.012))
+    assert "fallback" not in cmd.info and cmd.info["solver_failures"] == 3
+    assert lam_of(controller) @ tick.normal == pytest.approx(tick.normal_force, rel=1e-4)
+    # in the approach phase there is no QP to fail
+    fresh = make_controller()
+    fresh.inject_solver_failure = True
+    assert fresh.compute(observation(tick, y=0)).info["phase"] == "approach"
+
+
+def test_direction_phase_waits_until_the_contact_stops_sliding(finger) -> None:
+    """Stable but still sliding (the classifier lags an impact): the approach goes on until
+    the contact point's tangential speed (J_c v, joint encoders) is below ``settle_speed``, or
+    ``settle_timeout`` after the first stable classification."""
+    c = make_controller(settle=True)
+    assert c.settle_speed == pytest.approx(8e-4) and c.settle_timeout == pytest.approx(0.3)
+    rest = finger.tick(v=np.zeros(16), measured_tilt=0.1, desired_tilt=0.2)
+    kin = rest.kinematics
+    # a joint velocity that slides the contact point along the surface at 5 mm/s
+    n = rest.normal
+    tangent = np.cross(n, [1.0, 0.0, 0.0])
+    tangent /= np.linalg.norm(tangent)
+    v4 = np.linalg.lstsq(kin.J_v, 0.005 * tangent, rcond=None)[0]
+    sliding = dataclasses.replace(rest, kinematics=dataclasses.replace(kin, v=v4))
+    vc = sliding.kinematics.J_v @ sliding.kinematics.v
+    assert np.linalg.norm(vc - (vc @ n) * n) > 1e-3
+    cmd = c.compute(observation(sliding, t=0.0))
+    assert cmd.info["phase"] == "approach" and cmd.info["settling"] > 8e-4
+    cmd = c.compute(observation(sliding, t=0.1))
+    assert cmd.info["phase"] == "approach"
+    # an unstable tick does not restart the timeout, and y = 0 never starts the QP
+    assert c.compute(observation(sliding, t=0.2, y=0)).info["phase"] == "approach"
+    cmd = c.compute(observation(sliding, t=0.31))
+    assert cmd.info["phase"] == "direction" and cmd.info["phase_change"] == "direction"
+    # at rest: at once
+    c2 = make_controller(settle=True)
+    cmd = c2.compute(observation(rest, t=0.0))
+    assert cmd.info["phase"] == "direction" and "settling" not in cmd.info
+
+
 def test_contact_loss_returns_to_approach(controller, finger) -> None:
     tick = finger.tick()
     controller.compute(observation(tick))
@@ -201,7 +272,7 @@ def test_measured_error_is_integrated(controller, finger) -> None:
 
 def test_reset_and_no_pivot_ablation(finger) -> None:
     for recipe in ("qp_direction.toml", "qp_no_pivot.toml"):
-        c = QPController.from_recipe(load_recipe(recipe))
+        c = make_controller(recipe)
         tick = finger.tick()
         c.compute(observation(tick))
         c.compute(observation(tick, normal_force=100.0))
@@ -232,7 +303,7 @@ OTHER_FIELDS += ["timestamp", "none_contact", "none_tactile"]
     warm=st.booleans(),
 )
 def test_garbage_observations_never_give_nan(field, bad, index, y, warm, finger) -> None:
-    controller = QPController.from_recipe(load_recipe("qp_direction.toml"))
+    controller = make_controller()
     tick = finger.tick()
     if warm:  # garbage during the direction phase, not only before it
         controller.compute(observation(tick))
@@ -301,3 +372,29 @@ def test_non_finite_kinematics_fall_back(controller, finger) -> None:
     cmd = controller.compute(dataclasses.replace(obs, kinematics=both))
     assert cmd.info["fallback_torque"] == "zero" and not cmd.tau.any()
     assert isinstance(kin, FingerKinematics)
+
+
+def test_solver_fault_of_the_closed_loop_goes_through_the_failure_path() -> None:
+    """The fault suite's solver failure: the runner sets ``inject_solver_failure`` during
+    the window; every tick there is a counted failure with a safe fallback, and the QP
+    resumes after it."""
+    from qpfinger.experiments.scenario import load_suite
+    from qpfinger.simulation.runner import run_episode
+
+    scenario = load_suite("faults.toml").get("fault_solver_failure")
+    scenario = scenario.model_copy(update={"duration": 2.4})
+    controller = make_controller(settle=True)
+    log = run_episode(scenario, controller)
+    s = log.series
+    t, failed, phase = s["t"], s["solver_failure"] > 0, s["phase"]
+    start, end = scenario.faults.solver_fail_at, scenario.faults.solver_fail_at
+    end += scenario.faults.solver_fail_duration
+    window = (t >= start) & (t < end)
+    assert failed.any() and np.all(window[failed])  # failures only inside the window ...
+    assert np.all(failed[window & (phase > 0)])  # ... and at every QP tick of it
+    assert np.all(phase[failed] == 2)  # fallback ticks
+    assert log.meta["counts"]["solver_failures"] == int(failed.sum())
+    assert log.meta["counts"]["nonfinite_commands"] == 0
+    assert np.all(np.abs(s["tau"]) <= np.asarray(log.meta["limits_tau_max"]) + 1e-12)
+    assert np.all(phase[t >= end + 0.01] == 1)  # the QP is back
+    assert controller.inject_solver_failure is False

@@ -344,6 +344,106 @@ def test_clamp_ratio_and_correction() -> None:
     assert clamped and s == pytest.approx((0.0, 0.7))  # up to the vertex along t
 
 
+@pytest.mark.parametrize("facets", [4, 6])
+def test_project_ratio_is_the_closest_point_of_the_pyramid(facets: int) -> None:
+    pyr = FrictionPyramid(LAYOUT, facets, 0.1)
+    mu = 0.8
+    mu_in = pyr.inner_coefficient(mu)
+    rng = np.random.default_rng(5)
+    # the section's boundary, densely sampled
+    verts = np.array(pyr._vertices(mu))
+    u = np.linspace(0.0, 1.0, 2001)[:, None]
+    boundary = np.vstack([verts[k] + u * (verts[(k + 1) % facets] - verts[k])
+                          for k in range(facets)])  # fmt: skip
+    for _ in range(200):
+        s = rng.uniform(-1.5, 1.5, 2)
+        p, outside = pyr.project_ratio(s, mu)
+        inside = max(c * s[0] + si * s[1] for c, si in pyr._facets_2d) <= mu_in
+        assert outside == (not inside)
+        if inside:
+            assert p == (s[0], s[1])
+            continue
+        assert max(c * p[0] + si * p[1] for c, si in pyr._facets_2d) <= mu_in + 1e-12
+        best = np.min(np.linalg.norm(boundary - s, axis=1))
+        assert np.hypot(s[0] - p[0], s[1] - p[1]) <= best + 1e-9
+    # at the vertex (0.7, 0): an outward correction keeps the vertex, a sideways one slides
+    # along the facet (a shortening would cancel it)
+    s, clamped = pyr.project_correction((0.7, 0.0), (0.2, 0.0), mu)
+    assert clamped and s == pytest.approx((0.7, 0.0))
+    if facets == 4:
+        s, clamped = pyr.project_correction((0.7, 0.0), (-0.2, -0.25), mu)
+        assert clamped and s[1] < 0.0 and s[0] < 0.7
+        assert s[0] - s[1] == pytest.approx(0.7)  # on the facet from (0.7, 0) to (0, -0.7)
+
+
+def test_pivot_anchor_rolls_with_the_contact_and_measures_slip() -> None:
+    pivot = PivotTask(LAYOUT, 1.0, 400.0, 40.0, anchor_reset=0.004)
+    anchor = np.array([0.1, 0.0, 0.0])
+    p = anchor.copy()
+    dt = 0.003
+    assert not pivot.update_anchor(anchor, p, np.zeros(3), dt)  # first call: remembered
+    # rolling: the contact point moves over the object, the material point is at rest
+    for _ in range(10):
+        p = p + np.array([0.0005, 0.0, 0.0])
+        assert not pivot.update_anchor(anchor, p, np.zeros(3), dt)
+    np.testing.assert_allclose(anchor, p, atol=1e-15)  # no slip: p_c - p_c0 = 0
+    # sliding: the material point moves with the contact point, the anchor stays
+    v = np.array([0.0, 0.1, 0.0])  # 0.1 m/s
+    start = anchor.copy()
+    for _ in range(10):
+        p = p + v * dt
+        assert not pivot.update_anchor(anchor, p, v, dt)
+    np.testing.assert_allclose(anchor, start, atol=1e-15)
+    np.testing.assert_allclose(p - anchor, 10 * v * dt, atol=1e-15)  # the slip, 3 mm
+    # beyond anchor_reset the slip is not dragged back: the anchor jumps to the contact
+    p = p + v * dt * 4
+    assert pivot.update_anchor(anchor, p, v, 4 * dt)
+    np.testing.assert_allclose(anchor, p)
+    # without a velocity the anchor stays fixed in {W}
+    pivot.reset()
+    a2 = np.zeros(3)
+    pivot.update_anchor(a2, np.zeros(3))
+    pivot.update_anchor(a2, np.array([0.001, 0.0, 0.0]))
+    np.testing.assert_allclose(a2, 0.0)
+
+
+def test_pivot_without_position_gain_ignores_the_anchor(finger: SyntheticFinger) -> None:
+    tick = finger.tick()
+    data = qp_data(tick, FrictionPyramid(LAYOUT))
+    pivot = PivotTask(LAYOUT, 1.0, 0.0, 40.0)
+    A, b = pivot.residual(data)
+    data.anchor[:] += 0.01
+    A2, b2 = pivot.residual(data)
+    np.testing.assert_array_equal(A, A2)
+    np.testing.assert_array_equal(b, b2)
+    kin = tick.kinematics
+    np.testing.assert_allclose(b, -40.0 * (kin.J_v @ kin.v) - kin.dJv_v)
+
+
+def test_rotation_orientation_servo(finger: SyntheticFinger) -> None:
+    from qpfinger.control.qp.rotation_task import orientation_error
+    from qpfinger.geometry import axis_angle_to_matrix
+
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(0.0, 3.0)
+        R = axis_angle_to_matrix(rng.normal(size=3), rng.uniform(0.0, 3.0))
+        R_ref = axis_angle_to_matrix(axis, angle) @ R
+        np.testing.assert_allclose(orientation_error(R_ref, R), axis * angle, atol=1e-9)
+    assert orientation_error(np.eye(3), np.eye(3)) == (0.0, 0.0, 0.0)
+    tick = finger.tick()
+    data = qp_data(tick, FrictionPyramid(LAYOUT))
+    kin = tick.kinematics
+    data.orientation[:] = axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), 0.1) @ kin.R_WE
+    plain = RotationTask(LAYOUT, 1.0, 20.0, 9.0)
+    servo = RotationTask(LAYOUT, 1.0, 20.0, 9.0, k_orientation=10.0)
+    _, b0 = plain.residual(data)
+    _, b1 = servo.residual(data)
+    np.testing.assert_allclose(b1 - b0, 10.0 * np.array([0.0, 0.1, 0.0]), atol=1e-12)
+
+
 def test_pyramid_rejects_bad_parameters() -> None:
     with pytest.raises(ConfigError, match="facets"):
         FrictionPyramid(LAYOUT, 2)
@@ -456,4 +556,35 @@ def test_force_direction_feedback_is_closed_on_the_measured_direction(
         assert task.update_target(data, edge, n, 0.01, pyramid)
     assert pyramid.margin_to_boundary(n + data.tangents @ data.direction_ratio, n,
                                       data.tangents, data.friction) >= -1e-12  # fmt: skip
-    assert task._integral_W == (0.0, 0.0, 0.0)
+    np.testing.assert_allclose(task._integral_W, 0.0, atol=1e-12)
+
+
+def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFinger) -> None:
+    """At a clamped target (a vertex of the pyramid) a measurement that is off sideways and
+    too tangential asks for a correction with a sideways part: the integral's share is
+    shortened into the pyramid, never frozen, so it keeps moving the ratio inward and
+    sideways with every new sample; when the error changes sign the ratio follows at once."""
+    pyramid = FrictionPyramid(LAYOUT, 4, 0.1)
+    task = ForceDirectionTask(LAYOUT, 1.0, kp=0.3, ki=3.0, max_correction=0.5)
+    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
+    n, o, t = data.normal, data.tangents[:, 0], data.tangents[:, 1]
+    mu_in = pyramid.inner_coefficient(data.friction)
+    edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o  # a vertex
+    # measured: more tangential than the target and off along t
+    s_m = np.array([0.9, 0.25])
+    measured = n + s_m[0] * o + s_m[1] * t
+    measured /= np.linalg.norm(measured)
+    ratios = []
+    for _ in range(40):
+        task.update_target(data, edge, measured, 1.0 / 150.0, pyramid)
+        ratios.append(data.direction_ratio.copy())
+        rows = pyramid.facet_normals(data.tangents) @ (n + data.tangents @ data.direction_ratio)
+        assert rows.max() <= mu_in + 1e-9  # always inside the pyramid
+    ratios = np.array(ratios)
+    assert np.all(np.diff(ratios[:, 0]) < 0.0)  # ever less tangential along o ...
+    assert np.all(np.diff(ratios[:, 1]) < 0.0)  # ... and turning away from the side error
+    assert np.linalg.norm(task._integral_W) > 0.0
+    # the error flips (now not tangential enough): the ratio moves back out at once
+    before = data.direction_ratio.copy()
+    task.update_target(data, edge, n, 1.0 / 150.0, pyramid)
+    assert data.direction_ratio[0] > before[0]

@@ -12,15 +12,17 @@ The target ratio is the feed-forward of the (feasible) desired direction u_d plu
 correction on the error between desired and MEASURED ratios:
 
     s_d = T^T u_d / (n^T u_d),      s_m = T^T u_m / (n^T u_m),      e = s_d - s_m,
-    s*  = s_d + a (Kp e + Ki integral(e dt)),   a in [0, 1] the largest inside the pyramid,
+    s*  = P(s_d + Kp e + Ki integral(e dt)),   P the projection onto the pyramid,
 
 so that model errors (inertia, friction, sensor) are corrected by what the tactile sensor
-sees. Only the correction is shortened at the pyramid's boundary: the feed-forward of a
-clamped target (a vertex of the pyramid) is kept. The integral advances only when a NEW
-tactile sample arrives, is stored in {W} so that a change of tangent basis does not scramble
-it, and, when the correction had to be shortened (``max_correction`` or the pyramid), is set
-back to the value that gives the correction actually applied (anti-windup by
-back-calculation: a frozen integral would stay stuck at the boundary).
+sees. At the pyramid's boundary the ratio is PROJECTED onto it (the closest feasible ratio):
+an outward correction at a clamped target (a vertex of the pyramid) keeps the vertex, a
+sideways one slides along a facet instead of being cancelled. The integral advances only
+when a NEW tactile sample arrives, is stored in {W} so that a change of tangent basis does
+not scramble it, and its own share of the correction (Ki integral) is projected the same way
+and kept within ``max_correction`` at every new sample (anti-windup): it never winds up
+beyond the boundary, and it is never frozen there either (an integral that stops whenever
+the correction is clamped stays stuck at a vertex when the error has a sideways part).
 """
 
 from __future__ import annotations
@@ -130,26 +132,29 @@ class ForceDirectionTask(Task):
                     # integral of the error, stored in {W}: T e dt
                     candidate = axpy(e1 * dt, t, axpy(e0 * dt, o, integral))
         i0, i1 = dot(candidate, o), dot(candidate, t)
-        c0 = self.kp * e0 + self.ki * i0
-        c1 = self.kp * e1 + self.ki * i1
-        size = math.hypot(c0, c1)
-        limited = size > self.max_correction
-        if limited:
-            k = self.max_correction / size
-            c0, c1 = c0 * k, c1 * k
-        ratio, clamped = pyramid.clamp_correction(s_d, (c0, c1), data.friction)
         if candidate is not integral:
-            if (clamped or limited) and self.ki != 0.0:
-                # anti-windup by back-calculation: the integral that, with this P part,
-                # gives the correction actually applied (on the boundary), so that it is
-                # neither frozen at a stale value nor wound up beyond the boundary
+            # anti-windup: the integral's own share of the correction, ki * i, is kept
+            # within max_correction and inside the pyramid (projected onto it), so it never
+            # winds up beyond the boundary and is never frozen there either
+            g0, g1 = self.ki * i0, self.ki * i1
+            size = math.hypot(g0, g1)
+            k = self.max_correction / size if size > self.max_correction else 1.0
+            g0, g1 = g0 * k, g1 * k
+            (r0, r1), shortened = pyramid.project_correction(s_d, (g0, g1), data.friction)
+            if shortened or k < 1.0:
                 (b0, b1), _ = pyramid.clamp_ratio(s_d, data.friction)
-                i0 = (ratio[0] - b0 - self.kp * e0) / self.ki
-                i1 = (ratio[1] - b1 - self.kp * e1) / self.ki
+                i0, i1 = (r0 - b0) / self.ki, (r1 - b1) / self.ki
             # keep only the in-plane part, so the integral does not grow along n
             self._integral_W = (
                 o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1,
             )  # fmt: skip
+        c0 = self.kp * e0 + self.ki * i0
+        c1 = self.kp * e1 + self.ki * i1
+        size = math.hypot(c0, c1)
+        if size > self.max_correction:
+            k = self.max_correction / size
+            c0, c1 = c0 * k, c1 * k
+        ratio, clamped = pyramid.project_correction(s_d, (c0, c1), data.friction)
         data.direction_ratio[:] = ratio
         self.last_error = (e0, e1)
         self.last_correction = (c0, c1)

@@ -109,6 +109,64 @@ class FrictionPyramid(Constraint):
         k = mu_in / worst
         return (s0 * k, s1 * k), True
 
+    def project_ratio(
+        self, ratio: tuple[float, float] | FloatArray, mu: float
+    ) -> tuple[tuple[float, float], bool]:
+        """The point of the pyramid's section (the regular N-gon of the ratios s with
+        ``max_k c_k^T s <= mu_in``) closest to ``ratio``: ``ratio`` itself when inside.
+
+        Unlike :meth:`clamp_ratio` (a radial rescale), this slides a ratio that is out
+        sideways along the facet: the closest feasible force to the one asked for.
+
+        Returns:
+            (s_projected as a tuple, was_outside).
+        """
+        s0, s1 = float(ratio[0]), float(ratio[1])
+        mu_in = self.inner_coefficient(mu)
+        if max(c * s0 + s * s1 for c, s in self._facets_2d) <= mu_in + 1e-12 * (1.0 + mu_in):
+            return (s0, s1), False
+        verts = self._vertices(mu)
+        best = (0.0, 0.0)
+        best_d = math.inf
+        for k in range(self.facets):
+            a0, a1 = verts[k]
+            b0, b1 = verts[(k + 1) % self.facets]
+            d0, d1 = b0 - a0, b1 - a1
+            dd = d0 * d0 + d1 * d1
+            u = ((s0 - a0) * d0 + (s1 - a1) * d1) / dd if dd > 0.0 else 0.0
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            p0, p1 = a0 + u * d0, a1 + u * d1
+            dist = (s0 - p0) * (s0 - p0) + (s1 - p1) * (s1 - p1)
+            if dist < best_d:
+                best, best_d = (p0, p1), dist
+        return best, True
+
+    def _vertices(self, mu: float) -> list[tuple[float, float]]:
+        """Vertices of the section, mu' (cos 2k pi/N, sin 2k pi/N) (the first along o)."""
+        r = self.effective_friction(mu)
+        return [
+            (r * math.cos(2.0 * k * math.pi / self.facets),
+             r * math.sin(2.0 * k * math.pi / self.facets))
+            for k in range(self.facets)
+        ]  # fmt: skip
+
+    def project_correction(
+        self,
+        base: tuple[float, float],
+        correction: tuple[float, float],
+        mu: float,
+    ) -> tuple[tuple[float, float], bool]:
+        """``base + correction`` projected onto the pyramid's section (``base`` first
+        rescaled inside if it is not): an outward correction at a vertex keeps the vertex,
+        a sideways one slides along the facet.
+
+        Returns:
+            (ratio, was_clamped).
+        """
+        (b0, b1), base_clamped = self.clamp_ratio(base, mu)
+        ratio, outside = self.project_ratio((b0 + correction[0], b1 + correction[1]), mu)
+        return ratio, base_clamped or outside
+
     def clamp_correction(
         self,
         base: tuple[float, float],

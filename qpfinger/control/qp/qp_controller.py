@@ -2,24 +2,34 @@
 
 Phases:
 
-1. **approach** (until the contact is stable, ``stability.y == 1`` and a valid contact
-   estimate): the paper's PD with gravity compensation toward ``obs.q_target``,
-   ``tau = M (Kp (q_target - q) - Kd v) + g``.
+1. **approach** (until the contact is stable, ``stability.y == 1`` with a valid contact
+   estimate, AND settled): the paper's PD with gravity compensation toward ``obs.q_target``,
+   ``tau = M (Kp (q_target - q) - Kd v) + g``. Settled: the material point at the estimated
+   contact slides slower than ``contact.settle_speed`` (its velocity ``J_c v`` from the joint
+   encoders, less the normal part), or the contact was first classified stable at least
+   ``contact.settle_timeout`` ago. The classifier sees the taxels through a window and a
+   latency and may call a contact stable while it still slides after the impact; starting
+   the QP then counts that slide against the direction phase.
 2. **direction**: each tick, the QP of the recipe (dynamics, pivot about the contact,
-   rotation toward the target, normal force, force direction closed on the measured tactile
-   direction, friction pyramid, torque and joint limits) gives tau. The controller records
-   the pivot anchor p_c0 when the phase starts (moved when the contact estimate moves more
-   than ``anchor_reset``) and the first stable measured direction (the target when the
-   scenario gives none). After ``lost_ticks`` ticks without a valid contact it approaches
-   again.
+   rotation, normal force, force direction closed on the measured tactile direction,
+   friction pyramid, torque and joint limits) gives tau. When the phase starts the controller
+   records the pivot anchor p_c0 (the contact point; it then rolls with the contact, see
+   :class:`~qpfinger.control.qp.pivot_task.PivotTask`), the fingertip orientation (the
+   reference of the rotation task's orientation servo) and the first stable measured
+   direction (the target when the scenario gives none). After ``lost_ticks`` ticks without a
+   valid contact it approaches again.
 
 A desired direction outside the friction cone (the friction estimate minus the pyramid's
 margin) is not an error: the controller steers to the closest direction on the cone's
 boundary and says ``info["target_clamped"] = True``. When the solver finds no solution the
 controller commands a safe fallback (gravity compensation plus a small push along the
 contact normal through J_c^T), says ``info["fallback"] = reason``, counts it and solves again
-at the next tick. Non-finite observations never produce non-finite torques: the command
-always goes through :func:`~qpfinger.control.controller.safe_torque`.
+at the next tick. Setting ``inject_solver_failure = True`` (the fault injector of the
+closed loop does, during a ``solver_fail`` window) makes every solve of the direction phase
+take exactly that path, as if the backend had raised
+:class:`~qpfinger.exceptions.NoSolutionFound` (status ``"injected"``). Non-finite
+observations never produce non-finite torques: the command always goes through
+:func:`~qpfinger.control.controller.safe_torque`.
 """
 
 from __future__ import annotations
@@ -34,7 +44,6 @@ import numpy as np
 from qpfinger.control.controller import Controller, safe_torque
 from qpfinger.control.qp._vec3 import (
     Vec3,
-    axpy,
     cross,
     dot,
     perpendicular,
@@ -100,7 +109,9 @@ class QPController(Controller):
     ``anchor_reset``, ``target_invalid``, ``qp_time_us`` (assembly + solve) [us],
     ``solver_iterations``, ``normal_force_qp`` (n^T lam of the solution) [N], ``fallback``
     (reason), ``fallback_torque``, ``solver_failure``, ``solver_status``, ``fallback_count``,
-    ``solver_failures``, ``clipped``, ``error`` (an unexpected exception, also a fallback).
+    ``solver_failures``, ``clipped``, ``error`` (an unexpected exception, also a fallback),
+    ``settling`` (approach only: the contact is classified stable but still slides at this
+    tangential speed [m/s]).
 
     Args:
         recipe: a validated recipe (see :func:`~qpfinger.control.qp.recipe.validate_recipe`;
@@ -112,6 +123,9 @@ class QPController(Controller):
         fallback_count: fallback commands since the last :meth:`reset`.
         solver_failures: ticks whose QP had no solution since the last :meth:`reset`.
         last_solution: the last QP solution (x = [qdd, lam, tau]), None after a failure.
+        inject_solver_failure: fault injection; while True, every direction-phase solve fails
+            as if the backend had raised NoSolutionFound (counted, fallback command,
+            ``info["solver_failure"]``). Default False.
         tasks, constraints, solver, buffers: the formulation's blocks, backend and arrays.
     """
 
@@ -139,7 +153,6 @@ class QPController(Controller):
         self.lost_ticks = int(recipe.contact["lost_ticks"])
         self.settle_speed = float(recipe.contact.get("settle_speed", 0.0))
         self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
-        self.normal_filter = float(recipe.contact.get("normal_filter", 0.0))
         self.inject_solver_failure = False
         self.normal_push = float(recipe.fallback["normal_push"])
         self._tau_slice = self.layout.tau
@@ -168,6 +181,7 @@ class QPController(Controller):
             "tasks": [t.describe() for t in self.tasks],
             "constraints": [c.describe() for c in self.constraints],
             "approach": dict(self.recipe.approach),
+            "contact": dict(self.recipe.contact),
             "friction_margin": self.pyramid.margin,
         }
 
@@ -181,9 +195,8 @@ class QPController(Controller):
         self._last_sample_t: float | None = None
         self._last_tick_t: float | None = None
         self._stable_since: float | None = None
-        self._last_normal_t: float | None = None
         self._invalid_ticks = 0
-        self._limits_id: int | None = None
+        self._limits_seen: FingerLimits | None = None
         self._limits_safe: FingerLimits | None = None
         self.fallback_count = 0
         self.solver_failures = 0
@@ -198,7 +211,8 @@ class QPController(Controller):
 
         Cached per limits object: pass the same :class:`FingerLimits` at every tick.
         """
-        if self._limits_id == id(limits) and self._limits_safe is not None:
+        # identity of the object kept alive here (an id() alone can be reused by a new object)
+        if self._limits_seen is limits and self._limits_safe is not None:
             return self._limits_safe
         tau_max = np.asarray(limits.tau_max, dtype=float)
         ok = np.isfinite(tau_max) & (tau_max >= 0.0) & (tau_max <= _MAX_TORQUE_LIMIT)
@@ -207,7 +221,7 @@ class QPController(Controller):
             if ok.all()
             else FingerLimits(np.where(ok, tau_max, 0.0), limits.q_min, limits.q_max, limits.v_max)
         )
-        self._limits_id, self._limits_safe = id(limits), safe
+        self._limits_seen, self._limits_safe = limits, safe
         return safe
 
     @staticmethod
@@ -296,27 +310,9 @@ class QPController(Controller):
                 return self._approach(obs, kin, limits, info)
         else:
             self._invalid_ticks = 0
-            self._normal = self._filtered_normal(normal, float(obs.t))
+            self._normal = normal
         info["stable"] = bool(stable)
         return self._direction(obs, kin, limits, measured, info)
-
-    def _filtered_normal(self, normal: Vec3, t: float) -> Vec3:
-        """First-order low-pass of the contact normal estimate (time constant
-        ``normal_filter``), renormalised.
-
-        The QP builds the planned force on the normal (lam = f_n (n + T s*)), so the noise of
-        a single frame's normal estimate (a few 0.01 rad) would go straight into the force's
-        direction; the true normal turns slowly (rolling, creep over a curved object).
-        """
-        tau = self.normal_filter
-        prev = self._normal
-        last = self._last_normal_t
-        self._last_normal_t = t
-        if tau <= 0.0 or prev is None or last is None or not (t > last):
-            return normal
-        a = min(1.0, (t - last) / tau)
-        m = unit_or_none(axpy(a, axpy(-1.0, prev, normal), prev))
-        return m if m is not None else normal
 
     def _settled(self, t: float, kin: FingerKinematics, normal: Vec3, info: dict[str, Any]) -> bool:
         """True when the contact point has stopped sliding (joint encoders), or the contact
@@ -352,7 +348,6 @@ class QPController(Controller):
     ) -> None:
         self.phase = "direction"
         self._normal = normal
-        self._last_normal_t = None
         self._invalid_ticks = 0
         if self._first_direction is None:
             self._first_direction = measured if measured is not None else normal
@@ -422,15 +417,18 @@ class QPController(Controller):
         else:
             data.theta = 0.0
 
-        # pivot anchor: rolls with the contact, so that p_c - p_c0 is the slip
-        t_now = float(obs.t)
-        last_t = self._last_tick_t
-        tick_dt = t_now - last_t if last_t is not None and math.isfinite(t_now) else 0.0
-        self._last_tick_t = t_now if math.isfinite(t_now) else last_t
-        if self.pivot is not None and self.pivot.update_anchor(
-            data.anchor, kin.p_point, kin.J_v @ kin.v, min(max(tick_dt, 0.0), _MAX_SAMPLE_DT)
-        ):
-            info["anchor_reset"] = True
+        # pivot anchor: rolls with the contact, so that p_c - p_c0 is the slip (only used,
+        # hence only kept up to date, when the pivot has a position gain)
+        pivot = self.pivot
+        if pivot is not None and pivot.kp != 0.0:
+            t_now = float(obs.t)
+            last_t = self._last_tick_t
+            tick_dt = t_now - last_t if last_t is not None and math.isfinite(t_now) else 0.0
+            self._last_tick_t = t_now if math.isfinite(t_now) else last_t
+            if pivot.update_anchor(
+                data.anchor, kin.p_point, kin.J_v @ kin.v, min(max(tick_dt, 0.0), _MAX_SAMPLE_DT)
+            ):
+                info["anchor_reset"] = True
 
         # closed loop on the measured direction (integral advances on new tactile samples)
         if self.direction_task is not None:
@@ -455,9 +453,7 @@ class QPController(Controller):
                 # fault injection: the same path as a real failure (which also leaves the
                 # backend to start cold at the next solve)
                 self.solver.reset()
-                raise NoSolutionFound(
-                    self.solver.name, "injected", problem=self.buffers.snapshot()
-                )
+                raise NoSolutionFound(self.solver.name, "injected", problem=self.buffers.snapshot())
             solution = self.solver.solve(problem)
         except (NoSolutionFound, SolverError) as exc:
             self.last_solution = None

@@ -17,13 +17,14 @@ A recipe is a TOML table (see ``formulations/qp_direction.toml``)::
     [contact]
     lost_ticks = 5                   # ticks without a valid contact before re-approaching
     settle_speed = 8e-4              # [m/s] start only once the contact point has stopped sliding
-    settle_timeout = 0.1             # [s] ... or after this long of stable classification
+    settle_timeout = 0.3             # [s] ... or this long after the first stable classification
 
     [fallback]
     normal_push = 0.3                # [N] pressing force of the fallback command
 
     [tasks.pivot]
-    weight = 1e4
+    weight = 1e5
+    kp = 0.0                         # [1/s^2] (see PivotTask: a sticking contact holds itself)
     ...
 
     [constraints.friction_pyramid]
@@ -90,7 +91,7 @@ unbounded torques)."""
 
 SECTIONS: dict[str, dict[str, Any]] = {
     "approach": {"kp": 100.0, "kd": 20.0},
-    "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1, "normal_filter": 0.0},
+    "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1},
     "fallback": {"normal_push": 0.3},
 }
 TOP_LEVEL = (
