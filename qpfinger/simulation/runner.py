@@ -266,6 +266,11 @@ def run_episode(
             slip = max((c.slip_speed for c in cs), default=0.0)
             f_meas = contact.force_W if (contact is not None and contact.valid) else np.zeros(3)
             phase = str(cmd.info.get("phase", "approach"))
+            # an infeasible target's reference: the cone boundary about the CURRENT true
+            # normal (it turns when the contact creeps over a curved object)
+            f_ref_now = f_ref
+            if feasible is False and f_d is not None and cs:
+                f_ref_now = reference_direction(f_d, n_true, mu_ref)[0]
             log.append(
                 t=t,
                 q=st.q[fs],
@@ -276,8 +281,12 @@ def run_episode(
                 normal_true_W=n_true,
                 theta_meas=angle_between(f_meas, f_d) if f_d is not None else np.nan,
                 theta_true=angle_between(f_true, f_d) if f_d is not None else np.nan,
-                theta_meas_ref=angle_between(f_meas, f_ref) if f_ref is not None else np.nan,
-                theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else np.nan,
+                theta_meas_ref=angle_between(f_meas, f_ref_now)
+                if f_ref_now is not None
+                else np.nan,
+                theta_true_ref=angle_between(f_true, f_ref_now)
+                if f_ref_now is not None
+                else np.nan,
                 p=stab.p,
                 y=stab.y,
                 in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
