@@ -21,6 +21,9 @@ DETECTED_AS: dict[str, tuple[str, ...]] = {
     "friction_drop": ("contact_unstable",),
     "bump": ("contact_unstable",),
     "solver_fail": ("solver_failure",),
+    "mass_mismatch": ("model_mismatch",),
+    "joint_friction": ("model_mismatch",),
+    "torque_offset": ("model_mismatch",),
 }
 """Which events of the loop count as detecting each injected fault."""
 
@@ -38,16 +41,21 @@ def fault_rows(log: EpisodeLog, formulation: str) -> list[dict[str, Any]]:
     tau_max = np.asarray(log.meta["limits_tau_max"])
     worst = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
     rows = []
+    has_solver = log.meta.get("controller", {}).get("solver") is not None
     for name, (start, end) in windows.items():
-        end = float(t[-1]) if end < 0 else end
+        persistent = end < 0
+        end = float(t[-1]) if persistent else end
         kinds = DETECTED_AS.get(name, ())
         detections = [
             e["t"]
             for e in events
             if e["what"] in kinds and start - 1e-9 <= e["t"] <= end + DETECTION_WINDOW
         ]
-        detected = bool(detections)
-        after = t > max(end, start) + 0.2
+        detected: bool | None = bool(detections)
+        if name == "solver_fail" and not has_solver:
+            detected = None  # a controller without a solver: nothing to fail
+        # recovered: in contact after the fault ends (a persistent fault: at the end)
+        after = t > t[-1] - 0.2 if persistent else t > max(end, start) + 0.2
         recovered = bool(np.any(s["in_contact"][after] > 0.5)) if np.any(after) else False
         rows.append(
             {

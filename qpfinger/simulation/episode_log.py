@@ -81,8 +81,10 @@ class EpisodeLog:
         os.close(fd)
         try:
             with open(tmp, "wb") as fh:
-                arrays: dict[str, Any] = {"meta_json": np.array(json.dumps(self.meta)),
-                                          **self.series}
+                arrays: dict[str, Any] = {
+                    "meta_json": np.array(json.dumps(self.meta)),
+                    **self.series,
+                }
                 np.savez_compressed(fh, **arrays)
             os.replace(tmp, path)
         finally:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from qpfinger.experiments.scenario import FaultsConfig
+from qpfinger.experiments.scenario import FaultsConfig, MismatchConfig
 from qpfinger.simulation.world import World
 from qpfinger.types import TactileFrame
 
@@ -30,7 +30,14 @@ SATURATION_COUNTS = 1.0e6
 class FaultInjector:
     """Applies the faults of one scenario during an episode."""
 
-    def __init__(self, faults: FaultsConfig, world: World, sensor: Any, seed: int = 0) -> None:
+    def __init__(
+        self,
+        faults: FaultsConfig,
+        world: World,
+        sensor: Any,
+        seed: int = 0,
+        mismatch: MismatchConfig | None = None,
+    ) -> None:
         self.cfg = faults
         self.world = world
         self.sensor = sensor
@@ -59,6 +66,13 @@ class FaultInjector:
             self.windows["extra_latency"] = (0.0, float("inf"))
         if c.noise_multiplier > 1.0:
             self.windows["noise"] = (0.0, float("inf"))
+        mm = mismatch
+        if mm is not None and mm.link_mass_scale != 1.0:
+            self.windows["mass_mismatch"] = (0.0, float("inf"))
+        if mm is not None and mm.joint_friction > 0.0:
+            self.windows["joint_friction"] = (0.0, float("inf"))
+        if mm is not None and mm.torque_offset != 0.0:
+            self.windows["torque_offset"] = (0.0, float("inf"))
 
     def _in(self, name: str, t: float) -> bool:
         w = self.windows.get(name)

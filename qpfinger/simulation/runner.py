@@ -27,6 +27,7 @@ from qpfinger.exceptions import EpisodeError
 from qpfinger.experiments.scenario import Scenario
 from qpfinger.geometry import angle_between, axis_angle_to_matrix, unit
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.hand.model_monitor import ModelResidualMonitor
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import build_episode
@@ -146,7 +147,8 @@ def run_episode(
     layout = TaxelLayout.load(finger, description=hand.description)
     sensor = XelaSensor(layout, sensor_settings(scenario))
     estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
-    faults = FaultInjector(scenario.faults, world, sensor)
+    faults = FaultInjector(scenario.faults, world, sensor, scenario.seed, scenario.mismatch)
+    model_monitor = ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]])
     monitor = SensorMonitor(
         sensor.settings.rate_hz, sensor.settings.full_scale, sensor.settings.noise_std
     )
@@ -163,6 +165,7 @@ def run_episode(
     log = LogBuilder(n_steps // control_every + 2)
 
     frame = None
+    tau_held: np.ndarray | None = None
     contact: ContactEstimate | None = None
     stab = Stability(0.0, 0, "no frame yet")
     f_d: np.ndarray | None = None
@@ -209,6 +212,10 @@ def run_episode(
                     frames.append((frame.timestamp, frame.counts.tolist()))
             point_E = contact.position_E if (contact is not None and contact.valid) else pad_E
             kin = hand.finger_kinematics(finger, point_E)
+            free = contact is None or not contact.valid
+            was_flagged = model_monitor.flagged
+            if model_monitor.update(t, kin, tau_held, free and health.ok) and not was_flagged:
+                fault_events.append({"t": t, "what": "model_mismatch"})
             if (
                 f_d is None
                 and contact is not None
@@ -259,6 +266,7 @@ def run_episode(
             tau16[fs] = tau_f
             tau16 = np.clip(tau16, -hand.tau_max, hand.tau_max)
             world.set_torques(tau16)
+            tau_held = tau_f
             tick_us = (time.perf_counter() - t0) * 1e6
             cs = world.contacts(finger)
             f_true = np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
