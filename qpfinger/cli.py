@@ -74,13 +74,13 @@ def _register_tactile(sub: argparse._SubParsersAction) -> None:
     register_cli(sub)
 
 
-def _register_stability(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _register_stability(sub: argparse._SubParsersAction) -> None:
     from qpfinger.stability.cli import register
 
     register(sub)
 
 
-def _register_bench(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _register_bench(sub: argparse._SubParsersAction) -> None:
     from qpfinger.experiments.benchmark import register
 
     register(sub)

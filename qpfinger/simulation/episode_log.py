@@ -10,8 +10,9 @@ Series (n = number of control ticks; finger joints only):
     {W}, f_true_W [N] (n, 3) true total contact force of the tip on the object, normal_true_W
     (n, 3), theta_meas, theta_true [rad] angle to the desired direction f_d,
     theta_meas_ref, theta_true_ref [rad] angle to the reference direction (f_d when feasible,
-    else the closest direction on the friction cone about the current true normal), p, y, in_contact (true
-    contact), slip_speed [m/s] (max over contact points), contact_valid (estimator),
+    else the closest direction on the friction cone about the current true normal), p, y
+    (stability), in_contact (true contact), slip_speed [m/s] (max over contact points),
+    contact_valid (estimator),
     phase (0 approach, 1 direction, 2 fallback), nonfinite (controller returned a non-finite
     or out-of-limit torque that was sanitised), solver_failure, fault_active, tick_us
     (compute time of the control tick [us]).
