@@ -86,6 +86,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         out = Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}")
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True, quiet=args.quiet)
+    if not console.is_terminal:
+        console.width = 140  # a log file or a pipe: room for the whole table
     with Progress(console=console, transient=True, disable=args.quiet) as progress:
         task = progress.add_task("episodes", total=len(jobs))
 
