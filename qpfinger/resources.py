@@ -6,9 +6,11 @@ editable install they are read in place at the top of the repository.
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
+from typing import Any
 
-from qpfinger.exceptions import DataFileError
+from qpfinger.exceptions import ConfigError, DataFileError
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 DATA_FOLDERS = ("formulations", "sim", "urdf")
@@ -57,3 +59,22 @@ def resolve_user_path(path: str | Path, folder: str) -> Path:
         if candidate.exists():
             return candidate.resolve()
     raise DataFileError(f"file {str(path)!r} not found (also looked in {base})")
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; ``what`` names it in errors (``"suite"``, ``"formulation"``).
+
+    Raises:
+        DataFileError: the path is a folder or cannot be read.
+        ConfigError: not valid TOML, or not text.
+    """
+    if path.is_dir():
+        raise DataFileError(f"{what} {path} is a folder, not a TOML file")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path} is not a text TOML file") from None
+    except OSError as exc:
+        raise DataFileError(f"{what} {path} cannot be read: {exc}") from None

@@ -6,14 +6,13 @@ A recipe's ``controller`` key chooses the family: ``"paper_proportional"`` (the 
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from qpfinger.control.controller import Controller
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
-from qpfinger.resources import data_dir, resolve_user_path
+from qpfinger.resources import data_dir, read_toml, resolve_user_path
 
 
 def _paper(recipe: dict[str, Any]) -> Controller:
@@ -42,12 +41,7 @@ def load_formulation(path: str | Path) -> dict[str, Any]:
         ConfigError: malformed TOML or no valid ``controller`` key.
     """
     p = resolve_user_path(path, "formulations")
-    try:
-        recipe = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"formulation {p} is not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"formulation {p} is not a text TOML file") from None
+    recipe = read_toml(p, "formulation")
     family = recipe.get("controller")
     if family not in CONTROLLER_FAMILIES:
         raise ConfigError(

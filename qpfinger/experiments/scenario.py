@@ -16,14 +16,13 @@ onto the object as in the paper.
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.exceptions import ConfigError
 from qpfinger.types import FINGERS
 
 ContactLocation = Literal["pad_centre", "near_tip", "side"]
@@ -238,18 +237,10 @@ def load_suite(path: str | Path) -> Suite:
         DataFileError: the file does not exist.
         ConfigError: malformed TOML, unknown keys, out-of-range values.
     """
-    from qpfinger.resources import resolve_user_path
+    from qpfinger.resources import read_toml, resolve_user_path
 
     p = resolve_user_path(path, "sim")
-    if p.is_dir():
-        raise DataFileError(f"{p} is a folder, not a suite TOML file")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p} is not a text TOML file") from None
-    return parse_suite(data, name=p.stem, path=str(p))
+    return parse_suite(read_toml(p, "suite"), name=p.stem, path=str(p))
 
 
 def default_suite_path() -> Path:
