@@ -181,10 +181,13 @@ def run_episode(
         t = world.time
         faults.before_step(t)
         p_tip_w, R_tip_w = world.tip_pose(finger)
-        # the ground truth is read only when the sensor samples (150 Hz, not 1 kHz)
+        # the ground truth is read only when the sensor samples (150 Hz) or the loop logs
+        # (333 Hz), not at every physics step, and once for both
         due = t >= sensor.next_sample_time - 1e-9
-        latest = sensor.update(t, world.contacts(finger) if due else [], p_tip_w, R_tip_w)
-        if k % control_every == 0:
+        is_tick = k % control_every == 0
+        cs = world.contacts(finger) if (due or is_tick) else []
+        latest = sensor.update(t, cs if due else [], p_tip_w, R_tip_w)
+        if is_tick:
             t0 = time.perf_counter()
             st = world.joint_state()
             hand.update(st.q, st.v)
@@ -224,7 +227,6 @@ def run_episode(
                 and (scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0)
             ):
                 f_d = _desired_direction(scenario, contact, kin.R_WE)
-                cs = world.contacts(finger)
                 n_true = np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W
                 f_ref, feasible = reference_direction(f_d, n_true, mu_ref)
                 t_direction = t
@@ -268,7 +270,6 @@ def run_episode(
             world.set_torques(tau16)
             tau_held = tau_f
             tick_us = (time.perf_counter() - t0) * 1e6
-            cs = world.contacts(finger)
             f_true = np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
             n_true = np.mean([c.normal for c in cs], axis=0) if cs else np.full(3, np.nan)
             slip = max((c.slip_speed for c in cs), default=0.0)
