@@ -207,12 +207,17 @@ def frame_from_normal(n: FloatArray, hint: FloatArray | None = None) -> FloatArr
     """Right-handed rotation with columns (o, t, n): z axis along ``n``.
 
     ``o`` is the projection of ``hint`` (default: a fixed perpendicular) on the plane normal to n.
+    A hint (nearly) parallel to n gives a fixed perpendicular instead. The projection is done
+    twice (Gram-Schmidt re-orthogonalisation): once loses orthogonality by cancellation when the
+    hint is close to n.
     """
     nz = unit(n, "normal")
     h = any_perpendicular(nz) if hint is None else np.asarray(hint, dtype=float)
     o = h - (h @ nz) * nz
-    if norm3(o) < 1e-9:
+    if not norm3(o) > 1e-9 * max(1.0, norm3(h)):
         o = any_perpendicular(nz)
+    o = o / norm3(o)
+    o = o - (o @ nz) * nz
     o = o / norm3(o)
     t = cross3(nz, o)
     return np.column_stack([o, t, nz])
