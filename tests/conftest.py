@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
 
 from qpfinger.hand import HandDescription, HandModel
+
+# CI runs the property tests on a fixed sequence of examples (derandomised), so that a landing
+# run is reproducible; local runs explore new examples each time.
+settings.register_profile("ci", derandomize=True, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")
