@@ -10,12 +10,12 @@ force of the fingertip pushing on the object. MP4 needs ``imageio[ffmpeg]`` (ext
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from qpfinger.exceptions import EpisodeError
 from qpfinger.experiments.scenario import Scenario
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.simulation.episode_log import EpisodeLog
@@ -51,7 +51,6 @@ def render_episode(
     height: int = 480,
 ) -> Path:
     """Render ``log`` of ``scenario`` to ``path`` (MP4, or GIF without ffmpeg); return the path."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
     hand = HandModel()
     setup = build_episode(scenario, hand)
     world = setup.world
@@ -63,7 +62,13 @@ def render_episode(
     frames = []
     hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
     m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
-    renderer = mujoco.Renderer(m, height=height, width=width)
+    try:
+        renderer = mujoco.Renderer(m, height=height, width=width)
+    except Exception as exc:  # no OpenGL platform: say how to get one
+        raise EpisodeError(
+            f"offscreen rendering is not available ({exc}); on a machine without a display "
+            "set MUJOCO_GL=egl (or osmesa) before starting Python"
+        ) from None
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = setup.obj.position
