@@ -23,7 +23,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.types import FINGERS
 
 ContactLocation = Literal["pad_centre", "near_tip", "side"]
 
@@ -286,6 +285,3 @@ def contact_point_on_tip(
         raise ConfigError("contact_location vector lies on the capsule axis: give a surface point")
     n = d / np.linalg.norm(d)
     return axis_pt + radius * n, n
-
-
-FINGER_NAMES = FINGERS

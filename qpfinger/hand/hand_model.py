@@ -103,10 +103,6 @@ class HandModel:
         out[self.idx_q] = q
         return out
 
-    def from_pinocchio_v(self, x: FloatArray) -> FloatArray:
-        """Map a vector in pinocchio's v ordering to the project's joint order."""
-        return np.asarray(x)[self.idx_v]
-
     def update(self, q: FloatArray, v: FloatArray) -> None:
         """Compute, once per tick, everything the fingers need at (q, v).
 

@@ -25,7 +25,7 @@ import numpy as np
 from qpfinger.control.controller import Controller, safe_torque
 from qpfinger.exceptions import EpisodeError
 from qpfinger.experiments.scenario import Scenario
-from qpfinger.geometry import angle_between, axis_angle_to_matrix, unit
+from qpfinger.geometry import angle_between, any_perpendicular, axis_angle_to_matrix, unit
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.hand.model_monitor import ModelResidualMonitor
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
@@ -60,8 +60,6 @@ def reference_direction(f_d: np.ndarray, normal: np.ndarray, mu: float) -> tuple
         return d, True
     tangential = d - (d @ n) * n
     if np.linalg.norm(tangential) < 1e-12:  # pulling straight out: any boundary direction
-        from qpfinger.geometry import any_perpendicular
-
         tangential = any_perpendicular(n)
     t = tangential / np.linalg.norm(tangential)
     return math.cos(alpha) * n + math.sin(alpha) * t, False
@@ -112,8 +110,6 @@ def _desired_direction(
         axis = np.asarray(tg.axis, dtype=float)
     axis = axis - (axis @ u) * u
     if np.linalg.norm(axis) < 1e-6:
-        from qpfinger.geometry import any_perpendicular
-
         axis = any_perpendicular(u)
     return axis_angle_to_matrix(axis, tg.angle) @ u
 

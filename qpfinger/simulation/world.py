@@ -471,7 +471,7 @@ class World:
             raise InputError(f"friction must be in (0, 5], got {friction}")
         self.model.geom_friction[self.object_geom[name], 0] = friction
 
-    def push_object(self, name: str, force: FloatArray, duration_steps: int = 0) -> None:
+    def push_object(self, name: str, force: FloatArray) -> None:
         """Apply an external force [N] at a free object's centre (fault injection: a bump).
 
         The force stays applied until it is set again (zero clears it).
@@ -480,4 +480,3 @@ class World:
             raise UnknownNameError("object", name, self.object_body)
         b = self.object_body[name]
         self.data.xfrc_applied[b, :3] = require_finite("force", force, (3,))
-        del duration_steps
