@@ -89,3 +89,48 @@ def test_bad_inputs_raise_clear_errors(hand_model: HandModel, tmp_path) -> None:
     toml.write_text(src.replace('urdf = "allegro_right_xela.urdf"', 'urdf = "broken.urdf"'))
     with pytest.raises(ModelError, match="URDF"):
         HandModel.load(toml)
+
+
+def test_finger_models_match_the_whole_hand_model(hand_model: HandModel) -> None:
+    """The per-finger 4-joint models give the 16-joint model's frame, Jacobian and drift."""
+    rng = np.random.default_rng(7)
+    model = hand_model.model
+    data = model.createData()
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for _ in range(20):
+        q = hand_model.random_configuration(rng)
+        v = rng.uniform(-2, 2, 16)
+        hand_model.update(q, v)
+        qp = hand_model.to_pinocchio(q)
+        vp = np.zeros(model.nv)
+        vp[hand_model.idx_v] = v
+        pin.forwardKinematics(model, data, qp, vp, np.zeros(model.nv))
+        pin.computeJointJacobians(model, data, qp)
+        pin.updateFramePlacements(model, data)
+        for f in FINGERS:
+            fid = hand_model.tip_frame_id[f]
+            cols = hand_model.idx_v[hand_model.description.finger_slice(f)]
+            kin = hand_model.finger_kinematics(f)
+            J6 = pin.getFrameJacobian(model, data, fid, lwa)[:, cols]
+            acc = pin.getFrameClassicalAcceleration(model, data, fid, lwa)
+            np.testing.assert_allclose(kin.p_tip, data.oMf[fid].translation, atol=1e-15)
+            np.testing.assert_allclose(kin.R_WE, data.oMf[fid].rotation, atol=1e-15)
+            np.testing.assert_allclose(kin.J_v, J6[:3], atol=1e-15)
+            np.testing.assert_allclose(kin.J_w, J6[3:], atol=1e-15)
+            np.testing.assert_allclose(kin.dJv_v, acc.linear, atol=1e-13)
+            np.testing.assert_allclose(kin.dJw_v, acc.angular, atol=1e-13)
+            p, _ = hand_model.tip_pose(f)
+            np.testing.assert_array_equal(p, kin.p_tip)
+
+
+def test_kinematics_of_a_tick_do_not_change_at_the_next_update(hand_model: HandModel) -> None:
+    rng = np.random.default_rng(3)
+    hand_model.update(hand_model.random_configuration(rng), rng.uniform(-1, 1, 16))
+    kin = hand_model.finger_kinematics("index", np.array([0.0, 0.002, 0.012]))
+    before = {
+        k: np.array(getattr(kin, k), copy=True) for k in kin.__dataclass_fields__ if k != "finger"
+    }
+    hand_model.update(hand_model.random_configuration(rng), rng.uniform(-1, 1, 16))
+    hand_model.finger_kinematics("index", np.array([0.001, 0.0, 0.01]))
+    for name, value in before.items():
+        np.testing.assert_array_equal(getattr(kin, name), value, err_msg=name)
