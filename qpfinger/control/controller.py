@@ -6,6 +6,7 @@ a real hand: the runner does not care where the observation came from.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -49,16 +50,33 @@ def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool
         (tau_safe, was_modified): ``was_modified`` is True when any entry was clipped or
         replaced, so callers can record it.
     """
-    lim = np.asarray(limits.tau_max, dtype=float).reshape(-1)
-    lim = np.where(np.isfinite(lim) & (lim > 0.0), lim, 0.0)  # a bad limit allows nothing
+    # plain floats: a finger has 4 joints, and numpy's per-call cost would dominate this check,
+    # which runs at every tick of every controller
     try:
-        t = np.asarray(tau, dtype=float).reshape(-1)
+        lim = [x if 0.0 < x < math.inf else 0.0 for x in limits.tau_max.tolist()]
+    except AttributeError:  # a sequence instead of an array
+        lim = [
+            x if 0.0 < x < math.inf else 0.0
+            for x in np.asarray(limits.tau_max, dtype=float).reshape(-1).tolist()
+        ]
+    try:
+        t = np.asarray(tau, dtype=float).reshape(-1).tolist()
     except (TypeError, ValueError):
-        return np.zeros_like(lim), True
-    if t.shape != lim.shape:
-        return np.zeros_like(lim), True
-    bad = ~np.isfinite(t)
-    if bad.any():
-        t = np.where(bad, 0.0, t)
-    clipped = np.minimum(np.maximum(t, -lim), lim)
-    return clipped, bool(bad.any() or (clipped != t).any())
+        return np.zeros(len(lim)), True
+    if len(t) != len(lim):
+        return np.zeros(len(lim)), True
+    out: list[float] = []
+    modified = False
+    for x, m in zip(t, lim, strict=True):
+        if not -math.inf < x < math.inf:  # NaN fails the comparison
+            out.append(0.0)
+            modified = True
+        elif x > m:
+            out.append(m)
+            modified = True
+        elif x < -m:
+            out.append(-m)
+            modified = True
+        else:
+            out.append(x)
+    return np.array(out), modified

@@ -66,12 +66,18 @@ class QPBuffers:
         self._WA = np.zeros((m, nx))
         self._WA_T = self._WA.T  # a view, reused
         self._Wb = np.zeros(m)
-        self.P = np.zeros((nx, nx))
-        self.q = np.zeros(nx)
-        self.A = np.zeros((n_eq, nx)) if n_eq else None
-        self.b = np.zeros(n_eq) if n_eq else None
-        self.G = np.zeros((n_in, nx)) if n_in else None
-        self.h = np.zeros(n_in) if n_in else None
+        # P, q, A, b, G, h are views of ONE array, so that a single reduction checks every
+        # number the solver will see (:meth:`finite_and_bounded`)
+        sizes = (nx * nx, nx, n_eq * nx, n_eq, n_in * nx, n_in)
+        self._store = np.zeros(sum(sizes))
+        offsets = np.cumsum((0, *sizes))
+        part = [self._store[offsets[i] : offsets[i + 1]] for i in range(len(sizes))]
+        self.P = part[0].reshape(nx, nx)
+        self.q = part[1]
+        self.A = part[2].reshape(n_eq, nx) if n_eq else None
+        self.b = part[3] if n_eq else None
+        self.G = part[4].reshape(n_in, nx) if n_in else None
+        self.h = part[5] if n_in else None
         has_bounds = any(c.kind == "bounds" for c in self.constraints)
         self.lb = np.full(nx, -math.inf) if has_bounds else None
         self.ub = np.full(nx, math.inf) if has_bounds else None
@@ -103,10 +109,27 @@ class QPBuffers:
         for block, M, v in views:
             block.initialize(M, v)
         self.views = tuple(views)
+        self._problem = Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
 
     def problem(self) -> Problem:
-        """A ``qpsolvers.Problem`` over the CURRENT buffers (no copy: do not keep it)."""
-        return Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
+        """The ``qpsolvers.Problem`` over the buffers (no copy: its arrays change at every
+        :func:`assemble`; use :meth:`snapshot` to keep one)."""
+        return self._problem
+
+    def finite_and_bounded(self, bound: float) -> bool:
+        """True when every entry of P, q, A, b, G, h is finite and below ``bound`` in
+        magnitude, and no bound is NaN.
+
+        One dot product over the shared store (NaN and Inf propagate into the sum of squares,
+        which bounds every entry); absurd magnitudes are rejected as well as NaN and Inf, as
+        they would not make the solver fail quickly, they would make it iterate for long.
+        """
+        st = self._store
+        if not st.dot(st) <= bound * bound:
+            return False
+        if self.lb is None or self.ub is None:
+            return True
+        return not (math.isnan(float(self.lb.sum())) or math.isnan(float(self.ub.sum())))
 
     def snapshot(self) -> Problem:
         """A ``qpsolvers.Problem`` over COPIES of the buffers (safe to keep, e.g. in errors)."""

@@ -101,7 +101,7 @@ class FrictionPyramid(Constraint):
         """
         s0, s1 = float(ratio[0]), float(ratio[1])
         mu_in = self.inner_coefficient(mu)
-        worst = max(c * s0 + s * s1 for c, s in self._facets_2d)
+        worst = max([c * s0 + s * s1 for c, s in self._facets_2d])
         if worst <= mu_in + 1e-12 * (1.0 + mu_in):  # on the boundary counts as inside
             return (s0, s1), False
         if mu_in <= 0.0 or worst <= 0.0:
@@ -123,7 +123,7 @@ class FrictionPyramid(Constraint):
         """
         s0, s1 = float(ratio[0]), float(ratio[1])
         mu_in = self.inner_coefficient(mu)
-        if max(c * s0 + s * s1 for c, s in self._facets_2d) <= mu_in + 1e-12 * (1.0 + mu_in):
+        if max([c * s0 + s * s1 for c, s in self._facets_2d]) <= mu_in + 1e-12 * (1.0 + mu_in):
             return (s0, s1), False
         verts = self._vertices(mu)
         best = (0.0, 0.0)

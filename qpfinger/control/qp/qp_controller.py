@@ -75,6 +75,9 @@ _MAX_FORCE_TARGET = 1.0e3
 """Largest normal force target taken seriously [N]."""
 _MAX_TORQUE_LIMIT = 1.0e3
 """Largest torque limit taken seriously [N m] (larger, non-finite or negative: 0)."""
+_MAX_PROBLEM_ENTRY = 1.0e12
+"""Largest magnitude of any entry of the assembled QP (P, q, A, b, G, h) that is not garbage.
+Nominal ticks stay below about 1e7 (the pivot's weight 1e5 times accelerations)."""
 
 
 def _all_sane(*arrays: FloatArray) -> bool:
@@ -224,15 +227,21 @@ class QPController(Controller):
         self._limits_seen, self._limits_safe = limits, safe
         return safe
 
-    @staticmethod
-    def _kinematics_ok(kin: FingerKinematics, nv: int) -> bool:
+    def _kinematics_ok(self, kin: FingerKinematics, nv: int) -> bool:
+        """Shapes, and the entries this tick reads before the QP is assembled.
+
+        In the direction phase the assembled QP is checked as a whole after
+        :func:`assemble` (one reduction over every number the solver sees, see
+        :meth:`QPBuffers.finite_and_bounded`), so only what is read before it is checked here:
+        q, v and p_c (the pivot anchor keeps p_c across ticks). The approach phase reads
+        M, g, q, v and J_c.
+        """
         try:
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
-            return _all_sane(
-                kin.M, kin.h, kin.g, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
-                kin.p_point,
-            )  # fmt: skip
+            if self.phase == "direction":
+                return _all_sane(kin.q, kin.v, kin.p_point)
+            return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
         except (AttributeError, TypeError, ValueError):
             return False
 
@@ -448,6 +457,9 @@ class QPController(Controller):
 
         t0 = time.perf_counter()
         problem = assemble(data, self.tasks, self.constraints, self.buffers)
+        if not self.buffers.finite_and_bounded(_MAX_PROBLEM_ENTRY):
+            # garbage kinematics (NaN, Inf, absurd magnitudes) reached the QP's arrays
+            return self._fallback(kin, limits, "non-finite kinematics", info)
         try:
             if self.inject_solver_failure:
                 # fault injection: the same path as a real failure (which also leaves the

@@ -154,8 +154,8 @@ class ProxsuiteWorkspace:
             raise SolverError(f"{self.name}: proxsuite rejected the problem: {exc}") from exc
         res = qp.results
         info = res.info
-        x = res.x
-        if info.status != _SOLVED or not math.isfinite(float(x.sum())):
+        x = res.x  # a view of proxsuite's buffer: copied below
+        if info.status != _SOLVED or not x.dot(x) < math.inf:  # NaN fails the comparison
             self._initialised = False
             status = str(info.status).rsplit(".", 1)[-1]
             raise NoSolutionFound(self.name, status, copy_problem(problem))
