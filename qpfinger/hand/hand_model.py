@@ -34,7 +34,8 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 def _finite16(name: str, x: FloatArray) -> FloatArray:
     arr = np.asarray(x, dtype=float)
-    if arr.shape != (16,) or not np.isfinite(arr).all():
+    # one dot product instead of isfinite + all: NaN and Inf make the sum of squares fail
+    if arr.shape != (16,) or not arr.dot(arr) < math.inf:
         return require_finite(name, x, (16,))  # raises with the precise message
     return arr
 
