@@ -30,14 +30,14 @@ def orientation_error(R_ref: FloatArray, R: FloatArray) -> tuple[float, float, f
 
     Exact for angles below pi (angle = atan2(|vee|, (tr - 1)/2)); zero for equal rotations.
     """
-    E = R_ref @ R.T
-    x = 0.5 * float(E[2, 1] - E[1, 2])
-    y = 0.5 * float(E[0, 2] - E[2, 0])
-    z = 0.5 * float(E[1, 0] - E[0, 1])
+    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = (R_ref @ R.T).tolist()
+    x = 0.5 * (e21 - e12)
+    y = 0.5 * (e02 - e20)
+    z = 0.5 * (e10 - e01)
     s = math.sqrt(x * x + y * y + z * z)
     if s < 1e-12:
         return (0.0, 0.0, 0.0)
-    c = 0.5 * (float(E[0, 0] + E[1, 1] + E[2, 2]) - 1.0)
+    c = 0.5 * (e00 + e11 + e22 - 1.0)
     k = math.atan2(s, c) / s
     return (k * x, k * y, k * z)
 
