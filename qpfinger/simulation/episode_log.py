@@ -120,17 +120,20 @@ class LogBuilder:
 
     def __init__(self, capacity: int) -> None:
         self._data = {k: np.full((capacity, *shape), np.nan) for k, shape in SERIES_SHAPES.items()}
+        self._capacity = capacity
         self._i = 0
 
     def append(self, **values: Any) -> None:
         """Record one tick; keys are series names."""
         i = self._i
-        if i >= next(iter(self._data.values())).shape[0]:
-            for k, arr in self._data.items():
-                self._data[k] = np.concatenate([arr, np.full_like(arr, np.nan)])
+        data = self._data
+        if i >= self._capacity:
+            for k, arr in data.items():
+                data[k] = np.concatenate([arr, np.full_like(arr, np.nan)])
+            self._capacity = next(iter(data.values())).shape[0]
         for k, val in values.items():
-            self._data[k][i] = val
-        self._i += 1
+            data[k][i] = val
+        self._i = i + 1
 
     def build(self, meta: dict[str, Any]) -> EpisodeLog:
         """The finished log (arrays trimmed to the ticks recorded)."""

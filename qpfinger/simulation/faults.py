@@ -73,6 +73,18 @@ class FaultInjector:
             self.windows["joint_friction"] = (0.0, float("inf"))
         if mm is not None and mm.torque_offset != 0.0:
             self.windows["torque_offset"] = (0.0, float("inf"))
+        # which hooks have anything to do (most episodes have no fault: the per-step and
+        # per-tick hooks then return at once)
+        self._world_faults = "friction_drop" in self.windows or "bump" in self.windows
+        self._sensor_faults = (
+            c.extra_latency_s > 0
+            or c.noise_multiplier > 1.0
+            or any(
+                k in self.windows
+                for k in ("drop_frames", "freeze_sensor", "nan_frames", "saturate")
+            )
+        )
+        self._window_list = list(self.windows.values())
 
     def _in(self, name: str, t: float) -> bool:
         w = self.windows.get(name)
@@ -80,11 +92,13 @@ class FaultInjector:
 
     def active(self, t: float) -> bool:
         """True while any time-limited fault is active (persistent ones count from their start)."""
-        return any(w[0] <= t < w[1] for w in self.windows.values())
+        return any(w[0] <= t < w[1] for w in self._window_list)
 
     # -- world -------------------------------------------------------------------------
     def before_step(self, t: float) -> None:
         """Apply world faults due at time ``t``."""
+        if not self._world_faults:
+            return
         c = self.cfg
         if (
             "friction_drop" in self.windows
@@ -104,9 +118,14 @@ class FaultInjector:
     # -- sensor ------------------------------------------------------------------------
     def filter_frame(self, frame: TactileFrame | None, t: float) -> TactileFrame | None:
         """The frame the controller receives at ``t`` given the sensor's latest ``frame``."""
-        c = self.cfg
         if frame is None:
             return None
+        if not self._sensor_faults:
+            # what the general path below does when no sensor fault is configured
+            self._frozen = None
+            self._last_out = frame
+            return frame
+        c = self.cfg
         out = frame
         if c.extra_latency_s > 0:
             if not self._delayed or self._delayed[-1].timestamp != frame.timestamp:

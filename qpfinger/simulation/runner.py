@@ -65,6 +65,24 @@ def reference_direction(f_d: np.ndarray, normal: np.ndarray, mu: float) -> tuple
     return math.cos(alpha) * n + math.sin(alpha) * t, False
 
 
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`~qpfinger.geometry.angle_between` of two 3-vectors [rad], on plain floats.
+
+    The same operations in the same order (norms and cross product term by term, the dot
+    product by numpy), so the same bits, at a third of the cost (four calls per tick).
+    """
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if not (math.isfinite(na) and math.isfinite(nb)) or na < 1e-12 or nb < 1e-12:
+        return math.nan
+    c0 = a1 * b2 - a2 * b1
+    c1 = a2 * b0 - a0 * b2
+    c2 = a0 * b1 - a1 * b0
+    return math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), float(np.dot(a, b)))
+
+
 def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
     """The simulated sensor of a scenario (rate, latency, noise scale, calibration, seed)."""
     base = TactileSensorSettings()
@@ -173,17 +191,49 @@ def run_episode(
     fault_events: list[dict[str, Any]] = []
     last_info: dict[str, Any] = {}
     pad_E = setup.contact_point_E
+    tau_hi = hand.tau_max
+    tau_lo = -tau_hi
+    nan3 = np.full(3, np.nan)
+    p_tip_w, R_tip_w = world.tip_pose(finger)
+    latest = None
     for k in range(n_steps):
         t = world.time
         faults.before_step(t)
-        p_tip_w, R_tip_w = world.tip_pose(finger)
         # the ground truth is read only when the sensor samples (150 Hz) or the loop logs
-        # (333 Hz), not at every physics step, and once for both
+        # (333 Hz), not at every physics step, and once for both. The sensor is advanced
+        # only then too: between them it would neither sample (the condition below is its
+        # own) nor be read, and the frames that arrived meanwhile are delivered at the next
+        # call all the same. The tip pose is read only for a sample (the sensor ignores it
+        # otherwise).
         due = t >= sensor.next_sample_time - 1e-9
         is_tick = k % control_every == 0
-        cs = world.contacts(finger) if (due or is_tick) else []
-        latest = sensor.update(t, cs if due else [], p_tip_w, R_tip_w)
+        if not (due or is_tick):
+            world.step_physics()
+            continue
+        cs = world.contacts(finger)
+        if due:
+            p_tip_w, R_tip_w = world.tip_pose(finger)
+            latest = sensor.update(t, cs, p_tip_w, R_tip_w)
+        else:
+            latest = sensor.update(t, [], p_tip_w, R_tip_w)
         if is_tick:
+            # ground-truth aggregates of the tick, once and outside tick_us: total force,
+            # mean normal, max slip (the same sums in the same order as np.sum / np.mean
+            # over the stacked contacts, so the same bits)
+            if cs:
+                c0 = cs[0]
+                f_true = c0.force
+                n_sum = c0.normal
+                slip = c0.slip_speed
+                for c in cs[1:]:
+                    f_true = f_true + c.force
+                    n_sum = n_sum + c.normal
+                    slip = max(slip, c.slip_speed)
+                n_true = n_sum / len(cs)
+            else:
+                f_true = np.zeros(3)
+                n_true = nan3
+                slip = 0.0
             t0 = time.perf_counter()
             st = world.joint_state()
             hand.update(st.q, st.v)
@@ -223,8 +273,9 @@ def run_episode(
                 and (scenario.target.frame == "world" or np.linalg.norm(contact.force_W) > 0)
             ):
                 f_d = _desired_direction(scenario, contact, kin.R_WE)
-                n_true = np.mean([c.normal for c in cs], axis=0) if cs else contact.normal_W
-                f_ref, feasible = reference_direction(f_d, n_true, mu_ref)
+                f_ref, feasible = reference_direction(
+                    f_d, n_true if cs else contact.normal_W, mu_ref
+                )
                 t_direction = t
             obs = Observation(
                 t=t,
@@ -262,13 +313,10 @@ def run_episode(
             g_all = hand.gravity_torques()
             tau16 = g_all + HOLD_KP * (setup.q_hold - st.q) - HOLD_KD * st.v
             tau16[fs] = tau_f
-            tau16 = np.clip(tau16, -hand.tau_max, hand.tau_max)
+            tau16 = np.clip(tau16, tau_lo, tau_hi)
             world.set_torques(tau16)
             tau_held = tau_f
             tick_us = (time.perf_counter() - t0) * 1e6
-            f_true = np.sum([c.force for c in cs], axis=0) if cs else np.zeros(3)
-            n_true = np.mean([c.normal for c in cs], axis=0) if cs else np.full(3, np.nan)
-            slip = max((c.slip_speed for c in cs), default=0.0)
             f_meas = contact.force_W if (contact is not None and contact.valid) else np.zeros(3)
             phase = str(cmd.info.get("phase", "approach"))
             # an infeasible target's reference: the cone boundary about the CURRENT true
@@ -284,14 +332,10 @@ def run_episode(
                 f_meas_W=f_meas,
                 f_true_W=f_true,
                 normal_true_W=n_true,
-                theta_meas=angle_between(f_meas, f_d) if f_d is not None else np.nan,
-                theta_true=angle_between(f_true, f_d) if f_d is not None else np.nan,
-                theta_meas_ref=angle_between(f_meas, f_ref_now)
-                if f_ref_now is not None
-                else np.nan,
-                theta_true_ref=angle_between(f_true, f_ref_now)
-                if f_ref_now is not None
-                else np.nan,
+                theta_meas=_angle(f_meas, f_d) if f_d is not None else np.nan,
+                theta_true=_angle(f_true, f_d) if f_d is not None else np.nan,
+                theta_meas_ref=_angle(f_meas, f_ref_now) if f_ref_now is not None else np.nan,
+                theta_true_ref=_angle(f_true, f_ref_now) if f_ref_now is not None else np.nan,
                 p=stab.p,
                 y=stab.y,
                 in_contact=float(bool(cs) and f_true @ n_true > 1e-3),

@@ -66,6 +66,14 @@ TIP_SOLREF = (0.02, 1.0)
 TIP_SOLIMP = (0.8, 0.9, 0.002, 0.5, 2.0)
 
 
+def _as_slice(idx: FloatArray) -> slice | FloatArray:
+    """``slice(a, b)`` when the integer indices are ``a, a+1, ..., b-1``; else the indices."""
+    lst = [int(i) for i in idx]
+    if lst and lst == list(range(lst[0], lst[0] + len(lst))):
+        return slice(lst[0], lst[0] + len(lst))
+    return idx
+
+
 def urdf_efforts(urdf_path: Path | str) -> dict[str, float]:
     """Torque caps ``<limit effort>`` [N m] of the URDF's joints, by joint name."""
     root = ElementTree.parse(str(urdf_path)).getroot()
@@ -304,6 +312,20 @@ class World:
         )
         self._nominal_mass = m.body_mass.copy()
         self._nominal_inertia = m.body_inertia.copy()
+        # per-call caches of the hot paths (contacts, joint_state, set_torques, tip_pose):
+        # names and bodies of the geoms, whether a body can move at all (a body welded to
+        # the world has a zero Jacobian, so its point velocity is exactly zero), slices
+        # instead of fancy indices when the addresses are contiguous (they are for the
+        # bundled hand: one copy, no index array)
+        self._geom_name = [m.geom(g).name for g in range(m.ngeom)]
+        self._geom_body = m.geom_bodyid.tolist()
+        self._body_moves = (m.body_weldid != 0).tolist()
+        self._jacp = np.zeros((3, m.nv))
+        self._f6 = np.zeros(6)
+        self._qpos_idx = _as_slice(self.qpos_adr)
+        self._dof_idx = _as_slice(self.dof_adr)
+        self._act_idx = _as_slice(self.act_ids)
+        self._neg_tau_max = -self.tau_max
 
     def _apply_mismatch(self) -> None:
         mm = self.settings.mismatch
@@ -350,7 +372,14 @@ class World:
     def joint_state(self) -> JointState:
         """The hand's joint positions and velocities now."""
         d = self.data
-        return JointState(d.qpos[self.qpos_adr].copy(), d.qvel[self.dof_adr].copy(), float(d.time))
+        # a slice needs the copy; a fancy index (non-contiguous addresses) already copies
+        q = d.qpos[self._qpos_idx]
+        v = d.qvel[self._dof_idx]
+        if isinstance(self._qpos_idx, slice):
+            q = q.copy()
+        if isinstance(self._dof_idx, slice):
+            v = v.copy()
+        return JointState(q, v, float(d.time))
 
     def set_contacts(self, enabled: bool) -> None:
         """Turn all contacts on or off (off: for free-space checks such as gravity comp.)."""
@@ -377,13 +406,29 @@ class World:
         Raises:
             InputError: wrong length or non-finite torques (never passed to MuJoCo).
         """
-        tau = require_finite("tau", tau, (16,))
-        self.data.ctrl[self.act_ids] = np.clip(tau, -self.tau_max, self.tau_max)
+        # fast path of require_finite for a float64 (16,) array: a finite sum means every
+        # entry is finite (NaN and Inf propagate); anything else gets the full check (and its
+        # error messages)
+        if (
+            type(tau) is not np.ndarray
+            or tau.dtype != np.float64
+            or tau.shape != (16,)
+            or not math.isfinite(float(tau.sum()))
+        ):
+            tau = require_finite("tau", tau, (16,))
+        idx = self._act_idx
+        if isinstance(idx, slice):
+            np.clip(tau, self._neg_tau_max, self.tau_max, out=self.data.ctrl[idx])
+        else:
+            self.data.ctrl[idx] = np.clip(tau, self._neg_tau_max, self.tau_max)
 
     def step_physics(self, n_steps: int = 1) -> None:
         """Step the physics with the motor commands already set by :meth:`set_torques`."""
-        for _ in range(n_steps):
+        if n_steps == 1:
             mujoco.mj_step(self.model, self.data)
+        elif n_steps > 1:
+            # MuJoCo's own loop: the same steps, one call
+            mujoco.mj_step(self.model, self.data, nstep=n_steps)
 
     def forward(self) -> None:
         """Recompute derived quantities (positions, contacts) without stepping."""
@@ -401,17 +446,21 @@ class World:
     # -- ground truth ------------------------------------------------------------------
     def tip_pose(self, finger: str) -> tuple[FloatArray, FloatArray]:
         """Position [m] and rotation of a fingertip frame {E} in {W}."""
-        if finger not in self.tip_body:
+        b = self.tip_body.get(finger)
+        if b is None:
             raise UnknownNameError("finger", finger, FINGERS)
-        b = self.tip_body[finger]
-        return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+        d = self.data
+        return d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _point_velocity(self, body: int, point: FloatArray) -> FloatArray:
+    def _point_velocity(
+        self, body: int, point: FloatArray, qvel: FloatArray | None = None
+    ) -> FloatArray:
+        """Velocity [m/s] in {W} of the material point of ``body`` at ``point`` (J_p qvel)."""
         if body == 0:
             return np.zeros(3)
-        jacp = np.zeros((3, self.model.nv))
+        jacp = self._jacp  # mj_jac overwrites every entry
         mujoco.mj_jac(self.model, self.data, jacp, None, point, body)
-        return jacp @ self.data.qvel
+        return jacp @ (self.data.qvel if qvel is None else qvel)
 
     def contacts(self, finger: str) -> list[ContactPoint]:
         """Ground-truth contacts of a fingertip with the world.
@@ -422,38 +471,58 @@ class World:
         object; the slip speed is the tangential speed of the fingertip material point relative
         to the object's at the contact.
         """
-        if finger not in self.tip_geom:
+        g_tip = self.tip_geom.get(finger)
+        if g_tip is None:
             raise UnknownNameError("finger", finger, FINGERS)
-        m, d = self.model, self.data
-        g_tip = self.tip_geom[finger]
+        d = self.data
+        ncon = d.ncon
+        if ncon == 0:
+            return []
+        m = self.model
+        con = d.contact
+        # the contact fields as arrays (one accessor each) instead of one MjContact wrapper
+        # per contact; the arithmetic on each contact is the same numpy operations as
+        # before, so the values are bit for bit the same
+        geom1 = con.geom1.tolist()
+        geom2 = con.geom2.tolist()
+        exclude = con.exclude.tolist()
+        efc = con.efc_address.tolist()
+        frames = con.frame
+        positions = con.pos
+        f6 = self._f6
+        qvel = d.qvel
+        b_tip = self._geom_body[g_tip]
         out: list[ContactPoint] = []
-        f6 = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.geom1 != g_tip and c.geom2 != g_tip:
+        for i in range(ncon):
+            g1 = geom1[i]
+            g2 = geom2[i]
+            if g1 != g_tip and g2 != g_tip:
                 continue
-            if c.exclude != 0 or c.efc_address < 0:
+            if exclude[i] != 0 or efc[i] < 0:
                 continue
             mujoco.mj_contactForce(m, d, i, f6)
-            frame = c.frame.reshape(3, 3)
+            frame = frames[i].reshape(3, 3)
             force = frame.T @ f6[:3]
             normal = frame[0].copy()
-            other = int(c.geom2 if c.geom1 == g_tip else c.geom1)
-            if c.geom2 == g_tip:
+            other = g2 if g1 == g_tip else g1
+            if g2 == g_tip:
                 force = -force
                 normal = -normal
-            pos = c.pos.copy()
-            v_tip = self._point_velocity(int(m.geom_bodyid[g_tip]), pos)
-            v_obj = self._point_velocity(int(m.geom_bodyid[other]), pos)
-            dv = v_tip - v_obj
+            pos = positions[i].copy()
+            dv = self._point_velocity(b_tip, pos, qvel)
+            b_other = self._geom_body[other]
+            if self._body_moves[b_other]:
+                dv = dv - self._point_velocity(b_other, pos, qvel)
             dv_t = dv - (dv @ normal) * normal
             out.append(
                 ContactPoint(
                     position=pos,
                     normal=normal,
                     force=force,
-                    slip_speed=float(np.linalg.norm(dv_t)),
-                    other=m.geom(other).name,
+                    # = np.linalg.norm (which is sqrt(x.dot(x)) for a vector), without its
+                    # dispatch overhead
+                    slip_speed=math.sqrt(float(dv_t.dot(dv_t))),
+                    other=self._geom_name[other],
                 )
             )
         return out

@@ -21,14 +21,13 @@ data is degraded but still the best there is, so it is used, and the fault is re
 from __future__ import annotations
 
 import math
-import statistics
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from qpfinger.exceptions import InputError
-from qpfinger.types import TactileFrame
+from qpfinger.types import FloatArray, TactileFrame
 
 BLOCKING_FAULTS = frozenset({"non_finite", "saturated", "stale", "frozen"})
 WARNING_FAULTS = frozenset({"late", "noisy"})
@@ -98,6 +97,7 @@ class SensorMonitor:
     def reset(self) -> None:
         """Forget the stream (new episode)."""
         self._last: TactileFrame | None = None
+        self._last_finite = False  # whether the counts of ``_last`` are all finite
         self._last_new_t = -math.inf
         self._repeats = 0
         self._diffs: deque[float] = deque(maxlen=8)
@@ -106,36 +106,77 @@ class SensorMonitor:
     def check(self, frame: TactileFrame | None, t: float) -> SensorHealth:
         """Health of the latest delivered ``frame`` at controller time ``t`` [s]."""
         if frame is None:
-            return SensorHealth("", False)
+            return _HEALTH[("", False)]
         new = self._last is None or frame is not self._last
         if new:
             prev = self._last
+            prev_finite = self._last_finite
             self._last = frame
+            self._last_finite = False
             self._last_new_t = t
             c = frame.counts
-            if not np.all(np.isfinite(c)):
+            if type(c) is not np.ndarray:
+                c = np.asarray(c)
+            # one reduction decides finiteness when the sum is finite (NaN and Inf
+            # propagate); the full test only when it is not (NaN/Inf, or a finite overflow)
+            if not math.isfinite(float(c.sum())) and not np.isfinite(c).all():
                 self._fault = "non_finite"
-                return SensorHealth(self._fault, True)
-            if np.any(np.abs(c) >= self.full_scale):
+                return _HEALTH[(self._fault, True)]
+            self._last_finite = True
+            # |c| >= full_scale somewhere  <=>  max(c) >= full_scale or -min(c) >= full_scale
+            if c.size and max(float(c.max()), -float(c.min())) >= self.full_scale:
                 self._fault = "saturated"
-                return SensorHealth(self._fault, True)
-            if prev is not None and np.all(np.isfinite(prev.counts)):
-                if np.array_equal(c, prev.counts):
+                return _HEALTH[(self._fault, True)]
+            if prev is not None and prev_finite:
+                pc = prev.counts
+                if type(pc) is not np.ndarray:
+                    pc = np.asarray(pc)
+                if np.array_equal(c, pc):
                     self._repeats += 1
                 else:
                     self._repeats = 0
-                quiet = np.linalg.norm(c, axis=1) < self.quiet_counts
-                if quiet.sum() >= 5:
-                    self._diffs.append(float(np.median(np.abs(c[quiet] - prev.counts[quiet]))))
+                # = np.linalg.norm(c, axis=1), which is sqrt(add.reduce(c * c, axis=1))
+                quiet = np.sqrt((c * c).sum(axis=1)) < self.quiet_counts
+                if np.count_nonzero(quiet) >= 5:
+                    self._diffs.append(_median(np.abs(c[quiet] - pc[quiet])))
             if self._repeats + 1 >= self.frozen_frames:
                 self._fault = "frozen"
             elif t - frame.timestamp > self.max_age_s:
                 self._fault = "late"
-            elif len(self._diffs) >= 4 and statistics.median(self._diffs) > self.noise_limit:
+            elif len(self._diffs) >= 4 and _median_of(self._diffs) > self.noise_limit:
                 self._fault = "noisy"
             else:
                 self._fault = ""
-            return SensorHealth(self._fault, True)
+            return _HEALTH[(self._fault, True)]
         if t - self._last_new_t > self.stale_s:
-            return SensorHealth("stale", False)
-        return SensorHealth(self._fault, False)
+            return _HEALTH[("stale", False)]
+        return _HEALTH[(self._fault, False)]
+
+
+_HEALTH = {
+    (f, new): SensorHealth(f, new)
+    for f in ("", *sorted(BLOCKING_FAULTS), *sorted(WARNING_FAULTS))
+    for new in (False, True)
+}
+"""The few possible results of a check, built once (they are frozen)."""
+
+
+def _median(a: FloatArray) -> float:
+    """``np.median`` of the finite entries of ``a`` (all of them), by one in-place sort: the
+    middle entry, or the mean (a + b) / 2 of the two middle ones, as ``np.median`` takes it."""
+    v = a.ravel()
+    v.sort()
+    n = v.size
+    h = n // 2
+    if n % 2:
+        return float(v[h])
+    return float((v[h - 1] + v[h]) / 2.0)
+
+
+def _median_of(values: deque[float]) -> float:
+    """``statistics.median`` of a few floats (the same sort and the same middle)."""
+    data = sorted(values)
+    h = len(data) // 2
+    if len(data) % 2:
+        return data[h]
+    return (data[h - 1] + data[h]) / 2
