@@ -55,10 +55,16 @@ def resolve_user_path(path: str | Path, folder: str) -> Path:
         return p.resolve()
     base = data_dir(folder)
     subdirs = [d for d in base.iterdir() if d.is_dir()]
-    for candidate in (base / p, base.parent / p, base / p.name, *(d / p.name for d in subdirs)):
-        if candidate.exists():
-            return candidate.resolve()
-    raise DataFileError(f"file {str(path)!r} not found (also looked in {base})")
+    names = [p] if p.suffix else [p, p.with_name(p.name + ".toml")]  # "default" = "default.toml"
+    for q in names:
+        for candidate in (base / q, base.parent / q, base / q.name, *(d / q.name for d in subdirs)):
+            if candidate.exists():
+                return candidate.resolve()
+    shipped = sorted({f.stem for d in (base, *subdirs) for f in d.glob("*.toml")})
+    raise DataFileError(
+        f"file {str(path)!r} not found (also looked in {base}); "
+        f"the shipped ones are: {', '.join(shipped) or 'none'}"
+    )
 
 
 def read_toml(path: Path, what: str) -> dict[str, Any]:

@@ -31,8 +31,11 @@ def test_default_suite_covers_what_it_promises() -> None:
     assert sum(s.sensor.calibrated for s in sc) >= 3
     assert sum(not s.sensor.calibrated for s in sc) > len(sc) / 2
     assert all(0.5 <= s.object.friction <= 1.0 for s in sc)
-    outside = [s for s in sc if s.target.frame == "normal"
-               and abs(s.target.angle) > math.atan(s.friction_estimate)]
+    outside = [
+        s
+        for s in sc
+        if s.target.frame == "normal" and abs(s.target.angle) > math.atan(s.friction_estimate)
+    ]
     relative = [s for s in sc if s.target.frame == "relative"]
     assert len(outside) >= 2
     assert all(0.2 <= abs(s.target.angle) <= 0.6 for s in relative)
@@ -73,6 +76,9 @@ def test_out_of_range_values_are_rejected() -> None:
 def test_files_errors(tmp_path: Path) -> None:
     with pytest.raises(DataFileError, match="not found"):
         load_suite(tmp_path / "nope.toml")
+    with pytest.raises(DataFileError, match="shipped ones are: default, faults, regression"):
+        load_suite("defualt")
+
     bad = tmp_path / "bad.toml"
     bad.write_text("[[scenario]\nname = ")
     with pytest.raises(ConfigError, match="not valid TOML"):
@@ -129,3 +135,10 @@ def test_object_is_placed_touching_the_fingertip(
     assert all(abs(x + 1e-4) < 2e-5 for x in dists), dists  # the planned 0.1 mm penetration
     setup.world.reset(setup.q_start)  # the start is open: no contact yet
     assert setup.world.contacts("index") == []
+
+
+def test_shipped_files_by_bare_name() -> None:
+    from qpfinger.control.factory import build_controller
+
+    assert load_suite("default").get("index_flat_pad").finger == "index"
+    assert build_controller("qp_no_pivot").name == "qp_no_pivot"
