@@ -70,7 +70,13 @@ def test_empty_pad_has_no_contact_features(layout: TaxelLayout) -> None:
     x = _fill(fx, [rng.normal(0.0, 2.0, (30, 3)) for _ in range(fx.window)])
     named = dict(zip(FEATURE_SCHEMA, x, strict=True))
     assert named["contact_frames"] == 0.0
-    for k in ("shear_ratio", "centroid_speed", "normal_turn", "force_turn", "shear_hf"):
+    for k in (
+        "shear_ratio",
+        "centroid_speed",
+        "shear_vibration",
+        "shear_vibration_now",
+        "shear_vs_normal_vibration",
+    ):
         assert named[k] == 0.0
     assert named["log_signal"] < 0.5
 
@@ -95,9 +101,42 @@ def test_a_still_press_against_a_sliding_one(layout: TaxelLayout) -> None:
     assert x_shear["contact_frames"] == 1.0
     assert x_still["centroid_speed"] < 0.05 and x_shear["centroid_speed"] < 0.05
     assert x_move["centroid_speed"] > 3.0  # ~75 mm/s of centroid motion: log(1 + 75) = 4.3
-    assert x_move["normal_turn"] > 2.0  # the normal turns by ~17 deg over the window
+    assert x_move["centroid_step"] > 1.0  # 0.5 mm per frame: log(1 + 5) = 1.8
+    assert x_still["centroid_step"] < 0.05
     assert x_still["shear_ratio"] < 0.01
     assert x_shear["shear_ratio"] == pytest.approx(0.5, abs=0.06)
+
+
+def test_shear_vibration_stands_out_of_the_noise(layout: TaxelLayout) -> None:
+    """A sheared press whose loaded taxels vibrate in shear (slip) against the same press with
+    white noise only: the vibration features rise; with noise only the shear-vs-normal one
+    stays near log 2 (white noise on two shear axes against one normal axis)."""
+    p0, n0 = layout.positions[12], layout.normals[12]
+    t_dir = np.cross(n0, [0.0, 0.0, 1.0])
+    t_dir /= np.linalg.norm(t_dir)
+    base = _press(layout, p0, n0 + 0.3 * t_dir)
+    loaded = base[:, 2] > 50.0
+    rng = np.random.default_rng(3)
+    out = {}
+    for name, vib in (("noise", 0.0), ("slip", 15.0)):
+        fx = FeatureExtractor(layout.positions, layout.rotations)
+        x = np.zeros(N_FEATURES)
+        for i in range(40):  # long enough for the smoothed features to settle
+            c = base + rng.normal(0.0, 2.0, base.shape)
+            c[loaded, :2] += rng.normal(0.0, vib, (int(loaded.sum()), 2))
+            assert fx.push(c, i * PERIOD)
+            if fx.ready:
+                x = fx.features()
+        out[name] = dict(zip(FEATURE_SCHEMA, x, strict=True))
+    noise, slip = out["noise"], out["slip"]
+    assert noise["shear_vs_normal_vibration"] == pytest.approx(math.log(2.0), abs=0.6)
+    assert noise["shear_vs_normal_vibration_slow"] == pytest.approx(math.log(2.0), abs=0.4)
+    assert slip["shear_vs_normal_vibration"] > noise["shear_vs_normal_vibration"] + 1.5
+    assert slip["shear_vs_normal_vibration_slow"] > noise["shear_vs_normal_vibration_slow"] + 1.5
+    for k in ("shear_vibration", "shear_vibration_now", "shear_vibration_slow"):
+        assert slip[k] > noise[k] + 0.5, k
+    # the load itself is the same: only the vibration features tell them apart
+    assert slip["shear_ratio"] == pytest.approx(noise["shear_ratio"], abs=0.05)
 
 
 def test_unloading_gives_a_negative_signal_rate(layout: TaxelLayout) -> None:
@@ -150,6 +189,11 @@ def test_bad_shapes_and_settings(layout: TaxelLayout) -> None:
         FeatureSettings(window=2)
     with pytest.raises(ConfigError, match="signal_scale"):
         FeatureSettings(signal_scale=0.0)
+    with pytest.raises(ConfigError, match="vibration_scale"):
+        FeatureSettings(vibration_scale=0.0)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="vibration_smoothing"):
+            FeatureSettings(vibration_smoothing=bad)
 
 
 def test_features_equal_on_any_input_dtype(layout: TaxelLayout) -> None:

@@ -37,12 +37,12 @@ from qpfinger.stability.training import (
 SMALL = GeneratorSettings(n_episodes=64, seed=4242)
 """The small set the retraining test generates (about 25 s on 2 cores)."""
 
-RETRAIN_ACCURACY_BOUND = 0.90
+RETRAIN_ACCURACY_BOUND = 0.95
 """Accuracy that retraining on the SMALL set must reach on its held-out episodes (split seed
-0, 30 % of the episodes: it scores 0.928). It is below the project's 98 % target, which the
-bundled model does not reach either (see ``test_bundled_model_meets_the_targets``). With a
-dozen test episodes the figure depends much on which episodes are drawn (0.84-0.95 over three
-split seeds): a few slow slides after a friction drop carry most of the errors."""
+0, 30 % of the episodes: it scores 0.984; 0.967-0.985 over three split seeds). It is below
+the project's 98 % target: with a dozen test episodes the figure depends on which episodes
+are drawn, and one slow, lightly loaded slide after a friction drop, missed for its whole
+duration, moves it by a point (see ``test_bundled_model_meets_the_targets``)."""
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +146,9 @@ def test_retraining_on_a_small_set(small: StabilityDataset) -> None:
     assert ev["n_train"] > ev["n_test"] > 0
     assert ev["accuracy"] >= RETRAIN_ACCURACY_BOUND
     assert ev["balanced_accuracy"] >= RETRAIN_ACCURACY_BOUND
-    assert ev["roc_auc"] >= 0.95
+    assert ev["roc_auc"] >= 0.99
     assert ev["heldout_object_accuracy"] >= RETRAIN_ACCURACY_BOUND
-    assert math.isfinite(ev["latency_ms_median"]) and ev["latency_ms_median"] <= 40.0
+    assert math.isfinite(ev["latency_ms_median"]) and ev["latency_ms_median"] <= 20.0
     # the exported model reproduces the pipeline's probabilities
     from qpfinger.stability.training import dataset_features
 
@@ -182,19 +182,22 @@ def test_bundled_model_figures_on_the_committed_evaluation_set(bundled) -> None:
         assert ev[k] == pytest.approx(recorded[k], abs=1e-9), k
     # floors just under the recorded figures (accuracy 0.927, balanced 0.912, held-out objects
     # 0.929, AUC 0.966, stable recall 0.970, latency 16 ms): a retrained model must not be worse
-    assert ev["accuracy"] >= 0.92
-    assert ev["balanced_accuracy"] >= 0.90
-    assert ev["heldout_object_accuracy"] >= 0.92
-    assert ev["roc_auc"] >= 0.96
+    assert ev["accuracy"] >= 0.97
+    assert ev["balanced_accuracy"] >= 0.96
+    assert ev["heldout_object_accuracy"] >= 0.97
+    assert ev["roc_auc"] >= 0.99
+    assert ev["unstable_recall"] >= 0.94  # missed slip or loss: <= 6 % of the unstable frames
     assert ev["stable_recall"] >= 0.96  # false "unstable" during stable pressing: <= 4 %
     assert ev["latency_ms_median"] <= 20.0
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="slow slides just above the 1 mm/s label threshold, with a steady footprint on "
-    "the pad, vibrate little and read like sticking contacts, so they are missed (accuracy "
-    "94.9 %, target 98 %); see 'Limits' in qpfinger.stability.training",
+    reason="accuracy 97.2 % and balanced accuracy 96.9 % on the committed evaluation set "
+    "(targets 98 and 97 %; held-out objects 98.2 % and latency 9 ms are met): slow, lightly "
+    "loaded slides near the 1 mm/s label threshold vibrate near the noise, and the first "
+    "frames after a label change are not yet in the window; see 'Limits' in "
+    "qpfinger.stability.training",
 )
 def test_bundled_model_meets_the_targets(bundled) -> None:
     _, ev = bundled

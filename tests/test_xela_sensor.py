@@ -307,3 +307,16 @@ def test_a_sliding_contact_vibrates_in_shear_a_sticking_one_does_not() -> None:
 
     assert shear_spread(0.0) <= 1.0  # quantisation only
     assert shear_spread(0.01) > 20.0
+    # the simulator's creep of a sticking contact (about 0.2 mm/s) does not vibrate; a slow
+    # slide (1.5 mm/s) already shows most of the stick-slip amplitude of a fast one
+    assert shear_spread(0.0003) <= 1.0
+    assert shear_spread(0.0015) > 0.5 * shear_spread(0.01)
+
+
+def test_slip_vibration_onset_must_be_below_full_speed() -> None:
+    from qpfinger.tactile import TactileSensorSettings
+
+    with pytest.raises(ConfigError, match="slip_speed_ref"):
+        TactileSensorSettings(slip_speed_stick=0.002, slip_speed_ref=0.002)
+    with pytest.raises(ConfigError, match="slip_speed_stick"):
+        TactileSensorSettings(slip_speed_stick=-0.001)

@@ -35,6 +35,8 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from math import exp as _exp
+from math import isfinite as _isfinite
 from operator import mul as _mul
 from pathlib import Path
 from typing import Any
@@ -308,6 +310,8 @@ class StabilityClassifier:
         self._w, self._b = model.weights()
         self._threshold = model.threshold
         self._max_gap = model.max_gap
+        self._window = model.features.window
+        self._stale_after = model.stale_after
         self._extractors: dict[str, FeatureExtractor] = {}
         self.finger: str | None = None
         if finger is not None:
@@ -375,7 +379,7 @@ class StabilityClassifier:
             self._last = self._add(frame)
         elif frame is None and self._last_ts == -math.inf:
             return self._last
-        if t - self._last_received > self.model.stale_after:
+        if t - self._last_received > self._stale_after:
             return Stability(0.0, 0, REASON_STALE)
         return self._last
 
@@ -404,18 +408,18 @@ class StabilityClassifier:
         self._last_ts = ts
         if not fx.push(frame.counts, ts):
             return Stability(0.0, 0, REASON_NAN)
-        if not fx.ready:
+        if fx._count < self._window:
             why = REASON_GAP if gap else REASON_SHORT
             return Stability(0.0, 0, f"{why}: {fx.filled} of {fx.window} frames")
         z = self._b + sum(map(_mul, self._w, fx.feature_list()))
         if z >= 0.0:
-            p = 1.0 / (1.0 + math.exp(-z))
+            p = 1.0 / (1.0 + _exp(-z))
         elif z > -745.0:
-            e = math.exp(z)
+            e = _exp(z)
             p = e / (1.0 + e)
         else:
             p = 0.0
-        if not math.isfinite(p):
+        if not _isfinite(p):
             return Stability(0.0, 0, REASON_NAN_P)
         return Stability(p, 1 if p >= self._threshold else 0)
 

@@ -31,6 +31,7 @@ DEFAULT_RECIPE: dict[str, Any] = {
     "eval_episodes": 100,
     "eval_seed": 777,
     "split_seed": 0,
+    "class_weight": None,
 }
 """Seeds and sizes of the bundled model and evaluation set (``train --rebuild-default``)."""
 
@@ -64,6 +65,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--test-size", type=float, default=0.25)
     t.add_argument("--C", type=float, default=1.0, help="inverse regularisation strength")
     t.add_argument("--window", type=int, default=8, help="frames per feature window")
+    t.add_argument(
+        "--class-weight",
+        choices=("none", "balanced"),
+        default="none",
+        help="class weights of the fit (none: every frame weighs the same; balanced: both "
+        "classes weigh the same)",
+    )
     t.add_argument("--json", action="store_true", help="print the evaluation as one JSON object")
     t.add_argument(
         "--rebuild-default",
@@ -143,6 +151,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             seed=args.seed,
             test_size=args.test_size,
             C=args.C,
+            class_weight=None if args.class_weight == "none" else args.class_weight,
             features=FeatureSettings(window=args.window),
         ),
     )
@@ -190,7 +199,7 @@ def rebuild_default(
     )
     if keep_training_data is not None:
         data.save(keep_training_data)
-    res = train(data, TrainSettings(seed=r["split_seed"]))
+    res = train(data, TrainSettings(seed=r["split_seed"], class_weight=r["class_weight"]))
     evset = generate_dataset(
         GeneratorSettings(n_episodes=r["eval_episodes"], seed=r["eval_seed"]),
         n_jobs=n_jobs,

@@ -12,15 +12,21 @@ normal and rotation in {E}, a the activity threshold [counts] and s_0 the signal
 * n = sum_k w_k n_k / ||.||: the contact normal in {E};
 * F = sum_k R_Ek counts_k: the pseudo-force in {E}; F_n = F . n, F_t = F - F_n n;
 * m = #{k : z_k > a}: the active taxels;
-* rho = sqrt(sum_k w_k |p_k|^2 / W - |c|^2): the spread of the load about c [m].
+* rho = sqrt(sum_k w_k |p_k|^2 / W - |c|^2): the spread of the load about c [m];
+* D_kj = r_kj(t) - 2 r_kj(t - 1) + r_kj(t - 2): the second difference of taxel k's count on
+  axis j (x, y shear, z normal) over the last three frames [counts], and its load-weighted
+  energies E_s = sum_k w_k (D_kx^2 + D_ky^2) / W and E_n = sum_k w_k D_kz^2 / W [counts^2];
+  E-bar is their exponential average over frames, E-bar <- E-bar + alpha (E - E-bar) with
+  alpha = ``vibration_smoothing`` (0.1: a time constant of about 10 frames, 65 ms);
+* T = |F_t| / max(m, 1) + t_0: the shear per loaded taxel [counts], t_0 = ``vibration_scale``.
 
 A frame is in contact when W > ``min_contact_weight``. The features that need a contact
-(ratio, motion, turns, high-frequency energy, spread change) are computed over the TRAILING
-run of L frames in contact (the newest frames), and are 0 when L < 3, so that noise on an
-empty pad never looks like motion and a contact that has just formed is judged on its own
-frames, not on the empty ones before it. Slopes are ordinary least-squares slopes over the
-frames' timestamps, so that a dropped frame does not distort them; "first" below is the first
-frame of that run, "last" and "prev" the newest two frames.
+(ratio, motion, vibration, spread change) are computed over the TRAILING run of L frames in
+contact (the newest frames), and are 0 when L < 3, so that noise on an empty pad never looks
+like motion and a contact that has just formed is judged on its own frames, not on the empty
+ones before it. Slopes are ordinary least-squares slopes over the frames' timestamps, so that
+a dropped frame does not distort them; "first" below is the first frame of that run, "last"
+and "prev" the newest two frames.
 
 The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contact:
 
@@ -43,18 +49,34 @@ The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contac
    creeps across the pad moves its centroid; a sticking one keeps it (to the noise).
 7. ``centroid_step`` = log(1 + |c_last - c_prev| / 0.1 mm): the last step of the centroid,
    the fastest cue of a contact that jumps (slides over an edge, breaks loose).
-8. ``normal_turn`` = log(1 + angle(n_first, n_last) / 1 deg): the contact normal in {E}
-   turns when the fingertip rolls or slides over a curved object.
-9. ``force_turn`` = log(1 + angle(F_first, F_last) / 1 deg): the pseudo-force turns when
-   friction saturates and its direction follows the sliding velocity instead of the command.
-10. ``shear_hf`` = log(1 + 100 rms(second difference of F_t) / (mean S^+ + s_0)): the
-    high-frequency energy of the shear: slip makes a tactile skin vibrate (stick-slip,
-    texture); in the simulator it marks the jerks of breaking loose and of sticking again.
-11. ``spread_change`` = log(1 + |rho_last - rho_first| / 0.1 mm): the contact patch grows,
-    shrinks or splits (two contact points) when the contact moves, rolls onto an edge or
-    loses its seat; a stable press keeps its footprint.
-12. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
-    edge or a vanishing contact few.
+8. ``spread_change`` = log(1 + |rho_last - rho_first| / 0.1 mm): the contact patch grows,
+   shrinks or splits (two contact points) when the contact moves, rolls onto an edge or
+   loses its seat; a stable press keeps its footprint.
+9. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
+   edge or a vanishing contact few.
+10. ``shear_vibration`` = log(1 + 10 sqrt(mean_run E_s) / T), over the run's L - 2 second
+    differences (the first two of the run reach frames before it): the high-frequency energy
+    of the shear at the loaded taxels, against the shear they carry. A sliding elastomer
+    contact stick-slips: each slip event drops the friction force by a fraction of itself,
+    so the shear of the taxels under the contact fluctuates by a fraction of its value,
+    whatever the load; a sticking contact's shear follows the (smooth) load. Per taxel and
+    weighted by the load, not on the summed F_t, so that the noise of the unloaded taxels
+    stays out and fluctuations of neighbouring taxels do not cancel.
+11. ``shear_vibration_now`` = the same from the newest two second differences: the onset and
+    the end of a slide within two frames (re-stick, break-away).
+12. ``shear_vibration_slow`` = the same from E-bar_s: a slow, steady slide whose vibration is
+    weak against the noise, averaged over a longer time than the window.
+13. ``shear_vs_normal_vibration`` = log((mean_run E_s + 1) / (mean_run E_n + 1)): stick-slip
+    shakes the shear axes, far less the normal one, while white noise shakes all three
+    alike (the feature is then about log 2, two shear axes against one normal): a measure of
+    the vibration that needs no knowledge of the sensor's noise level.
+14. ``shear_vs_normal_vibration_slow`` = log((E-bar_s + 1) / (E-bar_n + 1)): the same,
+    averaged longer (slow slides).
+
+Features 10-14 replace, in schema version 2, the vibration of the summed shear F_t and the
+turns of the contact normal and of the pseudo-force (version 1), which added nothing to the
+trained model's accuracy once the per-taxel vibration was there and cost the time of the
+per-taxel second differences (features + prediction stay within 15 us per frame).
 
 The schema has a name and version (:data:`FEATURE_SCHEMA_NAME`, :data:`FEATURE_SCHEMA_VERSION`);
 a model file records them and :class:`~qpfinger.stability.classifier.StabilityClassifier`
@@ -67,6 +89,10 @@ import math
 from collections import deque
 from dataclasses import asdict, dataclass
 from itertools import islice
+from math import isfinite as _isfinite
+from math import log as _log
+from math import log1p as _log1p
+from math import sqrt as _sqrt
 from operator import mul as _mul
 from typing import Any
 
@@ -76,7 +102,7 @@ from qpfinger.exceptions import ConfigError, InputError
 from qpfinger.types import FloatArray
 
 FEATURE_SCHEMA_NAME = "qpfinger-tactile-stability"
-FEATURE_SCHEMA_VERSION = 1
+FEATURE_SCHEMA_VERSION = 2
 FEATURE_SCHEMA: tuple[str, ...] = (
     "log_signal",
     "log_signal_min",
@@ -86,17 +112,17 @@ FEATURE_SCHEMA: tuple[str, ...] = (
     "shear_ratio_rate",
     "centroid_speed",
     "centroid_step",
-    "normal_turn",
-    "force_turn",
-    "shear_hf",
     "spread_change",
     "active_taxels",
+    "shear_vibration",
+    "shear_vibration_now",
+    "shear_vibration_slow",
+    "shear_vs_normal_vibration",
+    "shear_vs_normal_vibration_slow",
 )
 """Names of the features, in the order of the feature vector."""
 
 N_FEATURES = len(FEATURE_SCHEMA)
-
-_RAD2DEG = 180.0 / math.pi
 
 
 @dataclass(frozen=True)
@@ -113,22 +139,42 @@ class FeatureSettings:
         min_contact_weight: W above which a frame is in contact [counts] (60: a light press
             of 0.3-0.5 N at the edge of the taxel array, where part of the load falls beside
             it, gives W of about 100-150; the noise of an empty pad stays near 0).
+        vibration_scale: t_0, added to the shear per loaded taxel T [counts] (10: a few times
+            the white noise), so that a press with almost no shear does not turn its noise
+            into a large relative vibration.
+        vibration_smoothing: alpha of the exponential average of the vibration energies [-]
+            (0.1 per frame: a time constant of about 10 frames, 65 ms at 150 Hz).
     """
 
     window: int = 8
     activity_threshold: float = 10.0
     signal_scale: float = 50.0
     min_contact_weight: float = 60.0
+    vibration_scale: float = 10.0
+    vibration_smoothing: float = 0.1
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 3:
             raise ConfigError(f"feature window must be an integer >= 3 frames, got {self.window}")
-        for name in ("activity_threshold", "signal_scale", "min_contact_weight"):
+        names = (
+            "activity_threshold",
+            "signal_scale",
+            "min_contact_weight",
+            "vibration_scale",
+            "vibration_smoothing",
+        )
+        for name in names:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"feature setting {name} must be finite and >= 0, got {v!r}")
-        if self.signal_scale <= 0:
-            raise ConfigError("feature setting signal_scale must be > 0 [counts]")
+        for name in ("signal_scale", "vibration_scale"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"feature setting {name} must be > 0 [counts]")
+        if not 0.0 < self.vibration_smoothing <= 1.0:
+            raise ConfigError(
+                "feature setting vibration_smoothing must be in (0, 1], "
+                f"got {self.vibration_smoothing}"
+            )
 
     def to_json(self) -> dict[str, Any]:
         """The settings as plain JSON values."""
@@ -166,25 +212,51 @@ class FeatureExtractor:
         self._B = np.ascontiguousarray(
             np.column_stack([np.ones(n), P, R[:, :, 2], np.einsum("ij,ij->i", P, P)])
         )
-        # F = sum_k R_Ek counts_k and S = sum_k z_k as one (90, 4) product of the flat counts
-        M = np.zeros((n, 3, 4))
-        M[:, :, :3] = np.transpose(R, (0, 2, 1))  # counts_k . R_Ek^T[:, i] = (R_Ek counts_k)_i
-        M[:, 2, 3] = 1.0
-        self._M = np.ascontiguousarray(M.reshape(3 * n, 4))
+        # F = sum_k R_Ek counts_k and S = sum_k z_k as one (4, 3n) product of the counts,
+        # taken axis-major (x of every taxel, then y, then z): column j n + k is taxel k, axis j
+        M = np.zeros((3, n, 4))
+        M[:, :, :3] = np.transpose(R, (2, 0, 1))  # counts_kj R_Ek[i, j] summed over j and k
+        M[2, :, 3] = 1.0
         self._n3 = 3 * n
-        self._BM = np.zeros((4 * n, 12))
-        self._BM[: 3 * n, :4] = self._M
-        self._BM[3 * n :, 4:] = self._B
-        self._v = np.zeros(4 * n)
-        self._w = self._v[3 * n :]  # a view: the thresholded loads w_k
+        # one matrix for both: [[M^T, 0], [0, B^T], [0, dd^2]] (15, 4n); rows 12-14 hold the
+        # squared second differences of the counts (axis-major), written per frame, so that the
+        # same product also gives their w-weighted sums
+        BM = np.zeros((15, 4 * n))
+        BM[:4, : 3 * n] = M.reshape(3 * n, 4).T
+        BM[4:12, 3 * n :] = self._B.T
+        self._BM = BM
+        self._dd2 = BM[12:15, 3 * n :]  # (3, n) view, rows contiguous
+        # the last three frames' [counts (axis-major), w], as the rows of one ring, newest at
+        # row self._cur, and a scratch row for summarise(); with c the ring's coefficients of
+        # the newest row (1), the one before (-2) and the oldest (1), c @ ring is the second
+        # difference of the counts
+        self._ring = np.zeros((3, 4 * n))
+        self._bufs = (*(self._views(self._ring[i]) for i in range(3)), self._views(np.zeros(4 * n)))
+        self._cur = 0
+        coef = np.zeros((3, 3))
+        for r in range(3):
+            coef[r, r], coef[r, (r - 1) % 3], coef[r, (r - 2) % 3] = 1.0, -2.0, 1.0
+        self._coef = tuple(np.ascontiguousarray(c) for c in coef)
+        self._dd = np.zeros(4 * n)  # second difference of the ring (counts part used)
+        self._dd_counts = self._dd[: 3 * n].reshape(3, n)
         self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
+        self._alpha = self.settings.vibration_smoothing
+        self._min_w = self.settings.min_contact_weight
+        self._s0 = self.settings.signal_scale
+        self._t0 = self.settings.vibration_scale
         # the window: per-frame numbers, load patterns and timestamps, oldest first
         N = self.settings.window
         self._rows: deque[tuple[float, ...]] = deque(maxlen=N)
-        # columns: t, S, S^+, W, c_x, c_y, c_z, shear ratio, |second difference of F_t|^2
+        # columns: t, S, S^+, c_x, c_y, c_z, shear ratio, E_s and E_n (the taxels'
+        # load-weighted second-difference energies, shear and normal)
         self._cols: tuple[deque[float], ...] = tuple(deque(maxlen=N) for _ in range(9))
         self.reset()
+
+    def _views(self, v: FloatArray) -> tuple[FloatArray, ...]:
+        """(buffer, counts (3, n) axis-major, normal counts (n,), w (n,)) views of a buffer."""
+        n = self.n_taxels
+        return (v, v[: 3 * n].reshape(3, n), v[2 * n : 3 * n], v[3 * n :])
 
     @classmethod
     def for_finger(cls, finger: str, settings: FeatureSettings | None = None) -> FeatureExtractor:
@@ -199,7 +271,8 @@ class FeatureExtractor:
         """Empty the window."""
         self._count = 0
         self._rows.clear()
-        self._ft1 = self._ft2 = (0.0, 0.0, 0.0)  # F_t one and two frames back
+        self._ema_s = self._ema_n = 0.0
+        self._run = 0  # frames in contact in a row, up to the newest
         for col in self._cols:
             col.clear()
 
@@ -229,29 +302,38 @@ class FeatureExtractor:
         (S, W, c_x, c_y, c_z, n_x, n_y, n_z, F_x, F_y, F_z, F_n, F_t,x, F_t,y, F_t,z, ratio,
         m, rho) with rho the load's spread about c [m]. NaN or Inf in ``counts`` give a
         non-finite S or W (they propagate through the products)."""
+        C = np.asarray(counts, dtype=float)
+        if C.shape != self._shape:
+            raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
+        views = self._bufs[3]  # the scratch row
+        views[1][...] = C.T
+        return self._summarise(views)[:18]
+
+    def _summarise(self, views: tuple[FloatArray, ...]) -> tuple[float, ...]:
+        """:meth:`summarise` of the counts in ``views``, followed by the w-weighted sums of
+        the squared second differences in columns 12-14 of the product (x, y, z)."""
         st = self.settings
-        # one product of [flat counts, w] with the block matrix [[M, 0], [0, B]]
-        v = self._v
-        v[: self._n3] = counts.reshape(-1)
-        w = self._w
-        np.subtract(counts[:, 2], st.activity_threshold, out=w)
+        v, _, z, w = views
+        np.subtract(z, st.activity_threshold, out=w)
         np.maximum(w, 0.0, out=w)
-        fx, fy, fz, S, W, px, py, pz, nx, ny, nz, p2 = (v @ self._BM).tolist()
+        fx, fy, fz, S, W, px, py, pz, nx, ny, nz, p2, ex, ey, ez = np.dot(self._BM, v).tolist()
         active = float(np.count_nonzero(w))
         if W > 0.0:
             cx, cy, cz = px / W, py / W, pz / W
             r2 = p2 / W - cx * cx - cy * cy - cz * cz
-            rho = math.sqrt(r2) if r2 > 0.0 else 0.0
+            rho = _sqrt(r2) if r2 > 0.0 else 0.0
         else:
             cx, cy, cz = self._pad_centre_list
             rho = 0.0
-        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nn = _sqrt(nx * nx + ny * ny + nz * nz)
         if nn > 0.0:
             nx, ny, nz = nx / nn, ny / nn, nz / nn
         fn = fx * nx + fy * ny + fz * nz
         tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
-        ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
-        return (S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active, rho)
+        ratio = _sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
+        return (
+            S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active, rho, ex, ey, ez
+        )
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
         """Add one frame to the window.
@@ -270,35 +352,40 @@ class FeatureExtractor:
         C = np.asarray(counts, dtype=float)
         if C.shape != self._shape:
             raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
-        row = self.summarise(C)
+        cur = self._cur + 1 if self._cur < 2 else 0
+        views = self._bufs[cur]
+        views[1][...] = C.T
+        # per-taxel second differences of the counts, squared into the product's matrix
+        np.dot(self._coef[cur], self._ring, out=self._dd)
+        np.square(self._dd_counts, out=self._dd2)
+        row = self._summarise(views)
         # NaN and Inf in any reading propagate through the products into S + F or W
         if not (
-            math.isfinite(timestamp) and math.isfinite(row[0] + row[1] + row[8] + row[9] + row[10])
+            _isfinite(timestamp) and _isfinite(row[0] + row[1] + row[8] + row[9] + row[10])
         ):
             self.reset()
             return False
-        S = row[0]
-        tx, ty, tz = row[12], row[13], row[14]
-        if self._count >= 2:  # newest second difference of the shear F_t
-            (bx, by, bz), (ax, ay, az) = self._ft1, self._ft2
-            ux = tx - 2.0 * bx + ax
-            uy = ty - 2.0 * by + ay
-            uz = tz - 2.0 * bz + az
-            d2 = ux * ux + uy * uy + uz * uz
+        self._cur = cur
+        load = row[1]  # W
+        self._run = self._run + 1 if load > self._min_w else 0
+        if self._count >= 2 and load > 0.0:  # the second difference spans three frames
+            es, en = (row[18] + row[19]) / load, row[20] / load
         else:
-            d2 = 0.0
-        self._ft2 = self._ft1
-        self._ft1 = (tx, ty, tz)
-        c_t, c_s, c_sp, c_w, c_x, c_y, c_z, c_r, c_d2 = self._cols  # deques of length <= N
+            es = en = 0.0
+        a = self._alpha
+        self._ema_s += a * (es - self._ema_s)
+        self._ema_n += a * (en - self._ema_n)
+        S = row[0]
+        c_t, c_s, c_sp, c_x, c_y, c_z, c_r, c_es, c_en = self._cols  # length <= N
         c_t.append(float(timestamp))
         c_s.append(S)
         c_sp.append(S if S > 0.0 else 0.0)
-        c_w.append(row[1])
         c_x.append(row[2])
         c_y.append(row[3])
         c_z.append(row[4])
         c_r.append(row[15])
-        c_d2.append(d2)
+        c_es.append(es)
+        c_en.append(en)
         self._rows.append(row)
         self._count += 1
         return True
@@ -318,9 +405,8 @@ class FeatureExtractor:
     def feature_list(self) -> list[float]:
         """:meth:`features` as a list of floats (the classifier's fast path, plain Python
         arithmetic on the window's per-frame numbers); the window must be full."""
-        st = self.settings
-        s0 = st.signal_scale
-        ts, S, Sp, W, cx, cy, cz, ratio, d2 = self._cols
+        s0 = self._s0
+        ts, S, Sp, cx, cy, cz, ratio, es, en = self._cols
         N = len(ts)
         tm = sum(ts) / N
         tc = [t - tm for t in ts]
@@ -331,21 +417,15 @@ class FeatureExtractor:
         first = rows[0]
         prev = rows[N - 2]
         last = rows[N - 1]
-        x = [0.0] * N_FEATURES
-        x[0] = math.log1p(Sp[-1] / s0)
-        x[1] = math.log1p(min(Sp) / s0)
-        x[3] = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
-        x[12] = last[16] / 10.0
+        x0 = _log1p(Sp[-1] / s0)
+        x1 = _log1p(min(Sp) / s0)
+        x3 = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
+        x9 = last[16] / 10.0
         # the trailing run of frames in contact: the contact features use only those frames
-        thr = st.min_contact_weight
-        L = 0
-        for w in reversed(W):
-            if not w > thr:
-                break
-            L += 1
-        x[2] = L / N
+        L = self._run if self._run < N else N
+        x2 = L / N
         if L < 3:
-            return x
+            return [x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0, 0.0, x9, 0.0, 0.0, 0.0, 0.0, 0.0]
         k = N - L
         if k:
             tsL = list(islice(ts, k, None))
@@ -354,37 +434,43 @@ class FeatureExtractor:
             den = sum(map(_mul, tc, tc))
             inv = 1.0 / den if den > 0.0 else 0.0
             first = rows[k]
-            s_run = sum(islice(Sp, k, None)) / L + s0
-        else:
-            s_run = s_mean
-        x[4] = min(last[15], 3.0)
-        if k:  # the run's samples: tc has L entries, the columns N; skip the first k
+            # the run's samples: tc has L entries, the columns N; skip the first k
             ratio, cx, cy, cz = (islice(c, k, None) for c in (ratio, cx, cy, cz))  # type: ignore[assignment]
-        x[5] = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
+        x4 = min(last[15], 3.0)
+        x5 = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
         vx = sum(map(_mul, tc, cx))
         vy = sum(map(_mul, tc, cy))
         vz = sum(map(_mul, tc, cz))
-        x[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
+        x6 = _log1p(_sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
         dx = last[2] - prev[2]
         dy = last[3] - prev[3]
         dz = last[4] - prev[4]
-        x[7] = math.log1p(math.sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
-        x[8] = math.log1p(_angle_deg(first[5], first[6], first[7], last[5], last[6], last[7]))
-        x[9] = math.log1p(_angle_deg(first[8], first[9], first[10], last[8], last[9], last[10]))
-        # the first two second differences of the run reach frames before it: left out
-        e2 = sum(islice(d2, k + 2, None))
-        x[10] = math.log1p(100.0 * math.sqrt(e2 / (L - 2)) / s_run)
-        x[11] = math.log1p(abs(last[17] - first[17]) * 1e4)
-        return x
+        x7 = _log1p(_sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
+        x8 = _log1p(abs(last[17] - first[17]) * 1e4)
+        # the taxels' shear vibration: over the run (its L - 2 second differences; the first
+        # two reach frames before it), the newest two, and smoothed over time
+        nv = L - 2
+        e_s = sum(islice(es, N - nv, None)) / nv
+        e_n = sum(islice(en, N - nv, None)) / nv
+        e_now = (es[-1] + es[-2]) * 0.5 if nv >= 2 else es[-1]
+        ema_s = self._ema_s
+        t_k = _sqrt(last[12] * last[12] + last[13] * last[13] + last[14] * last[14])
+        inv_t = 10.0 / (t_k / max(last[16], 1.0) + self._t0)
+        return [
+            x0,
+            x1,
+            x2,
+            x3,
+            x4,
+            x5,
+            x6,
+            x7,
+            x8,
+            x9,
+            _log1p(_sqrt(e_s) * inv_t),
+            _log1p(_sqrt(e_now) * inv_t),
+            _log1p(_sqrt(ema_s) * inv_t),
+            _log((e_s + 1.0) / (e_n + 1.0)),
+            _log((ema_s + 1.0) / (self._ema_n + 1.0)),
+        ]
 
-
-def _angle_deg(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> float:
-    """Angle between two 3-vectors [deg] (0 when either is zero), via atan2 (accurate near 0)."""
-    cx = ay * bz - az * by
-    cy = az * bx - ax * bz
-    cz = ax * by - ay * bx
-    s = math.sqrt(cx * cx + cy * cy + cz * cz)
-    c = ax * bx + ay * by + az * bz
-    if s == 0.0 and c == 0.0:
-        return 0.0
-    return math.atan2(s, c) * _RAD2DEG

@@ -26,14 +26,24 @@ frame of every episode, as in the control loop, and scores the labelled frames:
 Limits of what the simulated sensor can tell
 --------------------------------------------
 The simulated uSkin (:class:`qpfinger.tactile.XelaSensor`) maps the contact forces and their
-location on the pad to the taxel readings, plus a slip vibration on the shear axes whose
-amplitude grows with the sliding speed up to 5 mm/s (``slip_vibration``). A slow slide, just
-above the 1 mm/s label threshold, at a steady load and with a steady footprint on the finger,
-vibrates little and otherwise reads as a sticking contact: its shear ratio sits at mu, which a
-stable hold on a more slippery object shares. Such frames, mostly from slow slides after a
-friction drop, are the bulk of the classifier's errors. The onset of slip (the ratio
-saturating, the shear collapsing or jumping, the centroid starting to move), contact loss and
-re-contact are detected within a few frames.
+location on the pad to the taxel readings, plus a stick-slip vibration on the shear axes
+(``slip_vibration``) whose amplitude is a fraction of the tangential load, rising from 0 at
+0.5 mm/s to full at 2 mm/s. Two kinds of frames remain hard, and make most of the errors:
+
+* slow slides near the 1 mm/s label threshold with a light tangential load (after a friction
+  drop, the friction force left is small): the vibration is a fraction of a small load, near
+  the noise, and the footprint on the pad does not move; likewise stable frames that creep
+  at 0.5-1 mm/s at the edge of the friction cone, whose rim already vibrates a little. The
+  sensor's response is continuous in the sliding speed while the label jumps at 1 mm/s;
+* the first frames after a change of the label (slip starting or ending, re-contact), which
+  the window has not seen yet.
+
+Errors cluster by episode (a slide that is missed is missed for its whole duration), so the
+figures of a small evaluation set move by about a point from one set of episodes to another.
+
+The training episodes are driven by a smooth force law. In the closed loop a controller's own
+force fluctuations shake the shear of the loaded taxels too, and can read as stick-slip (the
+paper's law on a calibrated fingertip against a sphere: see ``docs/tactile.md``).
 """
 
 from __future__ import annotations
@@ -82,9 +92,12 @@ class TrainSettings:
         test_size: share of the (not held-out) episodes kept for testing [-].
         C: inverse L2 regularisation strength of the logistic regression [-].
         class_weight: None (default: every frame weighs the same, the paper's plain logistic
-            regression) or "balanced" (both classes weigh the same in the fit; it trades a
-            few points of stable recall, i.e. more false "unstable" during stable pressing,
-            for recall of slip).
+            regression) or "balanced" (both classes weigh the same in the fit, each frame by
+            the inverse of its class's share; unstable frames are about a third of the
+            labelled ones). Balanced trades about a point of stable recall for one of unstable
+            recall at about the same accuracy; in the closed loop the false "unstable" it adds
+            during stable pressing interrupt force control (the controller's own force
+            fluctuations read a little like stick-slip), so the bundled model does without.
         features: feature extractor settings.
     """
 

@@ -27,7 +27,7 @@ expressed in {E}):
 3. Baseline: a residual offset o_k ~ N(0, offset_std^2) left by the tare, plus a slow drift
    b_k(t) (random walk: b_k(t + dt) = b_k(t) + drift_std sqrt(dt) N(0, 1)).
 4. White noise n_k ~ N(0, noise_std^2) per sample, and, while a contact slides, a shear
-   vibration (``slip_vibration``: stick-slip and texture).
+   vibration (``slip_vibration``: stick-slip and texture, from the onset of slip on).
 5. Saturation to +-full_scale and quantisation to multiples of ``quantisation`` counts:
 
        counts_k = q round(clip(r_k + o_k + b_k + n_k, -full_scale, full_scale) / q)
@@ -93,10 +93,26 @@ class TactileSensorSettings:
             elastomer contact does not glide smoothly; stick-slip and surface texture modulate
             the friction force by tens of percent at 10^2 Hz, which is how tactile skins sense
             slip. Each sample adds to the shear axes of the taxels under a contact a random
-            force of standard deviation slip_vibration |F_t| min(v / slip_speed_ref, 1), with
-            |F_t| the contact's tangential load and v its sliding speed, shared by the same
-            kernel as the load (modelling choice). Zero while the contact sticks.
-        slip_speed_ref: sliding speed at which the vibration is full [m/s]. 0.005 (5 mm/s).
+            force of standard deviation slip_vibration |F_t| r(v), with |F_t| the contact's
+            tangential load, v its sliding speed and r the onset ramp
+
+                r(v) = clip((v - slip_speed_stick) / (slip_speed_ref - slip_speed_stick), 0, 1),
+
+            shared by the same kernel as the load (modelling choice). Zero while the contact
+            sticks. Stick-slip of a soft pad (Baumberger and Caroli, Adv. Phys. 55, 2006;
+            Schallamach waves of rubber) drops the friction force by about (mu_s - mu_k) F_n,
+            a fraction of |F_t|, at each slip event, whatever the driving speed; the speed
+            sets how often: with the pad's tangential stiffness k_t ~ 10^3-10^4 N/m an event
+            slips delta = (mu_s - mu_k) F_n / k_t ~ 10 um, so from about 1 mm/s on the events
+            come at v / delta ~ 10^2 Hz, about once per 150 Hz sample or faster, and the
+            sampled shear fluctuates by their full size. Below that the contact sticks.
+        slip_speed_stick: sliding speed below which the contact is taken to stick [m/s].
+            0.0005: MuJoCo's soft contact creeps at about 0.2 mm/s under a tangential load
+            inside the friction cone (a regularisation artefact, not sliding: a sticking real
+            pad only deforms); from about 0.5 mm/s the load is at the cone's edge, where the
+            rim of a soft pad slips first (partial slip), and the vibration starts.
+        slip_speed_ref: sliding speed at which the vibration is full [m/s]. 0.002 (2 mm/s:
+            gross slip, stick-slip events at about the sampling rate or faster, see above).
         calibrated: True gives an ideal, calibrated sensor: every axis of every taxel has
             the gain g_n (no spread, no cross-talk, no shear/normal difference), so
             counts / gain_normal are Newtons. Offset, drift, noise, quantisation, saturation,
@@ -117,7 +133,8 @@ class TactileSensorSettings:
     quantisation: float = 1.0
     full_scale: float = 5000.0
     slip_vibration: float = 0.3
-    slip_speed_ref: float = 0.005
+    slip_speed_stick: float = 0.0005
+    slip_speed_ref: float = 0.002
     calibrated: bool = False
     seed: int = 0
 
@@ -146,12 +163,18 @@ class TactileSensorSettings:
             "noise_std",
             "quantisation",
             "slip_vibration",
+            "slip_speed_stick",
         )
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ConfigError(
                     f"tactile sensor setting {name} must be >= 0, got {getattr(self, name)}"
                 )
+        if self.slip_speed_ref <= self.slip_speed_stick:
+            raise ConfigError(
+                f"tactile sensor setting slip_speed_ref ({self.slip_speed_ref} m/s) must exceed "
+                f"slip_speed_stick ({self.slip_speed_stick} m/s)"
+            )
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ConfigError(f"tactile sensor setting seed must be an integer, got {self.seed!r}")
 
@@ -315,7 +338,7 @@ class XelaSensor:
         s = self.settings
         w, frc_E, slip = self._kernel(contacts, p, R)
         counts = np.einsum("kij,kj->ki", self._M, w.T @ frc_E)
-        if s.slip_vibration > 0.0 and np.any(slip > 0.0):
+        if s.slip_vibration > 0.0 and np.any(slip > s.slip_speed_stick):
             counts += self._slip_vibration(w, frc_E, slip)
         if self._t_last_sample is not None and s.drift_std > 0.0:
             dt = max(t - self._t_last_sample, 0.0)
@@ -337,14 +360,17 @@ class XelaSensor:
         """(n, 3) shear vibration of sliding contacts [counts] (see ``slip_vibration``)."""
         s = self.settings
         amp = np.zeros(len(slip))
+        v0, inv_dv = s.slip_speed_stick, 1.0 / (s.slip_speed_ref - s.slip_speed_stick)
         for i in range(len(slip)):
+            ramp = min(max((slip[i] - v0) * inv_dv, 0.0), 1.0)
+            if ramp == 0.0:
+                continue
             # tangential load about the surface normal under the contact (kernel-weighted)
             n_i = self._N_taxel.T @ w[i]
             nn = float(np.linalg.norm(n_i))
             f = frc_E[i]
             f_t = f - (f @ n_i) * n_i / (nn * nn) if nn > 0 else f
-            amp[i] = s.slip_vibration * float(np.linalg.norm(f_t)) * min(slip[i] / s.slip_speed_ref,
-                                                                         1.0)
+            amp[i] = s.slip_vibration * float(np.linalg.norm(f_t)) * ramp
         std = w.T @ amp  # [N] per taxel
         out = np.zeros((self._n, 3))
         out[:, :2] = (std * self._shear_gain)[:, None] * self._rng.standard_normal((self._n, 2))
