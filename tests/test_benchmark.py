@@ -176,8 +176,11 @@ def test_tsid_agrees_on_torques_where_the_formulations_coincide() -> None:
         assert a["force_max_abs"] < 1e-5, (config, a)
     # the comparison covers active friction and torque constraints, not only free optima
     assert result["reduced"]["active_pyramid"] + result["reduced_motion"]["active_pyramid"] > 0
-    # where they differ, they differ (the full recipe is not TSID's problem)
+    # where they differ, they differ (the full recipe is not TSID's problem) ...
     assert result["full"]["tau_max_abs"] > result["reduced_motion"]["tau_max_abs"]
+    # ... but only by what docs/benchmarks.md explains (pyramid, force task, weighted vs hard
+    # contact): the rotation demand, orientation servo included, is the same on both sides
+    assert result["full"]["tau_max_abs"] < 1e-3, result["full"]  # 0.5 % of the smallest limit
 
 
 @needs_tsid

@@ -219,6 +219,7 @@ class PeerParameters:
     rotation_weight: float = 1.0
     k_theta: float = 20.0
     k_omega: float = 9.0
+    k_orientation: float = 0.0
     force_weight: float = 1.0e3
     qdd_weight: float = 1.0e-3
     min_fraction: float = 0.5
@@ -237,7 +238,8 @@ class PeerParameters:
             kw.update(pivot_weight=t["weight"], pivot_kp=t["kp"], pivot_kd=t["kd"])
         if "rotation" in r.tasks:
             t = r.tasks["rotation"]
-            kw.update(rotation_weight=t["weight"], k_theta=t["k_theta"], k_omega=t["k_omega"])
+            kw.update(rotation_weight=t["weight"], k_theta=t["k_theta"], k_omega=t["k_omega"],
+                      k_orientation=t.get("k_orientation", 0.0))  # fmt: skip
         if "normal_force" in r.tasks:
             kw["force_weight"] = r.tasks["normal_force"]["weight"]
         if "regularization" in r.tasks:
@@ -494,7 +496,16 @@ class TSIDFinger:
         c.setForceReference(-np.asarray(state.force_ref, dtype=float))
         c.setReference(pin.SE3(kin.R_WE, np.asarray(data.anchor, dtype=float)))
         if self.rotation is not None:
-            R_ref = pin.exp3(float(data.theta) * np.asarray(data.axis, dtype=float)) @ kin.R_WE
+            # TSID asks Kp log3(R_ref R^T) - Kd w with Kp = k_theta; ours k_theta theta r +
+            # k_R e_R - k_w w: the reference turned by theta r + (k_R / k_theta) e_R gives the
+            # same demand (log3(exp3(u)) = u below pi)
+            u = float(data.theta) * np.asarray(data.axis, dtype=float)
+            if self.config == "full" and p.k_orientation != 0.0:
+                from qpfinger.control.qp.rotation_task import orientation_error
+
+                e_R = np.asarray(orientation_error(data.orientation, kin.R_WE))
+                u = u + (p.k_orientation / p.k_theta) * e_R
+            R_ref = pin.exp3(u) @ kin.R_WE
             self.rotation.setReference(self._se3_sample(pin.SE3(R_ref, kin.p_tip)))
 
     def _se3_sample(self, M: Any) -> Any:

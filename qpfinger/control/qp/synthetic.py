@@ -14,6 +14,7 @@ import numpy as np
 
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.problem_data import QPData
+from qpfinger.geometry import axis_angle_to_matrix
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 
@@ -149,12 +150,15 @@ class SyntheticFinger:
 
 
 def qp_data(tick: SyntheticTick, pyramid: FrictionPyramid, anchor_offset: float = 0.001,
-            rng: np.random.Generator | None = None) -> QPData:  # fmt: skip
+            rng: np.random.Generator | None = None,
+            orientation_offset: float = 0.05) -> QPData:  # fmt: skip
     """Fill a :class:`QPData` from a synthetic tick as the controller would (no feedback).
 
     The target is the desired direction clamped into the pyramid's cone, the tangent basis
-    has ``o`` along its tangential part, the ratio is the target's, and the anchor is the
-    contact point moved by up to ``anchor_offset`` [m].
+    has ``o`` along its tangential part, the ratio is the target's, the anchor is the
+    contact point moved by up to ``anchor_offset`` [m], and the orientation reference (the
+    fingertip's orientation at the start of the direction phase) is the tip's orientation
+    turned by ``orientation_offset`` [rad] about a random axis.
     """
     rng = rng or np.random.default_rng(0)
     n = tick.normal
@@ -174,4 +178,8 @@ def qp_data(tick: SyntheticTick, pyramid: FrictionPyramid, anchor_offset: float 
     data.theta = math.atan2(s, float(tick.measured @ target))
     data.axis[:] = w / s if s > 1e-12 else fallback
     data.anchor[:] = tick.kinematics.p_point + rng.uniform(-anchor_offset, anchor_offset, 3)
+    axis = rng.normal(size=3)
+    data.orientation[:] = (
+        axis_angle_to_matrix(axis / np.linalg.norm(axis), orientation_offset) @ tick.kinematics.R_WE
+    )
     return data
