@@ -123,8 +123,17 @@ class SyntheticFinger:
             normal_force=normal_force,
         )
 
-    def trajectory(self, n_ticks: int, dt: float = 0.003) -> list[SyntheticTick]:
-        """``n_ticks`` consecutive ticks of a slow smooth motion (for warm-start studies)."""
+    def trajectory(
+        self, n_ticks: int, dt: float = 0.003, azimuth: float | None = None
+    ) -> list[SyntheticTick]:
+        """``n_ticks`` consecutive ticks of a slow smooth motion (for warm-start studies).
+
+        Args:
+            n_ticks: number of ticks.
+            dt: time between ticks [s].
+            azimuth: azimuth of the contact on the tip dome [rad] (e.g. the taxel pad's, so
+                that a simulated sensor sees it); None draws one at random.
+        """
         rng = self.rng
         q0 = self.model.neutral()
         lo, hi = self.q_min[self.slice], self.q_max[self.slice]
@@ -132,6 +141,8 @@ class SyntheticFinger:
         amp = rng.uniform(0.02, 0.08, 4)
         w = rng.uniform(2.0, 6.0, 4)
         polar0, az0 = rng.uniform(0.4, 1.0), rng.uniform(0, 2 * math.pi)
+        if azimuth is not None:
+            az0 = float(azimuth)
         am, ad = rng.uniform(0, 2 * math.pi, 2)
         ticks = []
         for k in range(n_ticks):
