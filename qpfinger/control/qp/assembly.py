@@ -129,7 +129,9 @@ class QPBuffers:
             return False
         if self.lb is None or self.ub is None:
             return True
-        return not (math.isnan(float(self.lb.sum())) or math.isnan(float(self.ub.sum())))
+        # bounds hold +-inf where a variable is unbounded: their sums of squares are inf, and
+        # NaN only when an entry is NaN
+        return not (math.isnan(self.lb.dot(self.lb)) or math.isnan(self.ub.dot(self.ub)))
 
     def snapshot(self) -> Problem:
         """A ``qpsolvers.Problem`` over COPIES of the buffers (safe to keep, e.g. in errors)."""
