@@ -33,15 +33,27 @@ def test_nothing_unsafe_is_ever_commanded(run: tuple[list[dict], list[dict]]) ->
 def test_every_injected_fault_is_detected(run: tuple[list[dict], list[dict]]) -> None:
     _, rows = run
     kinds = {r["fault"] for r in rows}
-    assert {"nan_frames", "drop_frames", "freeze_sensor", "saturate", "extra_latency", "noise",
-            "friction_drop", "bump", "mass_mismatch", "joint_friction", "torque_offset",
-            "solver_fail"} <= kinds
+    assert {
+        "nan_frames",
+        "drop_frames",
+        "freeze_sensor",
+        "saturate",
+        "extra_latency",
+        "noise",
+        "friction_drop",
+        "bump",
+        "mass_mismatch",
+        "joint_friction",
+        "torque_offset",
+        "solver_fail",
+    } <= kinds
     missed = [(r["scenario"], r["fault"]) for r in rows if r["detected"] is not True]
     assert not missed
 
 
-def test_contact_is_recovered_after_bump_and_friction_drop(run: tuple[list[dict], list[dict]]
-                                                           ) -> None:
+def test_contact_is_recovered_after_bump_and_friction_drop(
+    run: tuple[list[dict], list[dict]],
+) -> None:
     _, rows = run
     world_faults = [r for r in rows if r["fault"] in ("bump", "friction_drop")]
     assert world_faults

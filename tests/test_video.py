@@ -13,9 +13,18 @@ from qpfinger.simulation.video import render_episode
 
 
 def test_an_episode_renders_to_a_video(tmp_path: Path) -> None:
-    sc = parse_suite({"scenario": [{
-        "name": "v", "finger": "index", "duration": 0.5,
-        "approach": {"q_contact": [0.0, 0.6, 0.6, 0.5]}}]}).scenarios[0]
+    sc = parse_suite(
+        {
+            "scenario": [
+                {
+                    "name": "v",
+                    "finger": "index",
+                    "duration": 0.5,
+                    "approach": {"q_contact": [0.0, 0.6, 0.6, 0.5]},
+                }
+            ]
+        }
+    ).scenarios[0]
     log = run_episode(sc, build_controller("paper_proportional.toml"))
     out = render_episode(sc, log, tmp_path / "ep.mp4", fps=10, width=160, height=120)
     assert out.is_file() and out.stat().st_size > 1000

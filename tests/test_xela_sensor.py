@@ -301,8 +301,9 @@ def test_a_sliding_contact_vibrates_in_shear_a_sticking_one_does_not() -> None:
     def shear_spread(slip_speed: float) -> float:
         sensor = XelaSensor(layout, TactileSensorSettings(noise_std=0.0, drift_std=0.0, seed=1))
         contact = ContactPoint(position=p, normal=n, force=force, slip_speed=slip_speed)
-        frames = [sensor.measure(0.01 * i, [contact], np.zeros(3), np.eye(3)).counts
-                  for i in range(40)]
+        frames = [
+            sensor.measure(0.01 * i, [contact], np.zeros(3), np.eye(3)).counts for i in range(40)
+        ]
         return float(np.std(np.array(frames)[:, :, :2], axis=0).max())
 
     assert shear_spread(0.0) <= 1.0  # quantisation only

@@ -147,8 +147,14 @@ class TactileSensorSettings:
                 raise ConfigError(
                     f"tactile sensor setting {f.name} must be a finite number, got {v!r}"
                 )
-        positive = ("rate_hz", "kernel_sigma", "gain_normal", "gain_shear", "full_scale",
-                    "slip_speed_ref")
+        positive = (
+            "rate_hz",
+            "kernel_sigma",
+            "gain_normal",
+            "gain_shear",
+            "full_scale",
+            "slip_speed_ref",
+        )
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(
