@@ -58,10 +58,19 @@ def test_the_loop_makes_contact_and_switches_to_direction_control(baseline_log) 
 
 
 def test_measured_direction_matches_truth_with_a_calibrated_sensor() -> None:
+    """The calibrated sensor's force direction against MuJoCo's, on every tick of established
+    contact (from 0.1 s after the first one). Not on the direction-control ticks only: with
+    the paper's law the classifier toggles between approach and direction control, each
+    switch starts a fast turn of the force that the 150 Hz sensor (5 ms latency) follows a
+    few ticks late, so the error on those ticks would measure the toggling, not the sensor."""
     log = run_episode(
         _scenario(sensor={"calibrated": True}), build_controller("paper_proportional.toml")
     )
-    sel = log["phase"] == 1
+    assert np.any(log["phase"] == 1)  # direction control does run
+    contact = log["in_contact"] > 0
+    t_contact = log["t"][np.flatnonzero(contact)[0]]
+    sel = contact & (log["t"] > t_contact + 0.1) & (log["contact_valid"] > 0)
+    assert sel.sum() > 0.5 * log.n
     from qpfinger.geometry import angle_between
 
     err = [

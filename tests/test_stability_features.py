@@ -101,8 +101,6 @@ def test_a_still_press_against_a_sliding_one(layout: TaxelLayout) -> None:
     assert x_shear["contact_frames"] == 1.0
     assert x_still["centroid_speed"] < 0.05 and x_shear["centroid_speed"] < 0.05
     assert x_move["centroid_speed"] > 3.0  # ~75 mm/s of centroid motion: log(1 + 75) = 4.3
-    assert x_move["centroid_step"] > 1.0  # 0.5 mm per frame: log(1 + 5) = 1.8
-    assert x_still["centroid_step"] < 0.05
     assert x_still["shear_ratio"] < 0.01
     assert x_shear["shear_ratio"] == pytest.approx(0.5, abs=0.06)
 
@@ -133,6 +131,9 @@ def test_shear_vibration_stands_out_of_the_noise(layout: TaxelLayout) -> None:
     assert noise["shear_vs_normal_vibration_slow"] == pytest.approx(math.log(2.0), abs=0.4)
     assert slip["shear_vs_normal_vibration"] > noise["shear_vs_normal_vibration"] + 1.5
     assert slip["shear_vs_normal_vibration_slow"] > noise["shear_vs_normal_vibration_slow"] + 1.5
+    # the excess over the white noise (2 E_n): about 0 with noise only, well up with slip
+    for k in ("shear_excess_vibration_slow", "shear_excess_vibration_long"):
+        assert noise[k] < 0.5 and slip[k] > noise[k] + 1.5, (k, noise[k], slip[k])
     for k in ("shear_vibration", "shear_vibration_now", "shear_vibration_slow"):
         assert slip[k] > noise[k] + 0.5, k
     # the load itself is the same: only the vibration features tell them apart
@@ -194,6 +195,8 @@ def test_bad_shapes_and_settings(layout: TaxelLayout) -> None:
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(ConfigError, match="vibration_smoothing"):
             FeatureSettings(vibration_smoothing=bad)
+        with pytest.raises(ConfigError, match="vibration_smoothing_long"):
+            FeatureSettings(vibration_smoothing_long=bad)
 
 
 def test_features_equal_on_any_input_dtype(layout: TaxelLayout) -> None:
@@ -228,6 +231,7 @@ def test_a_new_contact_is_judged_on_its_own_frames(layout: TaxelLayout) -> None:
     x_short = dict(zip(FEATURE_SCHEMA, _fill(short, press, t0=3 * PERIOD), strict=True))
     assert x_long["contact_frames"] == pytest.approx(5 / 8)
     assert x_short["contact_frames"] == 1.0
-    for name in FEATURE_SCHEMA[4:12]:
+    # the contact features but the exponential averages (they remember the frames before)
+    for name in FEATURE_SCHEMA[4 : FEATURE_SCHEMA.index("shear_vibration_slow")]:
         assert x_long[name] == pytest.approx(x_short[name], rel=1e-9, abs=1e-12), name
     assert x_long["centroid_speed"] > 0.5 and x_long["shear_ratio"] > 0.1

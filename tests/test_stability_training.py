@@ -136,6 +136,21 @@ def test_bad_generator_settings() -> None:
 
 
 # -- training ---------------------------------------------------------------------------
+def test_class_weights() -> None:
+    assert TrainSettings().sklearn_class_weight() is None
+    assert TrainSettings(class_weight="balanced").sklearn_class_weight() == "balanced"
+    assert TrainSettings(class_weight=1.5).sklearn_class_weight() == {0: 1.5, 1: 1.0}
+    for bad in (0.0, -1.0, float("nan"), "heavy", True):
+        with pytest.raises(ConfigError, match="class_weight"):
+            TrainSettings(class_weight=bad)  # type: ignore[arg-type]
+    parser = _parser()
+    for text, want in (("none", None), ("balanced", "balanced"), ("1.5", 1.5)):
+        args = parser.parse_args(["stability", "train", "--class-weight", text])
+        assert args.class_weight == want
+    with pytest.raises(SystemExit):
+        parser.parse_args(["stability", "train", "--class-weight", "0"])
+
+
 def test_retraining_on_a_small_set(small: StabilityDataset) -> None:
     res = train(small, TrainSettings(seed=0, test_size=0.3))
     ev = res.evaluation
@@ -180,24 +195,24 @@ def test_bundled_model_figures_on_the_committed_evaluation_set(bundled) -> None:
     recorded = model.metadata["evaluation_small"]
     for k in (*EVALUATION_KEYS, "stable_precision", "stable_recall", "n_missed_onsets"):
         assert ev[k] == pytest.approx(recorded[k], abs=1e-9), k
-    # floors just under the recorded figures (accuracy 0.927, balanced 0.912, held-out objects
-    # 0.929, AUC 0.966, stable recall 0.970, latency 16 ms): a retrained model must not be worse
-    assert ev["accuracy"] >= 0.97
-    assert ev["balanced_accuracy"] >= 0.96
-    assert ev["heldout_object_accuracy"] >= 0.97
-    assert ev["roc_auc"] >= 0.99
-    assert ev["unstable_recall"] >= 0.94  # missed slip or loss: <= 6 % of the unstable frames
-    assert ev["stable_recall"] >= 0.96  # false "unstable" during stable pressing: <= 4 %
+    # floors just under the recorded figures (accuracy 0.976, balanced 0.973, held-out objects
+    # 0.982, AUC 0.997, unstable recall 0.961, stable recall 0.985, latency 9 ms): a retrained
+    # model must not be worse
+    assert ev["accuracy"] >= 0.975
+    assert ev["balanced_accuracy"] >= 0.97
+    assert ev["heldout_object_accuracy"] >= 0.975
+    assert ev["roc_auc"] >= 0.995
+    assert ev["unstable_recall"] >= 0.95  # missed slip or loss: <= 5 % of the unstable frames
+    assert ev["stable_recall"] >= 0.975  # false "unstable" during stable pressing: <= 2.5 %
     assert ev["latency_ms_median"] <= 20.0
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="accuracy 97.2 % and balanced accuracy 96.9 % on the committed evaluation set "
-    "(targets 98 and 97 %; held-out objects 98.2 % and latency 9 ms are met): slow, lightly "
-    "loaded slides near the 1 mm/s label threshold vibrate near the noise, and the first "
-    "frames after a label change are not yet in the window; see 'Limits' in "
-    "qpfinger.stability.training",
+    reason="accuracy 97.6 % on the committed evaluation set (target 98 %; balanced accuracy "
+    "97.3 %, held-out objects 98.2 % and latency 9 ms are met): slow, lightly loaded slides "
+    "near the 1 mm/s label threshold vibrate near the noise, and the first frames after a "
+    "label change are not yet in the window; see 'Limits' in qpfinger.stability.training",
 )
 def test_bundled_model_meets_the_targets(bundled) -> None:
     _, ev = bundled

@@ -43,6 +43,20 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _class_weight(text: str) -> str | float | None:
+    if text in ("none", "balanced"):
+        return None if text == "none" else text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be none, balanced or a number, got {text!r}"
+        ) from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``stability generate|train|evaluate`` to the ``qpfinger`` parser."""
     p = subparsers.add_parser(
@@ -67,10 +81,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--window", type=int, default=8, help="frames per feature window")
     t.add_argument(
         "--class-weight",
-        choices=("none", "balanced"),
-        default="none",
+        type=_class_weight,
+        default=None,
         help="class weights of the fit (none: every frame weighs the same; balanced: both "
-        "classes weigh the same)",
+        "classes weigh the same; a number w: each unstable frame weighs w, a stable one 1)",
     )
     t.add_argument("--json", action="store_true", help="print the evaluation as one JSON object")
     t.add_argument(
@@ -151,7 +165,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             seed=args.seed,
             test_size=args.test_size,
             C=args.C,
-            class_weight=None if args.class_weight == "none" else args.class_weight,
+            class_weight=args.class_weight,
             features=FeatureSettings(window=args.window),
         ),
     )

@@ -17,7 +17,8 @@ normal and rotation in {E}, a the activity threshold [counts] and s_0 the signal
   axis j (x, y shear, z normal) over the last three frames [counts], and its load-weighted
   energies E_s = sum_k w_k (D_kx^2 + D_ky^2) / W and E_n = sum_k w_k D_kz^2 / W [counts^2];
   E-bar is their exponential average over frames, E-bar <- E-bar + alpha (E - E-bar) with
-  alpha = ``vibration_smoothing`` (0.1: a time constant of about 10 frames, 65 ms);
+  alpha = ``vibration_smoothing`` (0.1: a time constant of about 10 frames, 65 ms), and E-tilde
+  the same with alpha' = ``vibration_smoothing_long`` (0.025: about 40 frames, 270 ms);
 * T = |F_t| / max(m, 1) + t_0: the shear per loaded taxel [counts], t_0 = ``vibration_scale``.
 
 A frame is in contact when W > ``min_contact_weight``. The features that need a contact
@@ -26,7 +27,7 @@ contact (the newest frames), and are 0 when L < 3, so that noise on an empty pad
 like motion and a contact that has just formed is judged on its own frames, not on the empty
 ones before it. Slopes are ordinary least-squares slopes over the frames' timestamps, so that
 a dropped frame does not distort them; "first" below is the first frame of that run, "last"
-and "prev" the newest two frames.
+the newest frame.
 
 The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contact:
 
@@ -47,36 +48,51 @@ The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contac
    contact breaks loose.
 6. ``centroid_speed`` = log(1 + |slope(c)| / 1 mm/s): a sliding contact that rolls or
    creeps across the pad moves its centroid; a sticking one keeps it (to the noise).
-7. ``centroid_step`` = log(1 + |c_last - c_prev| / 0.1 mm): the last step of the centroid,
-   the fastest cue of a contact that jumps (slides over an edge, breaks loose).
-8. ``spread_change`` = log(1 + |rho_last - rho_first| / 0.1 mm): the contact patch grows,
+7. ``spread_change`` = log(1 + |rho_last - rho_first| / 0.1 mm): the contact patch grows,
    shrinks or splits (two contact points) when the contact moves, rolls onto an edge or
    loses its seat; a stable press keeps its footprint.
-9. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
+8. ``active_taxels`` = m / 10: a spread-out, well-seated contact excites several taxels; an
    edge or a vanishing contact few.
-10. ``shear_vibration`` = log(1 + 10 sqrt(mean_run E_s) / T), over the run's L - 2 second
-    differences (the first two of the run reach frames before it): the high-frequency energy
-    of the shear at the loaded taxels, against the shear they carry. A sliding elastomer
-    contact stick-slips: each slip event drops the friction force by a fraction of itself,
-    so the shear of the taxels under the contact fluctuates by a fraction of its value,
-    whatever the load; a sticking contact's shear follows the (smooth) load. Per taxel and
-    weighted by the load, not on the summed F_t, so that the noise of the unloaded taxels
-    stays out and fluctuations of neighbouring taxels do not cancel.
-11. ``shear_vibration_now`` = the same from the newest two second differences: the onset and
+9. ``shear_vibration`` = log(1 + 10 sqrt(mean_run E_s) / T), over the run's L - 2 second
+   differences (the first two of the run reach frames before it): the high-frequency energy
+   of the shear at the loaded taxels, against the shear they carry. A sliding elastomer
+   contact stick-slips: each slip event drops the friction force by a fraction of itself,
+   so the shear of the taxels under the contact fluctuates by a fraction of its value,
+   whatever the load; a sticking contact's shear follows the (smooth) load. Per taxel and
+   weighted by the load, not on the summed F_t, so that the noise of the unloaded taxels
+   stays out and fluctuations of neighbouring taxels do not cancel.
+10. ``shear_vibration_now`` = the same from the newest two second differences: the onset and
     the end of a slide within two frames (re-stick, break-away).
-12. ``shear_vibration_slow`` = the same from E-bar_s: a slow, steady slide whose vibration is
+11. ``shear_vibration_slow`` = the same from E-bar_s: a slow, steady slide whose vibration is
     weak against the noise, averaged over a longer time than the window.
-13. ``shear_vs_normal_vibration`` = log((mean_run E_s + 1) / (mean_run E_n + 1)): stick-slip
+12. ``shear_vs_normal_vibration`` = log((mean_run E_s + 1) / (mean_run E_n + 1)): stick-slip
     shakes the shear axes, far less the normal one, while white noise shakes all three
     alike (the feature is then about log 2, two shear axes against one normal): a measure of
     the vibration that needs no knowledge of the sensor's noise level.
-14. ``shear_vs_normal_vibration_slow`` = log((E-bar_s + 1) / (E-bar_n + 1)): the same,
+13. ``shear_vs_normal_vibration_slow`` = log((E-bar_s + 1) / (E-bar_n + 1)): the same,
     averaged longer (slow slides).
+14. ``shear_excess_vibration_slow`` = log(1 + 10 sqrt(max(E-bar_s - 2 E-bar_n, 0)) / T): the
+    shear vibration in excess of the sensor's white noise, against the shear per loaded
+    taxel. The noise shakes the three axes of a taxel alike, so 2 E_n estimates the noise's
+    share of E_s (two shear axes) whatever the noise level, and the excess is the stick-slip
+    alone: its amplitude against the tangential load grows with the sliding speed (from
+    0.5 mm/s) and does not depend on the load. Features 11 and 13 hold the same two energies,
+    but a logistic regression cannot form a difference of energies under a square root
+    from their logarithms; the difference tells a slow slide under a light tangential load
+    (vibration a few counts, near the noise) from the noise of a stable press.
+15. ``shear_excess_vibration_long`` = the same from E-tilde (270 ms): slides at 1-2 mm/s,
+    whose excess is a fraction of the noise from frame to frame, show on average; a contact
+    creeping below 1 mm/s (labelled stable, and vibrating a little already) stays lower.
 
-Features 10-14 replace, in schema version 2, the vibration of the summed shear F_t and the
-turns of the contact normal and of the pseudo-force (version 1), which added nothing to the
-trained model's accuracy once the per-taxel vibration was there and cost the time of the
-per-taxel second differences (features + prediction stay within 15 us per frame).
+Schema version 3 adds features 14 and 15 and drops version 2's ``centroid_step`` (the last
+step of the centroid), which added nothing to the cross-validated accuracy once
+``centroid_speed`` and the vibration were there; features and prediction stay within 15 us
+per frame.
+
+Features 9-13 (numbered 10-14 then) replaced, in schema version 2, the vibration of the
+summed shear F_t and the turns of the contact normal and of the pseudo-force (version 1),
+which added nothing to the trained model's accuracy once the per-taxel vibration was there
+and cost the time of the per-taxel second differences.
 
 The schema has a name and version (:data:`FEATURE_SCHEMA_NAME`, :data:`FEATURE_SCHEMA_VERSION`);
 a model file records them and :class:`~qpfinger.stability.classifier.StabilityClassifier`
@@ -102,7 +118,7 @@ from qpfinger.exceptions import ConfigError, InputError
 from qpfinger.types import FloatArray
 
 FEATURE_SCHEMA_NAME = "qpfinger-tactile-stability"
-FEATURE_SCHEMA_VERSION = 2
+FEATURE_SCHEMA_VERSION = 3
 FEATURE_SCHEMA: tuple[str, ...] = (
     "log_signal",
     "log_signal_min",
@@ -111,7 +127,6 @@ FEATURE_SCHEMA: tuple[str, ...] = (
     "shear_ratio",
     "shear_ratio_rate",
     "centroid_speed",
-    "centroid_step",
     "spread_change",
     "active_taxels",
     "shear_vibration",
@@ -119,6 +134,8 @@ FEATURE_SCHEMA: tuple[str, ...] = (
     "shear_vibration_slow",
     "shear_vs_normal_vibration",
     "shear_vs_normal_vibration_slow",
+    "shear_excess_vibration_slow",
+    "shear_excess_vibration_long",
 )
 """Names of the features, in the order of the feature vector."""
 
@@ -144,6 +161,8 @@ class FeatureSettings:
             into a large relative vibration.
         vibration_smoothing: alpha of the exponential average of the vibration energies [-]
             (0.1 per frame: a time constant of about 10 frames, 65 ms at 150 Hz).
+        vibration_smoothing_long: alpha' of the longer exponential average [-] (0.025 per
+            frame: about 40 frames, 270 ms), for feature 16.
     """
 
     window: int = 8
@@ -152,6 +171,7 @@ class FeatureSettings:
     min_contact_weight: float = 60.0
     vibration_scale: float = 10.0
     vibration_smoothing: float = 0.1
+    vibration_smoothing_long: float = 0.025
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 3:
@@ -162,6 +182,7 @@ class FeatureSettings:
             "min_contact_weight",
             "vibration_scale",
             "vibration_smoothing",
+            "vibration_smoothing_long",
         )
         for name in names:
             v = getattr(self, name)
@@ -170,11 +191,10 @@ class FeatureSettings:
         for name in ("signal_scale", "vibration_scale"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"feature setting {name} must be > 0 [counts]")
-        if not 0.0 < self.vibration_smoothing <= 1.0:
-            raise ConfigError(
-                "feature setting vibration_smoothing must be in (0, 1], "
-                f"got {self.vibration_smoothing}"
-            )
+        for name in ("vibration_smoothing", "vibration_smoothing_long"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ConfigError(f"feature setting {name} must be in (0, 1], got {v}")
 
     def to_json(self) -> dict[str, Any]:
         """The settings as plain JSON values."""
@@ -242,6 +262,7 @@ class FeatureExtractor:
         self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
         self._alpha = self.settings.vibration_smoothing
+        self._alpha_long = self.settings.vibration_smoothing_long
         self._min_w = self.settings.min_contact_weight
         self._s0 = self.settings.signal_scale
         self._t0 = self.settings.vibration_scale
@@ -272,6 +293,7 @@ class FeatureExtractor:
         self._count = 0
         self._rows.clear()
         self._ema_s = self._ema_n = 0.0
+        self._ema2_s = self._ema2_n = 0.0
         self._run = 0  # frames in contact in a row, up to the newest
         for col in self._cols:
             col.clear()
@@ -332,7 +354,27 @@ class FeatureExtractor:
         tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
         ratio = _sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
         return (
-            S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active, rho, ex, ey, ez
+            S,
+            W,
+            cx,
+            cy,
+            cz,
+            nx,
+            ny,
+            nz,
+            fx,
+            fy,
+            fz,
+            fn,
+            tx,
+            ty,
+            tz,
+            ratio,
+            active,
+            rho,
+            ex,
+            ey,
+            ez,
         )
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
@@ -360,9 +402,7 @@ class FeatureExtractor:
         np.square(self._dd_counts, out=self._dd2)
         row = self._summarise(views)
         # NaN and Inf in any reading propagate through the products into S + F or W
-        if not (
-            _isfinite(timestamp) and _isfinite(row[0] + row[1] + row[8] + row[9] + row[10])
-        ):
+        if not (_isfinite(timestamp) and _isfinite(row[0] + row[1] + row[8] + row[9] + row[10])):
             self.reset()
             return False
         self._cur = cur
@@ -375,6 +415,9 @@ class FeatureExtractor:
         a = self._alpha
         self._ema_s += a * (es - self._ema_s)
         self._ema_n += a * (en - self._ema_n)
+        a = self._alpha_long
+        self._ema2_s += a * (es - self._ema2_s)
+        self._ema2_n += a * (en - self._ema2_n)
         S = row[0]
         c_t, c_s, c_sp, c_x, c_y, c_z, c_r, c_es, c_en = self._cols  # length <= N
         c_t.append(float(timestamp))
@@ -415,17 +458,16 @@ class FeatureExtractor:
         s_mean = sum(Sp) / N + s0
         rows = self._rows
         first = rows[0]
-        prev = rows[N - 2]
         last = rows[N - 1]
         x0 = _log1p(Sp[-1] / s0)
         x1 = _log1p(min(Sp) / s0)
         x3 = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
-        x9 = last[16] / 10.0
+        x8 = last[16] / 10.0
         # the trailing run of frames in contact: the contact features use only those frames
         L = self._run if self._run < N else N
         x2 = L / N
         if L < 3:
-            return [x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0, 0.0, x9, 0.0, 0.0, 0.0, 0.0, 0.0]
+            return [x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0, x8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         k = N - L
         if k:
             tsL = list(islice(ts, k, None))
@@ -442,11 +484,7 @@ class FeatureExtractor:
         vy = sum(map(_mul, tc, cy))
         vz = sum(map(_mul, tc, cz))
         x6 = _log1p(_sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
-        dx = last[2] - prev[2]
-        dy = last[3] - prev[3]
-        dz = last[4] - prev[4]
-        x7 = _log1p(_sqrt(dx * dx + dy * dy + dz * dz) * 1e4)
-        x8 = _log1p(abs(last[17] - first[17]) * 1e4)
+        x7 = _log1p(abs(last[17] - first[17]) * 1e4)
         # the taxels' shear vibration: over the run (its L - 2 second differences; the first
         # two reach frames before it), the newest two, and smoothed over time
         nv = L - 2
@@ -454,6 +492,9 @@ class FeatureExtractor:
         e_n = sum(islice(en, N - nv, None)) / nv
         e_now = (es[-1] + es[-2]) * 0.5 if nv >= 2 else es[-1]
         ema_s = self._ema_s
+        ema_n = self._ema_n
+        exc = ema_s - 2.0 * ema_n
+        exc2 = self._ema2_s - 2.0 * self._ema2_n
         t_k = _sqrt(last[12] * last[12] + last[13] * last[13] + last[14] * last[14])
         inv_t = 10.0 / (t_k / max(last[16], 1.0) + self._t0)
         return [
@@ -466,11 +507,11 @@ class FeatureExtractor:
             x6,
             x7,
             x8,
-            x9,
             _log1p(_sqrt(e_s) * inv_t),
             _log1p(_sqrt(e_now) * inv_t),
             _log1p(_sqrt(ema_s) * inv_t),
             _log((e_s + 1.0) / (e_n + 1.0)),
-            _log((ema_s + 1.0) / (self._ema_n + 1.0)),
+            _log((ema_s + 1.0) / (ema_n + 1.0)),
+            _log1p(_sqrt(exc) * inv_t) if exc > 0.0 else 0.0,
+            _log1p(_sqrt(exc2) * inv_t) if exc2 > 0.0 else 0.0,
         ]
-

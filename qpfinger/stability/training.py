@@ -40,6 +40,10 @@ location on the pad to the taxel readings, plus a stick-slip vibration on the sh
 
 Errors cluster by episode (a slide that is missed is missed for its whole duration), so the
 figures of a small evaluation set move by about a point from one set of episodes to another.
+With the bundled model, of the 241 errors on the evaluation set's 10 141 full-window frames of
+test episodes: 92 within 10 ms of a label change; 79 of the 213 frames sliding at 1-2 mm/s
+(called stable); 23 of the 790 stable frames creeping at 0.5-1 mm/s; one friction-drop slide
+at 1.6 mm/s under about 0.13 N of tangential load carries 56 of them.
 
 The training episodes are driven by a smooth force law. In the closed loop a controller's own
 force fluctuations shake the shear of the loaded taxels too, and can read as stick-slip (the
@@ -91,20 +95,48 @@ class TrainSettings:
         seed: seed of the episode split [-].
         test_size: share of the (not held-out) episodes kept for testing [-].
         C: inverse L2 regularisation strength of the logistic regression [-].
-        class_weight: None (default: every frame weighs the same, the paper's plain logistic
-            regression) or "balanced" (both classes weigh the same in the fit, each frame by
-            the inverse of its class's share; unstable frames are about a third of the
-            labelled ones). Balanced trades about a point of stable recall for one of unstable
-            recall at about the same accuracy; in the closed loop the false "unstable" it adds
-            during stable pressing interrupt force control (the controller's own force
-            fluctuations read a little like stick-slip), so the bundled model does without.
+        class_weight: None (every frame weighs the same, the paper's plain logistic
+            regression), "balanced" (both classes weigh the same in the fit, each frame by the
+            inverse of its class's share; unstable frames are about a third of the labelled
+            ones) or a number w > 0: each unstable frame weighs w, each stable one 1.
         features: feature extractor settings.
+
+    How C and the class weight of the bundled model were chosen: by 5-fold cross-validation
+    grouped by episode (``GroupKFold``) on the 277 TRAINING episodes of the default recipe
+    only (not its test episodes, not the evaluation set), features of schema version 3:
+
+    ==================  =============  ==================
+    class weight, C     CV accuracy    CV balanced acc.
+    ==================  =============  ==================
+    None, 0.01          97.56 %        97.21 %
+    None, 0.1           97.84 %        97.56 %
+    None, 1             97.89 %        97.60 %
+    None, 10            97.89 %        97.60 %
+    1.5, 1              97.95 %        97.85 %
+    1.5, 10             97.95 %        97.84 %
+    "balanced", 1       97.87 %        97.86 %
+    "balanced", 10      97.87 %        97.87 %
+    ==================  =============  ==================
+
+    (Schema version 2, None, C = 1: 97.82 % and 97.50 %.) C matters little from 1 on (45 000
+    training frames against 16 coefficients), so C = 1. Weighting the unstable frames (1.5,
+    or "balanced": about 1.9) raises the balanced accuracy by about 0.25 point (and the
+    accuracy by 0.05 point with 1.5), but in the closed loop it adds false "unstable" during
+    stable pressing (the controller's own force fluctuations read a little like stick-slip):
+    with the QP controller on the default and regression suites, the share of the ticks of
+    stable contact called unstable goes from 2.3 % and 1.7 % without weights to 2.7 % and
+    2.4 % with 1.5 and 3.0 % and 3.1 % with "balanced" (schema version 2 without weights:
+    2.3 % and 0.5 %). The bundled model takes no class weight. More episodes do not help:
+    with 1000 generated episodes (457 for training) the evaluation set's accuracy is 97.5 %
+    (97.6 % with 600), and a learning curve over 114 to 457 training episodes (schema
+    version 2) is flat on their test episodes; the model is limited by what the features
+    tell, not by the data.
     """
 
     seed: int = 0
     test_size: float = 0.25
     C: float = 1.0
-    class_weight: str | None = None
+    class_weight: str | float | None = None
     features: FeatureSettings = field(default_factory=FeatureSettings)
 
     def __post_init__(self) -> None:
@@ -112,8 +144,20 @@ class TrainSettings:
             raise ConfigError(f"test_size must be in (0, 1), got {self.test_size}")
         if not (self.C > 0 and math.isfinite(self.C)):
             raise ConfigError(f"C must be > 0, got {self.C}")
-        if self.class_weight not in (None, "balanced"):
-            raise ConfigError(f"class_weight must be None or 'balanced', got {self.class_weight!r}")
+        cw = self.class_weight
+        if isinstance(cw, bool) or not (
+            cw is None
+            or cw == "balanced"
+            or (isinstance(cw, int | float) and math.isfinite(cw) and cw > 0)
+        ):
+            raise ConfigError(f"class_weight must be None, 'balanced' or a number > 0, got {cw!r}")
+
+    def sklearn_class_weight(self) -> str | dict[int, float] | None:
+        """The class weight in scikit-learn's form (class 0 = unstable, 1 = stable)."""
+        cw = self.class_weight
+        if cw is None or isinstance(cw, str):
+            return cw
+        return {0: float(cw), 1: 1.0}
 
 
 @dataclass
@@ -214,7 +258,7 @@ def fit_pipeline(X: FloatArray, y: np.ndarray, settings: TrainSettings) -> Any:
                 "logistic",
                 LogisticRegression(
                     C=settings.C,
-                    class_weight=settings.class_weight,
+                    class_weight=settings.sklearn_class_weight(),
                     max_iter=5000,
                     random_state=settings.seed,
                 ),
