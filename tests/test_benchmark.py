@@ -127,6 +127,25 @@ def test_scaling_machinery(hand_model: Any) -> None:
     assert set(taxels) == {"30", "120"}
 
 
+def test_scaling_contacts_are_seen_by_every_fingertip() -> None:
+    """The multi-finger tick is only a measure of N QP controllers if every fingertip's
+    simulated sensor sees its synthetic contact (a contact off the taxel pad would leave that
+    controller in its approach phase)."""
+    from qpfinger.tactile import ContactEstimator, TactileSensorSettings, TaxelLayout, XelaSensor
+    from qpfinger.types import FINGERS, ContactPoint
+
+    ticks = benchmark._finger_ticks(20, seed=0)
+    for f in FINGERS:
+        sensor = XelaSensor(TaxelLayout.load(f), TactileSensorSettings(seed=1))
+        estimator = ContactEstimator.from_sensor(sensor, calibrated=False)
+        for k, tk in enumerate(ticks[f]):
+            kin = tk.kinematics
+            force = tk.normal_force * tk.measured / float(tk.measured @ tk.normal)
+            frame = sensor.measure(k / 150.0, [ContactPoint(kin.p_point, tk.normal, force, 0.0)],
+                                   kin.p_tip, kin.R_WE)  # fmt: skip
+            assert estimator.estimate(frame, kin.R_WE).valid, (f, k, estimator.last_reason)
+
+
 def test_dense_layout_has_120_valid_taxels() -> None:
     layout = benchmark.dense_layout("index")
     assert layout.n_taxels == 120
