@@ -134,3 +134,16 @@ def test_kinematics_of_a_tick_do_not_change_at_the_next_update(hand_model: HandM
     hand_model.finger_kinematics("index", np.array([0.001, 0.0, 0.01]))
     for name, value in before.items():
         np.testing.assert_array_equal(getattr(kin, name), value, err_msg=name)
+
+
+def test_finger_models_follow_a_custom_gravity() -> None:
+    """The per-finger models inherit the hand's gravity (a hand mounted sideways)."""
+    sideways = HandModel(gravity=np.array([9.81, 0.0, 0.0]))
+    sideways.update(sideways.neutral(), np.zeros(16))
+    upright = HandModel()
+    upright.update(upright.neutral(), np.zeros(16))
+    for f in FINGERS:
+        s = sideways.description.finger_slice(f)
+        g = sideways.finger_kinematics(f).g
+        np.testing.assert_allclose(g, sideways.gravity_torques()[s], atol=1e-15)
+        assert np.abs(g - upright.finger_kinematics(f).g).max() > 1e-4

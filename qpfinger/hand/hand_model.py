@@ -11,8 +11,8 @@ The fingers are independent kinematic chains on a fixed palm, so M is block diag
 finger's M, h, g and Jacobians depend on its own 4 joints only. The per-finger terms come from
 a 4-joint model of that finger (pinocchio's ``buildReducedModel`` with the other 12 joints
 locked): the same numbers as the 16-joint model's blocks (tested to 1e-15), at a third of the
-cost. The whole-hand quantities (:meth:`HandModel.mass_matrix`, ``gravity_torques``,
-``nonlinear_torques``, ``tip_pose``) come from the 16-joint model. Everything is computed
+cost; so do the tip poses. The whole-hand quantities (:meth:`HandModel.mass_matrix`,
+``gravity_torques``, ``nonlinear_torques``) come from the 16-joint model. Everything is computed
 lazily: :meth:`HandModel.update` stores the state, and a finger's terms (or the whole hand's)
 are computed at the first request after it, once.
 """
@@ -136,8 +136,8 @@ class HandModel:
 
     Usage per tick::
 
-        model.update(q, v)                  # once: all terms for all fingers
-        kin = model.finger_kinematics("index", point_E)
+        model.update(q, v)                  # once: stores the state
+        kin = model.finger_kinematics("index", point_E)   # that finger's terms, computed now
 
     Args:
         description: the hand description (default: the bundled Allegro + Xela hand).
