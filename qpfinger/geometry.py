@@ -186,12 +186,21 @@ def rotation_between(
 
 
 def angle_between(a: FloatArray, b: FloatArray) -> float:
-    """Angle in [0, pi] between two vectors; NaN when either is (near) zero or non-finite."""
-    na = float(norm3(a))
-    nb = float(norm3(b))
+    """Angle in [0, pi] between two 3-vectors; NaN when either is (near) zero or non-finite.
+
+    Norms and cross product on plain floats (the closed loop logs four angles per tick, and
+    numpy's per-call cost would dominate), the dot product by numpy.
+    """
+    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else (float(x) for x in a)
+    b0, b1, b2 = b.tolist() if isinstance(b, np.ndarray) else (float(x) for x in b)
+    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
     if not (math.isfinite(na) and math.isfinite(nb)) or na < 1e-12 or nb < 1e-12:
-        return float("nan")
-    return math.atan2(float(norm3(cross3(a, b))), float(np.dot(a, b)))
+        return math.nan
+    c0 = a1 * b2 - a2 * b1
+    c1 = a2 * b0 - a0 * b2
+    c2 = a0 * b1 - a1 * b0
+    return math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), float(np.dot(a, b)))
 
 
 def unit(v: FloatArray, name: str = "vector") -> FloatArray:

@@ -52,13 +52,8 @@ def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool
     """
     # plain floats: a finger has 4 joints, and numpy's per-call cost would dominate this check,
     # which runs at every tick of every controller
-    try:
-        lim = [x if 0.0 < x < math.inf else 0.0 for x in limits.tau_max.tolist()]
-    except AttributeError:  # a sequence instead of an array
-        lim = [
-            x if 0.0 < x < math.inf else 0.0
-            for x in np.asarray(limits.tau_max, dtype=float).reshape(-1).tolist()
-        ]
+    limit_values = np.asarray(limits.tau_max, dtype=float).reshape(-1).tolist()
+    lim = [x if 0.0 < x < math.inf else 0.0 for x in limit_values]  # a bad limit allows nothing
     try:
         t = np.asarray(tau, dtype=float).reshape(-1).tolist()
     except (TypeError, ValueError):

@@ -564,13 +564,13 @@ FINGER_SETS: dict[int, tuple[str, ...]] = {
 
 def _finger_ticks(n_ticks: int, seed: int) -> dict[str, list[Any]]:
     """Smooth synthetic ticks of every finger, the contact on its taxel pad (the azimuth of the
-    pad's mean normal), so that every fingertip's simulated sensor sees its contact."""
+    pad's normal), so that every fingertip's simulated sensor sees its contact."""
     from qpfinger.control.qp.synthetic import SyntheticFinger
     from qpfinger.tactile import TaxelLayout
 
     out = {}
     for i, f in enumerate(FINGERS):
-        n = TaxelLayout.load(f).normals.mean(axis=0)
+        _, n = TaxelLayout.load(f).pad_centre()
         out[f] = SyntheticFinger(f, seed=seed + 7 * i).trajectory(
             n_ticks, azimuth=math.atan2(float(n[1]), float(n[0]))
         )

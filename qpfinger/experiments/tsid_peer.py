@@ -64,6 +64,7 @@ from typing import Any
 
 import numpy as np
 
+from qpfinger.control.qp.rotation_task import orientation_error
 from qpfinger.exceptions import NoSolutionFound, QPFingerError, SolverError
 
 CONFIGURATIONS = ("reduced", "reduced_motion", "full")
@@ -501,8 +502,6 @@ class TSIDFinger:
             # same demand (log3(exp3(u)) = u below pi)
             u = float(data.theta) * np.asarray(data.axis, dtype=float)
             if self.config == "full" and p.k_orientation != 0.0:
-                from qpfinger.control.qp.rotation_task import orientation_error
-
                 e_R = np.asarray(orientation_error(data.orientation, kin.R_WE))
                 u = u + (p.k_orientation / p.k_theta) * e_R
             R_ref = pin.exp3(u) @ kin.R_WE

@@ -75,13 +75,15 @@ class _FingerChain:
                       pin.FrameType.OP_FRAME)
         )  # fmt: skip
         self._point_frame = model.frames[self.point]  # a reference: assigning moves it
-        self._point_E: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+        self._point_E = (0.0, 0.0, 0.0)  # where the point frame sits in {E} [m]
         self._eye3 = np.eye(3)
         self.model = model
         self.data = model.createData()
-        self.identity_order = bool(
-            np.array_equal(self.idx_q, np.arange(4)) and np.array_equal(self.idx_v, np.arange(4))
-        )
+        self._block = np.ix_(self.idx_v, self.idx_v)
+        # the Jacobian's columns in the project's order: a slice when pinocchio kept that order,
+        # which keeps pinocchio's memory layout (and so the exact bits of the products with it)
+        in_order = np.array_equal(self.idx_v, np.arange(model.nv))
+        self.jacobian_columns = slice(0, model.nv) if in_order else self.idx_v
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
         self._zero = np.zeros(model.nv)
@@ -98,19 +100,13 @@ class _FingerChain:
         M = self.data.M.copy()
         if not self.full_mass_matrix:
             M[self._lower] = M.T[self._lower]
-        if not self.identity_order:
-            M = M[np.ix_(self.idx_v, self.idx_v)]
-        return M
+        return M[self._block]
 
     def compute(self, q: FloatArray, v: FloatArray) -> None:
         """All first-order terms at (q, v) (the finger's 4 joints, project order)."""
         m, d = self.model, self.data
-        if self.identity_order:
-            self.q[:] = q
-            self.v[:] = v
-        else:
-            self.q[self.idx_q] = q
-            self.v[self.idx_v] = v
+        self.q[self.idx_q] = q
+        self.v[self.idx_v] = v
         pin.crba(m, d, self.q)  # M (upper triangle or all of it, see full_mass_matrix)
         pin.nonLinearEffects(m, d, self.q, self.v)
         pin.computeGeneralizedGravity(m, d, self.q)
@@ -118,16 +114,18 @@ class _FingerChain:
         pin.forwardKinematics(m, d, self.q, self.v, self._zero)
         pin.computeJointJacobians(m, d)  # from data.oMi: no second kinematics pass
         pin.updateFramePlacement(m, d, self.tip)
-        self._point_E = None  # the point frame is placed at the first request
         self.fresh = True
 
     def place_point(self, px: float, py: float, pz: float) -> None:
-        """Put the point frame at (px, py, pz) in {E} [m] and update its placement."""
+        """Put the point frame at (px, py, pz) in {E} [m] and update its placement in {W}.
+
+        The frame's placement on its joint is rebuilt only when the point moves on the skin.
+        """
         if self._point_E != (px, py, pz):
             self._point_frame.placement = self._tip_in_joint * pin.SE3(
                 self._eye3, np.array([px, py, pz])
             )
-        self._point_E = (px, py, pz)
+            self._point_E = (px, py, pz)
         pin.updateFramePlacement(self.model, self.data, self.point)
 
 
@@ -172,7 +170,6 @@ class HandModel:
             if not self.model.existFrame(frame):
                 raise ModelError(f"URDF {urdf} has no tip frame {frame!r} for finger {f}")
             self.tip_frame_id[f] = self.model.getFrameId(frame)
-        self._finger_v = {f: self.idx_v[self.description.finger_slice(f)] for f in FINGERS}
         self.q_min = self.model.lowerPositionLimit[self.idx_q].copy()
         self.q_max = self.model.upperPositionLimit[self.idx_q].copy()
         self.tau_max = self.model.effortLimit[self.idx_v].copy()
@@ -288,28 +285,23 @@ class HandModel:
         m, d = chain.model, chain.data
         pid = chain.point
         oMp = d.oMf[pid]
-        J6 = pin.getFrameJacobian(m, d, pid, _LWA)
+        iv = chain.idx_v  # project order; indexing makes the copies
+        J6 = pin.getFrameJacobian(m, d, pid, _LWA)[:, chain.jacobian_columns]  # a fresh array
         acc = pin.getFrameClassicalAcceleration(m, d, pid, _LWA)
-        if chain.identity_order:
-            h, g, q, v = d.nle.copy(), d.g.copy(), chain.q.copy(), chain.v.copy()
-        else:
-            iv = chain.idx_v
-            J6 = J6[:, iv]
-            h, g, q, v = d.nle[iv], d.g[iv], chain.q[chain.idx_q], chain.v[iv]
         return FingerKinematics(
             finger=finger,
-            q=q,
-            v=v,
+            q=chain.q[chain.idx_q],
+            v=chain.v[iv],
             M=chain.mass_matrix(),
-            h=h,
-            g=g,
+            h=d.nle[iv],
+            g=d.g[iv],
             # pinocchio's accessors return views of its own buffers: copies, so that the
             # kinematics of this tick do not change at the next update
             p_tip=d.oMf[chain.tip].translation.copy(),
             R_WE=oMp.rotation.copy(),
             point_E=np.array([px, py, pz]),
             p_point=oMp.translation.copy(),
-            J_v=J6[:3],  # J6 is a fresh array
+            J_v=J6[:3],
             J_w=J6[3:],
             dJv_v=acc.linear.copy(),
             dJw_v=acc.angular.copy(),

@@ -65,24 +65,6 @@ def reference_direction(f_d: np.ndarray, normal: np.ndarray, mu: float) -> tuple
     return math.cos(alpha) * n + math.sin(alpha) * t, False
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    """:func:`~qpfinger.geometry.angle_between` of two 3-vectors [rad], on plain floats.
-
-    The same operations in the same order (norms and cross product term by term, the dot
-    product by numpy), so the same bits, at a third of the cost (four calls per tick).
-    """
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    if not (math.isfinite(na) and math.isfinite(nb)) or na < 1e-12 or nb < 1e-12:
-        return math.nan
-    c0 = a1 * b2 - a2 * b1
-    c1 = a2 * b0 - a0 * b2
-    c2 = a0 * b1 - a1 * b0
-    return math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), float(np.dot(a, b)))
-
-
 def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
     """The simulated sensor of a scenario (rate, latency, noise scale, calibration, seed)."""
     base = TactileSensorSettings()
@@ -332,10 +314,14 @@ def run_episode(
                 f_meas_W=f_meas,
                 f_true_W=f_true,
                 normal_true_W=n_true,
-                theta_meas=_angle(f_meas, f_d) if f_d is not None else np.nan,
-                theta_true=_angle(f_true, f_d) if f_d is not None else np.nan,
-                theta_meas_ref=_angle(f_meas, f_ref_now) if f_ref_now is not None else np.nan,
-                theta_true_ref=_angle(f_true, f_ref_now) if f_ref_now is not None else np.nan,
+                theta_meas=angle_between(f_meas, f_d) if f_d is not None else np.nan,
+                theta_true=angle_between(f_true, f_d) if f_d is not None else np.nan,
+                theta_meas_ref=angle_between(f_meas, f_ref_now)
+                if f_ref_now is not None
+                else np.nan,
+                theta_true_ref=angle_between(f_true, f_ref_now)
+                if f_ref_now is not None
+                else np.nan,
                 p=stab.p,
                 y=stab.y,
                 in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
