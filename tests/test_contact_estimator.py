@@ -257,6 +257,53 @@ def test_gain_forms_agree(layout: TaxelLayout) -> None:
     np.testing.assert_allclose(a.force_W, c.force, rtol=0.15, atol=0.05)
 
 
+def test_matrix_gains_match_an_independent_computation(layout: TaxelLayout) -> None:
+    """The compiled estimate of an uncalibrated sensor with its true gain matrices equals the
+    design's formulas written out with numpy, and an estimate does not change when the next
+    one is computed (the estimator reuses its buffers, the estimates own their arrays)."""
+    sensor = XelaSensor(layout)
+    est = ContactEstimator.from_sensor(sensor)
+    assert layout.surface is not None
+    R = rpy_to_matrix(0.3, -0.7, 2.0)
+    p_tip = np.array([0.02, 0.01, -0.03])
+    estimates = []
+    for i, (phi, s, f_n) in enumerate([(0.3, 0.022, 1.5), (-0.4, 0.012, 0.8), (0.0, 0.03, 2.5)]):
+        c = contact(layout, phi, s, f_n, np.array([0.2, -0.3, 0.1]))
+        cw = ContactPoint(p_tip + R @ c.position, R @ c.normal, R @ c.force, 0.0)
+        frame = sensor.measure(0.01 * i, [cw], p_tip, R)
+        e = est.estimate(frame, R)
+        assert e.valid and est.last_reason == ""
+        check_estimate(e, R)
+        counts = frame.counts
+        f = np.linalg.solve(sensor.gain_matrices, counts[:, :, None])[:, :, 0]
+        active = np.linalg.norm(counts, axis=1) > est.activity_threshold
+        w = np.linalg.norm(f, axis=1) * active
+        centroid = w @ layout.positions / w.sum()
+        mean_n = w @ layout.normals
+        mean_n /= np.linalg.norm(mean_n)
+        closest, skin_n = layout.surface.closest_point(centroid)
+        n = skin_n if skin_n @ mean_n > 0.5 else mean_n
+        hint = w @ layout.rotations[:, :, 0]
+        o = hint - (hint @ n) * n
+        o /= np.linalg.norm(o)
+        R_EC = np.column_stack([o, np.cross(n, o), n])
+        f_E = np.einsum("kij,kj->i", layout.rotations[active], f[active])
+        assert e.active_taxels == int(active.sum())
+        assert e.total_signal == pytest.approx(w.sum(), rel=1e-12)
+        np.testing.assert_allclose(e.position_E, closest, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(e.R_EC, R_EC, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(e.force_C, R_EC.T @ f_E, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(e.force_W, R @ f_E, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(e.normal_W, R @ n, rtol=1e-12, atol=1e-12)
+        estimates.append((e, [a.copy() for a in (e.position_E, e.R_EC, e.force_C, e.force_W)]))
+    for e, kept in estimates:  # unchanged by the later estimates
+        for a, b in zip((e.position_E, e.R_EC, e.force_C, e.force_W), kept, strict=True):
+            np.testing.assert_array_equal(a, b)
+    first, last = estimates[0][0], estimates[-1][0]
+    assert not np.shares_memory(first.force_W, last.force_W)
+    assert not np.allclose(first.position_E, last.position_E)
+
+
 @pytest.mark.parametrize(
     "gains", [0.0, -1.0, np.ones((29, 3)), np.zeros((30, 3, 3)), np.full((30, 3), np.nan)]
 )

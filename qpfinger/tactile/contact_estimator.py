@@ -34,10 +34,13 @@ Where and why this implementation departs from it:
   which would tilt a light contact's force by several degrees; the kernel tails they drop are
   parallel to the force and do not change its direction.
 
-Then f_E = sum_k R_Ek f_k (one 3 x 3n matrix product), f_C = R_EC^T f_E and
-f_W = R_WE R_EC f_C = R_WE f_E. An all-zero frame, a frame with too little signal or too few
-active taxels, or a frame with a saturated reading gives ``valid = False`` with finite values
-(the pad centre, its normal, zero force), never NaN.
+Then f_E = sum_k R_Ek f_k, f_C = R_EC^T f_E and f_W = R_WE R_EC f_C = R_WE f_E. An all-zero
+frame, a frame with too little signal or too few active taxels, or a frame with a saturated
+reading gives ``valid = False`` with finite values (the pad centre, its normal, zero force),
+never NaN.
+
+The per-frame arithmetic is one compiled kernel (:func:`_estimate_kernel`, one pass over the
+taxels); the validation, the invalid reasons and the returned objects stay in Python.
 """
 
 from __future__ import annotations
@@ -47,7 +50,8 @@ import math
 import numpy as np
 
 from qpfinger.exceptions import InputError, UnknownNameError
-from qpfinger.tactile.taxel_layout import CapsuleSurface, TaxelLayout
+from qpfinger.jit import kernel
+from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import XelaSensor
 from qpfinger.types import FINGERS, ContactEstimate, FloatArray, TactileFrame
 
@@ -103,22 +107,39 @@ class ContactEstimator:
         self.min_total_signal = float(min_total_signal)
         self.full_scale = None if full_scale is None else float(full_scale)
         self.project_to_surface = bool(project_to_surface and layout.surface is not None)
-        self._surface = layout.surface
-        self._P = np.ascontiguousarray(layout.positions)
-        self._N = np.ascontiguousarray(layout.normals)
-        self._X = np.ascontiguousarray(layout.rotations[:, :, 0])
-        # [p_k | n_k | x_k] stacked: one product gives the three weighted sums
-        self._PNX = np.ascontiguousarray(np.hstack([self._P, self._N, self._X]))
-        # sum_k R_Ek f_k = R_flat @ vec(f): R_flat[:, 3k:3k+3] = R_Ek
-        self._R_flat = np.ascontiguousarray(layout.rotations.transpose(1, 0, 2).reshape(3, 3 * n))
-        self._inv_gain: FloatArray | None = None
+        # per taxel k: [p_k | n_k | x_k | R_Ek row-major], the kernel's one geometry table
+        self._geom = np.ascontiguousarray(
+            np.hstack(
+                [
+                    layout.positions,
+                    layout.normals,
+                    layout.rotations[:, :, 0],
+                    layout.rotations.reshape(n, 9),
+                ]
+            ),
+            dtype=np.float64,
+        )
+        # inverse gains: (n, 3) per axis, (n, 9) row-major 3x3 matrices, (0, 3) otherwise
+        self._inv_gain: FloatArray = np.zeros((0, 3))
+        self._gain_code = _RAW
         self._scale = 1.0
         self._gain_mode = "raw"
         if gains is not None:
             self._set_gains(gains)
+        surf = layout.surface
+        self._capsule = (
+            (surf.radius, surf.half_length, surf.centre_z) if surf is not None else (1.0, 0.0, 0.0)
+        )
+        self._full_scale = math.inf if self.full_scale is None else self.full_scale
+        self._out = np.empty(_OUT_SIZE)
         c, nrm = layout.pad_centre()
         self._pad_c = c
-        self._pad_R = _frame(nrm, self._X.mean(axis=0))
+        hint = layout.rotations[:, :, 0].mean(axis=0)
+        pad_R = np.empty(9)
+        n0, n1, n2 = (float(v) for v in nrm)
+        h0, h1, h2 = (float(v) for v in hint)
+        _frame_into(n0, n1, n2, h0, h1, h2, pad_R, 0)
+        self._pad_R = pad_R.reshape(3, 3)
         self._pad_n = self._pad_R[:, 2].copy()
         self.last_reason = ""
         """Why the last estimate was invalid ("" when it was valid)."""
@@ -150,12 +171,14 @@ class ContactEstimator:
         elif g.shape == (n, 3):
             if np.any(g <= 0):
                 raise InputError("per-axis calibration gains must all be > 0 [counts/N]")
-            self._inv_gain = 1.0 / g
+            self._inv_gain = np.ascontiguousarray(1.0 / g)
+            self._gain_code = _DIAG
             self._gain_mode = "diag"
         elif g.shape == (n, 3, 3):
             if np.any(np.abs(np.linalg.det(g)) < 1e-12):
                 raise InputError("calibration gain matrices must be invertible")
-            self._inv_gain = np.linalg.inv(g)
+            self._inv_gain = np.ascontiguousarray(np.linalg.inv(g).reshape(n, 9))
+            self._gain_code = _MATRIX
             self._gain_mode = "matrix"
         else:
             raise InputError(
@@ -212,85 +235,49 @@ class ContactEstimator:
             or counts.dtype != np.float64
         ):
             counts = self.check_frame(frame)
-        raw2 = np.einsum("ij,ij->i", counts, counts)
+        if not counts.flags.c_contiguous:
+            counts = np.ascontiguousarray(counts)
         R = R_WE if isinstance(R_WE, np.ndarray) else np.asarray(R_WE, dtype=float)
         if R.shape != (3, 3):
             raise InputError(f"R_WE must be a finite (3, 3) rotation, got shape {R.shape}")
-        active = raw2 > self._thr2
-        n_active = int(np.count_nonzero(active))
-        raw = np.sqrt(raw2)
-        if self._inv_gain is None:
-            f = counts
-            delta = raw
-        else:
-            f = (
-                counts * self._inv_gain
-                if self._gain_mode == "diag"
-                else np.einsum("kij,kj->ki", self._inv_gain, counts)
-            )
-            delta = np.sqrt(np.einsum("ij,ij->i", f, f))
-        w = delta * active
-        W = float(w.sum())
-        raw_total = W if self._inv_gain is None else float(raw @ active)
-        if not math.isfinite(W):  # NaN or Inf counts propagate to W
-            self.check_frame(frame)  # raises, naming the taxels
-            return self._invalid(R, n_active, 0.0, "saturated")  # finite but overflowing
-        Rl = R.tolist()
-        if not math.isfinite(sum(Rl[0]) + sum(Rl[1]) + sum(Rl[2])):
-            raise InputError("R_WE must be a finite (3, 3) rotation, got NaN or Inf")
-        if (
-            self.full_scale is not None
-            and not float(raw2.max()) < self.full_scale**2
-            and (float(np.abs(counts).max()) >= self.full_scale)
-        ):
-            return self._invalid(R, n_active, W * self._scale, "saturated")
-        if n_active < self.min_active_taxels or raw_total < self.min_total_signal:
-            return self._invalid(R, n_active, W * self._scale, "too little signal")
-        sx, sy, sz, nx, ny, nz, ox, oy, oz = (w @ self._PNX).tolist()
-        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if nn < 1e-9 * W:  # opposite taxels cancel: no usable normal
-            return self._invalid(R, n_active, W * self._scale, "no mean normal")
-        inv = 1.0 / W
-        c = (sx * inv, sy * inv, sz * inv)
-        W *= self._scale
-        n = (nx / nn, ny / nn, nz / nn)
-        if self.project_to_surface and self._surface is not None:
-            c, n_s = _closest_on_capsule(self._surface, c)
-            if n_s[0] * n[0] + n_s[1] * n[1] + n_s[2] * n[2] > 0.5:
-                n = n_s  # the skin's normal at c (a centroid far inside: keep the mean)
-        R_EC = _frame(n, (ox, oy, oz))
-        # f_E = sum over the active taxels of R_Ek f_k; then f_C = R_EC^T f_E, f_W = R_WE f_E
-        f0, f1, f2 = (self._scale * (self._R_flat @ (f * active[:, None]).reshape(-1))).tolist()
-        (o0, t0, n0), (o1, t1, n1), (o2, t2, n2) = R_EC.tolist()
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = Rl
+        if R.dtype != np.float64 or not R.flags.c_contiguous:
+            R = np.ascontiguousarray(R, dtype=np.float64)
+        radius, half_length, centre_z = self._capsule
+        status, n_active, total = _estimate_kernel(
+            counts,
+            self._geom,
+            self._gain_code,
+            self._inv_gain,
+            self._scale,
+            R,
+            self._thr2,
+            self._full_scale,
+            self.min_active_taxels,
+            self.min_total_signal,
+            self.project_to_surface,
+            radius,
+            half_length,
+            centre_z,
+            self._out,
+        )
+        if status != _VALID:
+            if status == _NOT_FINITE:  # NaN or Inf counts propagate to the total signal
+                self.check_frame(frame)  # raises, naming the taxels
+                return self._invalid(R, n_active, 0.0, "saturated")  # finite but overflowing
+            if status == _BAD_ROTATION:
+                raise InputError("R_WE must be a finite (3, 3) rotation, got NaN or Inf")
+            return self._invalid(R, n_active, total, _REASONS[status])
         self.last_reason = ""
+        out = self._out.copy()  # the buffer is reused: the estimate owns a fresh copy
         return ContactEstimate(
             valid=True,
-            position_E=np.array(c),
-            R_EC=R_EC,
-            force_C=np.array(
-                (
-                    o0 * f0 + o1 * f1 + o2 * f2,
-                    t0 * f0 + t1 * f1 + t2 * f2,
-                    n0 * f0 + n1 * f1 + n2 * f2,
-                )
-            ),
-            force_W=np.array(
-                (
-                    r00 * f0 + r01 * f1 + r02 * f2,
-                    r10 * f0 + r11 * f1 + r12 * f2,
-                    r20 * f0 + r21 * f1 + r22 * f2,
-                )
-            ),
-            normal_W=np.array(
-                (
-                    r00 * n0 + r01 * n1 + r02 * n2,
-                    r10 * n0 + r11 * n1 + r12 * n2,
-                    r20 * n0 + r21 * n1 + r22 * n2,
-                )
-            ),
+            position_E=out[0:3],
+            R_EC=out[3:12].reshape(3, 3),
+            force_C=out[12:15],
+            force_W=out[15:18],
+            normal_W=out[18:21],
             active_taxels=n_active,
-            total_signal=W,
+            total_signal=total,
         )
 
     def _invalid(
@@ -309,36 +296,176 @@ class ContactEstimator:
         )
 
 
-def _frame(
-    n: tuple[float, float, float] | FloatArray, hint: tuple[float, float, float] | FloatArray
-) -> FloatArray:
-    """Columns (o, t, n): o = hint made orthogonal to the unit n (or any perpendicular)."""
-    n0, n1, n2 = float(n[0]), float(n[1]), float(n[2])
-    h0, h1, h2 = float(hint[0]), float(hint[1]), float(hint[2])
+# gain modes of the kernel
+_RAW, _DIAG, _MATRIX = 0, 1, 2
+# kernel status codes; the invalid reasons of the codes that return an estimate
+_VALID, _NOT_FINITE, _BAD_ROTATION, _SATURATED, _LITTLE_SIGNAL, _NO_NORMAL = range(6)
+_REASONS = {
+    _SATURATED: "saturated",
+    _LITTLE_SIGNAL: "too little signal",
+    _NO_NORMAL: "no mean normal",
+}
+# output buffer: c (3), R_EC row-major (9), force_C (3), force_W (3), normal_W (3)
+_OUT_SIZE = 21
+
+
+@kernel
+def _frame_into(
+    n0: float, n1: float, n2: float, h0: float, h1: float, h2: float, out: FloatArray, at: int
+) -> None:
+    """Write the rotation with columns (o, t, n), row-major, into ``out[at:at + 9]``:
+    o = hint h made orthogonal to the unit n (Gram-Schmidt; any perpendicular when h is
+    parallel to n), t = n x o."""
     d = h0 * n0 + h1 * n1 + h2 * n2
     o0, o1, o2 = h0 - d * n0, h1 - d * n1, h2 - d * n2
     no = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
     if no < 1e-9:
-        h0, h1, h2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+        if abs(n0) < 0.9:
+            h0, h1, h2 = 1.0, 0.0, 0.0
+        else:
+            h0, h1, h2 = 0.0, 1.0, 0.0
         d = h0 * n0 + h1 * n1 + h2 * n2
         o0, o1, o2 = h0 - d * n0, h1 - d * n1, h2 - d * n2
         no = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
     o0, o1, o2 = o0 / no, o1 / no, o2 / no
     t0, t1, t2 = n1 * o2 - n2 * o1, n2 * o0 - n0 * o2, n0 * o1 - n1 * o0
-    return np.array([[o0, t0, n0], [o1, t1, n1], [o2, t2, n2]])
+    out[at + 0], out[at + 1], out[at + 2] = o0, t0, n0
+    out[at + 3], out[at + 4], out[at + 5] = o1, t1, n1
+    out[at + 6], out[at + 7], out[at + 8] = o2, t2, n2
 
 
-def _closest_on_capsule(
-    surf: CapsuleSurface, p: tuple[float, float, float]
-) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """Scalar :meth:`CapsuleSurface.closest_point` of one point (a few us faster)."""
-    x, y, z = p
-    zc = surf.centre_z
-    a = zc + min(max(z - zc, -surf.half_length), surf.half_length)
-    dz = z - a
-    d = math.sqrt(x * x + y * y + dz * dz)
-    if d < 1e-12:
-        return (surf.radius, 0.0, a), (1.0, 0.0, 0.0)
-    n = (x / d, y / d, dz / d)
-    r = surf.radius
-    return (r * n[0], r * n[1], a + r * n[2]), n
+@kernel
+def _estimate_kernel(
+    counts: FloatArray,
+    geom: FloatArray,
+    gain_code: int,
+    inv_gain: FloatArray,
+    scale: float,
+    R_WE: FloatArray,
+    thr2: float,
+    full_scale: float,
+    min_active: int,
+    min_total: float,
+    project: bool,
+    radius: float,
+    half_length: float,
+    centre_z: float,
+    out: FloatArray,
+) -> tuple[int, int, float]:
+    """The arithmetic of :meth:`ContactEstimator.estimate` on one frame.
+
+    Inputs, for the n taxels k:
+
+    * ``counts[k]``: reading in {k} [counts]; ``geom[k]`` = [p_k | n_k | x_k | R_Ek row-major]:
+      position [m], normal z_k and x axis of the taxel in {E}, and the rotation R_Ek.
+    * ``gain_code``: 0 raw counts (f_k = counts_k; a scalar gain is applied through
+      ``scale`` only), 1 per-axis ``inv_gain[k, i]`` = 1/g_ki (f_ki = counts_ki / g_ki),
+      2 matrices ``inv_gain[k]`` = G_k^-1 row-major (f_k = G_k^-1 counts_k) [N/count].
+    * ``scale``: factor of the force and total signal (1/g of a scalar gain, else 1).
+    * ``R_WE`` (3, 3); ``thr2``: squared activity threshold [counts^2]; ``full_scale``
+      [counts] (inf: no saturation check); ``min_active`` [-], ``min_total`` [counts];
+      ``project`` with the capsule (``radius``, ``half_length``, ``centre_z``) [m].
+
+    The maths (a_k = 1 when ||counts_k||^2 > thr2, else 0):
+
+    * weights w_k = a_k ||f_k|| (counts, or N with gains), W = sum_k w_k; raw total signal
+      sum_k a_k ||counts_k|| [counts] (W itself without per-taxel gains).
+    * centroid c = sum_k w_k p_k / W [m]; mean normal n = sum_k w_k n_k / ||.|| [-];
+      tangent hint h = sum_k w_k x_k (the weighted mean x axis, made orthogonal to n:
+      R_EC = (o, t, n), o = (h - (h.n) n)/||.||, t = n x o).
+    * with ``project``: c moves to the closest capsule point and n becomes the capsule's
+      normal there, when that is within 60 deg of the mean normal.
+    * force sum f_E = scale sum_k a_k R_Ek f_k in {E} (counts, or N); force_C = R_EC^T f_E,
+      force_W = R_WE f_E, normal_W = R_WE n.
+
+    Returns:
+        (status, number of active taxels, total signal W scale). Status 0: valid, ``out``
+        holds c, R_EC (row-major), force_C, force_W, normal_W; 1: W not finite (NaN or Inf
+        counts, or an overflow; total 0); 2: R_WE not finite; 3: a |count| >= full_scale;
+        4: fewer than ``min_active`` active taxels or a raw total below ``min_total``;
+        5: the weighted normals cancel. ``out`` is left unchanged unless valid.
+    """
+    n = counts.shape[0]
+    n_active = 0
+    W = 0.0
+    raw_total = 0.0
+    peak = 0.0  # max |count|
+    sx = sy = sz = nx = ny = nz = ox = oy = oz = 0.0
+    fx = fy = fz = 0.0
+    for k in range(n):
+        c0, c1, c2 = counts[k, 0], counts[k, 1], counts[k, 2]
+        raw2 = c0 * c0 + c1 * c1 + c2 * c2
+        a = 0.0  # a NaN reading is inactive (and makes W NaN below)
+        if raw2 > thr2:
+            a = 1.0
+            n_active += 1
+        peak = max(peak, abs(c0), abs(c1), abs(c2))
+        if gain_code == 1:
+            f0 = c0 * inv_gain[k, 0]
+            f1 = c1 * inv_gain[k, 1]
+            f2 = c2 * inv_gain[k, 2]
+        elif gain_code == 2:
+            g = inv_gain[k]
+            f0 = g[0] * c0 + g[1] * c1 + g[2] * c2
+            f1 = g[3] * c0 + g[4] * c1 + g[5] * c2
+            f2 = g[6] * c0 + g[7] * c1 + g[8] * c2
+        else:
+            f0, f1, f2 = c0, c1, c2
+        w = a * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)  # NaN for NaN counts, active or not
+        W += w
+        raw_total += a * math.sqrt(raw2)
+        if a == 0.0:
+            continue
+        p = geom[k]
+        sx += w * p[0]
+        sy += w * p[1]
+        sz += w * p[2]
+        nx += w * p[3]
+        ny += w * p[4]
+        nz += w * p[5]
+        ox += w * p[6]
+        oy += w * p[7]
+        oz += w * p[8]
+        fx += p[9] * f0 + p[10] * f1 + p[11] * f2
+        fy += p[12] * f0 + p[13] * f1 + p[14] * f2
+        fz += p[15] * f0 + p[16] * f1 + p[17] * f2
+    if not math.isfinite(W):
+        return 1, n_active, 0.0
+    r_sum = 0.0
+    for i in range(3):
+        r_sum += R_WE[i, 0] + R_WE[i, 1] + R_WE[i, 2]
+    if not math.isfinite(r_sum):
+        return 2, n_active, 0.0
+    total = W * scale
+    if peak >= full_scale:
+        return 3, n_active, total
+    if n_active < min_active or raw_total < min_total:
+        return 4, n_active, total
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn < 1e-9 * W:  # opposite taxels cancel: no usable normal
+        return 5, n_active, total
+    inv = 1.0 / W
+    cx, cy, cz = sx * inv, sy * inv, sz * inv
+    n0, n1, n2 = nx / nn, ny / nn, nz / nn
+    if project:  # closest point of the capsule: a + r (c - a)/|c - a|, a on the axis segment
+        ax = centre_z + min(max(cz - centre_z, -half_length), half_length)
+        dz = cz - ax
+        d = math.sqrt(cx * cx + cy * cy + dz * dz)
+        if d < 1e-12:  # on the axis: the palmar normal +x
+            cx, cy, cz = radius, 0.0, ax
+            m0, m1, m2 = 1.0, 0.0, 0.0
+        else:
+            m0, m1, m2 = cx / d, cy / d, dz / d
+            cx, cy, cz = radius * m0, radius * m1, ax + radius * m2
+        if m0 * n0 + m1 * n1 + m2 * n2 > 0.5:  # the skin's normal at c (else keep the mean)
+            n0, n1, n2 = m0, m1, m2
+    out[0], out[1], out[2] = cx, cy, cz
+    _frame_into(n0, n1, n2, ox, oy, oz, out, 3)
+    fx, fy, fz = scale * fx, scale * fy, scale * fz
+    for i in range(3):  # force_C = R_EC^T f_E (row i of R_EC^T: column i of R_EC)
+        out[12 + i] = out[3 + i] * fx + out[6 + i] * fy + out[9 + i] * fz
+    for i in range(3):
+        r0, r1, r2 = R_WE[i, 0], R_WE[i, 1], R_WE[i, 2]
+        out[15 + i] = r0 * fx + r1 * fy + r2 * fz
+        out[18 + i] = r0 * out[5] + r1 * out[8] + r2 * out[11]
+    return 0, n_active, total
