@@ -14,7 +14,7 @@ validation, the error messages and the objects of the public API.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numba
 
@@ -25,5 +25,5 @@ def kernel(func: F) -> F:
     """Compile ``func`` with numba in nopython mode (cached on disk, no fast-math: IEEE
     semantics, so NaN and Inf propagate as they do in numpy; ``error_model="numpy"``: a
     division by zero gives Inf or NaN instead of raising)."""
-    compiled: F = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
-    return compiled
+    compiled = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
+    return cast(F, compiled)

@@ -588,3 +588,131 @@ def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFin
     before = data.direction_ratio.copy()
     task.update_target(data, edge, n, 1.0 / 150.0, pyramid)
     assert data.direction_ratio[0] > before[0]
+
+
+def _expected_rows(data, tasks, constraints):  # type: ignore[no-untyped-def]
+    """Every shipped block's rows written out in numpy, independently of the kernels."""
+    kin, lim = data.kinematics, data.limits
+    n, T, s = data.normal, data.tangents, data.direction_ratio
+    pivot, rotation = tasks[0], tasks[1]
+    _, pyramid, nbounds, tbounds, jl = constraints
+    A_c = np.zeros((3 + 3 + 1 + 2 + 11, 11))
+    b_c = np.zeros(A_c.shape[0])
+    A_c[0:3, QDD] = kin.J_v
+    b_c[0:3] = -pivot.kd * kin.J_v @ kin.v - kin.dJv_v - pivot.kp * (kin.p_point - data.anchor)
+    A_c[3:6, QDD] = kin.J_w
+    axis, angle = matrix_to_axis_angle(data.orientation @ kin.R_WE.T)
+    b_c[3:6] = (
+        rotation.k_theta * data.theta * data.axis
+        - rotation.k_omega * kin.J_w @ kin.v
+        - kin.dJw_v
+        + rotation.k_orientation * angle * axis
+    )
+    A_c[6, LAM] = n
+    b_c[6] = data.normal_force
+    A_c[7:9, LAM] = T.T - np.outer(s, n)
+    A_c[9:, :] = np.eye(11)
+    w = np.concatenate([t.row_weights() for t in tasks])
+    P = 2.0 * A_c.T @ (w[:, None] * A_c)
+    q = -2.0 * A_c.T @ (w * b_c)
+    A = np.hstack([kin.M, kin.J_v.T, -np.eye(4)])
+    b = -kin.h
+    mu_in = max(data.friction - pyramid.margin, 0.0) * math.cos(math.pi / pyramid.facets)
+    phi = (2.0 * np.arange(pyramid.facets) + 1.0) * math.pi / pyramid.facets
+    G = np.zeros((pyramid.facets + 2, 11))
+    G[: pyramid.facets, LAM] = (np.outer(np.cos(phi), T[:, 0]) + np.outer(np.sin(phi), T[:, 1])
+                                - mu_in * n)  # fmt: skip
+    G[pyramid.facets, LAM] = n
+    G[pyramid.facets + 1, LAM] = -n
+    f_min = max(nbounds.min_fraction * data.normal_force, nbounds.min_force)
+    f_max = max(nbounds.max_fraction * data.normal_force, f_min)
+    h = np.zeros(G.shape[0])
+    h[pyramid.facets :] = (f_max, -f_min)
+    dt = jl.horizon
+    pos = (
+        2.0 * (lim.q_min - kin.q - kin.v * dt) / dt**2,
+        2.0 * (lim.q_max - kin.q - kin.v * dt) / dt**2,
+    )
+    vel = ((-lim.v_max - kin.v) / dt, (lim.v_max - kin.v) / dt)
+    lo, hi = np.maximum(pos[0], vel[0]), np.minimum(pos[1], vel[1])
+    disjoint = lo > hi
+    lo, hi = np.where(disjoint, pos[0], lo), np.where(disjoint, pos[1], hi)
+    a = jl.max_acceleration
+    lb = np.full(11, -np.inf)
+    ub = np.full(11, np.inf)
+    lb[QDD], ub[QDD] = np.clip(lo, -a, a), np.clip(hi, -a, a)
+    lb[TAU], ub[TAU] = -tbounds.fraction * lim.tau_max, tbounds.fraction * lim.tau_max
+    return {"P": P, "q": q, "A": A, "b": b, "G": G, "h": h, "lb": lb, "ub": ub}
+
+
+def test_compiled_assembly_matches_the_formulas_in_numpy(
+    finger: SyntheticFinger, thumb: SyntheticFinger
+) -> None:
+    """The compiled blocks against each block's maths written in numpy, over many ticks
+    (position gain on the pivot, orientation servo, friction below the margin, joints near
+    their limits, outside-the-cone targets)."""
+    tasks = [
+        PivotTask(LAYOUT, 1e5, 400.0, 40.0),
+        RotationTask(LAYOUT, 1.0, 20.0, 9.0, k_orientation=10.0),
+        NormalForceTask(LAYOUT, 1e3),
+        ForceDirectionTask(LAYOUT, 1e3),
+        Regularization(LAYOUT, 1e-3, 1e-4, 1e-3),
+    ]
+    constraints = [
+        DynamicsConstraint(LAYOUT),
+        FrictionPyramid(LAYOUT, 5, 0.1),
+        NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05),
+        TorqueBounds(LAYOUT, 0.8),
+        JointLimits(LAYOUT, 0.02),
+    ]
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    rng = np.random.default_rng(5)
+    for k, tick in enumerate(finger.trajectory(40) + thumb.trajectory(40)):
+        data = qp_data(tick, constraints[1], rng=rng)
+        data.theta = float(rng.uniform(0.0, 1.0))
+        data.axis[:] = tilted(data.normal, 1.5, float(rng.uniform(0, 6)))
+        data.orientation[:] = tick.kinematics.R_WE @ _rotation_about(rng.normal(size=3), 0.2)
+        data.direction_ratio[:] = rng.normal(scale=0.3, size=2)
+        if k % 4 == 0:
+            data.friction = 0.05  # below the pyramid's margin: mu_in = 0
+        problem = assemble(data, tasks, constraints, buffers)
+        for name, value in _expected_rows(data, tasks, constraints).items():
+            got = getattr(problem, name)
+            scale = max(1.0, float(np.abs(value[np.isfinite(value)]).max()))
+            np.testing.assert_allclose(got, value, rtol=0, atol=1e-12 * scale, err_msg=name)
+
+
+def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    from qpfinger.geometry import axis_angle_to_matrix
+
+    return axis_angle_to_matrix(axis / np.linalg.norm(axis), angle)
+
+
+def test_a_python_block_assembles_with_the_compiled_ones(finger: SyntheticFinger) -> None:
+    """A task written in Python (no kernel) next to the shipped blocks: its rows are in the
+    cost exactly as its own ``cost`` says, and the shipped blocks are unchanged by it."""
+    from qpfinger.control.qp.base import Task
+
+    class ForceReference(Task):
+        name = "force_reference"
+
+        def __init__(self) -> None:
+            super().__init__(LAYOUT, 10.0, 3)
+
+        def fill(self, data, A, b) -> None:  # type: ignore[no-untyped-def]
+            A[:, LAM] = np.eye(3)
+            b[:] = data.normal_force * data.normal
+
+    tasks, constraints = all_blocks()
+    data = qp_data(finger.tick(), constraints[1])
+    plain = assemble(data, tasks, constraints, QPBuffers(LAYOUT, tasks, constraints))
+    P0, q0 = plain.P.copy(), plain.q.copy()
+    extra = ForceReference()
+    mixed_tasks = [*tasks[:2], extra, *tasks[2:]]
+    mixed = assemble(data, mixed_tasks, constraints, QPBuffers(LAYOUT, mixed_tasks, constraints))
+    P_extra, q_extra = extra.cost(data)
+    assert np.abs(P_extra).max() > 0.0
+    np.testing.assert_allclose(mixed.P, P0 + P_extra, rtol=1e-13, atol=1e-9)
+    np.testing.assert_allclose(mixed.q, q0 + q_extra, rtol=1e-13, atol=1e-9)
+    for name in ("A", "b", "G", "h", "lb", "ub"):
+        np.testing.assert_array_equal(getattr(mixed, name), getattr(plain, name))

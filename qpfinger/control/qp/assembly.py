@@ -7,8 +7,9 @@ The QP of one tick is
 
 where (A_c, b_c, W) stack the residual rows and weights of every task. :class:`QPBuffers`
 holds every array once (allocated when the formulation is built) with one view per task and
-constraint, so that :func:`assemble` only writes numbers: no allocation beyond two small
-matrix products, no dictionary, one short loop over the blocks.
+constraint, so that :func:`assemble` only writes numbers. The shipped blocks and the cost
+products are written by ONE compiled call (:func:`~qpfinger.control.qp.kernels.assemble_blocks`);
+blocks written in Python (no ``kernel_code``) are filled by their own ``fill`` before it.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from qpsolvers import Problem
 
+from qpfinger.control.qp import kernels
 from qpfinger.control.qp.base import Constraint, Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -61,10 +63,8 @@ class QPBuffers:
         weights = np.concatenate([t.row_weights() for t in self.tasks]) if m else np.zeros(0)
         if not np.all(np.isfinite(weights)) or np.any(weights < 0.0):
             raise ConfigError("task weights must be finite and >= 0")
-        self._sqrt_2w = np.sqrt(2.0 * weights)[:, None]  # (m, 1)
-        self._minus_sqrt_2w = -np.sqrt(2.0 * weights)  # (m,)
+        self._sqrt_2w = np.sqrt(2.0 * weights)  # (m,)
         self._WA = np.zeros((m, nx))
-        self._WA_T = self._WA.T  # a view, reused
         self._Wb = np.zeros(m)
         # P, q, A, b, G, h are views of ONE array, so that a single reduction checks every
         # number the solver will see (:meth:`finite_and_bounded`)
@@ -109,6 +109,49 @@ class QPBuffers:
         for block, M, v in views:
             block.initialize(M, v)
         self.views = tuple(views)
+        # the compiled plan: (code, kind, first row or variable) and the parameters of every
+        # shipped block; the Python blocks are filled by their own ``fill``
+        kinds = {"equality": kernels.KIND_EQUALITY, "inequality": kernels.KIND_INEQUALITY,
+                 "bounds": kernels.KIND_BOUNDS}  # fmt: skip
+        plan: list[tuple[int, int, int]] = []
+        params: list[FloatArray] = []
+        python_views = []
+        row = i_eq = i_in = 0
+        for block, M, v in views:
+            if isinstance(block, Task):
+                kind, first = kernels.KIND_TASK, row
+                row += block.dim
+            elif block.kind == "equality":
+                kind, first = kinds["equality"], i_eq
+                i_eq += block.dim
+            elif block.kind == "inequality":
+                kind, first = kinds["inequality"], i_in
+                i_in += block.dim
+            else:
+                step = block.variables.step
+                if step not in (None, 1):
+                    raise ConfigError(
+                        f"bounds {block.name!r}: variables must be a contiguous slice"
+                    )
+                kind, first = kinds["bounds"], block.variables.start or 0
+            if block.kernel_code is None:
+                python_views.append((block, M, v))
+            elif block.kernel_code != kernels.NOOP:
+                plan.append((block.kernel_code, kind, first))
+                params.append(np.asarray(block.kernel_params(), dtype=float))
+        self.python_views = tuple(python_views)
+        self._plan = np.array(plan, dtype=np.int64).reshape(len(plan), 3)
+        width = max((len(p) for p in params), default=0)
+        self._params = np.zeros((len(plan), max(width, 1)))
+        for i, p in enumerate(params):
+            self._params[i, : len(p)] = p
+        # the compiled call takes arrays for the blocks a formulation does not have
+        self._A_k = self.A if self.A is not None else np.zeros((0, nx))
+        self._b_k = self.b if self.b is not None else np.zeros(0)
+        self._G_k = self.G if self.G is not None else np.zeros((0, nx))
+        self._h_k = self.h if self.h is not None else np.zeros(0)
+        self._lb_k = self.lb if self.lb is not None else np.zeros(0)
+        self._ub_k = self.ub if self.ub is not None else np.zeros(0)
         self._problem = Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
 
     def problem(self) -> Problem:
@@ -157,11 +200,12 @@ def assemble(
     """
     if buffers is None:
         buffers = QPBuffers(tasks[0].layout if tasks else constraints[0].layout, tasks, constraints)
-    for block, M, v in buffers.views:
+    for block, M, v in buffers.python_views:
         block.fill(data, M, v)
-    # P = (S A)^T (S A), q = (S A)^T (-S b) with S = sqrt(2 W)
-    WA = np.multiply(buffers._sqrt_2w, buffers.A_cost, out=buffers._WA)
-    np.matmul(buffers._WA_T, WA, out=buffers.P)
-    Wb = np.multiply(buffers._minus_sqrt_2w, buffers.b_cost, out=buffers._Wb)
-    np.matmul(buffers._WA_T, Wb, out=buffers.q)
-    return buffers.problem()
+    b = buffers
+    # the shipped blocks, then P = (S A)^T (S A), q = (S A)^T (-S b) with S = sqrt(2 W)
+    kernels.assemble_blocks(
+        b._plan, b._params, b.A_cost, b.b_cost, b._A_k, b._b_k, b._G_k, b._h_k, b._lb_k,
+        b._ub_k, b._sqrt_2w, b._WA, b._Wb, b.P, b.q, kernels.tick_arrays(data),
+    )  # fmt: skip
+    return b.problem()

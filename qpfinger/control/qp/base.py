@@ -29,6 +29,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
+from qpfinger.control.qp import kernels
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.types import FloatArray
@@ -47,6 +48,14 @@ class Task(ABC):
     """
 
     name: ClassVar[str] = "task"
+    kernel_code: ClassVar[int | None] = None
+    """The block's code in :mod:`~qpfinger.control.qp.kernels` (the shipped blocks, written by
+    the compiled assembly), or None for a block written in Python (its :meth:`fill` runs)."""
+
+    def kernel_params(self) -> FloatArray:
+        """The parameters the block's kernel reads, read once when the QP's buffers are built
+        (as the weights are): change a block's parameters by building a new formulation."""
+        return np.zeros(0)
 
     def __init__(self, layout: VariableLayout, weight: float, dim: int) -> None:
         self.layout = layout
@@ -96,6 +105,14 @@ class Constraint(ABC):
 
     name: ClassVar[str] = "constraint"
     kind: ClassVar[ConstraintKind] = "inequality"
+    kernel_code: ClassVar[int | None] = None
+    """The block's code in :mod:`~qpfinger.control.qp.kernels` (the shipped blocks, written by
+    the compiled assembly), or None for a block written in Python (its :meth:`fill` runs)."""
+
+    def kernel_params(self) -> FloatArray:
+        """The parameters the block's kernel reads, read once when the QP's buffers are built
+        (as the weights are): change a block's parameters by building a new formulation."""
+        return np.zeros(0)
 
     def __init__(self, layout: VariableLayout, dim: int, variables: slice | None = None) -> None:
         self.layout = layout
@@ -131,3 +148,15 @@ class Constraint(ABC):
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""
         return {"name": self.name, "kind": self.kind}
+
+
+def compiled_fill(block: Task | Constraint, data: QPData, M: FloatArray, v: FloatArray) -> None:
+    """``fill`` of a shipped block: its compiled kernel on ``data``, written at row 0 of the
+    views ``M``, ``v`` (the rows, or lb/ub for bounds)."""
+    code = block.kernel_code
+    assert code is not None
+    params = block.kernel_params()
+    if isinstance(block, Constraint) and block.kind == "bounds":
+        kernels.fill_bounds(code, params, 0, M, v, kernels.tick_arrays(data))
+    else:
+        kernels.fill_rows(code, params, 0, M, v, kernels.tick_arrays(data))

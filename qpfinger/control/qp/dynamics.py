@@ -6,7 +6,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.types import FloatArray
@@ -27,6 +28,7 @@ class DynamicsConstraint(Constraint):
 
     name: ClassVar[str] = "dynamics"
     kind: ClassVar[ConstraintKind] = "equality"
+    kernel_code: ClassVar[int | None] = kernels.DYNAMICS
 
     def __init__(self, layout: VariableLayout) -> None:
         super().__init__(layout, layout.nv)
@@ -41,7 +43,4 @@ class DynamicsConstraint(Constraint):
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write ``M`` and ``J_c^T`` (the ``-I`` is constant) and ``-h``."""
-        kin = data.kinematics
-        M[:, self._qdd] = kin.M
-        M[:, self._lam] = kin.J_v.T
-        np.negative(kin.h, out=v)
+        compiled_fill(self, data, M, v)

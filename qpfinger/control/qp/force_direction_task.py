@@ -30,10 +30,9 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
-import numpy as np
-
+from qpfinger.control.qp import kernels
 from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, vec
-from qpfinger.control.qp.base import Task
+from qpfinger.control.qp.base import Task, compiled_fill
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -55,6 +54,7 @@ class ForceDirectionTask(Task):
     """
 
     name: ClassVar[str] = "force_direction"
+    kernel_code: ClassVar[int | None] = kernels.FORCE_DIRECTION
 
     def __init__(
         self,
@@ -68,8 +68,6 @@ class ForceDirectionTask(Task):
         self.kp = float(kp)
         self.ki = float(ki)
         self.max_correction = float(max_correction)
-        self._lam = layout.lam
-        self._scratch = np.zeros((2, 3))
         self._integral_W: Vec3 = (0.0, 0.0, 0.0)
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
@@ -162,9 +160,7 @@ class ForceDirectionTask(Task):
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``T^T - s* n^T`` on the lam columns; the right-hand side stays 0."""
-        sc = np.multiply(data.direction_ratio[:, None], data.normal, out=self._scratch)
-        np.subtract(data.tangents.T, sc, out=sc)
-        A[:, self._lam] = sc
+        compiled_fill(self, data, A, b)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

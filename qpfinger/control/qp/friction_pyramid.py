@@ -21,8 +21,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from qpfinger.control.qp import kernels
 from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, norm, scale, vec
-from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.exceptions import ConfigError
@@ -44,6 +45,7 @@ class FrictionPyramid(Constraint):
 
     name: ClassVar[str] = "friction_pyramid"
     kind: ClassVar[ConstraintKind] = "inequality"
+    kernel_code: ClassVar[int | None] = kernels.FRICTION_PYRAMID
 
     def __init__(self, layout: VariableLayout, facets: int = 4, margin: float = 0.1) -> None:
         if int(facets) != facets or facets < 3:
@@ -58,8 +60,9 @@ class FrictionPyramid(Constraint):
         self._csT = np.ascontiguousarray(self._cs.T)  # (N, 2)
         self._facets_2d = [(float(c), float(s)) for c, s in self._csT]
         self._cos_half = math.cos(math.pi / self.facets)
-        self._lam = layout.lam
-        self._rows = np.zeros((self.facets, 3))
+        self._kernel_params = np.concatenate(
+            ([self.margin, self._cos_half, float(self.facets)], self._csT.reshape(-1))
+        )
 
     def effective_friction(self, mu: float) -> float:
         """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
@@ -75,10 +78,12 @@ class FrictionPyramid(Constraint):
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write ``t_k^T - mu_in n^T`` on the lam columns; the right-hand side is 0."""
-        mu_in = max(data.friction - self.margin, 0.0) * self._cos_half
-        rows = np.matmul(self._csT, data.tangents.T, out=self._rows)
-        rows -= mu_in * data.normal
-        M[:, self._lam] = rows  # v stays 0 (zeroed at construction)
+        compiled_fill(self, data, M, v)  # v stays 0 (zeroed at construction)
+
+    def kernel_params(self) -> FloatArray:
+        """(margin, cos(pi/N), N, c_0, s_0, c_1, s_1, ...) with (c_k, s_k) the facet normals
+        in (o, t)."""
+        return self._kernel_params
 
     def margin_to_boundary(
         self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float

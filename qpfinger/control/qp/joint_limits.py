@@ -7,7 +7,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.exceptions import ConfigError
@@ -36,6 +37,7 @@ class JointLimits(Constraint):
 
     name: ClassVar[str] = "joint_limits"
     kind: ClassVar[ConstraintKind] = "bounds"
+    kernel_code: ClassVar[int | None] = kernels.JOINT_LIMITS
 
     def __init__(
         self, layout: VariableLayout, horizon: float = 0.02, max_acceleration: float = 1.0e4
@@ -49,54 +51,31 @@ class JointLimits(Constraint):
         super().__init__(layout, layout.nv, layout.qdd)
         self.horizon = float(horizon)
         self.max_acceleration = float(max_acceleration)
-        self._limits: FingerLimits | None = None
-        self._kq_min: list[float] = []
-        self._kq_max: list[float] = []
-        self._v_lo: list[float] = []
-        self._v_hi: list[float] = []
 
-    def _prepare(self, limits: FingerLimits) -> None:
-        """Cache the limit-dependent constants (once per limits object)."""
-        dt = self.horizon
-        k = 2.0 / (dt * dt)
-        self._kq_min = (k * np.asarray(limits.q_min, dtype=float)).tolist()
-        self._kq_max = (k * np.asarray(limits.q_max, dtype=float)).tolist()
-        v_max = np.asarray(limits.v_max, dtype=float)
-        self._v_lo = (-v_max / dt).tolist()
-        self._v_hi = (v_max / dt).tolist()
-        self._limits = limits
+    def kernel_params(self) -> FloatArray:
+        """(horizon, max_acceleration)."""
+        return np.array([self.horizon, self.max_acceleration])
 
     def acceleration_bounds(
         self, q: FloatArray, v: FloatArray, limits: FingerLimits
     ) -> tuple[list[float], list[float]]:
         """(lower, upper) acceleration bounds [rad/s^2] at (q [rad], v [rad/s])."""
-        if self._limits is not limits:
-            self._prepare(limits)
-        dt = self.horizon
-        k = 2.0 / (dt * dt)
-        k_dt = k * dt
-        inv_dt = 1.0 / dt
-        a = self.max_acceleration
-        kq_min, kq_max, v_lo, v_hi = self._kq_min, self._kq_max, self._v_lo, self._v_hi
-        lower: list[float] = []
-        upper: list[float] = []
-        # plain floats: for 4 joints this is several times faster than numpy calls
-        for i, (qi, vi) in enumerate(zip(q.tolist(), v.tolist(), strict=True)):
-            pred = k * qi + k_dt * vi
-            pos_lo = kq_min[i] - pred
-            pos_hi = kq_max[i] - pred
-            lo = max(pos_lo, v_lo[i] - vi * inv_dt)
-            hi = min(pos_hi, v_hi[i] - vi * inv_dt)
-            if lo > hi:  # disjoint position and velocity intervals: keep the position one
-                lo, hi = pos_lo, pos_hi
-            lower.append(a if lo > a else (-a if lo < -a else lo))
-            upper.append(a if hi > a else (-a if hi < -a else hi))
-        return lower, upper
+        q = np.ascontiguousarray(q, dtype=float)
+        nv = len(q)
+        z3, J = np.zeros(3), np.zeros((3, nv))
+        lim = (limits.tau_max, limits.q_min, limits.q_max, limits.v_max)
+        tick = (
+            np.zeros((nv, nv)), np.zeros(nv), J, J, z3, z3, q, np.ascontiguousarray(v, dtype=float),
+            z3, np.eye(3), z3, np.zeros((3, 2)), np.zeros(2), z3, z3, np.eye(3),
+            *(np.ascontiguousarray(a, dtype=float) for a in lim), 0.0, 0.0, 0.0,
+        )  # fmt: skip
+        lower, upper = np.zeros(nv), np.zeros(nv)
+        kernels.fill_bounds(kernels.JOINT_LIMITS, self.kernel_params(), 0, lower, upper, tick)
+        return lower.tolist(), upper.tolist()
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write the lower bounds into ``M`` and the upper bounds into ``v``."""
-        kin = data.kinematics
-        M[:], v[:] = self.acceleration_bounds(kin.q, kin.v, data.limits)
+        compiled_fill(self, data, M, v)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from qpfinger.control.qp.base import Constraint, ConstraintKind, Task
+import numpy as np
+
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Constraint, ConstraintKind, Task, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.types import FloatArray
@@ -22,6 +25,7 @@ class NormalForceTask(Task):
     """
 
     name: ClassVar[str] = "normal_force"
+    kernel_code: ClassVar[int | None] = kernels.NORMAL_FORCE
 
     def __init__(self, layout: VariableLayout, weight: float) -> None:
         super().__init__(layout, weight, 1)
@@ -29,8 +33,7 @@ class NormalForceTask(Task):
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[0, n^T, 0]`` and ``f_n*``."""
-        A[0, self._lam] = data.normal
-        b[0] = data.normal_force
+        compiled_fill(self, data, A, b)
 
 
 class NormalForceBounds(Constraint):
@@ -50,6 +53,7 @@ class NormalForceBounds(Constraint):
 
     name: ClassVar[str] = "normal_force_bounds"
     kind: ClassVar[ConstraintKind] = "inequality"
+    kernel_code: ClassVar[int | None] = kernels.NORMAL_FORCE_BOUNDS
 
     def __init__(
         self,
@@ -71,12 +75,11 @@ class NormalForceBounds(Constraint):
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
         """Write the two rows ``+-n^T`` on lam and ``f_max``, ``-f_min``."""
-        n = data.normal
-        M[0, self._lam] = n
-        M[1, self._lam] = -n
-        f_min, f_max = self.bounds(data.normal_force)
-        v[0] = f_max
-        v[1] = -f_min
+        compiled_fill(self, data, M, v)
+
+    def kernel_params(self) -> FloatArray:
+        """(min_fraction, max_fraction, min_force)."""
+        return np.array([self.min_fraction, self.max_fraction, self.min_force])
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

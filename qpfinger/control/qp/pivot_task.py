@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from qpfinger.control.qp.base import Task
+import numpy as np
+
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Task, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.types import FloatArray
@@ -51,6 +54,7 @@ class PivotTask(Task):
     """
 
     name: ClassVar[str] = "pivot"
+    kernel_code: ClassVar[int | None] = kernels.PIVOT
 
     def __init__(
         self,
@@ -71,23 +75,13 @@ class PivotTask(Task):
         """Forget the previous contact point (new episode or new contact)."""
         self._last_point = None
 
+    def kernel_params(self) -> FloatArray:
+        """(kp, kd)."""
+        return np.array([self.kp, self.kd])
+
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_c, 0, 0]`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
-        kin = data.kinematics
-        A[:, self._qdd] = kin.J_v
-        # plain floats: fewer numpy calls for 3 rows (this runs every tick)
-        kp, kd = self.kp, self.kd
-        vc = kin.J_v.dot(kin.v).tolist()  # contact point velocity
-        d = kin.dJv_v.tolist()
-        if kp != 0.0:
-            e = (kin.p_point - data.anchor).tolist()
-            b[:] = (
-                -kd * vc[0] - d[0] - kp * e[0],
-                -kd * vc[1] - d[1] - kp * e[1],
-                -kd * vc[2] - d[2] - kp * e[2],
-            )
-        else:
-            b[:] = (-kd * vc[0] - d[0], -kd * vc[1] - d[1], -kd * vc[2] - d[2])
+        compiled_fill(self, data, A, b)
 
     def update_anchor(
         self,

@@ -7,6 +7,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from qpfinger.control.qp import kernels
 from qpfinger.control.qp.base import Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
@@ -28,6 +29,7 @@ class Regularization(Task):
     """
 
     name: ClassVar[str] = "regularization"
+    kernel_code: ClassVar[int | None] = kernels.NOOP  # constant rows (initialize)
 
     def __init__(self, layout: VariableLayout, qdd: float, lam: float, tau: float) -> None:
         for key, value in (("qdd", qdd), ("lam", lam), ("tau", tau)):

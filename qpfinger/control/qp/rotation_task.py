@@ -16,30 +16,18 @@ noise included. The second term gives that free direction a posture, so it does 
 
 from __future__ import annotations
 
-import math
 from typing import ClassVar
 
-from qpfinger.control.qp.base import Task
+import numpy as np
+
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Task, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.types import FloatArray
 
-
-def orientation_error(R_ref: FloatArray, R: FloatArray) -> tuple[float, float, float]:
-    """Rotation vector e (axis * angle, in {W}) of ``R_ref R^T``: R_ref = exp([e]) R [rad].
-
-    Exact for angles below pi (angle = atan2(|vee|, (tr - 1)/2)); zero for equal rotations.
-    """
-    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = (R_ref @ R.T).tolist()
-    x = 0.5 * (e21 - e12)
-    y = 0.5 * (e02 - e20)
-    z = 0.5 * (e10 - e01)
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        return (0.0, 0.0, 0.0)
-    c = 0.5 * (e00 + e11 + e22 - 1.0)
-    k = math.atan2(s, c) / s
-    return (k * x, k * y, k * z)
+orientation_error = kernels.orientation_error
+"""Rotation vector of ``R_ref R^T`` (compiled; see :func:`kernels.orientation_error`)."""
 
 
 class RotationTask(Task):
@@ -64,6 +52,7 @@ class RotationTask(Task):
     """
 
     name: ClassVar[str] = "rotation"
+    kernel_code: ClassVar[int | None] = kernels.ROTATION
 
     def __init__(
         self,
@@ -79,24 +68,13 @@ class RotationTask(Task):
         self.k_orientation = float(k_orientation)
         self._qdd = layout.qdd
 
+    def kernel_params(self) -> FloatArray:
+        """(k_theta, k_omega, k_orientation)."""
+        return np.array([self.k_theta, self.k_omega, self.k_orientation])
+
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``[J_w, 0, 0]`` and ``K_theta theta r + K_R e_R - K_w J_w v - dJ_w v``."""
-        kin = data.kinematics
-        A[:, self._qdd] = kin.J_w
-        # plain floats: fewer numpy calls for 3 rows (this runs every tick)
-        kw = self.k_omega
-        kt = self.k_theta * data.theta
-        w = kin.J_w.dot(kin.v).tolist()  # angular velocity
-        d = kin.dJw_v.tolist()
-        r = data.axis.tolist()
-        b0 = kt * r[0] - kw * w[0] - d[0]
-        b1 = kt * r[1] - kw * w[1] - d[1]
-        b2 = kt * r[2] - kw * w[2] - d[2]
-        kr = self.k_orientation
-        if kr != 0.0:
-            e = orientation_error(data.orientation, kin.R_WE)
-            b0, b1, b2 = b0 + kr * e[0], b1 + kr * e[1], b2 + kr * e[2]
-        b[:] = (b0, b1, b2)
+        compiled_fill(self, data, A, b)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

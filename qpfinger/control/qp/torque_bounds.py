@@ -7,7 +7,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp.base import Constraint, ConstraintKind
+from qpfinger.control.qp import kernels
+from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.exceptions import ConfigError
@@ -24,27 +25,21 @@ class TorqueBounds(Constraint):
 
     name: ClassVar[str] = "torque_bounds"
     kind: ClassVar[ConstraintKind] = "bounds"
+    kernel_code: ClassVar[int | None] = kernels.TORQUE_BOUNDS
 
     def __init__(self, layout: VariableLayout, fraction: float = 1.0) -> None:
         if not (math.isfinite(fraction) and 0.0 < fraction <= 1.0):
             raise ConfigError(f"torque_bounds.fraction must be in (0, 1], got {fraction!r}")
         super().__init__(layout, layout.nv, layout.tau)
         self.fraction = float(fraction)
-        self._written: tuple[object, object] | None = None  # (limits, target) last written
+
+    def kernel_params(self) -> FloatArray:
+        """(fraction,)."""
+        return np.array([self.fraction])
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``lb = -s tau_max`` into ``M`` and ``ub = s tau_max`` into ``v``.
-
-        The limits rarely change: the write is skipped when the same limits object was
-        already written into the same arrays.
-        """
-        limits = data.limits
-        last = self._written
-        if last is not None and last[0] is limits and last[1] is v:
-            return
-        np.multiply(limits.tau_max, self.fraction, out=v)
-        np.negative(v, out=M)
-        self._written = (limits, v)
+        """Write ``lb = -s tau_max`` into ``M`` and ``ub = s tau_max`` into ``v``."""
+        compiled_fill(self, data, M, v)
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""
