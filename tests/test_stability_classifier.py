@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -98,6 +99,48 @@ def test_numpy_probability_equals_scikit_learn(layout: TaxelLayout, fitted) -> N
     assert len(ps) == len(ref)
     np.testing.assert_allclose(ps, ref, rtol=0, atol=1e-9)
     assert 0.05 < np.mean(np.array(ps) >= 0.5) < 0.95  # both classes occur
+
+
+def test_a_restarted_window_keeps_nothing_of_the_frames_before(layout: TaxelLayout, fitted) -> None:
+    """After a NaN frame, a gap or a frame out of order, the outputs are those of a fresh
+    classifier fed only the frames since (no ring, run or average of the earlier frames leaks
+    into the new window), and every p is the batch probability of the window's features."""
+    _, model = fitted
+    frames = _frames(layout, 150, seed=7)
+    bad = frames[40].counts.copy()
+    bad[7, 2] = np.inf
+    stream = [*frames[:40], TactileFrame(frames[40].timestamp, "index", bad, frames[40].received)]
+    restarts = [41]
+    stream += frames[41:80]
+    restarts.append(len(stream))
+    stream += [
+        TactileFrame(f.timestamp + 0.1, "index", f.counts, f.received + 0.1) for f in frames[80:115]
+    ]
+    restarts.append(len(stream))
+    stream += [
+        TactileFrame(f.timestamp - 0.5, "index", f.counts, f.received - 0.5) for f in frames[115:]
+    ]
+    clf = StabilityClassifier(model, "index")
+    outs = [clf.update(fr, fr.received) for fr in stream]
+    assert outs[40].reason == REASON_NAN
+    assert outs[restarts[1]].reason.startswith(REASON_GAP)
+    assert outs[restarts[2]].reason == REASON_ORDER
+    bounds = [*restarts, len(stream)]
+    full = 0
+    for a, b in itertools.pairwise(bounds):
+        fresh = StabilityClassifier(model, "index")
+        for k in range(a, b):
+            s = fresh.update(stream[k], stream[k].received)
+            if k == a and a != restarts[0]:
+                continue  # the first frame of a gap or out of order: reported as such
+            assert outs[k].y == s.y and outs[k].reason.split(":")[1:] == s.reason.split(":")[1:]
+            assert outs[k].p == pytest.approx(s.p, rel=1e-12, abs=1e-15), k
+            if not s.reason:
+                p_batch = float(model.probability(fresh.features()))
+                assert s.p == pytest.approx(p_batch, rel=1e-9, abs=1e-12)
+                assert s.y == int(s.p >= model.threshold)
+                full += 1
+    assert full > 60
 
 
 def test_short_window_gives_y0_with_reason(layout: TaxelLayout, fitted) -> None:

@@ -235,3 +235,110 @@ def test_a_new_contact_is_judged_on_its_own_frames(layout: TaxelLayout) -> None:
     for name in FEATURE_SCHEMA[4 : FEATURE_SCHEMA.index("shear_vibration_slow")]:
         assert x_long[name] == pytest.approx(x_short[name], rel=1e-9, abs=1e-12), name
     assert x_long["centroid_speed"] > 0.5 and x_long["shear_ratio"] > 0.1
+
+
+def _reference_features(
+    layout: TaxelLayout, st: FeatureSettings, counts: list[np.ndarray], ts: list[float]
+) -> dict[str, float]:
+    """Some features of the window made of the frames since the last non-finite one, in plain
+    numpy from the definitions of the module docstring (independent of the extractor)."""
+    P, R = layout.positions, layout.rotations
+    rows = []
+    for c in counts:
+        z = c[:, 2]
+        w = np.maximum(z - st.activity_threshold, 0.0)
+        W = w.sum()
+        cen = (w @ P) / W if W > 0 else P.mean(axis=0)
+        r2 = (w @ np.sum(P * P, axis=1)) / W - cen @ cen if W > 0 else 0.0
+        n = w @ R[:, :, 2]
+        n = n / np.linalg.norm(n) if np.linalg.norm(n) > 0 else n
+        F = np.einsum("kij,kj->i", R, c)
+        Ft = F - (F @ n) * n
+        ratio = np.linalg.norm(Ft) / (max(F @ n, 0.0) + st.signal_scale)
+        rows.append((z.sum(), W, cen, math.sqrt(r2) if r2 > 0 else 0.0, ratio, np.count_nonzero(w)))
+    N = st.window
+    win = rows[-N:]
+    t = np.array(ts[-N:])
+    S = np.array([r[0] for r in win])
+    Sp = np.maximum(S, 0.0)
+    tc = t - t.mean()
+    run = 0
+    for r in reversed(rows):
+        if r[1] <= st.min_contact_weight:
+            break
+        run += 1
+    L = min(run, N)
+    out = {
+        "log_signal": math.log1p(Sp[-1] / st.signal_scale),
+        "log_signal_min": math.log1p(Sp.min() / st.signal_scale),
+        "contact_frames": L / N,
+        "signal_rate": float(
+            np.clip((tc @ S) / (tc @ tc) / (Sp.mean() + st.signal_scale), -20, 20)
+        ),
+        "active_taxels": win[-1][5] / 10.0,
+    }
+    if L >= 3:
+        tL = t[N - L :] - t[N - L :].mean()
+        C = np.array([r[2] for r in win[N - L :]])
+        out["shear_ratio"] = min(win[-1][4], 3.0)
+        out["centroid_speed"] = math.log1p(np.linalg.norm(tL @ C) / (tL @ tL) * 1e3)
+        out["spread_change"] = math.log1p(abs(win[-1][3] - win[N - L][3]) * 1e4)
+        # E_s over the run's L - 2 second differences, each weighted by its newest frame's w
+        es = []
+        for i in range(len(counts) - L + 2, len(counts)):
+            d = counts[i] - 2 * counts[i - 1] + counts[i - 2]
+            w = np.maximum(counts[i][:, 2] - st.activity_threshold, 0.0)
+            es.append(w @ (d[:, 0] ** 2 + d[:, 1] ** 2) / w.sum())
+        c_last = counts[-1]
+        F = np.einsum("kij,kj->i", R, c_last)
+        w = np.maximum(c_last[:, 2] - st.activity_threshold, 0.0)
+        n = w @ R[:, :, 2]
+        n = n / np.linalg.norm(n)
+        T = np.linalg.norm(F - (F @ n) * n) / max(win[-1][5], 1) + st.vibration_scale
+        out["shear_vibration"] = math.log1p(10.0 * math.sqrt(np.mean(es)) / T)
+    return out
+
+
+def test_online_features_match_a_plain_recomputation_over_many_windows(
+    layout: TaxelLayout,
+) -> None:
+    """A long stream through a short window (the ring buffers wrap many times, a NaN frame
+    restarts them, the timestamps are irregular, the contact comes and goes): the features
+    after every frame equal a plain numpy recomputation from the frames themselves."""
+    rng = np.random.default_rng(11)
+    st = FeatureSettings(window=5)
+    fx = FeatureExtractor(layout.positions, layout.rotations, st)
+    p0, n0 = layout.positions[12], layout.normals[12]
+    t_dir = np.cross(n0, [0.0, 0.0, 1.0])
+    counts: list[np.ndarray] = []
+    ts: list[float] = []
+    t = 0.0
+    checked = {"contact": 0, "no contact": 0}
+    for i in range(240):
+        t += PERIOD * rng.uniform(0.5, 1.5)
+        phase = i % 40
+        if phase < 28:
+            c = _press(layout, p0 + t_dir * 0.0003 * phase, n0 * (1.0 + 0.05 * phase) + 0.4 * t_dir)
+        else:
+            c = np.zeros((30, 3))
+        c = np.round(c + rng.normal(0, 3, (30, 3)))
+        if i in (77, 151):
+            c[4, 0] = np.nan
+            assert not fx.push(c, t)
+            counts, ts = [], []
+            assert fx.filled == 0 and fx.last_timestamp == -math.inf
+            continue
+        assert fx.push(c, t)
+        counts.append(c)
+        ts.append(t)
+        assert fx.filled == min(len(counts), st.window) and fx.last_timestamp == t
+        if not fx.ready:
+            continue
+        got = dict(zip(FEATURE_SCHEMA, fx.features(), strict=True))
+        ref = _reference_features(layout, st, counts, ts)
+        for name, v in ref.items():
+            assert got[name] == pytest.approx(v, rel=1e-9, abs=1e-9), (i, name)
+        checked["contact" if "shear_ratio" in ref else "no contact"] += 1
+        if "shear_ratio" not in ref:
+            assert all(got[n] == 0.0 for n in FEATURE_SCHEMA[4:8] + FEATURE_SCHEMA[9:])
+    assert min(checked.values()) > 20, checked

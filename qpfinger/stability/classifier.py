@@ -1,4 +1,4 @@
-"""Contact-stability classifier: logistic regression on the tactile window, in numpy.
+"""Contact-stability classifier: logistic regression on the tactile window.
 
 The paper's classifier (section "Slippage Detection"): a logistic regression on hand-crafted
 tactile features outputs the probability p that the contact is stable, and
@@ -11,7 +11,10 @@ scaler's mean and scale, beta and beta_0 the coefficients and intercept,
     p = 1 / (1 + exp(-(beta . (x - mu) / sigma + beta_0))),
 
 exactly what scikit-learn's ``Pipeline(StandardScaler, LogisticRegression).predict_proba``
-computes, here folded into one dot product (w = beta / sigma, b = beta_0 - w . mu).
+computes, here folded into one dot product (w = beta / sigma, b = beta_0 - w . mu). Per frame,
+the features and p come from one compiled call
+(:meth:`~qpfinger.stability.features.FeatureExtractor.push_and_classify`); the batch path
+(:meth:`StabilityModel.probability`) is numpy.
 
 Model file (JSON, transparent parameters, no pickle)::
 
@@ -35,9 +38,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from math import exp as _exp
 from math import isfinite as _isfinite
-from operator import mul as _mul
 from pathlib import Path
 from typing import Any
 
@@ -307,10 +308,10 @@ class StabilityClassifier:
     def __init__(self, model: StabilityModel, finger: str | None = None) -> None:
         model.check_schema()
         self.model = model
-        self._w, self._b = model.weights()
+        w, b = model.weights()
+        self._wb = np.array([*w, b], dtype=float)  # the logit's weights, then its bias
         self._threshold = model.threshold
         self._max_gap = model.max_gap
-        self._window = model.features.window
         self._stale_after = model.stale_after
         self._extractors: dict[str, FeatureExtractor] = {}
         self.finger: str | None = None
@@ -402,23 +403,16 @@ class StabilityClassifier:
             self._last_ts = ts
             fx.push(frame.counts, ts)
             return Stability(0.0, 0, REASON_ORDER)
-        gap = ts - self._last_ts > self._max_gap and fx._count > 0
+        gap = ts - self._last_ts > self._max_gap and fx.filled > 0
         if gap:
             fx.reset()
         self._last_ts = ts
-        if not fx.push(frame.counts, ts):
+        code, p = fx.push_and_classify(frame.counts, ts, self._wb)
+        if code < 0:
             return Stability(0.0, 0, REASON_NAN)
-        if fx._count < self._window:
+        if code == 0:
             why = REASON_GAP if gap else REASON_SHORT
             return Stability(0.0, 0, f"{why}: {fx.filled} of {fx.window} frames")
-        z = self._b + sum(map(_mul, self._w, fx.feature_list()))
-        if z >= 0.0:
-            p = 1.0 / (1.0 + _exp(-z))
-        elif z > -745.0:
-            e = _exp(z)
-            p = e / (1.0 + e)
-        else:
-            p = 0.0
         if not _isfinite(p):
             return Stability(0.0, 0, REASON_NAN_P)
         return Stability(p, 1 if p >= self._threshold else 0)

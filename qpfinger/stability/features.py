@@ -2,9 +2,10 @@
 
 Each frame (30 taxels x 3 counts: x, y shear and z normal, in each taxel's frame {k}) is first
 reduced to a few numbers (:meth:`FeatureExtractor.push`), kept in a ring buffer of the last
-``window`` frames; the features are computed from that buffer, per tick, in numpy and plain
-floats (no scikit-learn). With z_k the normal count of taxel k, p_k, n_k and R_Ek its position,
-normal and rotation in {E}, a the activity threshold [counts] and s_0 the signal scale [counts]:
+``window`` frames; the features are computed from that buffer, per tick, by compiled kernels
+(:func:`qpfinger.jit.kernel`, no scikit-learn). With z_k the normal count of taxel k, p_k, n_k
+and R_Ek its position, normal and rotation in {E}, a the activity threshold [counts] and s_0
+the signal scale [counts]:
 
 * w_k = max(z_k - a, 0), W = sum_k w_k: the taxels' load above the noise;
 * S = sum_k z_k: the total normal signal;
@@ -102,19 +103,13 @@ refuses a model of another schema.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import asdict, dataclass
-from itertools import islice
-from math import isfinite as _isfinite
-from math import log as _log
-from math import log1p as _log1p
-from math import sqrt as _sqrt
-from operator import mul as _mul
 from typing import Any
 
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
 FEATURE_SCHEMA_NAME = "qpfinger-tactile-stability"
@@ -201,6 +196,309 @@ class FeatureSettings:
         return asdict(self)
 
 
+# -- compiled kernels ---------------------------------------------------------------------------
+# The extractor's state lives in float64 arrays that the kernels update in place:
+#   geo (n, 13): per taxel k, R_Ek row-major (9), p_k (3), |p_k|^2;
+#   par (9,): a, s_0, min_contact_weight, t_0, alpha, alpha', the pad centre (3);
+#   st (7,): frames pushed since the last reset, L (frames in contact in a row, up to the
+#       newest), the row of the newest frame in ``ring``, E-bar_s, E-bar_n, E-tilde_s, E-tilde_n;
+#   ring (3, n, 3): the last three frames' counts (row ``st[2]`` the newest);
+#   cols (12, N): the window's per-frame numbers, frame number i at column i mod N: t, S, S^+,
+#       c_x, c_y, c_z, shear ratio, E_s, E_n, rho, m, |F_t|;
+#   out (17,): the features (:data:`FEATURE_SCHEMA` order), then p.
+_COLS = 12
+_OUT = N_FEATURES + 1
+
+
+@kernel
+def _frame_numbers(C: FloatArray, geo: FloatArray, par: FloatArray) -> tuple[float, ...]:
+    """The per-frame numbers of the counts C (n, 3) (module docstring): (S, W, c_x, c_y, c_z,
+    n_x, n_y, n_z, F_x, F_y, F_z, F_n, F_t,x, F_t,y, F_t,z, ratio, m, rho), with
+    w_k = max(z_k - a, 0), c the load-weighted centroid (the pad centre when W = 0), n the
+    normalised load-weighted normal, F = sum_k R_Ek counts_k, F_n = F . n, F_t = F - F_n n,
+    ratio = |F_t| / (max(F_n, 0) + s_0), m the taxels with w_k != 0 and
+    rho = sqrt(sum_k w_k |p_k|^2 / W - |c|^2) (0 when not positive). A NaN or Inf count makes
+    every sum NaN (S, W, F, c, n and the ratio; c is then the pad centre, rho 0)."""
+    a = par[0]
+    fx = fy = fz = S = W = px = py = pz = nx = ny = nz = p2 = 0.0
+    active = 0.0
+    bad = 0.0  # 0 while every count is finite, NaN otherwise
+    for k in range(C.shape[0]):
+        x = C[k, 0]
+        y = C[k, 1]
+        z = C[k, 2]
+        bad += 0.0 * (x + y + z)
+        fx += geo[k, 0] * x + geo[k, 1] * y + geo[k, 2] * z
+        fy += geo[k, 3] * x + geo[k, 4] * y + geo[k, 5] * z
+        fz += geo[k, 6] * x + geo[k, 7] * y + geo[k, 8] * z
+        S += z
+        w = z - a
+        if w < 0.0:
+            w = 0.0
+        if w != 0.0:
+            active += 1.0
+        W += w
+        px += w * geo[k, 9]
+        py += w * geo[k, 10]
+        pz += w * geo[k, 11]
+        nx += w * geo[k, 2]
+        ny += w * geo[k, 5]
+        nz += w * geo[k, 8]
+        p2 += w * geo[k, 12]
+    if bad != 0.0:  # a non-finite count makes every sum NaN (as in a product with all counts)
+        fx = fy = fz = S = W = px = py = pz = nx = ny = nz = p2 = math.nan
+    if W > 0.0:
+        cx = px / W
+        cy = py / W
+        cz = pz / W
+        r2 = p2 / W - cx * cx - cy * cy - cz * cz
+        rho = math.sqrt(r2) if r2 > 0.0 else 0.0
+    else:
+        cx = par[6]
+        cy = par[7]
+        cz = par[8]
+        rho = 0.0
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn > 0.0:
+        nx = nx / nn
+        ny = ny / nn
+        nz = nz / nn
+    fn = fx * nx + fy * ny + fz * nz
+    tx = fx - fn * nx
+    ty = fy - fn * ny
+    tz = fz - fn * nz
+    fp = 0.0 if fn < 0.0 else fn
+    ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / (fp + par[1])
+    return (S, W, cx, cy, cz, nx, ny, nz, fx, fy, fz, fn, tx, ty, tz, ratio, active, rho)
+
+
+@kernel
+def _summarise_kernel(C: FloatArray, geo: FloatArray, par: FloatArray, out: FloatArray) -> None:
+    """Write :func:`_frame_numbers` of the counts C into out[:18]."""
+    r = _frame_numbers(C, geo, par)
+    for i in range(18):
+        out[i] = r[i]
+
+
+@kernel
+def _clip(v: float, lo: float, hi: float) -> float:
+    """min(max(v, lo), hi) as Python evaluates it (a NaN v stays NaN)."""
+    if lo > v:
+        v = lo
+    if hi < v:
+        v = hi
+    return v
+
+
+@kernel
+def _window_features(par: FloatArray, st: FloatArray, cols: FloatArray, out: FloatArray) -> None:
+    """Write the features of the window (module docstring, :data:`FEATURE_SCHEMA` order) into
+    out[:16]. The window is the last min(st[0], N) frames of ``cols`` (at least one); N below
+    is that count. Slopes are least-squares slopes over the timestamps t_i with
+    t-bar = sum_i t_i / N: slope(x) = sum_i (t_i - t-bar) x_i / sum_i (t_i - t-bar)^2 (0 when
+    the denominator is not positive); the contact features use the trailing run of
+    L = min(st[1], N) frames in contact and are 0 when L < 3."""
+    s0 = par[1]
+    Nw = cols.shape[1]
+    count = int(st[0])
+    N = count if count < Nw else Nw
+    i0 = count - N  # frame number of the oldest frame of the window
+    ts = cols[0]
+    S = cols[1]
+    Sp = cols[2]
+    # the whole window: mean time, signal and its minimum
+    tsum = 0.0
+    spsum = 0.0
+    spmin = math.inf
+    for i in range(N):
+        j = (i0 + i) % Nw
+        tsum += ts[j]
+        spsum += Sp[j]
+        if Sp[j] < spmin:
+            spmin = Sp[j]
+    tm = tsum / N
+    den = 0.0
+    sv = 0.0
+    for i in range(N):
+        j = (i0 + i) % Nw
+        tc = ts[j] - tm
+        den += tc * tc
+        sv += tc * S[j]
+    inv = 1.0 / den if den > 0.0 else 0.0
+    s_mean = spsum / N + s0
+    last = (count - 1) % Nw
+    out[0] = math.log1p(Sp[last] / s0)
+    out[1] = math.log1p(spmin / s0)
+    out[3] = _clip(sv * inv / s_mean, -20.0, 20.0)
+    out[8] = cols[10, last] / 10.0
+    run = int(st[1])
+    L = run if run < N else N
+    out[2] = L / N
+    if L < 3:
+        for i in (4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15):
+            out[i] = 0.0
+        return
+    # the trailing run of frames in contact
+    k = N - L
+    if k:
+        tsum = 0.0
+        for i in range(k, N):
+            tsum += ts[(i0 + i) % Nw]
+        tm = tsum / L
+        den = 0.0
+        for i in range(k, N):
+            tc = ts[(i0 + i) % Nw] - tm
+            den += tc * tc
+        inv = 1.0 / den if den > 0.0 else 0.0
+    rv = vx = vy = vz = 0.0
+    for i in range(k, N):
+        j = (i0 + i) % Nw
+        tc = ts[j] - tm
+        rv += tc * cols[6, j]
+        vx += tc * cols[3, j]
+        vy += tc * cols[4, j]
+        vz += tc * cols[5, j]
+    first = (i0 + k) % Nw
+    r_last = cols[6, last]
+    out[4] = 3.0 if r_last > 3.0 else r_last
+    out[5] = _clip(rv * inv, -30.0, 30.0)
+    out[6] = math.log1p(math.sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
+    out[7] = math.log1p(abs(cols[9, last] - cols[9, first]) * 1e4)
+    # the taxels' shear vibration: over the run (its L - 2 second differences; the first two
+    # reach frames before it), the newest two, and smoothed over time
+    nv = L - 2
+    es = cols[7]
+    en = cols[8]
+    e_s = 0.0
+    e_n = 0.0
+    for i in range(N - nv, N):
+        j = (i0 + i) % Nw
+        e_s += es[j]
+        e_n += en[j]
+    e_s = e_s / nv
+    e_n = e_n / nv
+    e_now = (es[last] + es[(count - 2) % Nw]) * 0.5 if nv >= 2 else es[last]
+    ema_s = st[3]
+    ema_n = st[4]
+    exc = ema_s - 2.0 * ema_n
+    exc2 = st[5] - 2.0 * st[6]
+    m = cols[10, last]
+    inv_t = 10.0 / (cols[11, last] / (1.0 if m < 1.0 else m) + par[3])
+    out[9] = math.log1p(math.sqrt(e_s) * inv_t)
+    out[10] = math.log1p(math.sqrt(e_now) * inv_t)
+    out[11] = math.log1p(math.sqrt(ema_s) * inv_t)
+    out[12] = math.log((e_s + 1.0) / (e_n + 1.0))
+    out[13] = math.log((ema_s + 1.0) / (ema_n + 1.0))
+    out[14] = math.log1p(math.sqrt(exc) * inv_t) if exc > 0.0 else 0.0
+    out[15] = math.log1p(math.sqrt(exc2) * inv_t) if exc2 > 0.0 else 0.0
+
+
+@kernel
+def _push_kernel(
+    C: FloatArray,
+    t: float,
+    geo: FloatArray,
+    par: FloatArray,
+    st: FloatArray,
+    ring: FloatArray,
+    cols: FloatArray,
+    out: FloatArray,
+    wb: FloatArray,
+) -> tuple[int, float]:
+    """Add the frame (counts C (n, 3), timestamp t) to the window, in place.
+
+    Per frame: the numbers of :func:`_frame_numbers`; L <- L + 1 when W > min_contact_weight,
+    else 0; the second differences D_kj of the counts over the last three frames and
+    E_s = sum_k w_k (D_kx^2 + D_ky^2) / W, E_n = sum_k w_k D_kz^2 / W (0 until three frames
+    are in, or when W = 0); E-bar <- E-bar + alpha (E - E-bar) and E-tilde likewise with alpha'.
+    A non-finite t or frame (NaN or Inf in S + W + F) empties the window instead.
+
+    With ``wb`` = (w_1..w_16, b) not empty and the window full, also the features (into
+    out[:16]) and the probability of a stable contact p = 1 / (1 + exp(-z)), z = b + w . f,
+    evaluated without overflow (into out[16]).
+
+    Returns:
+        (-1, 0) the frame was not finite (the window is empty now), (0, 0) the frame was
+        added, (1, p) the frame was added and p computed.
+    """
+    count = int(st[0])
+    cur = int(st[2]) + 1
+    if cur > 2:
+        cur = 0
+    n = C.shape[0]
+    for k in range(n):
+        for j in range(3):
+            ring[cur, k, j] = C[k, j]
+    r = _frame_numbers(C, geo, par)
+    S = r[0]
+    W = r[1]
+    # NaN and Inf in any reading propagate into S + F or W
+    if not (math.isfinite(t) and math.isfinite(S + W + r[8] + r[9] + r[10])):
+        st[0] = 0.0
+        st[1] = 0.0
+        for i in range(3, 7):
+            st[i] = 0.0
+        return -1, 0.0
+    st[2] = cur
+    st[1] = st[1] + 1.0 if par[2] < W else 0.0
+    if count >= 2 and W > 0.0:  # the second difference spans three frames
+        a = par[0]
+        c1 = cur - 1 if cur > 0 else 2
+        c2 = c1 - 1 if c1 > 0 else 2
+        ex = ey = ez = 0.0
+        for k in range(n):
+            w = C[k, 2] - a
+            if w > 0.0:
+                dx = ring[cur, k, 0] - 2.0 * ring[c1, k, 0] + ring[c2, k, 0]
+                dy = ring[cur, k, 1] - 2.0 * ring[c1, k, 1] + ring[c2, k, 1]
+                dz = ring[cur, k, 2] - 2.0 * ring[c1, k, 2] + ring[c2, k, 2]
+                ex += w * (dx * dx)
+                ey += w * (dy * dy)
+                ez += w * (dz * dz)
+        es = (ex + ey) / W
+        en = ez / W
+    else:
+        es = en = 0.0
+    a = par[4]
+    st[3] += a * (es - st[3])
+    st[4] += a * (en - st[4])
+    a = par[5]
+    st[5] += a * (es - st[5])
+    st[6] += a * (en - st[6])
+    j = count % cols.shape[1]
+    cols[0, j] = t
+    cols[1, j] = S
+    cols[2, j] = S if S > 0.0 else 0.0
+    cols[3, j] = r[2]
+    cols[4, j] = r[3]
+    cols[5, j] = r[4]
+    cols[6, j] = r[15]
+    cols[7, j] = es
+    cols[8, j] = en
+    cols[9, j] = r[17]
+    cols[10, j] = r[16]
+    cols[11, j] = math.sqrt(r[12] * r[12] + r[13] * r[13] + r[14] * r[14])
+    count += 1
+    st[0] = count
+    if wb.shape[0] == 0 or count < cols.shape[1]:
+        return 0, 0.0
+    _window_features(par, st, cols, out)
+    nf = wb.shape[0] - 1
+    z = 0.0
+    for i in range(nf):
+        z += wb[i] * out[i]
+    z = wb[nf] + z
+    if z >= 0.0:
+        p = 1.0 / (1.0 + math.exp(-z))
+    elif z > -745.0:
+        e = math.exp(z)
+        p = e / (1.0 + e)
+    else:
+        p = 0.0
+    out[nf] = p
+    return 1, p
+
+
 class FeatureExtractor:
     """Streaming features of one fingertip: push frames, read the window's feature vector.
 
@@ -214,6 +512,10 @@ class FeatureExtractor:
         ok = extractor.push(frame.counts, frame.timestamp)   # False: non-finite frame
         if extractor.ready:
             x = extractor.features()                        # (N_FEATURES,) float64
+
+    The window is held in preallocated float64 arrays (ring buffers of the per-frame numbers
+    and of the last three frames' counts) that compiled kernels update in place; this class
+    keeps the validation and the public API.
     """
 
     def __init__(
@@ -226,58 +528,32 @@ class FeatureExtractor:
                 f"taxel positions must be (n, 3) and rotations (n, 3, 3), got {P.shape}, {R.shape}"
             )
         self.settings = settings or FeatureSettings()
+        st = self.settings
         self.n_taxels = int(P.shape[0])
         n = self.n_taxels
-        # weighted sums of w_k: [W, c numerator (3), n numerator (3), sum w_k |p_k|^2]
-        self._B = np.ascontiguousarray(
-            np.column_stack([np.ones(n), P, R[:, :, 2], np.einsum("ij,ij->i", P, P)])
-        )
-        # F = sum_k R_Ek counts_k and S = sum_k z_k as one (4, 3n) product of the counts,
-        # taken axis-major (x of every taxel, then y, then z): column j n + k is taxel k, axis j
-        M = np.zeros((3, n, 4))
-        M[:, :, :3] = np.transpose(R, (2, 0, 1))  # counts_kj R_Ek[i, j] summed over j and k
-        M[2, :, 3] = 1.0
-        self._n3 = 3 * n
-        # one matrix for both: [[M^T, 0], [0, B^T], [0, dd^2]] (15, 4n); rows 12-14 hold the
-        # squared second differences of the counts (axis-major), written per frame, so that the
-        # same product also gives their w-weighted sums
-        BM = np.zeros((15, 4 * n))
-        BM[:4, : 3 * n] = M.reshape(3 * n, 4).T
-        BM[4:12, 3 * n :] = self._B.T
-        self._BM = BM
-        self._dd2 = BM[12:15, 3 * n :]  # (3, n) view, rows contiguous
-        # the last three frames' [counts (axis-major), w], as the rows of one ring, newest at
-        # row self._cur, and a scratch row for summarise(); with c the ring's coefficients of
-        # the newest row (1), the one before (-2) and the oldest (1), c @ ring is the second
-        # difference of the counts
-        self._ring = np.zeros((3, 4 * n))
-        self._bufs = (*(self._views(self._ring[i]) for i in range(3)), self._views(np.zeros(4 * n)))
-        self._cur = 0
-        coef = np.zeros((3, 3))
-        for r in range(3):
-            coef[r, r], coef[r, (r - 1) % 3], coef[r, (r - 2) % 3] = 1.0, -2.0, 1.0
-        self._coef = tuple(np.ascontiguousarray(c) for c in coef)
-        self._dd = np.zeros(4 * n)  # second difference of the ring (counts part used)
-        self._dd_counts = self._dd[: 3 * n].reshape(3, n)
-        self._pad_centre_list = tuple(float(v) for v in P.mean(axis=0))
         self._shape = (n, 3)
-        self._alpha = self.settings.vibration_smoothing
-        self._alpha_long = self.settings.vibration_smoothing_long
-        self._min_w = self.settings.min_contact_weight
-        self._s0 = self.settings.signal_scale
-        self._t0 = self.settings.vibration_scale
-        # the window: per-frame numbers, load patterns and timestamps, oldest first
-        N = self.settings.window
-        self._rows: deque[tuple[float, ...]] = deque(maxlen=N)
-        # columns: t, S, S^+, c_x, c_y, c_z, shear ratio, E_s and E_n (the taxels'
-        # load-weighted second-difference energies, shear and normal)
-        self._cols: tuple[deque[float], ...] = tuple(deque(maxlen=N) for _ in range(9))
+        # per taxel: R_Ek row-major, p_k, |p_k|^2
+        self._geo = np.ascontiguousarray(
+            np.column_stack([R.reshape(n, 9), P, np.einsum("ij,ij->i", P, P)])
+        )
+        self._par = np.array(
+            [
+                st.activity_threshold,
+                st.signal_scale,
+                st.min_contact_weight,
+                st.vibration_scale,
+                st.vibration_smoothing,
+                st.vibration_smoothing_long,
+                *P.mean(axis=0),
+            ],
+            dtype=float,
+        )
+        self._st = np.zeros(7)
+        self._ring = np.zeros((3, n, 3))
+        self._cols = np.zeros((_COLS, st.window))
+        self._out = np.zeros(_OUT)
+        self._no_weights = np.zeros(0)
         self.reset()
-
-    def _views(self, v: FloatArray) -> tuple[FloatArray, ...]:
-        """(buffer, counts (3, n) axis-major, normal counts (n,), w (n,)) views of a buffer."""
-        n = self.n_taxels
-        return (v, v[: 3 * n].reshape(3, n), v[2 * n : 3 * n], v[3 * n :])
 
     @classmethod
     def for_finger(cls, finger: str, settings: FeatureSettings | None = None) -> FeatureExtractor:
@@ -290,13 +566,9 @@ class FeatureExtractor:
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Empty the window."""
-        self._count = 0
-        self._rows.clear()
-        self._ema_s = self._ema_n = 0.0
-        self._ema2_s = self._ema2_n = 0.0
-        self._run = 0  # frames in contact in a row, up to the newest
-        for col in self._cols:
-            col.clear()
+        st = self._st
+        st[0] = st[1] = 0.0  # frames since the reset, frames in contact in a row
+        st[3:7] = 0.0  # the vibration energies' averages
 
     @property
     def window(self) -> int:
@@ -306,76 +578,34 @@ class FeatureExtractor:
     @property
     def filled(self) -> int:
         """Frames in the window now (at most N)."""
-        return min(self._count, self.settings.window)
+        return min(int(self._st[0]), self.settings.window)
 
     @property
     def ready(self) -> bool:
         """True when the window holds N frames."""
-        return self._count >= self.settings.window
+        return bool(self._st[0] >= self.settings.window)
 
     @property
     def last_timestamp(self) -> float:
         """Timestamp of the newest frame [s] (-inf when empty)."""
-        return self._cols[0][-1] if self._cols[0] else -math.inf
+        count = int(self._st[0])
+        return float(self._cols[0, (count - 1) % self.settings.window]) if count else -math.inf
 
     # -- per frame ---------------------------------------------------------------------
+    def _counts(self, counts: FloatArray) -> FloatArray:
+        C = np.ascontiguousarray(counts, dtype=np.float64)
+        if C.shape != self._shape:
+            raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
+        return C
+
     def summarise(self, counts: FloatArray) -> tuple[float, ...]:
         """The per-frame numbers of one frame (see the module docstring): the tuple
         (S, W, c_x, c_y, c_z, n_x, n_y, n_z, F_x, F_y, F_z, F_n, F_t,x, F_t,y, F_t,z, ratio,
         m, rho) with rho the load's spread about c [m]. NaN or Inf in ``counts`` give a
-        non-finite S or W (they propagate through the products)."""
-        C = np.asarray(counts, dtype=float)
-        if C.shape != self._shape:
-            raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
-        views = self._bufs[3]  # the scratch row
-        views[1][...] = C.T
-        return self._summarise(views)[:18]
-
-    def _summarise(self, views: tuple[FloatArray, ...]) -> tuple[float, ...]:
-        """:meth:`summarise` of the counts in ``views``, followed by the w-weighted sums of
-        the squared second differences in columns 12-14 of the product (x, y, z)."""
-        st = self.settings
-        v, _, z, w = views
-        np.subtract(z, st.activity_threshold, out=w)
-        np.maximum(w, 0.0, out=w)
-        fx, fy, fz, S, W, px, py, pz, nx, ny, nz, p2, ex, ey, ez = np.dot(self._BM, v).tolist()
-        active = float(np.count_nonzero(w))
-        if W > 0.0:
-            cx, cy, cz = px / W, py / W, pz / W
-            r2 = p2 / W - cx * cx - cy * cy - cz * cz
-            rho = _sqrt(r2) if r2 > 0.0 else 0.0
-        else:
-            cx, cy, cz = self._pad_centre_list
-            rho = 0.0
-        nn = _sqrt(nx * nx + ny * ny + nz * nz)
-        if nn > 0.0:
-            nx, ny, nz = nx / nn, ny / nn, nz / nn
-        fn = fx * nx + fy * ny + fz * nz
-        tx, ty, tz = fx - fn * nx, fy - fn * ny, fz - fn * nz
-        ratio = _sqrt(tx * tx + ty * ty + tz * tz) / (max(fn, 0.0) + st.signal_scale)
-        return (
-            S,
-            W,
-            cx,
-            cy,
-            cz,
-            nx,
-            ny,
-            nz,
-            fx,
-            fy,
-            fz,
-            fn,
-            tx,
-            ty,
-            tz,
-            ratio,
-            active,
-            rho,
-            ex,
-            ey,
-            ez,
-        )
+        non-finite S and W (they propagate through the sums)."""
+        out = np.empty(18)
+        _summarise_kernel(self._counts(counts), self._geo, self._par, out)
+        return tuple(out.tolist())
 
     def push(self, counts: FloatArray, timestamp: float) -> bool:
         """Add one frame to the window.
@@ -391,47 +621,51 @@ class FeatureExtractor:
         Raises:
             InputError: wrong shape.
         """
-        C = np.asarray(counts, dtype=float)
-        if C.shape != self._shape:
-            raise InputError(f"tactile counts must have shape ({self.n_taxels}, 3), got {C.shape}")
-        cur = self._cur + 1 if self._cur < 2 else 0
-        views = self._bufs[cur]
-        views[1][...] = C.T
-        # per-taxel second differences of the counts, squared into the product's matrix
-        np.dot(self._coef[cur], self._ring, out=self._dd)
-        np.square(self._dd_counts, out=self._dd2)
-        row = self._summarise(views)
-        # NaN and Inf in any reading propagate through the products into S + F or W
-        if not (_isfinite(timestamp) and _isfinite(row[0] + row[1] + row[8] + row[9] + row[10])):
-            self.reset()
-            return False
-        self._cur = cur
-        load = row[1]  # W
-        self._run = self._run + 1 if load > self._min_w else 0
-        if self._count >= 2 and load > 0.0:  # the second difference spans three frames
-            es, en = (row[18] + row[19]) / load, row[20] / load
-        else:
-            es = en = 0.0
-        a = self._alpha
-        self._ema_s += a * (es - self._ema_s)
-        self._ema_n += a * (en - self._ema_n)
-        a = self._alpha_long
-        self._ema2_s += a * (es - self._ema2_s)
-        self._ema2_n += a * (en - self._ema2_n)
-        S = row[0]
-        c_t, c_s, c_sp, c_x, c_y, c_z, c_r, c_es, c_en = self._cols  # length <= N
-        c_t.append(float(timestamp))
-        c_s.append(S)
-        c_sp.append(S if S > 0.0 else 0.0)
-        c_x.append(row[2])
-        c_y.append(row[3])
-        c_z.append(row[4])
-        c_r.append(row[15])
-        c_es.append(es)
-        c_en.append(en)
-        self._rows.append(row)
-        self._count += 1
-        return True
+        code, _ = _push_kernel(
+            self._counts(counts),
+            float(timestamp),
+            self._geo,
+            self._par,
+            self._st,
+            self._ring,
+            self._cols,
+            self._out,
+            self._no_weights,
+        )
+        return code >= 0
+
+    def push_and_classify(
+        self, counts: FloatArray, timestamp: float, weights: FloatArray
+    ) -> tuple[int, float]:
+        """:meth:`push`, then, when the window is full, the logistic regression on its
+        features in the same compiled call (the classifier's per-frame path).
+
+        Args:
+            counts: (n_taxels, 3) readings [counts].
+            timestamp: the frame's sample time [s].
+            weights: (N_FEATURES + 1,) float64: the logit's weights w, then its bias b
+                (z = b + w . features).
+
+        Returns:
+            (-1, 0.0) the frame held NaN or Inf (the window is emptied), (0, 0.0) the frame
+            was added and the window is not full, (1, p) the frame was added and
+            p = 1 / (1 + exp(-z)) (the features are then :meth:`features`).
+
+        Raises:
+            InputError: wrong shape.
+        """
+        code, p = _push_kernel(
+            self._counts(counts),
+            float(timestamp),
+            self._geo,
+            self._par,
+            self._st,
+            self._ring,
+            self._cols,
+            self._out,
+            weights,
+        )
+        return int(code), float(p)
 
     # -- per window --------------------------------------------------------------------
     def features(self) -> FloatArray:
@@ -441,77 +675,19 @@ class FeatureExtractor:
             InputError: the window holds fewer than N frames (check :attr:`ready`).
         """
         N = self.settings.window
-        if self._count < N:
+        if self._st[0] < N:
             raise InputError(f"the feature window needs {N} frames, it holds {self.filled}")
         return np.array(self.feature_list())
 
     def feature_list(self) -> list[float]:
-        """:meth:`features` as a list of floats (the classifier's fast path, plain Python
-        arithmetic on the window's per-frame numbers); the window must be full."""
-        s0 = self._s0
-        ts, S, Sp, cx, cy, cz, ratio, es, en = self._cols
-        N = len(ts)
-        tm = sum(ts) / N
-        tc = [t - tm for t in ts]
-        den = sum(map(_mul, tc, tc))
-        inv = 1.0 / den if den > 0.0 else 0.0
-        s_mean = sum(Sp) / N + s0
-        rows = self._rows
-        first = rows[0]
-        last = rows[N - 1]
-        x0 = _log1p(Sp[-1] / s0)
-        x1 = _log1p(min(Sp) / s0)
-        x3 = min(max(sum(map(_mul, tc, S)) * inv / s_mean, -20.0), 20.0)
-        x8 = last[16] / 10.0
-        # the trailing run of frames in contact: the contact features use only those frames
-        L = self._run if self._run < N else N
-        x2 = L / N
-        if L < 3:
-            return [x0, x1, x2, x3, 0.0, 0.0, 0.0, 0.0, x8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-        k = N - L
-        if k:
-            tsL = list(islice(ts, k, None))
-            tmL = sum(tsL) / L
-            tc = [t - tmL for t in tsL]
-            den = sum(map(_mul, tc, tc))
-            inv = 1.0 / den if den > 0.0 else 0.0
-            first = rows[k]
-            # the run's samples: tc has L entries, the columns N; skip the first k
-            ratio, cx, cy, cz = (islice(c, k, None) for c in (ratio, cx, cy, cz))  # type: ignore[assignment]
-        x4 = min(last[15], 3.0)
-        x5 = min(max(sum(map(_mul, tc, ratio)) * inv, -30.0), 30.0)
-        vx = sum(map(_mul, tc, cx))
-        vy = sum(map(_mul, tc, cy))
-        vz = sum(map(_mul, tc, cz))
-        x6 = _log1p(_sqrt(vx * vx + vy * vy + vz * vz) * inv * 1e3)
-        x7 = _log1p(abs(last[17] - first[17]) * 1e4)
-        # the taxels' shear vibration: over the run (its L - 2 second differences; the first
-        # two reach frames before it), the newest two, and smoothed over time
-        nv = L - 2
-        e_s = sum(islice(es, N - nv, None)) / nv
-        e_n = sum(islice(en, N - nv, None)) / nv
-        e_now = (es[-1] + es[-2]) * 0.5 if nv >= 2 else es[-1]
-        ema_s = self._ema_s
-        ema_n = self._ema_n
-        exc = ema_s - 2.0 * ema_n
-        exc2 = self._ema2_s - 2.0 * self._ema2_n
-        t_k = _sqrt(last[12] * last[12] + last[13] * last[13] + last[14] * last[14])
-        inv_t = 10.0 / (t_k / max(last[16], 1.0) + self._t0)
-        return [
-            x0,
-            x1,
-            x2,
-            x3,
-            x4,
-            x5,
-            x6,
-            x7,
-            x8,
-            _log1p(_sqrt(e_s) * inv_t),
-            _log1p(_sqrt(e_now) * inv_t),
-            _log1p(_sqrt(ema_s) * inv_t),
-            _log((e_s + 1.0) / (e_n + 1.0)),
-            _log((ema_s + 1.0) / (ema_n + 1.0)),
-            _log1p(_sqrt(exc) * inv_t) if exc > 0.0 else 0.0,
-            _log1p(_sqrt(exc2) * inv_t) if exc2 > 0.0 else 0.0,
-        ]
+        """:meth:`features` as a list of floats (the batch path of the training); the window
+        must be full (a window that is not full gives the features of the frames it holds).
+
+        Raises:
+            InputError: the window is empty.
+        """
+        if self._st[0] < 1:
+            N = self.settings.window
+            raise InputError(f"the feature window needs {N} frames, it holds 0")
+        _window_features(self._par, self._st, self._cols, self._out)
+        return self._out[:N_FEATURES].tolist()
