@@ -136,3 +136,32 @@ def test_compute_is_always_safe(recipe: str) -> None:
 
     with np.errstate(all="ignore"):
         check()
+
+
+def test_safe_torque_clips_replaces_and_reports() -> None:
+    """Every kind of bad torque or limit gives finite torques within the limits."""
+    from qpfinger.control.controller import safe_torque
+    from qpfinger.types import FingerLimits
+
+    lim = FingerLimits(np.array([0.5, 0.5, np.nan, -1.0]), np.zeros(4), np.ones(4), np.ones(4))
+    tau, modified = safe_torque(np.array([0.2, -0.9, 0.1, 0.3]), lim)
+    np.testing.assert_array_equal(tau, [0.2, -0.5, 0.0, 0.0])  # a bad limit allows nothing
+    assert modified
+    good = FingerLimits(np.full(4, 0.5), np.zeros(4), np.ones(4), np.ones(4))
+    tau, modified = safe_torque(np.array([0.2, -0.1, 0.0, 0.5]), good)
+    np.testing.assert_array_equal(tau, [0.2, -0.1, 0.0, 0.5])
+    assert not modified
+    tau, modified = safe_torque(np.array([np.nan, np.inf, -np.inf, 1e300]), good)
+    np.testing.assert_array_equal(tau, [0.0, 0.0, 0.0, 0.5])
+    assert modified
+    for bad in (np.zeros(3), "torques", None, np.zeros(5)):
+        tau, modified = safe_torque(bad, good)  # type: ignore[arg-type]
+        np.testing.assert_array_equal(tau, np.zeros(4))
+        assert modified
+    # lists and strided views are accepted and converted
+    tau, modified = safe_torque([0.1, 0.2, 0.3, 0.9], good)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(tau, [0.1, 0.2, 0.3, 0.5])
+    assert modified
+    tau, modified = safe_torque(np.arange(8.0)[::2] * 0.1, good)
+    np.testing.assert_allclose(tau, [0.0, 0.2, 0.4, 0.5])
+    assert modified

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from qpfinger.jit import kernel
 from qpfinger.types import Command, FingerLimits, FloatArray, Observation
 
 
@@ -40,6 +41,30 @@ class Controller(ABC):
         return {"name": self.name}
 
 
+@kernel
+def _clip_torques(tau: FloatArray, tau_max: FloatArray, out: FloatArray) -> bool:
+    """out = tau clipped to [-m, m] per joint, 0 where tau is not finite; m = tau_max where it
+    is finite and > 0, else 0 (a bad limit allows no torque). True when anything changed."""
+    modified = False
+    for i in range(tau.shape[0]):
+        m = tau_max[i]
+        if not 0.0 < m < math.inf:
+            m = 0.0
+        x = tau[i]
+        if not -math.inf < x < math.inf:  # NaN fails the comparison
+            out[i] = 0.0
+            modified = True
+        elif x > m:
+            out[i] = m
+            modified = True
+        elif x < -m:
+            out[i] = -m
+            modified = True
+        else:
+            out[i] = x
+    return modified
+
+
 def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool]:
     """Clip torques to ``[-tau_max, tau_max]`` and replace non-finite entries by 0.
 
@@ -50,28 +75,16 @@ def safe_torque(tau: FloatArray, limits: FingerLimits) -> tuple[FloatArray, bool
         (tau_safe, was_modified): ``was_modified`` is True when any entry was clipped or
         replaced, so callers can record it.
     """
-    # plain floats: a finger has 4 joints, and numpy's per-call cost would dominate this check,
-    # which runs at every tick of every controller
-    limit_values = np.asarray(limits.tau_max, dtype=float).reshape(-1).tolist()
-    lim = [x if 0.0 < x < math.inf else 0.0 for x in limit_values]  # a bad limit allows nothing
-    try:
-        t = np.asarray(tau, dtype=float).reshape(-1).tolist()
-    except (TypeError, ValueError):
-        return np.zeros(len(lim)), True
-    if len(t) != len(lim):
-        return np.zeros(len(lim)), True
-    out: list[float] = []
-    modified = False
-    for x, m in zip(t, lim, strict=True):
-        if not -math.inf < x < math.inf:  # NaN fails the comparison
-            out.append(0.0)
-            modified = True
-        elif x > m:
-            out.append(m)
-            modified = True
-        elif x < -m:
-            out.append(-m)
-            modified = True
-        else:
-            out.append(x)
-    return np.array(out), modified
+    lim = limits.tau_max
+    if not (type(lim) is np.ndarray and lim.dtype == np.float64 and lim.ndim == 1):
+        lim = np.asarray(lim, dtype=float).reshape(-1)
+    n = lim.shape[0]
+    if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == lim.shape):
+        try:
+            tau = np.asarray(tau, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            return np.zeros(n), True
+        if tau.shape != lim.shape:
+            return np.zeros(n), True
+    out = np.empty(n)
+    return out, bool(_clip_torques(tau, lim, out))

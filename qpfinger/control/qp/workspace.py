@@ -133,11 +133,12 @@ class ProxsuiteWorkspace:
         qp = self._qp
         try:
             if self._initialised:
+                # l (the -1e20 of the one-sided G x <= h) never changes: None keeps it
                 if self.box:
-                    qp.update(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
+                    qp.update(problem.P, problem.q, problem.A, problem.b, problem.G, None,
                               problem.h, problem.lb, problem.ub)  # fmt: skip
                 else:
-                    qp.update(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
+                    qp.update(problem.P, problem.q, problem.A, problem.b, problem.G, None,
                               problem.h)  # fmt: skip
             else:
                 if self.box:
