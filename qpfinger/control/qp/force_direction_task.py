@@ -33,13 +33,66 @@ from typing import ClassVar
 from qpfinger.control.qp import kernels
 from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, vec
 from qpfinger.control.qp.base import Task, compiled_fill
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid, clamp_ratio, project_correction
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
 _MIN_NORMAL_COMPONENT = 0.2
 """A measured direction with n^T u_m below this (beyond ~78 deg from n) gives no usable ratio."""
+
+
+@kernel
+def direction_ratio(
+    u: Vec3, m: Vec3, has_measured: bool, n: Vec3, o: Vec3, t: Vec3, dt: float, kp: float,
+    ki: float, max_correction: float, integral: Vec3, mu_in: float, radius: float,
+    cs: FloatArray,
+) -> tuple[float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
+    """The target ratio s* of :meth:`ForceDirectionTask.update_target` (see the module
+    docstring): u the feasible target, m the measurement, (n, o, t) the contact basis,
+    (mu_in, radius, cs) the pyramid's section.
+
+    Returns:
+        (s*_o, s*_t, was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t).
+    """
+    c_d = dot(u, n)
+    s_d0, s_d1 = (dot(u, o) / c_d, dot(u, t) / c_d) if c_d > 1e-9 else (0.0, 0.0)
+    e0 = e1 = 0.0
+    candidate = integral
+    moved = False
+    if has_measured and (kp != 0.0 or ki != 0.0):
+        c_m = dot(m, n)
+        if c_m > _MIN_NORMAL_COMPONENT:
+            e0 = s_d0 - dot(m, o) / c_m
+            e1 = s_d1 - dot(m, t) / c_m
+            if dt > 0.0 and ki != 0.0:
+                # integral of the error, stored in {W}: T e dt
+                candidate = axpy(e1 * dt, t, axpy(e0 * dt, o, integral))
+                moved = True
+    i0, i1 = dot(candidate, o), dot(candidate, t)
+    if moved:
+        # anti-windup: the integral's own share of the correction, ki * i, is kept within
+        # max_correction and inside the pyramid (projected onto it), so it never winds up
+        # beyond the boundary and is never frozen there either
+        g0, g1 = ki * i0, ki * i1
+        size = math.hypot(g0, g1)
+        k = max_correction / size if size > max_correction else 1.0
+        g0, g1 = g0 * k, g1 * k
+        r0, r1, shortened = project_correction(s_d0, s_d1, g0, g1, mu_in, radius, cs)
+        if shortened or k < 1.0:
+            b0, b1, _ = clamp_ratio(s_d0, s_d1, mu_in, cs)
+            i0, i1 = (r0 - b0) / ki, (r1 - b1) / ki
+        # keep only the in-plane part, so the integral does not grow along n
+        integral = (o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1)
+    c0 = kp * e0 + ki * i0
+    c1 = kp * e1 + ki * i1
+    size = math.hypot(c0, c1)
+    if size > max_correction:
+        k = max_correction / size
+        c0, c1 = c0 * k, c1 * k
+    r0, r1, clamped = project_correction(s_d0, s_d1, c0, c1, mu_in, radius, cs)
+    return r0, r1, clamped, integral, e0, e1, c0, c1
 
 
 class ForceDirectionTask(Task):
@@ -71,6 +124,18 @@ class ForceDirectionTask(Task):
         self._integral_W: Vec3 = (0.0, 0.0, 0.0)
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
+
+    def pi_state(self) -> tuple[float, float, float, Vec3]:
+        """(kp, ki, max_correction, integral in {W}): what the compiled PI reads."""
+        return self.kp, self.ki, self.max_correction, self._integral_W
+
+    def advance(
+        self, integral: Vec3, error: tuple[float, float], correction: tuple[float, float]
+    ) -> None:
+        """Keep the compiled PI's new state (integral in {W}, the tick's error and correction)."""
+        self._integral_W = integral
+        self.last_error = error
+        self.last_correction = correction
 
     def reset(self) -> None:
         """Forget the integral (new episode or new contact)."""
@@ -114,49 +179,16 @@ class ForceDirectionTask(Task):
             n, o, t = vec(data.normal), vec(T[:, 0]), vec(T[:, 1])
         else:
             n, o, t = basis
-        u = vec(target)
-        c_d = dot(u, n)
-        s_d = (dot(u, o) / c_d, dot(u, t) / c_d) if c_d > 1e-9 else (0.0, 0.0)
-        e0 = e1 = 0.0
-        integral = self._integral_W
-        candidate = integral
-        if measured is not None and (self.kp != 0.0 or self.ki != 0.0):
-            m = vec(measured)
-            c_m = dot(m, n)
-            if c_m > _MIN_NORMAL_COMPONENT:
-                e0 = s_d[0] - dot(m, o) / c_m
-                e1 = s_d[1] - dot(m, t) / c_m
-                if dt > 0.0 and self.ki != 0.0:
-                    # integral of the error, stored in {W}: T e dt
-                    candidate = axpy(e1 * dt, t, axpy(e0 * dt, o, integral))
-        i0, i1 = dot(candidate, o), dot(candidate, t)
-        if candidate is not integral:
-            # anti-windup: the integral's own share of the correction, ki * i, is kept
-            # within max_correction and inside the pyramid (projected onto it), so it never
-            # winds up beyond the boundary and is never frozen there either
-            g0, g1 = self.ki * i0, self.ki * i1
-            size = math.hypot(g0, g1)
-            k = self.max_correction / size if size > self.max_correction else 1.0
-            g0, g1 = g0 * k, g1 * k
-            (r0, r1), shortened = pyramid.project_correction(s_d, (g0, g1), data.friction)
-            if shortened or k < 1.0:
-                (b0, b1), _ = pyramid.clamp_ratio(s_d, data.friction)
-                i0, i1 = (r0 - b0) / self.ki, (r1 - b1) / self.ki
-            # keep only the in-plane part, so the integral does not grow along n
-            self._integral_W = (
-                o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1,
-            )  # fmt: skip
-        c0 = self.kp * e0 + self.ki * i0
-        c1 = self.kp * e1 + self.ki * i1
-        size = math.hypot(c0, c1)
-        if size > self.max_correction:
-            k = self.max_correction / size
-            c0, c1 = c0 * k, c1 * k
-        ratio, clamped = pyramid.project_correction(s_d, (c0, c1), data.friction)
-        data.direction_ratio[:] = ratio
+        r0, r1, clamped, self._integral_W, e0, e1, c0, c1 = direction_ratio(
+            vec(target), vec(measured) if measured is not None else (0.0, 0.0, 0.0),
+            measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
+            self._integral_W, pyramid.inner_coefficient(data.friction),
+            pyramid.effective_friction(data.friction), pyramid.facet_table,
+        )  # fmt: skip
+        data.direction_ratio[:] = (r0, r1)
         self.last_error = (e0, e1)
         self.last_correction = (c0, c1)
-        return clamped
+        return bool(clamped)
 
     def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
         """Write ``T^T - s* n^T`` on the lam columns; the right-hand side stays 0."""

@@ -27,7 +27,83 @@ from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.exceptions import ConfigError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+
+@kernel
+def clamp_ratio(s0: float, s1: float, mu_in: float, cs: FloatArray) -> tuple[float, float, bool]:
+    """Radial rescale of the ratio s into the section ``max_k c_k^T s <= mu_in`` of the
+    pyramid (``cs`` (N, 2) the facet normals c_k in (o, t)): (s0', s1', was_clamped)."""
+    worst = cs[0, 0] * s0 + cs[0, 1] * s1
+    for k in range(1, cs.shape[0]):
+        rate = cs[k, 0] * s0 + cs[k, 1] * s1
+        if rate > worst:
+            worst = rate
+    if worst <= mu_in + 1e-12 * (1.0 + mu_in):  # on the boundary counts as inside
+        return s0, s1, False
+    if mu_in <= 0.0 or worst <= 0.0:
+        return 0.0, 0.0, True
+    k = mu_in / worst
+    return s0 * k, s1 * k, True
+
+
+@kernel
+def project_ratio(
+    s0: float, s1: float, mu_in: float, radius: float, cs: FloatArray
+) -> tuple[float, float, bool]:
+    """The point of the section (the regular N-gon with vertices radius (cos 2k pi/N,
+    sin 2k pi/N)) closest to s: (p0, p1, was_outside)."""
+    worst = cs[0, 0] * s0 + cs[0, 1] * s1
+    for k in range(1, cs.shape[0]):
+        rate = cs[k, 0] * s0 + cs[k, 1] * s1
+        if rate > worst:
+            worst = rate
+    if worst <= mu_in + 1e-12 * (1.0 + mu_in):
+        return s0, s1, False
+    facets = cs.shape[0]
+    best0 = best1 = 0.0
+    best_d = math.inf
+    for k in range(facets):
+        a0 = radius * math.cos(2.0 * k * math.pi / facets)
+        a1 = radius * math.sin(2.0 * k * math.pi / facets)
+        j = (k + 1) % facets
+        b0 = radius * math.cos(2.0 * j * math.pi / facets)
+        b1 = radius * math.sin(2.0 * j * math.pi / facets)
+        d0, d1 = b0 - a0, b1 - a1
+        dd = d0 * d0 + d1 * d1
+        u = ((s0 - a0) * d0 + (s1 - a1) * d1) / dd if dd > 0.0 else 0.0
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        p0, p1 = a0 + u * d0, a1 + u * d1
+        dist = (s0 - p0) * (s0 - p0) + (s1 - p1) * (s1 - p1)
+        if dist < best_d:
+            best0, best1, best_d = p0, p1, dist
+    return best0, best1, True
+
+
+@kernel
+def project_correction(
+    b0: float, b1: float, c0: float, c1: float, mu_in: float, radius: float, cs: FloatArray
+) -> tuple[float, float, bool]:
+    """``base + correction`` projected onto the section, ``base`` first rescaled inside:
+    (r0, r1, was_clamped)."""
+    b0, b1, base_clamped = clamp_ratio(b0, b1, mu_in, cs)
+    r0, r1, outside = project_ratio(b0 + c0, b1 + c1, mu_in, radius, cs)
+    return r0, r1, base_clamped or outside
+
+
+@kernel
+def closest_feasible(u: Vec3, n: Vec3, mu_eff: float, fallback: Vec3) -> tuple[Vec3, bool]:
+    """Closest unit direction to ``u`` in the cone of half-angle atan(mu_eff) about ``n``:
+    (direction, was_clamped); see :meth:`FrictionPyramid.closest_feasible_direction`."""
+    c = dot(u, n)
+    w = axpy(-c, n, u)
+    s = norm(w)
+    if s <= mu_eff * c:  # tan(alpha) <= mu' (and c > 0)
+        return u, False
+    alpha_max = math.atan(mu_eff)
+    tangent = scale(1.0 / s, w) if s > 1e-9 else fallback
+    return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
 
 
 class FrictionPyramid(Constraint):
@@ -63,6 +139,11 @@ class FrictionPyramid(Constraint):
         self._kernel_params = np.concatenate(
             ([self.margin, self._cos_half, float(self.facets)], self._csT.reshape(-1))
         )
+
+    @property
+    def facet_table(self) -> FloatArray:
+        """(N, 2) facet normals c_k in (o, t) (the kernels' ``cs``)."""
+        return self._csT
 
     def effective_friction(self, mu: float) -> float:
         """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
@@ -104,15 +185,10 @@ class FrictionPyramid(Constraint):
         Returns:
             (s_clamped as a tuple, was_clamped).
         """
-        s0, s1 = float(ratio[0]), float(ratio[1])
-        mu_in = self.inner_coefficient(mu)
-        worst = max([c * s0 + s * s1 for c, s in self._facets_2d])
-        if worst <= mu_in + 1e-12 * (1.0 + mu_in):  # on the boundary counts as inside
-            return (s0, s1), False
-        if mu_in <= 0.0 or worst <= 0.0:
-            return (0.0, 0.0), True
-        k = mu_in / worst
-        return (s0 * k, s1 * k), True
+        s0, s1, clamped = clamp_ratio(
+            float(ratio[0]), float(ratio[1]), self.inner_coefficient(mu), self._csT
+        )
+        return (s0, s1), clamped
 
     def project_ratio(
         self, ratio: tuple[float, float] | FloatArray, mu: float
@@ -126,25 +202,11 @@ class FrictionPyramid(Constraint):
         Returns:
             (s_projected as a tuple, was_outside).
         """
-        s0, s1 = float(ratio[0]), float(ratio[1])
-        mu_in = self.inner_coefficient(mu)
-        if max([c * s0 + s * s1 for c, s in self._facets_2d]) <= mu_in + 1e-12 * (1.0 + mu_in):
-            return (s0, s1), False
-        verts = self._vertices(mu)
-        best = (0.0, 0.0)
-        best_d = math.inf
-        for k in range(self.facets):
-            a0, a1 = verts[k]
-            b0, b1 = verts[(k + 1) % self.facets]
-            d0, d1 = b0 - a0, b1 - a1
-            dd = d0 * d0 + d1 * d1
-            u = ((s0 - a0) * d0 + (s1 - a1) * d1) / dd if dd > 0.0 else 0.0
-            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-            p0, p1 = a0 + u * d0, a1 + u * d1
-            dist = (s0 - p0) * (s0 - p0) + (s1 - p1) * (s1 - p1)
-            if dist < best_d:
-                best, best_d = (p0, p1), dist
-        return best, True
+        p0, p1, outside = project_ratio(
+            float(ratio[0]), float(ratio[1]), self.inner_coefficient(mu),
+            self.effective_friction(mu), self._csT,
+        )  # fmt: skip
+        return (p0, p1), outside
 
     def _vertices(self, mu: float) -> list[tuple[float, float]]:
         """Vertices of the section, mu' (cos 2k pi/N, sin 2k pi/N) (the first along o)."""
@@ -168,9 +230,11 @@ class FrictionPyramid(Constraint):
         Returns:
             (ratio, was_clamped).
         """
-        (b0, b1), base_clamped = self.clamp_ratio(base, mu)
-        ratio, outside = self.project_ratio((b0 + correction[0], b1 + correction[1]), mu)
-        return ratio, base_clamped or outside
+        r0, r1, clamped = project_correction(
+            float(base[0]), float(base[1]), float(correction[0]), float(correction[1]),
+            self.inner_coefficient(mu), self.effective_friction(mu), self._csT,
+        )  # fmt: skip
+        return (r0, r1), clamped
 
     def clamp_correction(
         self,
@@ -223,17 +287,9 @@ class FrictionPyramid(Constraint):
         Returns:
             (feasible unit direction as a tuple, was_clamped).
         """
-        u = vec(direction)
-        n = vec(normal)
-        c = dot(u, n)
-        w = axpy(-c, n, u)
-        s = norm(w)
-        mu_eff = self.effective_friction(mu)
-        if s <= mu_eff * c:  # tan(alpha) <= mu' (and c > 0)
-            return u, False
-        alpha_max = math.atan(mu_eff)
-        tangent = scale(1.0 / s, w) if s > 1e-9 else vec(fallback)
-        return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
+        return closest_feasible(
+            vec(direction), vec(normal), self.effective_friction(mu), vec(fallback)
+        )
 
     def describe(self) -> dict[str, float | int | str]:
         """Parameters for reports."""

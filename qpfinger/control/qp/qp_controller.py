@@ -49,13 +49,13 @@ from qpfinger.control.qp._vec3 import (
     perpendicular,
     reject,
     rotation_error,
-    unit_or_none,
+    unit,
     vec,
 )
 from qpfinger.control.qp.assembly import QPBuffers, assemble
 from qpfinger.control.qp.base import Constraint, Task
-from qpfinger.control.qp.force_direction_task import ForceDirectionTask
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+from qpfinger.control.qp.force_direction_task import ForceDirectionTask, direction_ratio
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid, closest_feasible
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.control.qp.problem_data import QPData
@@ -63,6 +63,7 @@ from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
 from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver, make_solver
 from qpfinger.exceptions import NoSolutionFound, SolverError
+from qpfinger.jit import kernel
 from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
 
 _MAX_SAMPLE_DT = 0.1
@@ -98,9 +99,72 @@ def _unit_of(v: object) -> Vec3 | None:
         arr = v if isinstance(v, np.ndarray) else np.asarray(v, dtype=float)
         if arr.shape != (3,):
             return None
-        return unit_or_none(vec(arr.tolist()))
+        x, y, z = (float(c) for c in arr.tolist())
     except (TypeError, ValueError):
         return None
+    n = math.sqrt(x * x + y * y + z * z)
+    if not (math.isfinite(n) and n > 1e-12):
+        return None
+    inv = 1.0 / n
+    return (x * inv, y * inv, z * inv)
+
+
+_NO_VECTOR: Vec3 = (0.0, 0.0, 0.0)
+_NO_PI: tuple[float, float, float, Vec3] = (0.0, 0.0, 0.0, _NO_VECTOR)
+
+
+@kernel
+def direction_geometry(
+    desired: Vec3, n: Vec3, hint: Vec3, has_hint: bool, measured: Vec3, has_measured: bool,
+    mu_eff: float, mu_in: float, cs: FloatArray, has_task: bool, dt: float, kp: float,
+    ki: float, max_correction: float, integral: Vec3, normal_out: FloatArray,
+    tangents_out: FloatArray, axis_out: FloatArray, ratio_out: FloatArray,
+) -> tuple[Vec3, bool, float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
+    """The direction phase's geometry of one tick, in one compiled call.
+
+    1. target: ``desired`` if it lies in the cone of half-angle atan(mu') about n, else the
+       closest direction on its boundary (a vertex of the pyramid once o is aligned);
+    2. tangent basis (o, t, n), o along the target's tangential part (else the previous
+       tick's ``hint``, else any perpendicular), written to ``normal_out``/``tangents_out``;
+    3. rotation error (theta, r) taking the measured direction onto the target (``axis_out``
+       gets r), and theta against the desired direction when the target was clamped;
+    4. with a force-direction task, its target ratio s* (the PI closed on the measured
+       direction, :func:`~qpfinger.control.qp.force_direction_task.direction_ratio`) into
+       ``ratio_out``.
+
+    Returns:
+        (o, target_clamped, theta, theta_desired, ratio_clamped, integral, e_o, e_t,
+        correction_o, correction_t).
+    """
+    if not has_hint or abs(dot(hint, n)) > 0.99:
+        hint = perpendicular(n)
+    target, clamped = closest_feasible(desired, n, mu_eff, hint)
+    o, ok = unit(reject(target, n), 1e-6)
+    if not ok:
+        o, ok = unit(reject(hint, n), 1e-12)
+        if not ok:
+            o = hint
+    t = cross(n, o)
+    for i in range(3):
+        normal_out[i] = n[i]
+        tangents_out[i, 0] = o[i]
+        tangents_out[i, 1] = t[i]
+    theta = theta_desired = 0.0
+    if has_measured:
+        theta, axis = rotation_error(measured, target)
+        for i in range(3):
+            axis_out[i] = axis[i]
+        theta_desired = rotation_error(measured, desired)[0] if clamped else theta
+    ratio_clamped = False
+    e0 = e1 = c0 = c1 = 0.0
+    if has_task:
+        r0, r1, ratio_clamped, integral, e0, e1, c0, c1 = direction_ratio(
+            target, measured, has_measured, n, o, t, dt, kp, ki, max_correction, integral,
+            mu_in, mu_eff, cs,
+        )  # fmt: skip
+        ratio_out[0] = r0
+        ratio_out[1] = r1
+    return o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1
 
 
 class QPController(Controller):
@@ -401,30 +465,44 @@ class QPController(Controller):
         data.friction = mu
         data.normal_force = f_n
 
-        # target: the desired direction, or the closest direction inside the cone
+        # target, tangent basis, rotation error and the direction PI: one compiled call
         desired = self._desired(obs, info)
+        task = self.direction_task
+        dt = 0.0
+        if task is not None:
+            # the direction integral advances on new tactile samples only
+            tactile = obs.tactile
+            if tactile is not None:
+                stamp = float(tactile.timestamp)
+                last = self._last_sample_t
+                if math.isfinite(stamp) and (last is None or stamp > last):
+                    if last is not None:
+                        dt = min(stamp - last, _MAX_SAMPLE_DT)
+                    self._last_sample_t = stamp
         hint = self._tangent
-        if hint is None or abs(dot(hint, n)) > 0.99:
-            hint = perpendicular(n)
-        target, clamped = self.pyramid.closest_feasible_direction(desired, n, mu, hint)
-        info["target_clamped"] = clamped
-
-        # tangent basis (o, t, n) with o along the target's tangential part: a pyramid vertex
-        o = unit_or_none(reject(target, n), 1e-6) or unit_or_none(reject(hint, n)) or hint
-        t = cross(n, o)
+        kp, ki, max_correction, integral = task.pi_state() if task is not None else _NO_PI
+        pyr = self.pyramid
+        o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1 = (
+            direction_geometry(
+                desired, n, hint if hint is not None else _NO_VECTOR, hint is not None,
+                measured if measured is not None else _NO_VECTOR, measured is not None,
+                pyr.effective_friction(mu), pyr.inner_coefficient(mu), pyr.facet_table,
+                task is not None, dt, kp, ki, max_correction, integral, data.normal,
+                data.tangents, data.axis, data.direction_ratio,
+            )
+        )  # fmt: skip
         self._tangent = o
-        data.normal[:] = n
-        data.tangents[:] = ((o[0], t[0]), (o[1], t[1]), (o[2], t[2]))
-
-        # rotation error: measured onto the feasible target
+        info["target_clamped"] = clamped
         if measured is not None:
-            theta, axis = rotation_error(measured, target)
             data.theta = theta
-            data.axis[:] = axis
             info["theta"] = theta
-            info["theta_desired"] = rotation_error(measured, desired)[0] if clamped else theta
+            info["theta_desired"] = theta_desired
         else:
             data.theta = 0.0
+        if task is not None:
+            task.advance(integral, (e0, e1), (c0, c1))
+            if ratio_clamped:
+                info["ratio_clamped"] = True
 
         # pivot anchor: rolls with the contact, so that p_c - p_c0 is the slip (only used,
         # hence only kept up to date, when the pivot has a position gain)
@@ -438,22 +516,6 @@ class QPController(Controller):
                 data.anchor, kin.p_point, kin.J_v @ kin.v, min(max(tick_dt, 0.0), _MAX_SAMPLE_DT)
             ):
                 info["anchor_reset"] = True
-
-        # closed loop on the measured direction (integral advances on new tactile samples)
-        if self.direction_task is not None:
-            dt = 0.0
-            tactile = obs.tactile
-            if tactile is not None:
-                stamp = float(tactile.timestamp)
-                last = self._last_sample_t
-                if math.isfinite(stamp) and (last is None or stamp > last):
-                    if last is not None:
-                        dt = min(stamp - last, _MAX_SAMPLE_DT)
-                    self._last_sample_t = stamp
-            if self.direction_task.update_target(
-                data, target, measured, dt, self.pyramid, (n, o, t)
-            ):
-                info["ratio_clamped"] = True
 
         t0 = time.perf_counter()
         problem = assemble(data, self.tasks, self.constraints, self.buffers)
