@@ -413,7 +413,11 @@ class EpisodeReplay:
 
 
 def run_reference_episode(settings: BenchSettings, hand: Any = None) -> EpisodeReplay:
-    """One episode of :data:`REFERENCE_SCENARIO` with the QP controller, timed."""
+    """One episode of :data:`REFERENCE_SCENARIO` with the QP controller, timed.
+
+    The same episode runs once untimed first (the warm-up of every other stage): the
+    compiled kernels are loaded (or, on a new install, compiled) and the caches are warm.
+    """
     from qpfinger.control.factory import build_controller
     from qpfinger.experiments.scenario import default_suite_path, load_suite
     from qpfinger.hand import HandModel
@@ -425,6 +429,8 @@ def run_reference_episode(settings: BenchSettings, hand: Any = None) -> EpisodeR
         scenario = scenario.model_copy(update={"duration": settings.episode_duration})
     hand = hand or HandModel()
     stability = StabilityClassifier.default(scenario.finger)
+    controller = build_controller(QP_RECIPE)
+    run_episode(scenario, controller, hand=hand, stability=stability)  # warm-up
     controller = build_controller(QP_RECIPE)
     t0 = time.perf_counter()
     log = run_episode(scenario, controller, hand=hand, stability=stability, record_frames=True)

@@ -23,10 +23,12 @@ import math
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from qpfinger.exceptions import InputError, ModelError, require_finite
 from qpfinger.hand.hand_description import HandDescription
+from qpfinger.jit import kernel
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -38,6 +40,94 @@ def _finite16(name: str, x: FloatArray) -> FloatArray:
     if arr.shape != (16,) or not arr.dot(arr) < math.inf:
         return require_finite(name, x, (16,))  # raises with the precise message
     return arr
+
+
+@kernel
+def _point_terms(
+    out: FloatArray, J6: FloatArray, acc: FloatArray, H: FloatArray, M: FloatArray,
+    full_M: bool, nle: FloatArray, g: FloatArray, q: FloatArray, v: FloatArray,
+    idx_q: npt.NDArray[np.int64], idx_v: npt.NDArray[np.int64], px: float, py: float, pz: float,
+) -> None:  # fmt: skip
+    """One tick's terms of a finger at the point p_E of its tip frame {E}, into ``out`` (the
+    layout of :func:`_point_views`, joints in the project's order).
+
+    From the tip frame's Jacobian ``J6`` = [J_o; J_w] (LOCAL_WORLD_ALIGNED), its classical
+    acceleration at zero joint acceleration ``acc`` = [a_o; alpha] and its placement ``H``
+    (4x4), with r = R_WE p_E the lever from the tip origin to the point and w = J_w v:
+
+        p_point = p_tip + r,   J_v = J_o - S(r) J_w   (the point's velocity v_o + w x r),
+        dJ_v v = a_o + alpha x r + w x (w x r),   dJ_w v = alpha.
+
+    M is made symmetric (its lower triangle from the upper one when pinocchio filled only
+    that); q, v, M, h, g are gathered into the project's joint order.
+    """
+    n = idx_v.shape[0]
+    for i in range(n):
+        out[i] = q[idx_q[i]]
+        out[n + i] = v[idx_v[i]]
+    k = 2 * n
+    for i in range(n):
+        for j in range(n):
+            a, b = idx_v[i], idx_v[j]
+            out[k + i * n + j] = M[a, b] if (full_M or a <= b) else M[b, a]
+    k += n * n
+    for i in range(n):
+        out[k + i] = nle[idx_v[i]]
+        out[k + n + i] = g[idx_v[i]]
+    k += 2 * n
+    r0 = H[0, 0] * px + H[0, 1] * py + H[0, 2] * pz
+    r1 = H[1, 0] * px + H[1, 1] * py + H[1, 2] * pz
+    r2 = H[2, 0] * px + H[2, 1] * py + H[2, 2] * pz
+    w0 = w1 = w2 = 0.0
+    for j in range(n):
+        c = idx_v[j]
+        w0 += J6[3, c] * v[c]
+        w1 += J6[4, c] * v[c]
+        w2 += J6[5, c] * v[c]
+    # p_tip, R_WE, p_point, point_E
+    for i in range(3):
+        out[k + i] = H[i, 3]
+        for j in range(3):
+            out[k + 3 + 3 * i + j] = H[i, j]
+    out[k + 12] = H[0, 3] + r0
+    out[k + 13] = H[1, 3] + r1
+    out[k + 14] = H[2, 3] + r2
+    out[k + 15] = px
+    out[k + 16] = py
+    out[k + 17] = pz
+    # dJ_v v = a_o + alpha x r + w x (w x r);  dJ_w v = alpha
+    al0, al1, al2 = acc[3], acc[4], acc[5]
+    u0, u1, u2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # w x r
+    out[k + 18] = acc[0] + (al1 * r2 - al2 * r1) + (w1 * u2 - w2 * u1)
+    out[k + 19] = acc[1] + (al2 * r0 - al0 * r2) + (w2 * u0 - w0 * u2)
+    out[k + 20] = acc[2] + (al0 * r1 - al1 * r0) + (w0 * u1 - w1 * u0)
+    out[k + 21] = al0
+    out[k + 22] = al1
+    out[k + 23] = al2
+    # J_v = J_o - S(r) J_w (row-major 3 x n), J_w
+    k += 24
+    for j in range(n):
+        c = idx_v[j]
+        jw0, jw1, jw2 = J6[3, c], J6[4, c], J6[5, c]
+        out[k + j] = J6[0, c] - (r1 * jw2 - r2 * jw1)
+        out[k + n + j] = J6[1, c] - (r2 * jw0 - r0 * jw2)
+        out[k + 2 * n + j] = J6[2, c] - (r0 * jw1 - r1 * jw0)
+        out[k + 3 * n + j] = jw0
+        out[k + 4 * n + j] = jw1
+        out[k + 5 * n + j] = jw2
+
+
+def _point_views(buf: FloatArray, n: int) -> tuple[FloatArray, ...]:
+    """(q, v, M, h, g, p_tip, R_WE, p_point, point_E, dJv_v, dJw_v, J_v, J_w) viewing ``buf``
+    (the layout :func:`_point_terms` writes)."""
+    k = 4 * n + n * n
+    return (
+        buf[0:n], buf[n : 2 * n], buf[2 * n : 2 * n + n * n].reshape(n, n),
+        buf[2 * n + n * n : 3 * n + n * n], buf[3 * n + n * n : k], buf[k : k + 3],
+        buf[k + 3 : k + 12].reshape(3, 3), buf[k + 12 : k + 15], buf[k + 15 : k + 18],
+        buf[k + 18 : k + 21], buf[k + 21 : k + 24], buf[k + 24 : k + 24 + 3 * n].reshape(3, n),
+        buf[k + 24 + 3 * n : k + 24 + 6 * n].reshape(3, n),
+    )  # fmt: skip
 
 
 class _FingerChain:
@@ -65,25 +155,10 @@ class _FingerChain:
         full_v = [full.joints[full.getJointId(n)].idx_v for n in finger_joints]
         model.armature[self.idx_v] = full.armature[full_v]
         self.tip = model.getFrameId(tip_frame)
-        tip = model.frames[self.tip]
-        self._tip_in_joint = tip.placement.copy()
-        # an operational frame at the point of interest (the estimated contact), moved along
-        # the tip frame at every request: pinocchio then gives its Jacobian and classical
-        # acceleration directly (J_v = J_o - S(r) J_w and a_o + alpha x r + w x (w x r))
-        self.point = model.addFrame(
-            pin.Frame(tip_frame + "_point", tip.parentJoint, self.tip, tip.placement,
-                      pin.FrameType.OP_FRAME)
-        )  # fmt: skip
-        self._point_frame = model.frames[self.point]  # a reference: assigning moves it
-        self._point_E = (0.0, 0.0, 0.0)  # where the point frame sits in {E} [m]
-        self._eye3 = np.eye(3)
         self.model = model
         self.data = model.createData()
         self._block = np.ix_(self.idx_v, self.idx_v)
-        # the Jacobian's columns in the project's order: a slice when pinocchio kept that order,
-        # which keeps pinocchio's memory layout (and so the exact bits of the products with it)
-        in_order = np.array_equal(self.idx_v, np.arange(model.nv))
-        self.jacobian_columns = slice(0, model.nv) if in_order else self.idx_v
+        self.kinematics_size = 10 * model.nv + model.nv * model.nv + 24  # _point_terms
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
         self._zero = np.zeros(model.nv)
@@ -115,18 +190,6 @@ class _FingerChain:
         pin.computeJointJacobians(m, d)  # from data.oMi: no second kinematics pass
         pin.updateFramePlacement(m, d, self.tip)
         self.fresh = True
-
-    def place_point(self, px: float, py: float, pz: float) -> None:
-        """Put the point frame at (px, py, pz) in {E} [m] and update its placement in {W}.
-
-        The frame's placement on its joint is rebuilt only when the point moves on the skin.
-        """
-        if self._point_E != (px, py, pz):
-            self._point_frame.placement = self._tip_in_joint * pin.SE3(
-                self._eye3, np.array([px, py, pz])
-            )
-            self._point_E = (px, py, pz)
-        pin.updateFramePlacement(self.model, self.data, self.point)
 
 
 class HandModel:
@@ -281,31 +344,20 @@ class HandModel:
                 px = py = pz = math.nan
             if not abs(px) + abs(py) + abs(pz) < math.inf:  # NaN fails the comparison
                 require_finite("point_E", point_E, (3,))  # raises with the precise message
-        chain.place_point(px, py, pz)
         m, d = chain.model, chain.data
-        pid = chain.point
-        oMp = d.oMf[pid]
-        iv = chain.idx_v  # project order; indexing makes the copies
-        J6 = pin.getFrameJacobian(m, d, pid, _LWA)[:, chain.jacobian_columns]  # a fresh array
-        acc = pin.getFrameClassicalAcceleration(m, d, pid, _LWA)
-        return FingerKinematics(
-            finger=finger,
-            q=chain.q[chain.idx_q],
-            v=chain.v[iv],
-            M=chain.mass_matrix(),
-            h=d.nle[iv],
-            g=d.g[iv],
-            # pinocchio's accessors return views of its own buffers: copies, so that the
-            # kinematics of this tick do not change at the next update
-            p_tip=d.oMf[chain.tip].translation.copy(),
-            R_WE=oMp.rotation.copy(),
-            point_E=np.array([px, py, pz]),
-            p_point=oMp.translation.copy(),
-            J_v=J6[:3],
-            J_w=J6[3:],
-            dJv_v=acc.linear.copy(),
-            dJw_v=acc.angular.copy(),
+        tip = chain.tip
+        # fresh arrays from pinocchio, then every term copied into one fresh buffer: the
+        # kinematics of this tick do not change at the next update
+        J6 = pin.getFrameJacobian(m, d, tip, _LWA)
+        acc = pin.getFrameClassicalAcceleration(m, d, tip, _LWA).vector
+        buf = np.empty(chain.kinematics_size)
+        _point_terms(buf, J6, acc, d.oMf[tip].homogeneous, d.M, chain.full_mass_matrix, d.nle,
+                     d.g, chain.q, chain.v, chain.idx_q, chain.idx_v, px, py, pz)  # fmt: skip
+        q, v, M, h, g, p_tip, R_WE, p_point, p_E, dJv_v, dJw_v, J_v, J_w = _point_views(
+            buf, len(chain.idx_v)
         )
+        return FingerKinematics(finger, q, v, M, h, g, p_tip, R_WE, p_E, p_point, J_v, J_w,
+                                dJv_v, dJw_v)  # fmt: skip
 
     def limits(self, finger: str) -> FingerLimits:
         """Torque [N m], position [rad] and velocity [rad/s] limits of a finger's joints."""

@@ -167,14 +167,8 @@ class QPBuffers:
         which bounds every entry); absurd magnitudes are rejected as well as NaN and Inf, as
         they would not make the solver fail quickly, they would make it iterate for long.
         """
-        st = self._store
-        if not st.dot(st) <= bound * bound:
-            return False
-        if self.lb is None or self.ub is None:
-            return True
-        # bounds hold +-inf where a variable is unbounded: their sums of squares are inf, and
-        # NaN only when an entry is NaN
-        return not (math.isnan(self.lb.dot(self.lb)) or math.isnan(self.ub.dot(self.ub)))
+        # bounds hold +-inf where a variable is unbounded: only NaN is rejected there
+        return bool(kernels.finite_and_bounded(self._store, self._lb_k, self._ub_k, bound))
 
     def snapshot(self) -> Problem:
         """A ``qpsolvers.Problem`` over COPIES of the buffers (safe to keep, e.g. in errors)."""

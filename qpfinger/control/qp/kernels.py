@@ -266,3 +266,18 @@ def assemble_blocks(
         for i in range(m):
             acc += WA[i, j] * Wb[i]
         qv[j] = acc
+
+
+@kernel
+def finite_and_bounded(store: FloatArray, lb: FloatArray, ub: FloatArray, bound: float) -> bool:
+    """True when every entry of ``store`` is finite and at most ``bound`` in magnitude (the sum
+    of squares bounds every entry; NaN and Inf propagate into it) and no bound is NaN."""
+    acc = 0.0
+    for i in range(store.shape[0]):
+        acc += store[i] * store[i]
+    if not acc <= bound * bound:
+        return False
+    for i in range(lb.shape[0]):  # noqa: SIM110 - numba compiles loops, not all(generator)
+        if math.isnan(lb[i]) or math.isnan(ub[i]):
+            return False
+    return True

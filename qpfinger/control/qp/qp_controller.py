@@ -540,6 +540,6 @@ class QPController(Controller):
         info["solver_iterations"] = solution.iterations
         self.last_solution = solution
         x = solution.x
-        lam = x[self._lam_slice].tolist()
-        info["normal_force_qp"] = dot((lam[0], lam[1], lam[2]), n)
+        l0, l1, l2 = x[self._lam_slice].tolist()
+        info["normal_force_qp"] = l0 * n[0] + l1 * n[1] + l2 * n[2]
         return x[self._tau_slice]

@@ -155,15 +155,13 @@ class ProxsuiteWorkspace:
             raise SolverError(f"{self.name}: proxsuite rejected the problem: {exc}") from exc
         res = qp.results
         info = res.info
-        x = res.x  # a view of proxsuite's buffer: copied below
-        if info.status != _SOLVED or not x.dot(x) < math.inf:  # NaN fails the comparison
+        status = info.status
+        x = res.x.copy()  # res.x views proxsuite's buffer
+        if status != _SOLVED or not x.dot(x) < math.inf:  # NaN fails the comparison
             self._initialised = False
-            status = str(info.status).rsplit(".", 1)[-1]
-            raise NoSolutionFound(self.name, status, copy_problem(problem))
-        iterations = int(info.iter)
+            raise NoSolutionFound(self.name, str(status).rsplit(".", 1)[-1], copy_problem(problem))
+        iterations: int = info.iter
         self.last_iterations = iterations
         if iterations > self.reinit_after:
             self._initialised = False
-        return QPSolution(
-            x.copy(), "PROXQP_SOLVED", iterations, time.perf_counter() - t0, self.name
-        )
+        return QPSolution(x, "PROXQP_SOLVED", iterations, time.perf_counter() - t0, self.name)
