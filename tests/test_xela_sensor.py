@@ -321,3 +321,102 @@ def test_slip_vibration_onset_must_be_below_full_speed() -> None:
         TactileSensorSettings(slip_speed_stick=0.002, slip_speed_ref=0.002)
     with pytest.raises(ConfigError, match="slip_speed_stick"):
         TactileSensorSettings(slip_speed_stick=-0.001)
+
+
+def _reference_sample(
+    sensor: XelaSensor,
+    contacts: list[ContactPoint],
+    p_tip: np.ndarray,
+    R_WE: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Noise-free counts G_k R_Ek^T s_k plus the slip vibration of one sample, recomputed with
+    numpy from the model's formulas (module docstring, ``slip_vibration``); the vibration's
+    draws come from ``rng``."""
+    layout, s = sensor.layout, sensor.settings
+    surf = layout.surface
+    assert surf is not None
+    P = layout.positions
+    inv = 1.0 / (2.0 * s.kernel_sigma**2)
+    d_taxels = surf.surface_distance(P[:, None, :], P[None, :, :])
+    amplitude = 1.0 / np.median(np.exp(-(d_taxels**2) * inv).sum(axis=1))
+    share = np.zeros((len(P), 3))
+    std = np.zeros(len(P))
+    for c in contacts:
+        point, _ = surf.closest_point(R_WE.T @ (c.position - p_tip))
+        f = R_WE.T @ c.force
+        w = amplitude * np.exp(-(surf.surface_distance(point, P) ** 2) * inv)
+        share += w[:, None] * f
+        ramp = np.clip(
+            (c.slip_speed - s.slip_speed_stick) / (s.slip_speed_ref - s.slip_speed_stick), 0, 1
+        )
+        n = layout.normals.T @ w
+        f_t = f - (f @ n) * n / (n @ n)
+        std += w * s.slip_vibration * np.linalg.norm(f_t) * ramp
+    counts = np.einsum(
+        "kij,kj->ki", sensor.gain_matrices, np.einsum("kji,kj->ki", layout.rotations, share)
+    )
+    if std.any():
+        gain = s.gain_normal if s.calibrated else s.gain_shear
+        counts[:, :2] += (gain * std)[:, None] * rng.standard_normal((len(P), 2))
+    return np.asarray(counts)
+
+
+def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -> None:
+    """Two contacts (one sliding) under a rotated fingertip, then a sample with drift: the
+    counts equal the model recomputed with numpy and a Generator replaying the sensor's
+    random stream (construction: gains, cross-talk, offsets; per sample: vibration, drift,
+    noise)."""
+    s = replace(TactileSensorSettings(), quantisation=0.0, full_scale=1e9, seed=13)
+    sensor = XelaSensor(layout, s)
+    R = rpy_to_matrix(0.4, -0.7, 1.9)
+    p = np.array([0.05, -0.02, 0.11])
+    a, b = taxel_contact(layout, 11, 1.2, np.array([0.0, 0.1, 0.3])), taxel_contact(layout, 23, 0.6)
+    contacts = [
+        ContactPoint(p + R @ a.position, R @ a.normal, R @ a.force, slip_speed=0.0012),
+        ContactPoint(p + R @ b.position, R @ b.normal, R @ b.force, slip_speed=0.0),
+    ]
+    n = layout.n_taxels
+    rng = np.random.default_rng(s.seed)
+    rng.standard_normal((n, 3))  # gain spread
+    rng.standard_normal((n, 3, 3))  # cross-talk
+    offset = s.offset_std * rng.standard_normal((n, 3))
+    first = _reference_sample(sensor, contacts, p, R, rng)
+    first += offset + s.noise_std * rng.standard_normal((n, 3))
+    dt = 0.25
+    second = _reference_sample(sensor, contacts, p, R, rng)
+    drift = s.drift_std * math.sqrt(dt) * rng.standard_normal((n, 3))
+    second += offset + drift + s.noise_std * rng.standard_normal((n, 3))
+    got1 = sensor.measure(1.0, contacts, p, R).counts
+    got2 = sensor.measure(1.0 + dt, contacts, p, R).counts
+    assert (
+        np.abs(first[:, :2] - sensor.ideal_counts(contacts, p, R)[:, :2] - offset[:, :2]).max()
+        > 10.0
+    )
+    scale = np.abs(first).max()
+    np.testing.assert_allclose(got1, first, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(got2, second, rtol=1e-12, atol=1e-12 * scale)
+
+
+def test_same_seed_same_frames_in_independent_arrays(layout: TaxelLayout) -> None:
+    """Two sensors with one seed give identical frames (empty, sliding and saturating
+    contacts); every frame owns its counts, and overwriting a delivered frame changes nothing
+    that follows."""
+    s = replace(TactileSensorSettings(), seed=21, full_scale=1500.0)
+    one, two = XelaSensor(layout, s), XelaSensor(layout, s)
+    c = taxel_contact(layout, 14, 1.0, np.array([0.0, 0.2, 0.1]))
+    sliding = ContactPoint(c.position, c.normal, c.force, slip_speed=0.01)
+    heavy = taxel_contact(layout, 5, 8.0)
+    kept: list[np.ndarray] = []
+    for i in range(60):
+        contacts = [[], [sliding], [c, heavy]][i % 3]
+        a = one.measure(i / 150.0, contacts, Z3, I3).counts
+        b = two.measure(i / 150.0, contacts, Z3, I3).counts
+        np.testing.assert_array_equal(a, b)
+        assert not np.shares_memory(a, b)
+        assert not any(np.shares_memory(a, k) for k in kept)
+        if i % 3 == 2:
+            assert np.abs(a).max() == s.full_scale
+        kept.append(b)
+        a[:] = 1e6  # the caller's array: must not leak into the next sample
+    assert len({k.tobytes() for k in kept}) == len(kept)

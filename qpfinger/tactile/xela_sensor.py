@@ -37,6 +37,11 @@ grid (period 1/rate_hz from the first call) is due, stamps it with the time of t
 was given, and delivers it ``latency_s`` later; it returns the latest DELIVERED frame (None
 before the first one), which is what a controller holds. All randomness comes from one
 ``numpy.random.Generator`` seeded by ``settings.seed``: the same calls give the same frames.
+
+The per-sample arithmetic is two compiled kernels: :func:`_share_kernel` (steps 1-2 and the
+level of the slip vibration, no random numbers) and :func:`_sample_kernel` (steps 3-5). The
+validation, the error messages, the random draws (with the sensor's Generator, between the
+two kernels, so that a rejected input draws nothing) and the returned frames stay in Python.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, InputError, require_finite
+from qpfinger.jit import kernel
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.types import ContactPoint, FloatArray, TactileFrame
 
@@ -208,13 +214,14 @@ class XelaSensor:
         s = self.settings
         n = layout.n_taxels
         self._n = n
-        self._P = np.ascontiguousarray(layout.positions)
-        self._surface = layout.surface
-        self._inv_2s2 = 1.0 / (2.0 * s.kernel_sigma**2)
-        self._two_r = 2.0 * layout.surface.radius if layout.surface is not None else 0.0
+        self._P = np.ascontiguousarray(layout.positions, dtype=np.float64)
+        surface = layout.surface
+        inv_2s2 = 1.0 / (2.0 * s.kernel_sigma**2)
+        two_r = 2.0 * surface.radius if surface is not None else 0.0
         # kernel amplitude: a contact on an interior taxel shares 100 % of its force
-        d = self._distance(self._P)
-        self._amplitude = 1.0 / float(np.median(np.exp(-(d**2) * self._inv_2s2).sum(axis=1)))
+        w_taxels = np.empty((n, n))
+        _weights_into(self._P, n, self._P, two_r, inv_2s2, 1.0, w_taxels)
+        amplitude = 1.0 / float(np.median(w_taxels.sum(axis=1)))
         rng = np.random.default_rng(s.seed)
         if s.calibrated:
             G = np.broadcast_to(s.gain_normal * np.eye(3), (n, 3, 3)).copy()
@@ -230,9 +237,40 @@ class XelaSensor:
         self._offset0 = s.offset_std * rng.standard_normal((n, 3))
         self._N_taxel = np.ascontiguousarray(layout.rotations[:, :, 2])  # (n, 3) normals in {E}
         self._shear_gain = s.gain_normal if s.calibrated else s.gain_shear  # [counts/N]
+        # constants of the share kernel (see _share_kernel)
+        self._par = np.array(
+            [
+                surface.radius if surface is not None else 0.0,
+                surface.half_length if surface is not None else 0.0,
+                surface.centre_z if surface is not None else 0.0,
+                two_r,
+                amplitude,
+                inv_2s2,
+                s.slip_speed_stick,
+                1.0 / (s.slip_speed_ref - s.slip_speed_stick),
+                s.slip_vibration,
+            ]
+        )
+        # per-call buffers: contacts (grown on demand), shares, readings, random draws
+        self._grow(4)
+        self._share = np.empty((n, 3))
+        self._ideal = np.empty((n, 3))
+        self._std = np.empty(n)
+        self._z_slip = np.empty((n, 2))
+        self._z_drift = np.empty((n, 3))
+        self._z_noise = np.empty((n, 3))
         self._rng_state = rng.bit_generator.state
         self._rng = rng
         self.reset()
+
+    def _grow(self, capacity: int) -> None:
+        """(Re)allocate the contact buffers for up to ``capacity`` contacts."""
+        self._cap = capacity
+        self._pos = np.empty((capacity, 3))
+        self._frc = np.empty((capacity, 3))
+        self._slip = np.empty(capacity)
+        self._frc_E = np.empty((capacity, 3))
+        self._w = np.empty((capacity, self._n))
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -275,14 +313,6 @@ class XelaSensor:
         return self.gain_matrices.copy()
 
     # -- model -------------------------------------------------------------------------
-    def _distance(self, points_E: FloatArray) -> FloatArray:
-        """(m, n) distances along the surface from points (m, 3) to the taxels [m]."""
-        diff = points_E[:, None, :] - self._P[None, :, :]
-        chord = np.sqrt(np.einsum("mkj,mkj->mk", diff, diff))
-        if self._two_r > 0.0:
-            return self._two_r * np.arcsin(np.minimum(chord / self._two_r, 1.0))
-        return chord
-
     def force_shares(
         self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
     ) -> FloatArray:
@@ -293,44 +323,17 @@ class XelaSensor:
             p_tip: fingertip frame origin in {W} [m].
             R_WE: rotation of {E} in {W}.
         """
-        w, frc_E, _ = self._kernel(contacts, p_tip, R_WE)
-        return np.asarray(w.T @ frc_E)
-
-    def _kernel(
-        self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Kernel weights w (m, n), contact forces in {E} (m, 3) and slip speeds (m,)."""
-        m = len(contacts)
-        if m == 0:
-            return np.zeros((0, self._n)), np.zeros((0, 3)), np.zeros(0)
-        pos = np.empty((m, 3))
-        frc = np.empty((m, 3))
-        try:
-            for i, c in enumerate(contacts):
-                pos[i] = c.position
-                frc[i] = c.force
-        except (AttributeError, TypeError, ValueError) as exc:
-            raise InputError(
-                f"contacts of {self.finger} must be ContactPoints with 3-vector position and "
-                f"force: {exc}"
-            ) from exc
-        if not (np.isfinite(pos).all() and np.isfinite(frc).all()):
-            raise InputError(f"contact positions and forces of {self.finger} must be finite")
-        pos_E = (pos - p_tip) @ R_WE  # rows: R_WE^T (p - p_tip)
-        frc_E = frc @ R_WE
-        if self._surface is not None:
-            pos_E, _ = self._surface.closest_point(pos_E)
-        w = self._amplitude * np.exp(-(self._distance(pos_E) ** 2) * self._inv_2s2)
-        slip = np.array([float(c.slip_speed) for c in contacts])
-        return w, frc_E, np.where(np.isfinite(slip), slip, 0.0)
+        p, R = self._pose_arrays(p_tip, R_WE)
+        self._shares(contacts, p, R, check_pose=False, vibration=False)
+        return self._share.copy()
 
     def ideal_counts(
         self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
     ) -> FloatArray:
         """(n, 3) noiseless, unsaturated readings G_k R_Ek^T s_k [counts] (steps 1-2)."""
-        p, R = self._check_pose(p_tip, R_WE)
-        share = self.force_shares(contacts, p, R)
-        return np.einsum("kij,kj->ki", self._M, share)
+        p, R = self._pose_arrays(p_tip, R_WE)
+        self._shares(contacts, p, R, check_pose=True, vibration=False)
+        return self._ideal.copy()
 
     def measure(
         self, t: float, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
@@ -340,47 +343,116 @@ class XelaSensor:
         The drift advances by the time since the previous sample. The frame's ``received``
         time is ``t + latency_s``.
         """
-        p, R = self._check_pose(p_tip, R_WE)
+        p, R = self._pose_arrays(p_tip, R_WE)
         s = self.settings
-        w, frc_E, slip = self._kernel(contacts, p, R)
-        counts = np.einsum("kij,kj->ki", self._M, w.T @ frc_E)
-        if s.slip_vibration > 0.0 and np.any(slip > s.slip_speed_stick):
-            counts += self._slip_vibration(w, frc_E, slip)
-        if self._t_last_sample is not None and s.drift_std > 0.0:
-            dt = max(t - self._t_last_sample, 0.0)
-            self._drift += (s.drift_std * math.sqrt(dt)) * self._rng.standard_normal((self._n, 3))
+        # validation and the deterministic part first: a bad input raises before any draw
+        vibration = self._shares(contacts, p, R, check_pose=True, vibration=True)
+        # the random numbers, in the order of the model: slip vibration, drift, noise
+        rng = self._rng
+        if vibration:
+            rng.standard_normal(out=self._z_slip)
+        last = self._t_last_sample
+        drift = last is not None and s.drift_std > 0.0
+        drift_step = 0.0
+        if last is not None and drift:
+            dt = max(t - last, 0.0)
+            drift_step = s.drift_std * math.sqrt(dt)
+            rng.standard_normal(out=self._z_drift)
         self._t_last_sample = t
-        counts += self._offset
-        counts += self._drift
-        if s.noise_std > 0.0:
-            counts += s.noise_std * self._rng.standard_normal((self._n, 3))
-        np.clip(counts, -s.full_scale, s.full_scale, out=counts)
-        if s.quantisation > 0.0:
-            counts = np.round(counts / s.quantisation) * s.quantisation
+        noise = s.noise_std > 0.0
+        if noise:
+            rng.standard_normal(out=self._z_noise)
+        counts = np.empty((self._n, 3))
+        _sample_kernel(
+            self._ideal,
+            vibration,
+            self._std,
+            self._shear_gain,
+            self._z_slip,
+            drift,
+            drift_step,
+            self._z_drift,
+            self._drift,
+            self._offset,
+            noise,
+            s.noise_std,
+            self._z_noise,
+            s.full_scale,
+            s.quantisation,
+            counts,
+        )
         self.samples_taken += 1
         return TactileFrame(
             timestamp=t, finger=self.finger, counts=counts, received=t + s.latency_s
         )
 
-    def _slip_vibration(self, w: FloatArray, frc_E: FloatArray, slip: FloatArray) -> FloatArray:
-        """(n, 3) shear vibration of sliding contacts [counts] (see ``slip_vibration``)."""
-        s = self.settings
-        amp = np.zeros(len(slip))
-        v0, inv_dv = s.slip_speed_stick, 1.0 / (s.slip_speed_ref - s.slip_speed_stick)
-        for i in range(len(slip)):
-            ramp = min(max((slip[i] - v0) * inv_dv, 0.0), 1.0)
-            if ramp == 0.0:
-                continue
-            # tangential load about the surface normal under the contact (kernel-weighted)
-            n_i = self._N_taxel.T @ w[i]
-            nn = float(np.linalg.norm(n_i))
-            f = frc_E[i]
-            f_t = f - (f @ n_i) * n_i / (nn * nn) if nn > 0 else f
-            amp[i] = s.slip_vibration * float(np.linalg.norm(f_t)) * ramp
-        std = w.T @ amp  # [N] per taxel
-        out = np.zeros((self._n, 3))
-        out[:, :2] = (std * self._shear_gain)[:, None] * self._rng.standard_normal((self._n, 2))
-        return out
+    def _shares(
+        self,
+        contacts: list[ContactPoint],
+        p: FloatArray,
+        R: FloatArray,
+        check_pose: bool,
+        vibration: bool,
+    ) -> bool:
+        """Steps 1-2 of the model into the buffers ``_share`` and ``_ideal`` (and, with
+        ``vibration``, the per-taxel vibration level ``_std``); True when the slip vibration
+        is on (``slip_vibration`` > 0 and a contact slides faster than ``slip_speed_stick``).
+
+        Raises, in this order: a non-finite pose (with ``check_pose``), contacts that are not
+        ContactPoints with 3-vector position and force, non-finite contact positions or forces,
+        then whatever reading a slip speed as a float raises.
+        """
+        m = len(contacts)
+        if m > self._cap:
+            self._grow(m)
+        pos, frc, slip = self._pos, self._frc, self._slip
+        try:
+            for i, c in enumerate(contacts):
+                pos[i] = c.position
+                frc[i] = c.force
+        except (AttributeError, TypeError, ValueError) as exc:
+            if check_pose:
+                _require_finite_pose(p, R)
+            raise InputError(
+                f"contacts of {self.finger} must be ContactPoints with 3-vector position and "
+                f"force: {exc}"
+            ) from exc
+        try:
+            for i, c in enumerate(contacts):
+                slip[i] = float(c.slip_speed)
+        except Exception:
+            if check_pose:
+                _require_finite_pose(p, R)
+            self._require_finite_contacts(m)
+            raise
+        status = _share_kernel(
+            p,
+            R,
+            pos,
+            frc,
+            slip,
+            m,
+            check_pose,
+            vibration,
+            self._P,
+            self._N_taxel,
+            self._M,
+            self._par,
+            self._frc_E,
+            self._w,
+            self._share,
+            self._ideal,
+            self._std,
+        )
+        if status == _POSE_NOT_FINITE:
+            _require_finite_pose(p, R)
+        if status == _CONTACT_NOT_FINITE:
+            self._require_finite_contacts(m)
+        return status == _VIBRATING
+
+    def _require_finite_contacts(self, m: int) -> None:
+        if not (np.isfinite(self._pos[:m]).all() and np.isfinite(self._frc[:m]).all()):
+            raise InputError(f"contact positions and forces of {self.finger} must be finite")
 
     def update(
         self, t: float, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
@@ -418,14 +490,262 @@ class XelaSensor:
             self._latest = self._in_flight.popleft()
         return self._latest
 
-    def _check_pose(self, p_tip: FloatArray, R_WE: FloatArray) -> tuple[FloatArray, FloatArray]:
+    @staticmethod
+    def _pose_arrays(p_tip: FloatArray, R_WE: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The pose as C-contiguous float64 arrays of shapes (3,) and (3, 3) (finiteness is
+        checked by the share kernel)."""
         p = np.asarray(p_tip, dtype=float)
         R = np.asarray(R_WE, dtype=float)
         if p.shape != (3,) or R.shape != (3, 3):
             raise InputError(
                 f"p_tip must have shape (3,) and R_WE (3, 3), got {p.shape} and {R.shape}"
             )
-        if not (np.isfinite(p).all() and np.isfinite(R).all()):
-            require_finite("p_tip", p)
-            require_finite("R_WE", R)
-        return p, R
+        return np.ascontiguousarray(p), np.ascontiguousarray(R)
+
+
+def _require_finite_pose(p: FloatArray, R: FloatArray) -> None:
+    """Raise the InputError of a non-finite fingertip pose (nothing when it is finite)."""
+    if not (np.isfinite(p).all() and np.isfinite(R).all()):
+        require_finite("p_tip", p)
+        require_finite("R_WE", R)
+
+
+# -- compiled kernels ---------------------------------------------------------------------
+# status codes of _share_kernel
+_STILL, _VIBRATING, _POSE_NOT_FINITE, _CONTACT_NOT_FINITE = range(4)
+# entries of the constants vector XelaSensor._par
+_RADIUS, _HALF_LENGTH, _CENTRE_Z, _TWO_R, _AMPLITUDE, _INV_2S2, _V_STICK, _INV_DV, _SLIP_VIB = (
+    range(9)
+)
+
+
+@kernel
+def _weights_into(
+    points: FloatArray,
+    m: int,
+    P: FloatArray,
+    two_r: float,
+    inv_2s2: float,
+    amplitude: float,
+    w: FloatArray,
+) -> None:
+    """Spreading weights of m points on the n taxels, into ``w[:m]`` (m, n) [-].
+
+    For point i (``points[i]``, in {E} [m]) and taxel k (``P[k]``, {E} [m]), with the chord
+    c_ik = |points_i - P_k| [m]:
+
+        d_ik = 2r asin(min(c_ik / 2r, 1))   (``two_r`` = 2r > 0: distance along the capsule)
+        d_ik = c_ik                          (``two_r`` = 0: no surface, straight line)
+        w_ik = amplitude exp(-d_ik^2 inv_2s2),   inv_2s2 = 1 / (2 sigma^2) [1/m^2].
+    """
+    n = P.shape[0]
+    for i in range(m):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        for k in range(n):
+            d0 = x - P[k, 0]
+            d1 = y - P[k, 1]
+            d2 = z - P[k, 2]
+            d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if two_r > 0.0:
+                u = d / two_r
+                if u > 1.0:  # NaN stays NaN
+                    u = 1.0
+                d = two_r * math.asin(u)
+            w[i, k] = amplitude * math.exp(-(d * d) * inv_2s2)
+
+
+@kernel
+def _share_kernel(
+    p: FloatArray,
+    R: FloatArray,
+    pos: FloatArray,
+    frc: FloatArray,
+    slip: FloatArray,
+    m: int,
+    check_pose: bool,
+    vibration: bool,
+    P: FloatArray,
+    N: FloatArray,
+    M: FloatArray,
+    par: FloatArray,
+    frc_E: FloatArray,
+    w: FloatArray,
+    share: FloatArray,
+    ideal: FloatArray,
+    std: FloatArray,
+) -> int:
+    """Steps 1-2 of the model (no random numbers): validation, spreading and gains.
+
+    Inputs: fingertip pose ``p`` (3,) [m] and ``R`` = R_WE (3, 3); the first m rows of the
+    contacts' ``pos`` (m, 3) [m] and ``frc`` (m, 3) [N] in {W} and their ``slip`` speeds
+    [m/s]; taxel positions ``P`` (n, 3) [m] and normals ``N`` (n, 3) in {E}; the reading
+    matrices ``M[k]`` = G_k R_Ek^T (n, 3, 3) [counts/N]; constants ``par`` (see ``_RADIUS``
+    ... ``_SLIP_VIB``: capsule radius, half-length and centre [m], 2r (0 without a surface),
+    kernel amplitude, 1/(2 sigma^2) [1/m^2], slip_speed_stick [m/s],
+    1/(slip_speed_ref - slip_speed_stick) [s/m], slip_vibration [-]).
+
+    The maths, for contact i and taxel k:
+
+    * contact point and force in {E}: c_i = R^T (pos_i - p), F_i = R^T frc_i, into
+      ``frc_E[i]``; with a surface, c_i moves to the closest capsule point a + r u/|u|,
+      u = c_i - a, a the closest point of the capsule's axis segment (u = +x on the axis).
+    * weights ``w[i, k]`` (:func:`_weights_into`); shares s_k = sum_i w_ik F_i into
+      ``share[k]`` [N]; readings r_k = M_k s_k into ``ideal[k]`` [counts].
+    * with ``vibration`` and a sliding contact: ramp_i = clip((v_i - v_stick) / dv, 0, 1)
+      (a non-finite slip speed counts as 0), n_i = sum_k w_ik N_k, tangential load
+      f_t = F_i - (F_i . n_i) n_i / |n_i|^2 (F_i when n_i = 0), amplitude
+      a_i = slip_vibration |f_t| ramp_i [N]; ``std[k]`` = sum_i w_ik a_i [N], the standard
+      deviation of the shear vibration of taxel k (before the shear gain).
+
+    Returns:
+        0: done, no vibration; 1: done, ``std`` holds the vibration (``vibration`` was asked,
+        slip_vibration > 0 and a slip speed exceeds v_stick); 2: ``p`` or ``R`` not finite
+        (only with ``check_pose``; nothing computed); 3: a contact position or force not
+        finite (nothing computed).
+    """
+    if check_pose:
+        for a in range(3):
+            if not math.isfinite(p[a]):
+                return _POSE_NOT_FINITE
+            for b in range(3):
+                if not math.isfinite(R[a, b]):
+                    return _POSE_NOT_FINITE
+    for i in range(m):
+        for a in range(3):
+            if not (math.isfinite(pos[i, a]) and math.isfinite(frc[i, a])):
+                return _CONTACT_NOT_FINITE
+    n = P.shape[0]
+    radius, half_length, centre_z = par[_RADIUS], par[_HALF_LENGTH], par[_CENTRE_Z]
+    two_r = par[_TWO_R]
+    # contact points in {E}, projected onto the skin (a small local array)
+    pts = np.empty((m, 3))
+    for i in range(m):
+        d0 = pos[i, 0] - p[0]
+        d1 = pos[i, 1] - p[1]
+        d2 = pos[i, 2] - p[2]
+        for j in range(3):
+            pts[i, j] = d0 * R[0, j] + d1 * R[1, j] + d2 * R[2, j]
+            frc_E[i, j] = frc[i, 0] * R[0, j] + frc[i, 1] * R[1, j] + frc[i, 2] * R[2, j]
+        if two_r > 0.0:
+            zc = pts[i, 2] - centre_z
+            if zc < -half_length:
+                zc = -half_length
+            elif zc > half_length:
+                zc = half_length
+            az = centre_z + zc
+            u0 = pts[i, 0] - 0.0
+            u1 = pts[i, 1] - 0.0
+            u2 = pts[i, 2] - az
+            nrm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            if nrm < 1e-12:
+                u0, u1, u2, nrm = 1.0, 0.0, 0.0, 1.0
+            pts[i, 0] = 0.0 + radius * (u0 / nrm)
+            pts[i, 1] = 0.0 + radius * (u1 / nrm)
+            pts[i, 2] = az + radius * (u2 / nrm)
+    _weights_into(pts, m, P, two_r, par[_INV_2S2], par[_AMPLITUDE], w)
+    for k in range(n):
+        for j in range(3):
+            acc = 0.0
+            for i in range(m):
+                acc += w[i, k] * frc_E[i, j]
+            share[k, j] = acc
+        for a in range(3):
+            ideal[k, a] = (
+                M[k, a, 0] * share[k, 0] + M[k, a, 1] * share[k, 1] + (M[k, a, 2] * share[k, 2])
+            )
+    # slip vibration
+    v_stick, inv_dv, slip_vib = par[_V_STICK], par[_INV_DV], par[_SLIP_VIB]
+    if not (vibration and slip_vib > 0.0):
+        return _STILL
+    sliding = False
+    for i in range(m):
+        v = slip[i]
+        if math.isfinite(v) and v > v_stick:
+            sliding = True
+    if not sliding:
+        return _STILL
+    for k in range(n):
+        std[k] = 0.0
+    for i in range(m):
+        v = slip[i] if math.isfinite(slip[i]) else 0.0
+        ramp = (v - v_stick) * inv_dv
+        ramp = min(max(ramp, 0.0), 1.0)
+        if ramp == 0.0:
+            continue
+        # tangential load about the surface normal under the contact (kernel-weighted)
+        n0 = n1 = n2 = 0.0
+        for k in range(n):
+            n0 += N[k, 0] * w[i, k]
+            n1 += N[k, 1] * w[i, k]
+            n2 += N[k, 2] * w[i, k]
+        f0, f1, f2 = frc_E[i, 0], frc_E[i, 1], frc_E[i, 2]
+        nn2 = n0 * n0 + n1 * n1 + n2 * n2
+        nn = math.sqrt(nn2)
+        if nn > 0.0:
+            fn = f0 * n0 + f1 * n1 + f2 * n2
+            q = nn * nn
+            f0 = f0 - fn * n0 / q
+            f1 = f1 - fn * n1 / q
+            f2 = f2 - fn * n2 / q
+        amp = slip_vib * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) * ramp
+        for k in range(n):
+            std[k] += w[i, k] * amp
+    return _VIBRATING
+
+
+@kernel
+def _sample_kernel(
+    ideal: FloatArray,
+    vibration: bool,
+    std: FloatArray,
+    shear_gain: float,
+    z_slip: FloatArray,
+    drift_on: bool,
+    drift_step: float,
+    z_drift: FloatArray,
+    drift: FloatArray,
+    offset: FloatArray,
+    noise_on: bool,
+    noise_std: float,
+    z_noise: FloatArray,
+    full_scale: float,
+    quantisation: float,
+    counts: FloatArray,
+) -> None:
+    """Steps 3-5 of the model: one sample's counts from the noiseless readings.
+
+    With the standard normal draws ``z_slip`` (n, 2), ``z_drift`` (n, 3), ``z_noise``
+    (n, 3) (used only when their switch is on), per taxel k and axis j [counts]:
+
+    * x = ideal_kj + shear_gain std_k z_slip_kj on the shear axes j = 0, 1 (``vibration``;
+      ``std`` [N], ``shear_gain`` [counts/N]);
+    * the drift random walk advances in place: b_kj += drift_step z_drift_kj
+      (``drift_on``; ``drift_step`` = drift_std sqrt(dt) [counts]);
+    * x += o_kj + b_kj (``offset``, ``drift``), then x += noise_std z_noise_kj (``noise_on``);
+    * counts_kj = q rint(clip(x, -full_scale, full_scale) / q) (rounding half to even; no
+      rounding when q = ``quantisation`` = 0), into ``counts`` (n, 3).
+    """
+    n = ideal.shape[0]
+    if drift_on:
+        for k in range(n):
+            for j in range(3):
+                drift[k, j] += drift_step * z_drift[k, j]
+    for k in range(n):
+        for j in range(3):
+            x = ideal[k, j]
+            if vibration:
+                if j < 2:
+                    x += (std[k] * shear_gain) * z_slip[k, j]
+                else:
+                    x += 0.0
+            x += offset[k, j]
+            x += drift[k, j]
+            if noise_on:
+                x += noise_std * z_noise[k, j]
+            if x < -full_scale:
+                x = -full_scale
+            elif x > full_scale:  # NaN stays NaN
+                x = full_scale
+            if quantisation > 0.0:
+                x = np.rint(x / quantisation) * quantisation
+            counts[k, j] = x
