@@ -87,8 +87,8 @@ The features (:data:`FEATURE_SCHEMA`), and why each tells slip or loss of contac
 
 Schema version 3 adds features 14 and 15 and drops version 2's ``centroid_step`` (the last
 step of the centroid), which added nothing to the cross-validated accuracy once
-``centroid_speed`` and the vibration were there; features and prediction stay within 15 us
-per frame.
+``centroid_speed`` and the vibration were there. The per-frame numbers, the window's
+features and the logistic regression run in compiled kernels: about 2.7 us per frame.
 
 Features 9-13 (numbered 10-14 then) replaced, in schema version 2, the vibration of the
 summed shear F_t and the turns of the contact normal and of the pseudo-force (version 1),
