@@ -398,3 +398,26 @@ def test_solver_fault_of_the_closed_loop_goes_through_the_failure_path() -> None
     assert np.all(np.abs(s["tau"]) <= np.asarray(log.meta["limits_tau_max"]) + 1e-12)
     assert np.all(phase[t >= end + 0.01] == 1)  # the QP is back
     assert controller.inject_solver_failure is False
+
+
+def test_kinematics_of_the_wrong_shape_or_type_fall_back_safely(controller, finger) -> None:
+    """Arrays of the wrong shape or type anywhere in the kinematics, in the direction phase:
+    the command is a safe fallback within the limits (the compiled blocks never see them)."""
+    tick = finger.tick()
+    assert controller.compute(observation(tick)).info["phase"] == "direction"
+    kin = tick.kinematics
+    bad_fields = [
+        ("h", np.zeros(3)), ("dJv_v", np.zeros(2)), ("J_w", np.zeros((3, 3))),
+        ("R_WE", np.eye(2)), ("dJw_v", [0.0, 0.0, 0.0]), ("h", "zeros"),
+        ("v", np.zeros(4, dtype=np.float32)), ("M", np.zeros((4, 4, 1))),
+    ]  # fmt: skip
+    for field, value in bad_fields:
+        obs = dataclasses.replace(
+            observation(tick), kinematics=dataclasses.replace(kin, **{field: value})
+        )
+        cmd = controller.compute(obs)
+        assert "fallback" in cmd.info, field
+        assert np.isfinite(cmd.tau).all() and np.all(np.abs(cmd.tau) <= tick.limits.tau_max), field
+    # the controller is still fine afterwards
+    cmd = controller.compute(observation(tick, t=0.01))
+    assert cmd.info["phase"] == "direction" and "fallback" not in cmd.info

@@ -716,3 +716,33 @@ def test_a_python_block_assembles_with_the_compiled_ones(finger: SyntheticFinger
     np.testing.assert_allclose(mixed.q, q0 + q_extra, rtol=1e-13, atol=1e-9)
     for name in ("A", "b", "G", "h", "lb", "ub"):
         np.testing.assert_array_equal(getattr(mixed, name), getattr(plain, name))
+
+
+def test_arrays_of_the_wrong_shape_are_rejected_before_the_kernels(finger: SyntheticFinger) -> None:
+    """The compiled blocks do not check bounds: a tick whose arrays do not fit the layout
+    raises a clear InputError instead of reading or writing past them."""
+    from dataclasses import replace
+
+    from qpfinger.exceptions import InputError
+
+    tasks, constraints = all_blocks()
+    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    good = qp_data(finger.tick(), constraints[1])
+    kin = good.kinematics
+    bad_kinematics = {
+        "h": np.zeros(3), "J_v": np.zeros((3, 3)), "M": np.zeros((4, 5)),
+        "dJw_v": np.zeros(2), "R_WE": np.eye(2), "q": np.zeros(5),
+    }  # fmt: skip
+    for field, value in bad_kinematics.items():
+        data = qp_data(finger.tick(), constraints[1])
+        data.kinematics = replace(kin, **{field: value})
+        with pytest.raises(InputError, match="shapes"):
+            assemble(data, tasks, constraints, buffers)
+        with pytest.raises(InputError, match="shapes"):
+            tasks[0].residual(data)
+    data = qp_data(finger.tick(), constraints[1])
+    data.limits = replace(data.limits, tau_max=np.zeros(3))
+    with pytest.raises(InputError, match="shapes"):
+        assemble(data, tasks, constraints, buffers)
+    # and a good tick still assembles
+    assert np.isfinite(assemble(good, tasks, constraints, buffers).P).all()

@@ -25,7 +25,7 @@ from qpfinger.control.qp.base import Constraint, Task
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
 from qpfinger.control.qp.solution import copy_problem
-from qpfinger.exceptions import ConfigError
+from qpfinger.exceptions import ConfigError, InputError
 from qpfinger.types import FloatArray
 
 View = tuple[FloatArray, FloatArray]
@@ -64,8 +64,6 @@ class QPBuffers:
         if not np.all(np.isfinite(weights)) or np.any(weights < 0.0):
             raise ConfigError("task weights must be finite and >= 0")
         self._sqrt_2w = np.sqrt(2.0 * weights)  # (m,)
-        self._WA = np.zeros((m, nx))
-        self._Wb = np.zeros(m)
         # P, q, A, b, G, h are views of ONE array, so that a single reduction checks every
         # number the solver will see (:meth:`finite_and_bounded`)
         sizes = (nx * nx, nx, n_eq * nx, n_eq, n_in * nx, n_in)
@@ -198,8 +196,14 @@ def assemble(
         block.fill(data, M, v)
     b = buffers
     # the shipped blocks, then P = (S A)^T (S A), q = (S A)^T (-S b) with S = sqrt(2 W)
-    kernels.assemble_blocks(
+    if not kernels.assemble_blocks(
         b._plan, b._params, b.A_cost, b.b_cost, b._A_k, b._b_k, b._G_k, b._h_k, b._lb_k,
-        b._ub_k, b._sqrt_2w, b._WA, b._Wb, b.P, b.q, kernels.tick_arrays(data),
-    )  # fmt: skip
+        b._ub_k, b._sqrt_2w, b.P, b.q, *kernels.tick_arrays(data),
+    ):  # fmt: skip
+        raise InputError(
+            f"the tick's kinematics, limits or contact data do not have the shapes of a "
+            f"finger with {b.layout.nv} joints (M ({b.layout.nv}, {b.layout.nv}), J_v and J_w "
+            f"(3, {b.layout.nv}), q, v, h, g and the limits ({b.layout.nv},), 3-vectors "
+            f"(3,), R_WE and the orientation (3, 3), tangents (3, 2), direction ratio (2,))"
+        )
     return b.problem()

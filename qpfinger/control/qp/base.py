@@ -32,6 +32,7 @@ import numpy as np
 from qpfinger.control.qp import kernels
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
+from qpfinger.exceptions import InputError
 from qpfinger.types import FloatArray
 
 ConstraintKind = Literal["equality", "inequality", "bounds"]
@@ -156,7 +157,16 @@ def compiled_fill(block: Task | Constraint, data: QPData, M: FloatArray, v: Floa
     code = block.kernel_code
     assert code is not None
     params = block.kernel_params()
-    if isinstance(block, Constraint) and block.kind == "bounds":
-        kernels.fill_bounds(code, params, 0, M, v, kernels.tick_arrays(data))
+    tick = kernels.tick_arrays(data)
+    nv = block.layout.nv
+    bounds = isinstance(block, Constraint) and block.kind == "bounds"
+    rows_ok = M.shape == ((block.dim,) if bounds else (block.dim, block.layout.size))
+    if not (rows_ok and v.shape == (block.dim,) and kernels.tick_shapes_ok(tick, nv)):
+        raise InputError(
+            f"{block.name}: the output views or the tick's arrays do not have the shapes of "
+            f"this block on a finger with {nv} joints"
+        )
+    if bounds:
+        kernels.fill_bounds(code, params, 0, M, v, tick)
     else:
-        kernels.fill_rows(code, params, 0, M, v, kernels.tick_arrays(data))
+        kernels.fill_rows(code, params, 0, M, v, tick)

@@ -89,17 +89,17 @@ def orientation_error(R_ref: FloatArray, R: FloatArray) -> tuple[float, float, f
 
     Exact for angles below pi (angle = atan2(|vee|, (tr - 1)/2)); zero for equal rotations.
     """
-    e = np.zeros((3, 3))
-    for a in range(3):
-        for b in range(3):
-            e[a, b] = R_ref[a, 0] * R[b, 0] + R_ref[a, 1] * R[b, 1] + R_ref[a, 2] * R[b, 2]
-    x = 0.5 * (e[2, 1] - e[1, 2])
-    y = 0.5 * (e[0, 2] - e[2, 0])
-    z = 0.5 * (e[1, 0] - e[0, 1])
+
+    def e(a: int, b: int) -> float:  # (R_ref R^T)[a, b]
+        return R_ref[a, 0] * R[b, 0] + R_ref[a, 1] * R[b, 1] + R_ref[a, 2] * R[b, 2]
+
+    x = 0.5 * (e(2, 1) - e(1, 2))
+    y = 0.5 * (e(0, 2) - e(2, 0))
+    z = 0.5 * (e(1, 0) - e(0, 1))
     s = math.sqrt(x * x + y * y + z * z)
     if s < 1e-12:
         return (0.0, 0.0, 0.0)
-    c = 0.5 * (e[0, 0] + e[1, 1] + e[2, 2] - 1.0)
+    c = 0.5 * (e(0, 0) + e(1, 1) + e(2, 2) - 1.0)
     k = math.atan2(s, c) / s
     return (k * x, k * y, k * z)
 
@@ -217,6 +217,29 @@ def fill_bounds(
 
 
 @kernel
+def tick_shapes_ok(tick: Tick, nv: int) -> bool:
+    """True when every array of the tick has the shape the kernels index for ``nv`` joints
+    (the kernels do not check bounds: a wrong shape must not reach them)."""
+    M, h, Jv, Jw, dJv, dJw, q, v, pc, R, n, T, s, axis, anchor, R_ref = tick[:16]
+    tau_max, q_min, q_max, v_max = tick[16], tick[17], tick[18], tick[19]
+    ok = M.shape[0] == nv and M.shape[1] == nv and Jv.shape[0] == 3 and Jv.shape[1] == nv
+    ok = ok and Jw.shape[0] == 3 and Jw.shape[1] == nv and T.shape[0] == 3 and T.shape[1] == 2
+    ok = ok and R.shape[0] == 3 and R.shape[1] == 3 and R_ref.shape[0] == 3
+    ok = ok and R_ref.shape[1] == 3 and s.shape[0] == 2
+    # one by one, not in a loop: the arrays may differ in layout (a heterogeneous tuple)
+    ok = ok and h.shape[0] == nv and q.shape[0] == nv and v.shape[0] == nv
+    ok = ok and tau_max.shape[0] == nv and q_min.shape[0] == nv and q_max.shape[0] == nv
+    ok = ok and v_max.shape[0] == nv and dJv.shape[0] == 3 and dJw.shape[0] == 3
+    return (
+        ok
+        and pc.shape[0] == 3
+        and n.shape[0] == 3
+        and axis.shape[0] == 3
+        and (anchor.shape[0] == 3)
+    )
+
+
+@kernel
 def assemble_blocks(
     blocks: npt.NDArray[np.int64],
     params: FloatArray,
@@ -229,15 +252,21 @@ def assemble_blocks(
     lb: FloatArray,
     ub: FloatArray,
     sqrt_2w: FloatArray,
-    WA: FloatArray,
-    Wb: FloatArray,
     P: FloatArray,
     qv: FloatArray,
-    tick: Tick,
-) -> None:
+    *tick: Any,
+) -> bool:
     """Write every block of ``blocks`` (rows: code, kind, first row or variable) with its
     ``params`` row, then the cost ``P = (S A_c)^T (S A_c)``, ``q = (S A_c)^T (-S b_c)``
-    (S = diag(sqrt(2 w)); ``WA``, ``Wb`` are scratch)."""
+    (S = diag(sqrt(2 w))), skipping the zero entries of S A_c (the rows of a task touch a
+    few variables). False, and nothing written, when an array of the tick has the wrong
+    shape for the layout's nv = (nx - 3) / 2 joints.
+
+    The tick's numbers come as separate trailing arguments (``*tick_arrays(data)``): numba
+    types separate arrays about ten times faster than one tuple of them."""
+    m, nx = A_c.shape
+    if not tick_shapes_ok(tick, (nx - 3) // 2):
+        return False
     for i in range(blocks.shape[0]):
         code, kind, r = blocks[i, 0], blocks[i, 1], blocks[i, 2]
         p = params[i]
@@ -249,23 +278,23 @@ def assemble_blocks(
             fill_rows(code, p, r, G, g, tick)
         else:
             fill_bounds(code, p, r, lb, ub, tick)
-    m, nx = A_c.shape
+    for j in range(nx):
+        qv[j] = 0.0
+        for k in range(nx):
+            P[j, k] = 0.0
     for i in range(m):
         w = sqrt_2w[i]
+        wb = -w * b_c[i]
         for j in range(nx):
-            WA[i, j] = w * A_c[i, j]
-        Wb[i] = -w * b_c[i]
+            a = w * A_c[i, j]
+            if a != 0.0:  # NaN too
+                qv[j] += a * wb
+                for k in range(j, nx):
+                    P[j, k] += a * (w * A_c[i, k])
     for j in range(nx):
-        for k in range(j, nx):
-            acc = 0.0
-            for i in range(m):
-                acc += WA[i, j] * WA[i, k]
-            P[j, k] = acc
-            P[k, j] = acc
-        acc = 0.0
-        for i in range(m):
-            acc += WA[i, j] * Wb[i]
-        qv[j] = acc
+        for k in range(j + 1, nx):
+            P[k, j] = P[j, k]
+    return True
 
 
 @kernel

@@ -66,6 +66,7 @@ from qpfinger.exceptions import NoSolutionFound, SolverError
 from qpfinger.jit import kernel
 from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
 
+_FLOAT64 = np.dtype(np.float64)
 _MAX_SAMPLE_DT = 0.1
 """Longest tactile sample interval the direction integral accepts [s]."""
 _MAX_KINEMATICS = 1.0e6
@@ -283,11 +284,11 @@ class QPController(Controller):
             return self._limits_safe
         tau_max = np.asarray(limits.tau_max, dtype=float)
         ok = np.isfinite(tau_max) & (tau_max >= 0.0) & (tau_max <= _MAX_TORQUE_LIMIT)
-        safe = (
-            limits
-            if ok.all()
-            else FingerLimits(np.where(ok, tau_max, 0.0), limits.q_min, limits.q_max, limits.v_max)
-        )
+        # float64 arrays throughout: the compiled blocks read them
+        safe = FingerLimits(
+            np.where(ok, tau_max, 0.0), *(np.asarray(a, dtype=float)
+                                          for a in (limits.q_min, limits.q_max, limits.v_max))
+        )  # fmt: skip
         self._limits_seen, self._limits_safe = limits, safe
         return safe
 
@@ -297,13 +298,18 @@ class QPController(Controller):
         In the direction phase the assembled QP is checked as a whole after
         :func:`assemble` (one reduction over every number the solver sees, see
         :meth:`QPBuffers.finite_and_bounded`), so only what is read before it is checked here:
-        q, v and p_c (the pivot anchor keeps p_c across ticks). The approach phase reads
-        M, g, q, v and J_c.
+        q, v and p_c (the pivot anchor keeps p_c across ticks); the arrays the compiled
+        assembly reads must be float64 arrays (their shapes it checks itself). The approach
+        phase reads M, g, q, v and J_c.
         """
         try:
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
             if self.phase == "direction":
+                for a in (kin.M, kin.h, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
+                          kin.p_point, kin.R_WE):  # fmt: skip
+                    if type(a) is not np.ndarray or a.dtype != _FLOAT64:
+                        return False
                 return _all_sane(kin.q, kin.v, kin.p_point)
             return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
         except (AttributeError, TypeError, ValueError):
