@@ -39,7 +39,8 @@ Stages (``result["stages"]``):
 
 ``closed_loop_rtf``: simulated seconds per wall second of one episode of the default suite
 (``index_flat_pad``, MuJoCo 1 kHz, control 333 Hz, tactile 150 Hz) with the QP controller,
-the world built inside the timed call, the hand model and classifier given.
+the world built inside the timed call, the hand model and classifier given; the same episode
+runs once untimed before (the compiled kernels loaded, the caches warm).
 
 ``--scaling`` adds ``result["scaling"]``: the tick with 1, 2 and 4 fingers controlled at once
 (one 11-variable QP per finger vs one stacked block-diagonal QP for all; the project uses one
@@ -177,9 +178,9 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     versions: dict[str, str] = {}
-    for mod, name in (("numpy", "numpy"), ("pinocchio", "pin"), ("mujoco", "mujoco"),
-                      ("proxsuite", "proxsuite"), ("qpsolvers", "qpsolvers"), ("daqp", "daqp"),
-                      ("sklearn", "scikit-learn"), ("tsid", "tsid")):  # fmt: skip
+    for mod, name in (("numpy", "numpy"), ("numba", "numba"), ("pinocchio", "pin"),
+                      ("mujoco", "mujoco"), ("proxsuite", "proxsuite"), ("qpsolvers", "qpsolvers"),
+                      ("daqp", "daqp"), ("sklearn", "scikit-learn"), ("tsid", "tsid")):  # fmt: skip
         try:
             from importlib.metadata import version
 
