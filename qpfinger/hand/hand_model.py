@@ -337,6 +337,10 @@ class HandModel:
         chain = self._chain(finger)
         if point_E is None:
             px = py = pz = 0.0
+        elif type(point_E) is np.ndarray and point_E.dtype == np.float64 and point_E.shape == (3,):
+            px, py, pz = point_E.tolist()  # the usual case
+            if not abs(px) + abs(py) + abs(pz) < math.inf:  # NaN fails the comparison
+                require_finite("point_E", point_E, (3,))  # raises with the precise message
         else:
             try:
                 px, py, pz = (float(c) for c in point_E)

@@ -96,13 +96,16 @@ def _all_sane(*arrays: FloatArray) -> bool:
 
 def _unit_of(v: object) -> Vec3 | None:
     """Unit vector of a finite non-zero 3-vector (array or sequence), else None."""
-    try:
-        arr = v if isinstance(v, np.ndarray) else np.asarray(v, dtype=float)
-        if arr.shape != (3,):
+    if type(v) is np.ndarray and v.dtype == _FLOAT64 and v.shape == (3,):
+        x, y, z = v.tolist()  # the usual case: floats already
+    else:
+        try:
+            arr = v if isinstance(v, np.ndarray) else np.asarray(v, dtype=float)
+            if arr.shape != (3,):
+                return None
+            x, y, z = (float(c) for c in arr.tolist())
+        except (TypeError, ValueError):
             return None
-        x, y, z = (float(c) for c in arr.tolist())
-    except (TypeError, ValueError):
-        return None
     n = math.sqrt(x * x + y * y + z * z)
     if not (math.isfinite(n) and n > 1e-12):
         return None
@@ -310,7 +313,11 @@ class QPController(Controller):
                           kin.p_point, kin.R_WE):  # fmt: skip
                     if type(a) is not np.ndarray or a.dtype != _FLOAT64:
                         return False
-                return _all_sane(kin.q, kin.v, kin.p_point)
+                q, v, p = kin.q, kin.v, kin.p_point
+                if q.ndim != 1 or v.ndim != 1 or p.ndim != 1:
+                    return False
+                # sums of squares: NaN and Inf propagate, and they bound every |entry|
+                return bool(q.dot(q) + v.dot(v) + p.dot(p) <= _MAX_KINEMATICS * _MAX_KINEMATICS)
             return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
         except (AttributeError, TypeError, ValueError):
             return False
