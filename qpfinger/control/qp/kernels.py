@@ -28,8 +28,10 @@ The cost of the stacked task rows (A_c, b_c) with weights W is ``P = 2 A_c^T W A
 ``q = -2 A_c^T W b_c``, formed as ``P = (S A_c)^T (S A_c)``, ``q = (S A_c)^T (-S b_c)``
 with S = sqrt(2 W).
 
-The tick's numbers are passed as one tuple of the arrays of
-:class:`~qpfinger.control.qp.QPData`, its kinematics and limits (:func:`tick_arrays`).
+The tick's numbers are the arrays of :class:`~qpfinger.control.qp.QPData`, its kinematics and
+limits (:func:`tick_arrays`): one tuple for the kernels of one block, separate trailing
+arguments for :func:`assemble_blocks` (numba types separate arrays faster than a tuple). The
+kernels do not check bounds: :func:`tick_shapes_ok` checks every shape before they run.
 """
 
 from __future__ import annotations
