@@ -161,8 +161,8 @@ class QPBuffers:
         """True when every entry of P, q, A, b, G, h is finite and below ``bound`` in
         magnitude, and no bound is NaN.
 
-        One dot product over the shared store (NaN and Inf propagate into the sum of squares,
-        which bounds every entry); absurd magnitudes are rejected as well as NaN and Inf, as
+        One compiled sum of squares over the shared store (NaN and Inf propagate into it, and
+        it bounds every entry); absurd magnitudes are rejected as well as NaN and Inf, as
         they would not make the solver fail quickly, they would make it iterate for long.
         """
         # bounds hold +-inf where a variable is unbounded: only NaN is rejected there
@@ -189,6 +189,10 @@ def assemble(
 
     Returns:
         ``Problem(P, q, G, h, A, b, lb, ub)`` viewing the buffers' arrays.
+
+    Raises:
+        InputError: an array of ``data`` (kinematics, limits, contact data) does not have the
+            shape of the layout's finger (nothing is written then).
     """
     if buffers is None:
         buffers = QPBuffers(tasks[0].layout if tasks else constraints[0].layout, tasks, constraints)
