@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import mujoco
 import numpy as np
 import pytest
 
@@ -91,6 +94,65 @@ def test_contact_ground_truth_is_the_force_of_the_tip_on_the_object(hand_model: 
     for other in FINGERS[1:]:
         assert world.contacts(other) == []
     assert world.warnings() == {}
+
+
+def _reference_contacts(world: World, finger: str) -> list[tuple]:
+    """The tip's contacts straight from MuJoCo: one MjContact at a time, mj_contactForce, and
+    the point velocities of BOTH bodies from their own mj_jac (a fixed body's is zero)."""
+    m, d = world.model, world.data
+    g_tip = m.geom(f"hand/{finger}_tip_skin").id
+    out = []
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if g_tip not in (c.geom1, c.geom2) or c.exclude != 0 or c.efc_address < 0:
+            continue
+        f6 = np.zeros(6)
+        mujoco.mj_contactForce(m, d, i, f6)
+        R = np.array(c.frame).reshape(3, 3)
+        sign = 1.0 if c.geom1 == g_tip else -1.0
+        other = c.geom2 if sign > 0 else c.geom1
+        vel = []
+        for body in (m.geom_bodyid[g_tip], m.geom_bodyid[other]):
+            J = np.zeros((3, m.nv))
+            mujoco.mj_jac(m, d, J, None, np.array(c.pos), int(body))
+            vel.append(J @ d.qvel)
+        dv = vel[0] - vel[1]
+        n = sign * R[0]
+        slip = float(np.linalg.norm(dv - (dv @ n) * n))
+        out.append((np.array(c.pos), n, sign * (R.T @ f6[:3]), slip, m.geom(other).name))
+    return out
+
+
+@pytest.mark.parametrize("fixed", [True, False])
+def test_contacts_match_mujoco_directly(hand_model: HandModel, fixed: bool) -> None:
+    """World.contacts against an independent computation, for a fixed block and for a free
+    block moving under the pressing fingertip (the slip is then relative to the block)."""
+    q = hand_model.neutral()
+    obj = dataclasses.replace(_object_in_front_of_index_pad(hand_model, q), fixed=fixed, mass=0.1)
+    world = World(hand_model.description, [obj])
+    world.reset(q)
+    _press_index(world, hand_model, 1.0, steps=300 if fixed else 5)
+    if not fixed:
+        # the block slides sideways under the pad
+        dof = world.model.jnt_dofadr[world.model.joint("block_free").id]
+        world.data.qvel[dof : dof + 6] = [0.01, -0.02, 0.005, 0.3, -0.2, 0.1]
+        world.forward()
+    assert _reference_contacts(world, "index"), "the index pad must touch the block"
+    for finger in FINGERS:
+        ref = _reference_contacts(world, finger)
+        got = world.contacts(finger)
+        assert len(got) == len(ref)
+        for c, (pos, n, f, slip, other) in zip(got, ref, strict=True):
+            np.testing.assert_allclose(c.position, pos, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(c.normal, n, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(c.force, f, rtol=1e-12, atol=1e-15)
+            assert c.slip_speed == pytest.approx(slip, rel=1e-9, abs=1e-15)
+            assert c.other == other == "block"
+    got = world.contacts("index")
+    assert all(c.force @ c.normal > 0 for c in got)
+    if not fixed:
+        # the block's own velocity enters the slip: the tip alone moves far slower
+        assert max(c.slip_speed for c in got) > 5e-3
 
 
 def test_stiffness_of_the_skin_is_a_few_newtons_per_mm(hand_model: HandModel) -> None:

@@ -322,6 +322,7 @@ class World:
         self._body_moves = (m.body_weldid != 0).tolist()
         self._jacp = np.zeros((3, m.nv))
         self._f6 = np.zeros(6)
+        self._f3 = self._f6[:3]  # a view: the force part of what mj_contactForce writes
         self._qpos_idx = _as_slice(self.qpos_adr)
         self._dof_idx = _as_slice(self.dof_adr)
         self._act_idx = _as_slice(self.act_ids)
@@ -478,42 +479,55 @@ class World:
         ncon = d.ncon
         if ncon == 0:
             return []
-        m = self.model
         con = d.contact
-        # the contact fields as arrays (one accessor each) instead of one MjContact wrapper
-        # per contact; the arithmetic on each contact is the same numpy operations as
-        # before, so the values are bit for bit the same
-        geom1 = con.geom1.tolist()
-        geom2 = con.geom2.tolist()
-        exclude = con.exclude.tolist()
-        efc = con.efc_address.tolist()
-        frames = con.frame
-        positions = con.pos
-        f6 = self._f6
-        qvel = d.qvel
-        b_tip = self._geom_body[g_tip]
+        # the geom pairs in one accessor call; the other contact fields are read only once a
+        # contact involves the tip. The products are the same BLAS calls as ``frame.T @ f``
+        # and ``jacp @ qvel`` (``v.dot(M)`` is the same gemv as ``M.T @ v``, ``.dot`` only
+        # skips the matmul ufunc's dispatch), so the values are bit for bit the same
+        pairs = con.geom.tolist()
         out: list[ContactPoint] = []
+        first = True
         for i in range(ncon):
-            g1 = geom1[i]
-            g2 = geom2[i]
+            g1, g2 = pairs[i]
             if g1 != g_tip and g2 != g_tip:
                 continue
+            if first:
+                first = False
+                m = self.model
+                exclude = con.exclude.tolist()
+                efc = con.efc_address.tolist()
+                frames = con.frame
+                positions = con.pos
+                f6 = self._f6
+                f3 = self._f3
+                jacp = self._jacp  # mj_jac overwrites every entry
+                qvel = d.qvel
+                b_tip = self._geom_body[g_tip]
             if exclude[i] != 0 or efc[i] < 0:
                 continue
             mujoco.mj_contactForce(m, d, i, f6)
-            frame = frames[i].reshape(3, 3)
-            force = frame.T @ f6[:3]
-            normal = frame[0].copy()
-            other = g2 if g1 == g_tip else g1
-            if g2 == g_tip:
-                force = -force
-                normal = -normal
+            frame = frames[i]  # row-major 3x3, first row the normal from geom1 to geom2
+            if g1 == g_tip:
+                other = g2
+                force = f3.dot(frame.reshape(3, 3))
+                normal = frame[:3].copy()
+            else:
+                other = g1
+                force = -f3.dot(frame.reshape(3, 3))
+                normal = -frame[:3]
             pos = positions[i].copy()
-            dv = self._point_velocity(b_tip, pos, qvel)
+            # velocity of the tip's material point at the contact, less the other body's
+            # when that body can move (J_p qvel each, as _point_velocity)
+            if b_tip == 0:
+                dv = np.zeros(3)
+            else:
+                mujoco.mj_jac(m, d, jacp, None, pos, b_tip)
+                dv = jacp.dot(qvel)
             b_other = self._geom_body[other]
             if self._body_moves[b_other]:
-                dv = dv - self._point_velocity(b_other, pos, qvel)
-            dv_t = dv - (dv @ normal) * normal
+                mujoco.mj_jac(m, d, jacp, None, pos, b_other)
+                dv = dv - jacp.dot(qvel)
+            dv_t = dv - dv.dot(normal) * normal
             out.append(
                 ContactPoint(
                     position=pos,
