@@ -410,6 +410,7 @@ def test_kinematics_of_the_wrong_shape_or_type_fall_back_safely(controller, fing
         ("h", np.zeros(3)), ("dJv_v", np.zeros(2)), ("J_w", np.zeros((3, 3))),
         ("R_WE", np.eye(2)), ("dJw_v", [0.0, 0.0, 0.0]), ("h", "zeros"),
         ("v", np.zeros(4, dtype=np.float32)), ("M", np.zeros((4, 4, 1))),
+        ("h", np.zeros((4, 1))), ("dJv_v", np.zeros((3, 1))), ("R_WE", np.eye(3)[None]),
     ]  # fmt: skip
     for field, value in bad_fields:
         obs = dataclasses.replace(
@@ -418,6 +419,18 @@ def test_kinematics_of_the_wrong_shape_or_type_fall_back_safely(controller, fing
         cmd = controller.compute(obs)
         assert "fallback" in cmd.info, field
         assert np.isfinite(cmd.tau).all() and np.all(np.abs(cmd.tau) <= tick.limits.tau_max), field
+    # malformed limits: no torque where the torque limit is malformed, no joint limit where
+    # a position or velocity limit is (never a crash, never a torque beyond a valid limit)
+    for field, value in (("tau_max", np.ones(3)), ("q_min", 0.0), ("v_max", "fast"),
+                         ("q_max", np.ones((4, 2)))):  # fmt: skip
+        lim = dataclasses.replace(tick.limits, **{field: value})
+        obs = dataclasses.replace(observation(tick), limits=lim)
+        cmd = controller.compute(obs)
+        assert np.isfinite(cmd.tau).all(), field
+        if field == "tau_max":
+            assert not cmd.tau.any()
+        else:
+            assert np.all(np.abs(cmd.tau) <= tick.limits.tau_max), field
     # the controller is still fine afterwards
     cmd = controller.compute(observation(tick, t=0.01))
     assert cmd.info["phase"] == "direction" and "fallback" not in cmd.info

@@ -278,19 +278,30 @@ class QPController(Controller):
 
     # -- helpers -------------------------------------------------------------------------
     def _safe_limits(self, limits: FingerLimits) -> FingerLimits:
-        """Limits with non-finite, negative or absurd torque limits replaced by 0.
+        """Limits with non-finite, negative or absurd torque limits replaced by 0, as float64
+        arrays of the finger's joints (a malformed torque limit allows no torque; malformed
+        position or velocity limits bound nothing).
 
         Cached per limits object: pass the same :class:`FingerLimits` at every tick.
         """
         # identity of the object kept alive here (an id() alone can be reused by a new object)
         if self._limits_seen is limits and self._limits_safe is not None:
             return self._limits_safe
-        tau_max = np.asarray(limits.tau_max, dtype=float)
+        nv = self.layout.nv
+
+        def joints(a: object, default: float) -> FloatArray:
+            # float64 (nv,) arrays throughout: the compiled blocks read them
+            try:
+                arr = np.array(a, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                arr = np.zeros(0)
+            return arr if arr.shape == (nv,) else np.full(nv, default)
+
+        tau_max = joints(limits.tau_max, 0.0)  # a malformed torque limit allows no torque
         ok = np.isfinite(tau_max) & (tau_max >= 0.0) & (tau_max <= _MAX_TORQUE_LIMIT)
-        # float64 arrays throughout: the compiled blocks read them
         safe = FingerLimits(
-            np.where(ok, tau_max, 0.0), *(np.asarray(a, dtype=float)
-                                          for a in (limits.q_min, limits.q_max, limits.v_max))
+            np.where(ok, tau_max, 0.0), joints(limits.q_min, -math.inf),
+            joints(limits.q_max, math.inf), joints(limits.v_max, math.inf),
         )  # fmt: skip
         self._limits_seen, self._limits_safe = limits, safe
         return safe
@@ -309,13 +320,14 @@ class QPController(Controller):
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
             if self.phase == "direction":
-                for a in (kin.M, kin.h, kin.J_v, kin.J_w, kin.dJv_v, kin.dJw_v, kin.q, kin.v,
-                          kin.p_point, kin.R_WE):  # fmt: skip
-                    if type(a) is not np.ndarray or a.dtype != _FLOAT64:
+                # the compiled assembly's inputs: float64 arrays of the right number of
+                # dimensions (any other type would make numba compile for it)
+                for a, ndim in ((kin.M, 2), (kin.h, 1), (kin.J_v, 2), (kin.J_w, 2),
+                                (kin.dJv_v, 1), (kin.dJw_v, 1), (kin.q, 1), (kin.v, 1),
+                                (kin.p_point, 1), (kin.R_WE, 2)):  # fmt: skip
+                    if type(a) is not np.ndarray or a.dtype != _FLOAT64 or a.ndim != ndim:
                         return False
                 q, v, p = kin.q, kin.v, kin.p_point
-                if q.ndim != 1 or v.ndim != 1 or p.ndim != 1:
-                    return False
                 # sums of squares: NaN and Inf propagate, and they bound every |entry|
                 return bool(q.dot(q) + v.dot(v) + p.dot(p) <= _MAX_KINEMATICS * _MAX_KINEMATICS)
             return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
