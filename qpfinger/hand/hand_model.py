@@ -157,7 +157,6 @@ class _FingerChain:
         self.tip = model.getFrameId(tip_frame)
         self.model = model
         self.data = model.createData()
-        self._block = np.ix_(self.idx_v, self.idx_v)
         self.kinematics_size = 10 * model.nv + model.nv * model.nv + 24  # _point_terms
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
@@ -169,13 +168,6 @@ class _FingerChain:
             np.any(probe[self._lower] != 0.0)
         )
         self.fresh = False
-
-    def mass_matrix(self) -> FloatArray:
-        """A fresh symmetric copy of M of the last :meth:`compute`, in the project's order."""
-        M = self.data.M.copy()
-        if not self.full_mass_matrix:
-            M[self._lower] = M.T[self._lower]
-        return M[self._block]
 
     def compute(self, q: FloatArray, v: FloatArray) -> None:
         """All first-order terms at (q, v) (the finger's 4 joints, project order)."""

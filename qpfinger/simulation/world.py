@@ -453,16 +453,6 @@ class World:
         d = self.data
         return d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _point_velocity(
-        self, body: int, point: FloatArray, qvel: FloatArray | None = None
-    ) -> FloatArray:
-        """Velocity [m/s] in {W} of the material point of ``body`` at ``point`` (J_p qvel)."""
-        if body == 0:
-            return np.zeros(3)
-        jacp = self._jacp  # mj_jac overwrites every entry
-        mujoco.mj_jac(self.model, self.data, jacp, None, point, body)
-        return jacp @ (self.data.qvel if qvel is None else qvel)
-
     def contacts(self, finger: str) -> list[ContactPoint]:
         """Ground-truth contacts of a fingertip with the world.
 
@@ -517,7 +507,7 @@ class World:
                 normal = -frame[:3]
             pos = positions[i].copy()
             # velocity of the tip's material point at the contact, less the other body's
-            # when that body can move (J_p qvel each, as _point_velocity)
+            # when that body can move (J_p qvel each)
             if b_tip == 0:
                 dv = np.zeros(3)
             else:

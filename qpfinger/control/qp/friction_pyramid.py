@@ -49,6 +49,13 @@ def clamp_ratio(s0: float, s1: float, mu_in: float, cs: FloatArray) -> tuple[flo
 
 
 @kernel
+def vertex(radius: float, k: int, facets: int) -> tuple[float, float]:
+    """Vertex k of the section: radius (cos 2k pi/N, sin 2k pi/N) (vertex 0 along o)."""
+    phi = 2.0 * k * math.pi / facets
+    return radius * math.cos(phi), radius * math.sin(phi)
+
+
+@kernel
 def project_ratio(
     s0: float, s1: float, mu_in: float, radius: float, cs: FloatArray
 ) -> tuple[float, float, bool]:
@@ -65,11 +72,8 @@ def project_ratio(
     best0 = best1 = 0.0
     best_d = math.inf
     for k in range(facets):
-        a0 = radius * math.cos(2.0 * k * math.pi / facets)
-        a1 = radius * math.sin(2.0 * k * math.pi / facets)
-        j = (k + 1) % facets
-        b0 = radius * math.cos(2.0 * j * math.pi / facets)
-        b1 = radius * math.sin(2.0 * j * math.pi / facets)
+        a0, a1 = vertex(radius, k, facets)
+        b0, b1 = vertex(radius, (k + 1) % facets, facets)
         d0, d1 = b0 - a0, b1 - a1
         dd = d0 * d0 + d1 * d1
         u = ((s0 - a0) * d0 + (s1 - a1) * d1) / dd if dd > 0.0 else 0.0
@@ -211,11 +215,7 @@ class FrictionPyramid(Constraint):
     def _vertices(self, mu: float) -> list[tuple[float, float]]:
         """Vertices of the section, mu' (cos 2k pi/N, sin 2k pi/N) (the first along o)."""
         r = self.effective_friction(mu)
-        return [
-            (r * math.cos(2.0 * k * math.pi / self.facets),
-             r * math.sin(2.0 * k * math.pi / self.facets))
-            for k in range(self.facets)
-        ]  # fmt: skip
+        return [vertex(r, k, self.facets) for k in range(self.facets)]
 
     def project_correction(
         self,

@@ -11,7 +11,7 @@ from qpfinger.control.qp import kernels
 from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
 from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.problem_data import QPData
-from qpfinger.exceptions import ConfigError
+from qpfinger.exceptions import ConfigError, InputError
 from qpfinger.types import FingerLimits, FloatArray
 
 
@@ -61,16 +61,16 @@ class JointLimits(Constraint):
     ) -> tuple[list[float], list[float]]:
         """(lower, upper) acceleration bounds [rad/s^2] at (q [rad], v [rad/s])."""
         q = np.ascontiguousarray(q, dtype=float)
-        nv = len(q)
-        z3, J = np.zeros(3), np.zeros((3, nv))
-        lim = (limits.tau_max, limits.q_min, limits.q_max, limits.v_max)
-        tick = (
-            np.zeros((nv, nv)), np.zeros(nv), J, J, z3, z3, q, np.ascontiguousarray(v, dtype=float),
-            z3, np.eye(3), z3, np.zeros((3, 2)), np.zeros(2), z3, z3, np.eye(3),
-            *(np.ascontiguousarray(a, dtype=float) for a in lim), 0.0, 0.0, 0.0,
-        )  # fmt: skip
-        lower, upper = np.zeros(nv), np.zeros(nv)
-        kernels.fill_bounds(kernels.JOINT_LIMITS, self.kernel_params(), 0, lower, upper, tick)
+        arrays = (v, limits.q_min, limits.q_max, limits.v_max)
+        v, q_min, q_max, v_max = (np.ascontiguousarray(a, dtype=float) for a in arrays)
+        if not (q.ndim == 1 and v.shape == q_min.shape == q_max.shape == v_max.shape == q.shape):
+            raise InputError(
+                f"q, v and the limits must have one entry per joint, got shapes {q.shape}, "
+                f"{v.shape}, {q_min.shape}, {q_max.shape}, {v_max.shape}"
+            )
+        lower, upper = np.zeros(len(q)), np.zeros(len(q))
+        kernels.joint_acceleration_bounds(q, v, q_min, q_max, v_max, self.horizon,
+                                          self.max_acceleration, lower, upper, 0)  # fmt: skip
         return lower.tolist(), upper.tolist()
 
     def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:

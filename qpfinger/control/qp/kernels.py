@@ -201,21 +201,31 @@ def fill_bounds(
             hi[r + i] = u
             lo[r + i] = -u
     elif code == JOINT_LIMITS:  # p = (horizon, max_acceleration)
-        dt = p[0]
-        a = p[1]
-        k = 2.0 / (dt * dt)
-        k_dt = k * dt
-        inv_dt = 1.0 / dt
-        for i in range(nv):
-            pred = k * q[i] + k_dt * v[i]
-            pos_lo = k * q_min[i] - pred
-            pos_hi = k * q_max[i] - pred
-            lower = _larger(pos_lo, -v_max[i] / dt - v[i] * inv_dt)
-            upper = _smaller(pos_hi, v_max[i] / dt - v[i] * inv_dt)
-            if lower > upper:  # disjoint position and velocity intervals: the position one
-                lower, upper = pos_lo, pos_hi
-            lo[r + i] = a if lower > a else (-a if lower < -a else lower)
-            hi[r + i] = a if upper > a else (-a if upper < -a else upper)
+        joint_acceleration_bounds(q, v, q_min, q_max, v_max, p[0], p[1], lo, hi, r)
+
+
+@kernel
+def joint_acceleration_bounds(
+    q: FloatArray, v: FloatArray, q_min: FloatArray, q_max: FloatArray, v_max: FloatArray,
+    dt: float, a: float, lo: FloatArray, hi: FloatArray, r: int,
+) -> None:  # fmt: skip
+    """The bounds of ``JointLimits`` into ``lo[r:r + nv]``, ``hi[r:r + nv]`` [rad/s^2]: over the
+    horizon ``dt`` [s], qdd in [2 (q_min - q - v dt) / dt^2, 2 (q_max - q - v dt) / dt^2] and in
+    [(-v_max - v) / dt, (v_max - v) / dt], intersected (the position interval when they are
+    disjoint) and clipped to [-a, a]."""
+    k = 2.0 / (dt * dt)
+    k_dt = k * dt
+    inv_dt = 1.0 / dt
+    for i in range(q.shape[0]):
+        pred = k * q[i] + k_dt * v[i]
+        pos_lo = k * q_min[i] - pred
+        pos_hi = k * q_max[i] - pred
+        lower = _larger(pos_lo, -v_max[i] / dt - v[i] * inv_dt)
+        upper = _smaller(pos_hi, v_max[i] / dt - v[i] * inv_dt)
+        if lower > upper:  # disjoint position and velocity intervals: the position one
+            lower, upper = pos_lo, pos_hi
+        lo[r + i] = a if lower > a else (-a if lower < -a else lower)
+        hi[r + i] = a if upper > a else (-a if upper < -a else upper)
 
 
 @kernel

@@ -50,7 +50,6 @@ from qpfinger.control.qp._vec3 import (
     reject,
     rotation_error,
     unit,
-    vec,
 )
 from qpfinger.control.qp.assembly import QPBuffers, assemble
 from qpfinger.control.qp.base import Constraint, Task
@@ -425,8 +424,12 @@ class QPController(Controller):
             return True
         if self._stable_since is None or not math.isfinite(self._stable_since):
             self._stable_since = float(t)
-        vt = reject(vec(kin.J_v.dot(kin.v).tolist()), normal)
-        speed = math.sqrt(dot(vt, vt))
+        # plain floats (no compiled call from Python for three numbers): v_c - (v_c . n) n
+        a0, a1, a2 = kin.J_v.dot(kin.v).tolist()
+        n0, n1, n2 = normal
+        d = a0 * n0 + a1 * n1 + a2 * n2
+        t0, t1, t2 = -d * n0 + a0, -d * n1 + a1, -d * n2 + a2
+        speed = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
         if speed <= self.settle_speed or float(t) - self._stable_since >= self.settle_timeout:
             return True
         info["settling"] = speed
