@@ -69,13 +69,13 @@ def _register_experiments(sub: argparse._SubParsersAction) -> None:
 
 
 def _register_tactile(sub: argparse._SubParsersAction) -> None:
-    from qpfinger.tactile.evaluation import register_cli
+    from qpfinger.experiments.tactile_evaluation import register_cli
 
     register_cli(sub)
 
 
 def _register_stability(sub: argparse._SubParsersAction) -> None:
-    from qpfinger.stability.cli import register
+    from qpfinger.experiments.stability_cli import register
 
     register(sub)
 

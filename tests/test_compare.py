@@ -13,7 +13,7 @@ import pytest
 from qpfinger.control import factory
 from qpfinger.control.controller import Controller
 from qpfinger.experiments.compare import make_jobs, run_jobs
-from qpfinger.experiments.scenario import load_suite
+from qpfinger.scenario import load_suite
 
 TINY = """
 name = "tiny"

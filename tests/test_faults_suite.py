@@ -9,7 +9,7 @@ import pytest
 
 from qpfinger.experiments.compare import make_jobs, run_jobs
 from qpfinger.experiments.faults_report import faults_table
-from qpfinger.experiments.scenario import load_suite
+from qpfinger.scenario import load_suite
 
 
 @pytest.fixture(scope="module")

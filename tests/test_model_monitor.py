@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpfinger.hand import HandModel
-from qpfinger.hand.model_monitor import ModelResidualMonitor
+from qpfinger.perception.model_monitor import ModelResidualMonitor
 from qpfinger.simulation import World, WorldMismatch, WorldSettings
 
 

@@ -378,7 +378,7 @@ def test_solver_fault_of_the_closed_loop_goes_through_the_failure_path() -> None
     """The fault suite's solver failure: the runner sets ``inject_solver_failure`` during
     the window; every tick there is a counted failure with a safe fallback, and the QP
     resumes after it."""
-    from qpfinger.experiments.scenario import load_suite
+    from qpfinger.scenario import load_suite
     from qpfinger.simulation.runner import run_episode
 
     scenario = load_suite("faults.toml").get("fault_solver_failure")

@@ -7,7 +7,7 @@ import pytest
 
 from qpfinger.control import build_controller
 from qpfinger.experiments.metrics import episode_metrics
-from qpfinger.experiments.scenario import parse_suite
+from qpfinger.scenario import parse_suite
 from qpfinger.simulation.runner import run_episode
 
 BASE = {

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
-from qpfinger.experiments.scenario import contact_point_on_tip, load_suite, parse_suite
 from qpfinger.hand import HandModel
 from qpfinger.resources import data_dir
+from qpfinger.scenario import contact_point_on_tip, load_suite, parse_suite
 from qpfinger.simulation.scenario_world import build_episode
 
 MINIMAL = {"name": "s", "finger": "index", "approach": {"q_contact": [0, 0.6, 0.6, 0.5]}}

@@ -12,17 +12,16 @@ import numpy as np
 import pytest
 
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
+from qpfinger.experiments.stability_cli import DEFAULT_EVAL_SET, register
+from qpfinger.simulation.stability_episodes import generate_dataset, simulate_episode
 from qpfinger.stability import StabilityModel
-from qpfinger.stability.cli import DEFAULT_EVAL_SET, register
 from qpfinger.stability.dataset import (
     GeneratorSettings,
     StabilityDataset,
     draw_episode,
     episode_seeds,
     find_onsets,
-    generate_dataset,
     merge,
-    simulate_episode,
     step_labels,
 )
 from qpfinger.stability.training import (

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.tactile.evaluation import (
+from qpfinger.experiments.tactile_evaluation import (
     TARGETS,
     ContactSample,
     EvaluationSettings,

@@ -7,7 +7,7 @@ from pathlib import Path
 from PIL import Image
 
 from qpfinger.control import build_controller
-from qpfinger.experiments.scenario import parse_suite
+from qpfinger.scenario import parse_suite
 from qpfinger.simulation.runner import run_episode
 from qpfinger.simulation.video import render_episode
 

@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, QPFingerError
+from qpfinger.experiments.timing import summary, time_calls
 from qpfinger.types import FINGERS, ContactPoint, Observation, Stability, TactileFrame
 
 REFERENCE_SCENARIO = "index_flat_pad"
@@ -116,41 +117,6 @@ class BenchSettings:
         """A run of a few seconds (for tests and smoke checks; numbers are noisy)."""
         return cls(samples=150, warmup=20, qp_ticks=60, qp_rounds=1, replay_rounds=1,
                    episode_duration=1.2, scaling_ticks=80, tsid_states=100)  # fmt: skip
-
-
-def time_calls(fn: Callable[[int], object], n: int, warmup: int = 0) -> np.ndarray:
-    """Wall time of ``fn(k)`` for k in range(n) [us], after ``warmup`` untimed calls.
-
-    The garbage collector is off during the timed calls (a collection is not the cost of the
-    stage; the project's hot path allocates little).
-    """
-    for k in range(warmup):
-        fn(k)
-    out = np.empty(n)
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        clock = time.perf_counter_ns
-        for k in range(n):
-            t0 = clock()
-            fn(k)
-            out[k] = clock() - t0
-    finally:
-        if enabled:
-            gc.enable()
-    return out * 1e-3
-
-
-def summary(samples_us: Sequence[float] | np.ndarray) -> dict[str, float]:
-    """``{"median_us", "p99_us", "n"}`` of a list of timings [us]."""
-    a = np.asarray(samples_us, dtype=float)
-    if a.size == 0:
-        return {"median_us": math.nan, "p99_us": math.nan, "n": 0}
-    return {
-        "median_us": round(float(np.median(a)), 2),
-        "p99_us": round(float(np.percentile(a, 99)), 2),
-        "n": int(a.size),
-    }
 
 
 class _Clock:
@@ -420,8 +386,8 @@ def run_reference_episode(settings: BenchSettings, hand: Any = None) -> EpisodeR
     compiled kernels are loaded (or, on a new install, compiled) and the caches are warm.
     """
     from qpfinger.control.factory import build_controller
-    from qpfinger.experiments.scenario import default_suite_path, load_suite
     from qpfinger.hand import HandModel
+    from qpfinger.scenario import default_suite_path, load_suite
     from qpfinger.simulation.runner import run_episode
     from qpfinger.stability import StabilityClassifier
 

@@ -35,7 +35,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from qpfinger.control.factory import build_controller, load_formulation
     from qpfinger.experiments.metrics import episode_metrics
     from qpfinger.experiments.plots import paper_figure
-    from qpfinger.experiments.scenario import load_suite
+    from qpfinger.scenario import load_suite
     from qpfinger.simulation.runner import run_episode
 
     suite = _with_seed(load_suite(args.suite), args.seed)
@@ -69,7 +69,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from qpfinger.control.factory import default_formulations
     from qpfinger.experiments.compare import make_jobs, run_jobs, summarise
     from qpfinger.experiments.report import write_report
-    from qpfinger.experiments.scenario import default_suite_path, load_suite
+    from qpfinger.scenario import default_suite_path, load_suite
 
     if args.jobs == 0 or args.jobs < -1:
         raise ConfigError(f"--jobs must be >= 1 or -1 (all cores), got {args.jobs}")

@@ -21,7 +21,7 @@ import numpy as np
 
 from qpfinger.control.factory import build_controller, load_formulation
 from qpfinger.exceptions import DataFileError
-from qpfinger.experiments.scenario import Scenario, Suite
+from qpfinger.scenario import Scenario, Suite
 
 
 @dataclass(frozen=True)

@@ -644,7 +644,7 @@ def compare_timing(
 
     from qpfinger.control.qp import FrictionPyramid, assemble
     from qpfinger.control.qp.synthetic import SyntheticFinger
-    from qpfinger.experiments.benchmark import summary
+    from qpfinger.experiments.timing import summary
     from qpfinger.hand import HandModel
 
     params = params or PeerParameters.from_recipe()

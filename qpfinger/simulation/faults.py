@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from qpfinger.experiments.scenario import FaultsConfig, MismatchConfig
+from qpfinger.scenario import FaultsConfig, MismatchConfig
 from qpfinger.simulation.world import World
 from qpfinger.types import TactileFrame
 

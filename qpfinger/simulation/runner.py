@@ -24,10 +24,10 @@ import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
 from qpfinger.exceptions import EpisodeError
-from qpfinger.experiments.scenario import Scenario
 from qpfinger.geometry import angle_between, any_perpendicular, axis_angle_to_matrix, unit
 from qpfinger.hand.hand_model import HandModel
-from qpfinger.hand.model_monitor import ModelResidualMonitor
+from qpfinger.perception.model_monitor import ModelResidualMonitor
+from qpfinger.scenario import Scenario
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import build_episode

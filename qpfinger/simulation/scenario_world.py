@@ -1,7 +1,7 @@
 """From a scenario to a MuJoCo world: object placement and the hand's start configuration.
 
 The object is placed so that, at ``approach.q_contact``, the chosen fingertip point touches it
-(see :mod:`qpfinger.experiments.scenario`); the other fingers are parked away from it.
+(see :mod:`qpfinger.scenario`); the other fingers are parked away from it.
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpfinger.experiments.scenario import Scenario, contact_point_on_tip
 from qpfinger.geometry import matrix_to_rpy
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.scenario import Scenario, contact_point_on_tip
 from qpfinger.simulation.world import ObjectSpec, World, WorldMismatch, WorldSettings
 from qpfinger.types import FINGERS, FloatArray
 

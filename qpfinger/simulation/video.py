@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 
 from qpfinger.exceptions import EpisodeError
-from qpfinger.experiments.scenario import Scenario
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.scenario import Scenario
 from qpfinger.simulation.episode_log import EpisodeLog
 from qpfinger.simulation.scenario_world import build_episode
 

@@ -5,9 +5,9 @@ Data flow: ground-truth contacts of a fingertip (from the simulation) --> :class
 counts) --> :class:`ContactEstimator` --> :class:`qpfinger.types.ContactEstimate` (contact
 frame {C} in {E}, pseudo-force in {C} and {W}, valid flag).
 
-The accuracy evaluation against MuJoCo lives in :mod:`qpfinger.tactile.evaluation` and the
-picture of a frame in :mod:`qpfinger.tactile.plot` (imported on demand: they pull in the
-simulation and matplotlib).
+The accuracy evaluation against MuJoCo is a study of :mod:`qpfinger.experiments.tactile_evaluation`
+(it runs the simulator); the picture of a frame is in :mod:`qpfinger.tactile.plot` (imported on
+demand: it pulls in matplotlib).
 """
 
 from qpfinger.tactile.contact_estimator import ContactEstimator

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from qpfinger.control.factory import default_formulations
 from qpfinger.experiments.compare import make_jobs, run_jobs
-from qpfinger.experiments.scenario import load_suite
+from qpfinger.scenario import load_suite
 
 KEYS = (
     "scenario",

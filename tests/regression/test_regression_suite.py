@@ -14,7 +14,7 @@ import pytest
 
 from qpfinger.control.factory import default_formulations
 from qpfinger.experiments.compare import make_jobs, run_jobs
-from qpfinger.experiments.scenario import load_suite
+from qpfinger.scenario import load_suite
 
 GOLDEN = Path(__file__).with_name("golden_metrics.json")
 FORMULATIONS = ("paper_proportional", "qp_direction")

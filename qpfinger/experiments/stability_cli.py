@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
+from qpfinger.stability.classifier import DEFAULT_MODEL_PATH
 
-MODELS_DIR = Path(__file__).resolve().parent / "models"
+MODELS_DIR = DEFAULT_MODEL_PATH.parent
 DEFAULT_EVAL_SET = MODELS_DIR / "eval_small.npz"
 """The bundled small evaluation set (npz + json)."""
 
@@ -131,7 +132,8 @@ def _clean(v: Any) -> Any:
 
 def cmd_generate(args: argparse.Namespace) -> int:
     """``stability generate``."""
-    from qpfinger.stability.dataset import GeneratorSettings, generate_dataset
+    from qpfinger.simulation.stability_episodes import generate_dataset
+    from qpfinger.stability.dataset import GeneratorSettings
 
     cfg = GeneratorSettings(n_episodes=args.episodes, seed=args.seed)
     ds = generate_dataset(cfg, n_jobs=args.jobs, first_id=args.first_id)
@@ -203,7 +205,8 @@ def rebuild_default(
             ``stability/models``).
         keep_training_data: also save the training dataset there (it is not bundled).
     """
-    from qpfinger.stability.dataset import GeneratorSettings, generate_dataset
+    from qpfinger.simulation.stability_episodes import generate_dataset
+    from qpfinger.stability.dataset import GeneratorSettings
     from qpfinger.stability.training import TrainSettings, evaluate_on, train
 
     r = DEFAULT_RECIPE

@@ -1,0 +1,7 @@
+"""Perception: what arrives from a hand (tactile frames, joint state) turned into what a
+controller observes: sensor health, contact estimate, contact stability, model mismatch.
+The same chain serves the simulated hand and the real one."""
+
+from qpfinger.perception.model_monitor import ModelResidualMonitor
+
+__all__ = ["ModelResidualMonitor"]
