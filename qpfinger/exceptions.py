@@ -85,3 +85,8 @@ def require_finite(name: str, value: Any, shape: tuple[int, ...] | None = None) 
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} contains NaN or Inf: every entry must be finite")
     return arr
+
+
+class OutputPathError(QPFingerError, OSError):
+    """An output path cannot be used: a file where a folder is needed, a folder where a file
+    is needed, or a place the user may not write."""

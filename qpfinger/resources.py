@@ -1,16 +1,25 @@
-"""Where the project's data folders are: ``urdf/``, ``sim/`` and ``formulations/``.
+"""Files: where the project's data folders are (``urdf/``, ``sim/``, ``formulations/``), and how
+the tool writes its outputs.
 
-In a built wheel they are copied into ``qpfinger/data/<folder>``; in a source checkout or an
-editable install they are read in place at the top of the repository.
+In a built wheel the data folders are copied into ``qpfinger/data/<folder>``; in a source
+checkout or an editable install they are read in place at the top of the repository.
+
+Every file the tool writes goes through :func:`write_atomic` (a temporary file renamed into
+place, so that an interrupted run never leaves half a file, with the usual mode: 0666 less the
+umask), and every output path a user gives is checked first by :func:`output_dir` or
+:func:`output_file` (one clear error instead of a traceback halfway through a run).
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.exceptions import ConfigError, DataFileError, OutputPathError
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 DATA_FOLDERS = ("formulations", "sim", "urdf")
@@ -84,3 +93,83 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise ConfigError(f"{what} {path} is not a text TOML file") from None
     except OSError as exc:
         raise DataFileError(f"{what} {path} cannot be read: {exc}") from None
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it, then restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(path: str | Path, data: bytes | str | Callable[[Path], None]) -> Path:
+    """Write ``data`` to ``path`` atomically, with mode 0666 less the umask.
+
+    Args:
+        path: the file to write; its folder is created if needed.
+        data: the bytes or text to write, or a function that writes the file at the
+            temporary path it is given (for writers that want a path, e.g. ``np.savez``).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        OutputPathError: ``path`` is a folder, or its folder cannot be created or written.
+    """
+    p = output_file(path)
+    # the same suffix as the target: writers such as np.savez append theirs otherwise
+    fd, tmp_name = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}")
+    tmp = Path(tmp_name)
+    try:
+        if callable(data):
+            os.close(fd)
+            data(tmp)
+        else:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data.encode() if isinstance(data, str) else data)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files
+        os.replace(tmp, p)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return p
+
+
+def _writable_folder(folder: Path, what: str) -> None:
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{what} {folder} is not writable")
+
+
+def output_dir(path: str | Path, what: str = "output folder") -> Path:
+    """Check that ``path`` can be (or is) a writable folder, create it, and return it.
+
+    Raises:
+        OutputPathError: ``path`` (or one of its parents) is a file, or the folder cannot be
+            created or written.
+    """
+    p = Path(path).expanduser()
+    for parent in (p, *p.parents):
+        if parent.exists() and not parent.is_dir():
+            raise OutputPathError(f"{what} {p}: {parent} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(f"{what} {p} cannot be created: {exc.strerror or exc}") from None
+    _writable_folder(p, what)
+    return p
+
+
+def output_file(path: str | Path, what: str = "output file") -> Path:
+    """Check that ``path`` can be written as a file (its folder is created), and return it.
+
+    Raises:
+        OutputPathError: ``path`` is a folder, a parent is a file, or the place is not
+            writable.
+    """
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise OutputPathError(f"{what} {p} is a folder, not a file")
+    output_dir(p.parent, f"folder of the {what}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputPathError(f"{what} {p} is not writable")
+    return p
