@@ -1,6 +1,12 @@
-"""Rotations: roll-pitch-yaw, skew, axis-angle, and the rotation between two vectors.
+"""Rotations: roll-pitch-yaw, skew, axis-angle, the rotation between two vectors, a contact
+frame from its normal, and the closest direction in a cone.
 
-All functions take and return numpy float arrays; angles in radians.
+The public functions take and return numpy float arrays; angles in radians. The formulas that
+the per-tick code needs (the rotation between two directions, a perpendicular, a contact frame,
+the closest direction in a friction cone, and the 3-vector arithmetic under them) are compiled
+kernels on 3-tuples of floats (``Vec3``), which the compiled kernels of the controllers and the
+estimator call directly; the array functions are thin wrappers over the same kernels, so that
+every caller uses ONE implementation of each formula.
 
 The rotation between two vectors follows the paper's appendix (Rodrigues' formula)
 
@@ -15,13 +21,157 @@ anti-parallel (theta = pi) and zero-vector cases are handled explicitly instead 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from qpfinger.exceptions import InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
 _EPS = 1e-12
+
+Vec3 = tuple[float, float, float]
+"""A 3-vector as a tuple of floats: what the compiled kernels take and return."""
+VecLike = Sequence[float] | FloatArray
+"""Anything indexable with three floats: a tuple, a list or a (3,) array."""
+
+
+def vec(v: VecLike) -> Vec3:
+    """The first three entries of ``v`` as a tuple of floats."""
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+# -- compiled 3-vector kernels ----------------------------------------------------------------
+@kernel
+def dot(a: Vec3, b: Vec3) -> float:
+    """a . b"""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@kernel
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    """a x b"""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@kernel
+def axpy(alpha: float, x: Vec3, y: Vec3) -> Vec3:
+    """alpha x + y"""
+    return (alpha * x[0] + y[0], alpha * x[1] + y[1], alpha * x[2] + y[2])
+
+
+@kernel
+def scale(alpha: float, x: Vec3) -> Vec3:
+    """alpha x"""
+    return (alpha * x[0], alpha * x[1], alpha * x[2])
+
+
+@kernel
+def norm(a: Vec3) -> float:
+    """|a|"""
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+@kernel
+def normalized(a: Vec3, eps: float) -> tuple[Vec3, bool]:
+    """(a/|a|, True) for a finite vector longer than ``eps``, else (a, False)."""
+    n = norm(a)
+    if not (math.isfinite(n) and n > eps):
+        return a, False
+    return (a[0] / n, a[1] / n, a[2] / n), True
+
+
+@kernel
+def reject(a: Vec3, n: Vec3) -> Vec3:
+    """a - (a . n) n: the part of ``a`` perpendicular to the unit vector ``n``."""
+    return axpy(-dot(a, n), n, a)
+
+
+@kernel
+def perpendicular(n: Vec3) -> Vec3:
+    """A unit vector perpendicular to the unit vector ``n``: the x axis (the y axis when n is
+    within about 26 deg of x) made orthogonal to n."""
+    helper = (1.0, 0.0, 0.0) if abs(n[0]) < 0.9 else (0.0, 1.0, 0.0)
+    p = reject(helper, n)
+    m = norm(p)
+    return (p[0] / m, p[1] / m, p[2] / m)
+
+
+@kernel
+def tangent_basis(n: Vec3, hint: Vec3) -> tuple[Vec3, Vec3]:
+    """(o, t) completing the unit normal ``n`` into a right-handed frame (o, t, n).
+
+    o = the part of ``hint`` perpendicular to n, normalised (Gram-Schmidt done twice: once
+    loses orthogonality by cancellation when the hint is close to n); when that part is
+    shorter than 1e-9 max(1, |hint|) (or not finite), o = :func:`perpendicular` (n). t = n x o.
+    """
+    o = reject(hint, n)
+    m = norm(o)
+    h = norm(hint)
+    if not m > 1e-9 * (h if h > 1.0 else 1.0):  # NaN fails the comparison
+        o = perpendicular(n)
+    else:
+        o = (o[0] / m, o[1] / m, o[2] / m)
+        o = reject(o, n)
+        m = norm(o)
+        o = (o[0] / m, o[1] / m, o[2] / m)
+    return o, cross(n, o)
+
+
+@kernel
+def angle_axis_between(
+    f: Vec3, f_d: Vec3, eps: float
+) -> tuple[int, float, float, float, Vec3]:
+    """Angle and axis of the rotation taking the direction of ``f`` onto that of ``f_d``.
+
+    With u = f/|f| and u_d = f_d/|f_d|: c = u . u_d (clamped to [-1, 1]), w = u x u_d,
+    s = |w|, theta = atan2(s, c) in [0, pi] and r = w/s, re-orthogonalised against u (near
+    theta = pi the cross product is tiny and its rounding, relative to s, would tilt r out of
+    the plane normal to u). Parallel and anti-parallel directions (s < 1e-12) take the axis
+    :func:`perpendicular` (u); a zero ``f`` (|f| < eps) gives theta = 0 about z.
+
+    Returns:
+        (status, theta, c, s, r): status 0 done, 1 ``f`` is zero, 2 ``f_d`` is zero (|f_d| <
+        eps; both give theta 0 about z); c = cos(theta) and s = |u x u_d| = sin(theta).
+    """
+    na = norm(f)
+    nb = norm(f_d)
+    if nb < eps:
+        return 2, 0.0, 1.0, 0.0, (0.0, 0.0, 1.0)
+    if na < eps:
+        return 1, 0.0, 1.0, 0.0, (0.0, 0.0, 1.0)
+    u = (f[0] / na, f[1] / na, f[2] / na)
+    ud = (f_d[0] / nb, f_d[1] / nb, f_d[2] / nb)
+    c = max(-1.0, min(1.0, dot(u, ud)))
+    w = cross(u, ud)
+    s = norm(w)
+    theta = math.atan2(s, c)
+    if s < 1e-12:
+        return 0, (0.0 if c > 0.0 else math.pi), c, s, perpendicular(u)
+    r = axpy(-dot(w, u), u, w)
+    m = norm(r)
+    return 0, theta, c, s, (r[0] / m, r[1] / m, r[2] / m)
+
+
+@kernel
+def closest_in_cone(u: Vec3, n: Vec3, mu: float, fallback: Vec3) -> tuple[Vec3, bool]:
+    """Closest unit direction to the unit ``u`` in the cone of half-angle atan(mu) about the
+    unit ``n``: (direction, was_clamped).
+
+    A direction at angle alpha from n is kept when tan(alpha) <= mu, i.e. |u - (u.n) n| <=
+    mu (u.n); otherwise it becomes the boundary direction in the same plane,
+    cos(alpha_max) n + sin(alpha_max) w/|w| with alpha_max = atan(mu) and w the tangential
+    part of u (``fallback``, a unit tangent, when u has none: u along -n).
+    """
+    c = dot(u, n)
+    w = axpy(-c, n, u)
+    s = norm(w)
+    if s <= mu * c:
+        return u, False
+    alpha_max = math.atan(mu)
+    tangent = scale(1.0 / s, w) if s > 1e-9 else fallback
+    return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
 
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -111,15 +261,13 @@ def matrix_to_axis_angle(R: FloatArray) -> tuple[FloatArray, float]:
 
 
 def any_perpendicular(v: FloatArray) -> FloatArray:
-    """A unit vector perpendicular to ``v`` (v need not be normalised; zero gives x)."""
+    """A unit vector perpendicular to ``v`` (v need not be normalised; zero gives x); see
+    :func:`perpendicular`."""
     a = np.asarray(v, dtype=float)
     n = float(norm3(a))
     if n < _EPS:
         return np.array([1.0, 0.0, 0.0])
-    a = a / n
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    p = cross3(a, helper)
-    return p / norm3(p)
+    return np.array(perpendicular((float(a[0]) / n, float(a[1]) / n, float(a[2]) / n)))
 
 
 def rotation_between(
@@ -158,28 +306,17 @@ def rotation_between(
         raise InputError(f"f and f_d must be 3-vectors, got shapes {fa.shape} and {fb.shape}")
     if not (np.all(np.isfinite(fa)) and np.all(np.isfinite(fb))):
         raise InputError(f"f and f_d must be finite, got f={fa.tolist()} and f_d={fb.tolist()}")
-    na = float(norm3(fa))
-    nb = float(norm3(fb))
-    if nb < eps:
+    status, theta, c, s, r3 = angle_axis_between(vec(fa), vec(fb), eps)
+    if status == 2:
         raise InputError(
             f"the desired direction f_d must be a non-zero vector (|f_d| >= {eps}), "
             f"got {fb.tolist()}"
         )
-    if na < eps:
-        return np.eye(3), 0.0, np.array([0.0, 0.0, 1.0])
-    u = fa / na
-    ud = fb / nb
-    c = max(-1.0, min(1.0, float(u @ ud)))
-    w = cross3(u, ud)
-    s = float(norm3(w))
-    theta = math.atan2(s, c)
-    if s < 1e-12:
-        r = any_perpendicular(u)
-        if c > 0.0:
-            return np.eye(3), 0.0, r
+    r = np.array(r3)
+    if status == 1 or theta == 0.0:
+        return np.eye(3), 0.0, r
+    if s < 1e-12:  # anti-parallel
         return axis_angle_to_matrix(r, math.pi), math.pi, r
-    r = w - float(w @ u) * u
-    r = r / norm3(r)
     S = skew(r)
     R = np.eye(3) + s * S + (1.0 - c) * (S @ S)
     return R, theta, r
@@ -215,18 +352,32 @@ def unit(v: FloatArray, name: str = "vector") -> FloatArray:
 def frame_from_normal(n: FloatArray, hint: FloatArray | None = None) -> FloatArray:
     """Right-handed rotation with columns (o, t, n): z axis along ``n``.
 
-    ``o`` is the projection of ``hint`` (default: a fixed perpendicular) on the plane normal to n.
-    A hint (nearly) parallel to n gives a fixed perpendicular instead. The projection is done
-    twice (Gram-Schmidt re-orthogonalisation): once loses orthogonality by cancellation when the
-    hint is close to n.
+    ``o`` is the projection of ``hint`` (default: :func:`perpendicular` of n) on the plane
+    normal to n; see :func:`tangent_basis`.
     """
     nz = unit(n, "normal")
-    h = any_perpendicular(nz) if hint is None else np.asarray(hint, dtype=float)
-    o = h - (h @ nz) * nz
-    if not norm3(o) > 1e-9 * max(1.0, norm3(h)):
-        o = any_perpendicular(nz)
-    o = o / norm3(o)
-    o = o - (o @ nz) * nz
-    o = o / norm3(o)
-    t = cross3(nz, o)
-    return np.column_stack([o, t, nz])
+    n3 = vec(nz)
+    h = perpendicular(n3) if hint is None else vec(np.asarray(hint, dtype=float))
+    o, t = tangent_basis(n3, h)
+    return np.column_stack([o, t, n3])
+
+
+def closest_direction_in_cone(
+    direction: FloatArray, normal: FloatArray, mu: float
+) -> tuple[FloatArray, bool]:
+    """The direction if it lies in the cone of half-angle atan(mu) about ``normal``; else the
+    closest direction on the cone's boundary, in the plane of the normal and the direction
+    (see :func:`closest_in_cone`; a direction along -normal takes :func:`perpendicular`).
+
+    Returns:
+        (unit direction, inside) with ``inside`` True when the direction was kept.
+
+    Raises:
+        InputError: a zero or non-finite direction or normal, or a negative ``mu``.
+    """
+    if not mu >= 0.0:
+        raise InputError(f"the cone's friction coefficient must be >= 0, got {mu}")
+    n = vec(unit(normal, "normal"))
+    d = vec(unit(direction, "direction"))
+    out, clamped = closest_in_cone(d, n, float(mu), perpendicular(n))
+    return np.array(out), not clamped

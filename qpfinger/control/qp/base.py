@@ -1,172 +1,144 @@
 """Base classes of the QP's building blocks: :class:`Task` (cost) and :class:`Constraint`.
 
-A **task** is a weighted least-squares residual on the shared variable x (see
-:mod:`qpfinger.control.qp.layout`):
+A block computes its rows over ITS OWN variables (TSID's ``compute``, pink's
+``compute_jacobian`` / ``compute_error``): a Jacobian per variable it names in
+:meth:`Block.variables` and a right-hand side. The
+:class:`~qpfinger.control.qp.Formulation` that owns the decision vector places them: it hands
+every block, once, views of its rows of the QP's arrays restricted to the columns of its
+variables (:meth:`Block.bind`), and the block writes into them at every tick
+(:meth:`Block.compute`), always the same pattern (entries it never writes stay as
+:meth:`Block.initialize` left them). A block whose maths is compiled keeps its kernel in its
+own file, next to its class.
 
-    cost_task(x) = sum_i w_i (A_i x - b_i)^2 = (A x - b)^T W (A x - b),
+A **task** is a weighted least-squares residual
 
-which contributes ``P += 2 A^T W A`` and ``q += -2 A^T W b`` to the QP's
-``1/2 x^T P x + q^T x`` (the constant is dropped).
+    cost_task(x) = sum_i w_i (J_i x - r_i)^2 = (J x - r)^T W (J x - r),
 
-A **constraint** contributes rows of one kind:
+which contributes ``P += 2 J^T W J`` and ``q += -2 J^T W r`` to the QP's
+``1/2 x^T P x + q^T x``. A **constraint** contributes rows of one kind: ``"equality"``
+(J x = r), ``"inequality"`` (J x <= r) or ``"bounds"`` (lower <= x_v <= upper on its one
+variable v).
 
-* ``"equality"``: A x = b,
-* ``"inequality"``: G x <= h,
-* ``"bounds"``: lb <= x <= ub on the slice ``variables`` of x.
+Views handed to a block (``self.out``): for rows, one (dim, width) Jacobian view per variable,
+in the order of :meth:`Block.variables`, then the (dim,) right-hand side; for bounds, the
+(dim,) lower and upper bounds.
 
-Both write IN PLACE into views of preallocated arrays (:meth:`Task.fill`,
-:meth:`Constraint.fill`): the views are zeroed once when the formulation is built, then
-``initialize`` writes the entries that never change (e.g. an identity block) and ``fill``
-writes the others at every tick, always the same pattern (entries never written stay zero).
-The allocating helpers :meth:`Task.residual`, :meth:`Task.cost` and :meth:`Constraint.matrices`
-are for tests and inspection.
+Scope: a block belongs to a contact (``"contact"``: built with its
+:class:`~qpfinger.control.qp.FingertipContact`), to a chain of joints (``"chain"``: built
+with its :class:`~qpfinger.control.qp.Chain`) or to the whole formulation
+(``"formulation"``: built with its :class:`~qpfinger.control.qp.Variables`). A recipe's block
+is instantiated once per contact, per chain, or once.
+
+Refresh: ``"tick"`` blocks compute at every tick, ``"limits"`` blocks only when a chain's
+limits change, ``"never"`` blocks only once (their :meth:`Block.initialize` writes all).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
-from qpfinger.exceptions import InputError
+from qpfinger.control.qp.variables import Variables
 from qpfinger.types import FloatArray
 
-ConstraintKind = Literal["equality", "inequality", "bounds"]
+Kind = Literal["task", "equality", "inequality", "bounds"]
+Scope = Literal["contact", "chain", "formulation"]
+Refresh = Literal["tick", "limits", "never"]
 
 
-class Task(ABC):
-    """A weighted residual ``A x - b`` with ``dim`` rows.
+class Block(ABC):
+    """Rows of the QP over the block's own variables (see the module docstring).
 
     Attributes:
-        name: the name a recipe uses for this task.
-        layout: the variable layout.
-        weight: weight of every row [cost]/[residual unit]^2.
-        dim: number of residual rows.
+        dim: number of rows (for bounds: the width of the bounded variable).
+        out: the views the block writes into (set by :meth:`bind`).
     """
 
-    name: ClassVar[str] = "task"
-    kernel_code: ClassVar[int | None] = None
-    """The block's code in :mod:`~qpfinger.control.qp.kernels` (the shipped blocks, written by
-    the compiled assembly), or None for a block written in Python (its :meth:`fill` runs)."""
+    name: ClassVar[str] = "block"
+    kind: ClassVar[Kind] = "task"
+    scope: ClassVar[Scope] = "formulation"
+    refresh: ClassVar[Refresh] = "tick"
 
-    def kernel_params(self) -> FloatArray:
-        """The parameters the block's kernel reads, read once when the QP's buffers are built
-        (as the weights are): change a block's parameters by building a new formulation."""
-        return np.zeros(0)
-
-    def __init__(self, layout: VariableLayout, weight: float, dim: int) -> None:
-        self.layout = layout
-        self.weight = float(weight)
+    def __init__(self, dim: int) -> None:
         self.dim = int(dim)
+        self.out: tuple[FloatArray, ...] = ()
+
+    @abstractmethod
+    def variables(self) -> tuple[str, ...]:
+        """The variables whose columns the rows touch, in the order of the Jacobian views
+        (bounds: the one bounded variable)."""
+
+    def bind(self, out: tuple[FloatArray, ...]) -> None:
+        """Keep the views to write into (see the module docstring)."""
+        self.out = out
+
+    def initialize(self) -> None:  # noqa: B027 - optional hook
+        """Write the entries that never change into the zeroed views (bounds: +-inf)."""
+
+    @abstractmethod
+    def compute(self) -> None:
+        """Write this tick's rows into the views."""
+
+    def evaluate(self, variables: Variables) -> tuple[FloatArray, FloatArray]:
+        """Fresh arrays of this block, for tests and inspection (allocating).
+
+        Returns:
+            rows: (J, r) with J of shape (dim, variables.size) (zero outside the block's
+            variables); bounds: (lower, upper) of shape (dim,).
+        """
+        kept = self.out
+        try:
+            if self.kind == "bounds":
+                lo, hi = np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
+                self.bind((lo, hi))
+                self.initialize()
+                self.compute()
+                return lo, hi
+            J = np.zeros((self.dim, variables.size))
+            r = np.zeros(self.dim)
+            self.bind((*(J[:, variables.slice(v)] for v in self.variables()), r))
+            self.initialize()
+            self.compute()
+            return J, r
+        finally:
+            self.out = kept
+
+    def describe(self) -> dict[str, Any]:
+        """Parameters for reports."""
+        return {"name": self.name, "kind": self.kind}
+
+
+class Task(Block):
+    """A weighted residual ``J x - r`` with ``dim`` rows.
+
+    Attributes:
+        weight: weight of every row [cost]/[residual unit]^2.
+    """
+
+    kind: ClassVar[Kind] = "task"
+
+    def __init__(self, dim: int, weight: float) -> None:
+        super().__init__(dim)
+        self.weight = float(weight)
 
     def row_weights(self) -> FloatArray:
         """Weight of each residual row, shape (dim,). Constant over an episode."""
         return np.full(self.dim, self.weight)
 
-    def initialize(self, A: FloatArray, b: FloatArray) -> None:  # noqa: B027 - optional hook
-        """Write the constant entries of the zeroed rows once (default: none)."""
+    def cost(self, variables: Variables) -> tuple[FloatArray, FloatArray]:
+        """This task's (P, q): ``P = 2 J^T W J``, ``q = -2 J^T W r`` (allocating)."""
+        J, r = self.evaluate(variables)
+        WJ = self.row_weights()[:, None] * J
+        return 2.0 * J.T @ WJ, -2.0 * WJ.T @ r
 
-    @abstractmethod
-    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
-        """Write the residual rows into ``A`` (dim, nx) and ``b`` (dim,) in place."""
-
-    def residual(self, data: QPData) -> tuple[FloatArray, FloatArray]:
-        """Return fresh (A, b) of this task (allocating; for tests and inspection)."""
-        A = np.zeros((self.dim, self.layout.size))
-        b = np.zeros(self.dim)
-        self.initialize(A, b)
-        self.fill(data, A, b)
-        return A, b
-
-    def cost(self, data: QPData) -> tuple[FloatArray, FloatArray]:
-        """Return this task's (P, q) contribution: ``P = 2 A^T W A``, ``q = -2 A^T W b``."""
-        A, b = self.residual(data)
-        WA = self.row_weights()[:, None] * A
-        return 2.0 * A.T @ WA, -2.0 * WA.T @ b
-
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {"name": self.name, "weight": self.weight}
 
 
-class Constraint(ABC):
-    """Rows of equalities, inequalities or bounds on the shared variable.
+class Constraint(Block):
+    """Rows of equalities, inequalities or bounds (``kind``)."""
 
-    Attributes:
-        name: the name a recipe uses for this constraint.
-        kind: ``"equality"`` (A x = b), ``"inequality"`` (G x <= h) or ``"bounds"``.
-        layout: the variable layout.
-        dim: number of rows (for bounds: the length of ``variables``).
-        variables: for bounds, the slice of x that is bounded.
-    """
-
-    name: ClassVar[str] = "constraint"
-    kind: ClassVar[ConstraintKind] = "inequality"
-    kernel_code: ClassVar[int | None] = None
-    """The block's code in :mod:`~qpfinger.control.qp.kernels` (the shipped blocks, written by
-    the compiled assembly), or None for a block written in Python (its :meth:`fill` runs)."""
-
-    def kernel_params(self) -> FloatArray:
-        """The parameters the block's kernel reads, read once when the QP's buffers are built
-        (as the weights are): change a block's parameters by building a new formulation."""
-        return np.zeros(0)
-
-    def __init__(self, layout: VariableLayout, dim: int, variables: slice | None = None) -> None:
-        self.layout = layout
-        self.dim = int(dim)
-        self.variables = variables if variables is not None else slice(0, 0)
-
-    def initialize(self, M: FloatArray, v: FloatArray) -> None:  # noqa: B027 - optional hook
-        """Write the constant entries of the zeroed (or +-inf for bounds) rows once."""
-
-    @abstractmethod
-    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write the rows in place.
-
-        For equalities and inequalities ``M`` is the (dim, nx) block of A or G and ``v`` the
-        (dim,) block of b or h. For bounds, ``M`` and ``v`` are the (dim,) blocks of lb and
-        ub for :attr:`variables`.
-        """
-
-    def matrices(self, data: QPData) -> tuple[FloatArray, FloatArray]:
-        """Return fresh (M, v) of this constraint (allocating; for tests and inspection)."""
-        if self.kind == "bounds":
-            lo = np.full(self.dim, -np.inf)
-            hi = np.full(self.dim, np.inf)
-            self.initialize(lo, hi)
-            self.fill(data, lo, hi)
-            return lo, hi
-        M = np.zeros((self.dim, self.layout.size))
-        v = np.zeros(self.dim)
-        self.initialize(M, v)
-        self.fill(data, M, v)
-        return M, v
-
-    def describe(self) -> dict[str, float | int | str]:
-        """Parameters for reports."""
-        return {"name": self.name, "kind": self.kind}
-
-
-def compiled_fill(block: Task | Constraint, data: QPData, M: FloatArray, v: FloatArray) -> None:
-    """``fill`` of a shipped block: its compiled kernel on ``data``, written at row 0 of the
-    views ``M``, ``v`` (the rows, or lb/ub for bounds)."""
-    code = block.kernel_code
-    assert code is not None
-    params = block.kernel_params()
-    tick = kernels.tick_arrays(data)
-    nv = block.layout.nv
-    bounds = isinstance(block, Constraint) and block.kind == "bounds"
-    rows_ok = M.shape == ((block.dim,) if bounds else (block.dim, block.layout.size))
-    if not (rows_ok and v.shape == (block.dim,) and kernels.tick_shapes_ok(tick, nv)):
-        raise InputError(
-            f"{block.name}: the output views or the tick's arrays do not have the shapes of "
-            f"this block on a finger with {nv} joints"
-        )
-    if bounds:
-        kernels.fill_bounds(code, params, 0, M, v, tick)
-    else:
-        kernels.fill_rows(code, params, 0, M, v, tick)
+    kind: ClassVar[Kind] = "inequality"

@@ -1,12 +1,12 @@
 """Force-direction task, closed on the MEASURED tactile direction.
 
-The task asks the force on the object to be parallel to ``n + T s*``:
+The task asks the contact force f on the object to be parallel to ``n + T s*``:
 
-    residual = T^T lam - s* (n^T lam)          (2 rows, [N]),
+    residual = T^T f - s* (n^T f)          (2 rows, [N]),
 
 with T = [o, t] the contact tangents and s* the target tangential-to-normal ratio. This is
-linear in lam and independent of the force magnitude (the normal-force task sets that), and
-``lam = f_n (n + T s*)`` makes it zero for every f_n.
+linear in f and independent of the force magnitude (the normal-force task sets that), and
+``f = f_n (n + T s*)`` makes it zero for every f_n.
 
 The target ratio is the feed-forward of the (feasible) desired direction u_d plus a PI
 correction on the error between desired and MEASURED ratios:
@@ -28,16 +28,16 @@ the correction is clamped stays stuck at a vertex when the error has a sideways 
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, vec
-from qpfinger.control.qp.base import Task, compiled_fill
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid, clamp_ratio, project_correction
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Scope, Task
+from qpfinger.control.qp.friction_pyramid import clamp_ratio, project_correction
+from qpfinger.geometry import Vec3, VecLike, axpy, dot, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from qpfinger.control.qp.contact import FingertipContact
 
 _MIN_NORMAL_COMPONENT = 0.2
 """A measured direction with n^T u_m below this (beyond ~78 deg from n) gives no usable ratio."""
@@ -95,11 +95,19 @@ def direction_ratio(
     return r0, r1, clamped, integral, e0, e1, c0, c1
 
 
+@kernel
+def direction_rows(n: FloatArray, T: FloatArray, s: FloatArray, J: FloatArray) -> None:
+    """J = T^T - s* n^T (2, 3) on the contact force (the right-hand side stays 0)."""
+    for i in range(2):
+        for k in range(3):
+            J[i, k] = T[k, i] - s[i] * n[k]
+
+
 class ForceDirectionTask(Task):
-    """Tangential force along the target direction (residual ``T^T lam - s* n^T lam``).
+    """Tangential force along the target direction (residual ``T^T f - s* n^T f``).
 
     Args:
-        layout: the variable layout.
+        contact: the contact.
         weight: weight [cost]/[N]^2.
         kp: proportional gain on the measured ratio error [-].
         ki: integral gain on the measured ratio error [1/s].
@@ -107,23 +115,28 @@ class ForceDirectionTask(Task):
     """
 
     name: ClassVar[str] = "force_direction"
-    kernel_code: ClassVar[int | None] = kernels.FORCE_DIRECTION
+    scope: ClassVar[Scope] = "contact"
 
     def __init__(
         self,
-        layout: VariableLayout,
+        contact: FingertipContact,
         weight: float,
         kp: float = 0.0,
         ki: float = 0.0,
         max_correction: float = 0.5,
     ) -> None:
-        super().__init__(layout, weight, 2)
+        super().__init__(2, weight)
+        self.contact = contact
         self.kp = float(kp)
         self.ki = float(ki)
         self.max_correction = float(max_correction)
         self._integral_W: Vec3 = (0.0, 0.0, 0.0)
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
+
+    def variables(self) -> tuple[str, ...]:
+        """The contact's force."""
+        return (self.contact.force,)
 
     def pi_state(self) -> tuple[float, float, float, Vec3]:
         """(kp, ki, max_correction, integral in {W}): what the compiled PI reads."""
@@ -151,50 +164,43 @@ class ForceDirectionTask(Task):
         c = dot(u, vec(normal))
         return dot(u, vec(o)) / c, dot(u, vec(t)) / c
 
-    def update_target(
-        self,
-        data: QPData,
-        target: VecLike,
-        measured: VecLike | None,
-        dt: float,
-        pyramid: FrictionPyramid,
-        basis: tuple[Vec3, Vec3, Vec3] | None = None,
-    ) -> bool:
-        """Compute ``data.direction_ratio`` = s* from the feasible target and the measurement.
+    def update_target(self, target: VecLike, measured: VecLike | None, dt: float) -> bool:
+        """Compute the contact's ``ratio`` s* from the feasible target and the measurement.
+
+        The contact's ``normal``, ``tangents`` and ``friction`` must be set (the contact's
+        :meth:`~qpfinger.control.qp.FingertipContact.update` does all of it in one compiled
+        call; this method is the same PI on its own, for tests and inspection).
 
         Args:
-            data: the tick's data; ``normal``, ``tangents`` and ``friction`` must be set.
             target: unit feasible target direction in {W} (inside the cone).
             measured: unit measured direction in {W}, or None when there is none.
             dt: time since the previous tactile sample [s]; 0 when no new sample arrived
                 (the integral then does not advance).
-            pyramid: the friction pyramid (clamps s* inside it).
-            basis: (n, o, t) as tuples when the caller has them (saves reading ``data``).
 
         Returns:
             True when s* had to be clamped into the pyramid.
         """
-        if basis is None:
-            T = data.tangents
-            n, o, t = vec(data.normal), vec(T[:, 0]), vec(T[:, 1])
-        else:
-            n, o, t = basis
+        c = self.contact
+        pyramid = c.pyramid
+        T = c.tangents
+        n, o, t = vec(c.normal), vec(T[:, 0]), vec(T[:, 1])
         r0, r1, clamped, self._integral_W, e0, e1, c0, c1 = direction_ratio(
             vec(target), vec(measured) if measured is not None else (0.0, 0.0, 0.0),
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
-            self._integral_W, pyramid.inner_coefficient(data.friction),
-            pyramid.effective_friction(data.friction), pyramid.facet_table,
+            self._integral_W, pyramid.inner_coefficient(c.friction),
+            pyramid.effective_friction(c.friction), pyramid.facet_table,
         )  # fmt: skip
-        data.direction_ratio[:] = (r0, r1)
+        c.ratio[:] = (r0, r1)
         self.last_error = (e0, e1)
         self.last_correction = (c0, c1)
         return bool(clamped)
 
-    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
-        """Write ``T^T - s* n^T`` on the lam columns; the right-hand side stays 0."""
-        compiled_fill(self, data, A, b)
+    def compute(self) -> None:
+        """Write ``T^T - s* n^T``; the right-hand side stays 0."""
+        c = self.contact
+        direction_rows(c.normal, c.tangents, c.ratio, self.out[0])
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {
             "name": self.name,

@@ -17,18 +17,18 @@ pyramid stays inside the circular cone of mu': the linearisation is always conse
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp._vec3 import Vec3, VecLike, axpy, dot, norm, scale, vec
-from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Constraint, Kind, Scope
 from qpfinger.exceptions import ConfigError
+from qpfinger.geometry import Vec3, VecLike, closest_in_cone, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from qpfinger.control.qp.contact import FingertipContact
 
 
 @kernel
@@ -97,42 +97,59 @@ def project_correction(
 
 
 @kernel
-def closest_feasible(u: Vec3, n: Vec3, mu_eff: float, fallback: Vec3) -> tuple[Vec3, bool]:
-    """Closest unit direction to ``u`` in the cone of half-angle atan(mu_eff) about ``n``:
-    (direction, was_clamped); see :meth:`FrictionPyramid.closest_feasible_direction`."""
-    c = dot(u, n)
-    w = axpy(-c, n, u)
-    s = norm(w)
-    if s <= mu_eff * c:  # tan(alpha) <= mu' (and c > 0)
-        return u, False
-    alpha_max = math.atan(mu_eff)
-    tangent = scale(1.0 / s, w) if s > 1e-9 else fallback
-    return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
+def effective_friction(mu: float, margin: float) -> float:
+    """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
+    return max(mu - margin, 0.0)
+
+
+@kernel
+def inner_coefficient(mu: float, margin: float, cos_half: float) -> float:
+    """mu_in = mu' cos(pi/N), the apothem of the pyramid's section [-] (``cos_half`` =
+    cos(pi/N))."""
+    return effective_friction(mu, margin) * cos_half
+
+
+@kernel
+def pyramid_rows(
+    n: FloatArray, T: FloatArray, mu: float, margin: float, cos_half: float, cs: FloatArray,
+    J: FloatArray,
+) -> None:  # fmt: skip
+    """Rows c_k o^T + s_k t^T - mu_in n^T (N, 3) on the contact force (the right-hand side is
+    0); (c_k, s_k) = ``cs[k]`` the facet normals in (o, t), T = [o, t],
+    mu_in = :func:`inner_coefficient` (mu, margin, cos_half)."""
+    mu_in = inner_coefficient(mu, margin, cos_half)
+    for f in range(cs.shape[0]):
+        c, sn = cs[f, 0], cs[f, 1]
+        for k in range(3):
+            J[f, k] = (c * T[k, 0] + sn * T[k, 1]) - mu_in * n[k]
 
 
 class FrictionPyramid(Constraint):
-    """Friction pyramid of ``facets`` inequality rows ``[0, t_k^T - mu_in n^T, 0] x <= 0``.
+    """Friction pyramid of the contact force: ``facets`` rows ``(t_k - mu_in n)^T f <= 0``.
 
     Also the reusable geometric object behind the target clamping
     (:meth:`closest_feasible_direction`) and the direction-ratio clamp (:meth:`clamp_ratio`).
 
     Args:
-        layout: the variable layout.
+        contact: the contact (None: the geometry alone, e.g. for analysis).
         facets: number N of facets (>= 3) [-].
         margin: subtracted from the friction coefficient the controller is told:
             mu' = max(mu - margin, 0) [-].
     """
 
     name: ClassVar[str] = "friction_pyramid"
-    kind: ClassVar[ConstraintKind] = "inequality"
-    kernel_code: ClassVar[int | None] = kernels.FRICTION_PYRAMID
+    kind: ClassVar[Kind] = "inequality"
+    scope: ClassVar[Scope] = "contact"
 
-    def __init__(self, layout: VariableLayout, facets: int = 4, margin: float = 0.1) -> None:
+    def __init__(
+        self, contact: FingertipContact | None, facets: int = 4, margin: float = 0.1
+    ) -> None:
         if int(facets) != facets or facets < 3:
             raise ConfigError(f"friction_pyramid.facets must be an integer >= 3, got {facets!r}")
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ConfigError(f"friction_pyramid.margin must be finite and >= 0, got {margin!r}")
-        super().__init__(layout, int(facets))
+        super().__init__(int(facets))
+        self.contact = contact
         self.facets = int(facets)
         self.margin = float(margin)
         phi = (2.0 * np.arange(self.facets) + 1.0) * math.pi / self.facets
@@ -140,35 +157,40 @@ class FrictionPyramid(Constraint):
         self._csT = np.ascontiguousarray(self._cs.T)  # (N, 2)
         self._facets_2d = [(float(c), float(s)) for c, s in self._csT]
         self._cos_half = math.cos(math.pi / self.facets)
-        self._kernel_params = np.concatenate(
-            ([self.margin, self._cos_half, float(self.facets)], self._csT.reshape(-1))
-        )
 
     @property
     def facet_table(self) -> FloatArray:
         """(N, 2) facet normals c_k in (o, t) (the kernels' ``cs``)."""
         return self._csT
 
+    def variables(self) -> tuple[str, ...]:
+        """The contact's force."""
+        assert self.contact is not None, "a pyramid without a contact has no rows"
+        return (self.contact.force,)
+
     def effective_friction(self, mu: float) -> float:
         """mu' = max(mu - margin, 0): the circular cone the pyramid is inscribed in [-]."""
-        return max(float(mu) - self.margin, 0.0)
+        return effective_friction(float(mu), self.margin)
 
     def inner_coefficient(self, mu: float) -> float:
         """mu_in = mu' cos(pi/N): the apothem of the pyramid [-]."""
-        return self.effective_friction(mu) * self._cos_half
+        return inner_coefficient(float(mu), self.margin, self._cos_half)
+
+    @property
+    def cos_half(self) -> float:
+        """cos(pi/N) [-]."""
+        return self._cos_half
 
     def facet_normals(self, tangents: FloatArray) -> FloatArray:
         """(N, 3) unit tangential facet directions t_k in {W} for the basis T = [o, t]."""
         return (tangents @ self._cs).T
 
-    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``t_k^T - mu_in n^T`` on the lam columns; the right-hand side is 0."""
-        compiled_fill(self, data, M, v)  # v stays 0 (zeroed at construction)
-
-    def kernel_params(self) -> FloatArray:
-        """(margin, cos(pi/N), N, c_0, s_0, c_1, s_1, ...) with (c_k, s_k) the facet normals
-        in (o, t)."""
-        return self._kernel_params
+    def compute(self) -> None:
+        """Write ``t_k^T - mu_in n^T``; the right-hand side stays 0."""
+        c = self.contact
+        assert c is not None
+        pyramid_rows(c.normal, c.tangents, c.friction, self.margin, self._cos_half, self._csT,
+                     self.out[0])  # fmt: skip
 
     def margin_to_boundary(
         self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float
@@ -275,8 +297,9 @@ class FrictionPyramid(Constraint):
         A direction at angle alpha from ``normal`` is kept when alpha <= alpha_max =
         atan(mu'); otherwise it is replaced by the boundary direction in the same plane,
         ``cos(alpha_max) n + sin(alpha_max) w / |w|`` with ``w`` its tangential part (for a
-        direction along -n, where that plane is undefined, ``fallback`` gives the tangent).
-        That boundary direction is a vertex of the pyramid once ``o`` is aligned with ``w``.
+        direction along -n, where that plane is undefined, ``fallback`` gives the tangent);
+        :func:`qpfinger.geometry.closest_in_cone`. That boundary direction is a vertex of the
+        pyramid once ``o`` is aligned with ``w``.
 
         Args:
             direction: unit target direction in {W} (3 floats).
@@ -287,10 +310,10 @@ class FrictionPyramid(Constraint):
         Returns:
             (feasible unit direction as a tuple, was_clamped).
         """
-        return closest_feasible(
+        return closest_in_cone(
             vec(direction), vec(normal), self.effective_friction(mu), vec(fallback)
         )
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {"name": self.name, "kind": self.kind, "facets": self.facets, "margin": self.margin}

@@ -2,27 +2,44 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-import numpy as np
-
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.base import Task, compiled_fill
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Scope, Task
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from qpfinger.control.qp.contact import FingertipContact
+
+
+@kernel
+def pivot_rows(
+    J_c: FloatArray, v: FloatArray, dJc_v: FloatArray, p_c: FloatArray, anchor: FloatArray,
+    kp: float, kd: float, J: FloatArray, r: FloatArray,
+) -> None:  # fmt: skip
+    """J = J_c (3, nv) on qdd, r = -kd J_c v - dJ_c v - kp (p_c - p_c0) [m/s^2]."""
+    nv = J_c.shape[1]
+    for i in range(3):
+        vc = 0.0
+        for j in range(nv):
+            J[i, j] = J_c[i, j]
+            vc += J_c[i, j] * v[j]
+        b = -kd * vc - dJc_v[i]
+        if kp != 0.0:
+            b = b - kp * (p_c[i] - anchor[i])
+        r[i] = b
 
 
 class PivotTask(Task):
     """Contact-point acceleration task: the material point at the contact does not slide.
 
-    Residual (3 rows, [m/s^2]):
+    Residual (3 rows, [m/s^2]) over the chain's joint accelerations:
 
         J_c qdd + dJ_c v  -  ( -Kp (p_c - p_c0) - Kd v_c ),     v_c = J_c v,
 
-    with J_c the linear Jacobian of the contact point (``kinematics.J_v``, at the ESTIMATED
-    contact), ``p_c`` its position ``kinematics.p_point`` and ``p_c0`` the anchor
-    ``data.anchor``.
+    with J_c the linear Jacobian of the contact point (the contact's ``kinematics.J_v``, at
+    the ESTIMATED contact), ``p_c`` its position ``kinematics.p_point`` and ``p_c0`` the
+    contact's ``anchor``.
 
     A round fingertip cannot pivot about a material point of its skin without sinking into
     (or lifting off) the object: turning it about the contact is ROLLING, which moves the
@@ -42,10 +59,10 @@ class PivotTask(Task):
     turns the (estimation) error ``p_c - p_c0`` into a tangential force disturbance of about
     Lambda Kp (p_c - p_c0) (Lambda the operational-space inertia), which the force-direction
     loop has to fight. Kp = 0 is the recommended value; with Kd the task is the rigid-contact
-    acceleration model that keeps the QP's (qdd, lam) consistent with a contact that holds.
+    acceleration model that keeps the QP's (qdd, f) consistent with a contact that holds.
 
     Args:
-        layout: the variable layout.
+        contact: the contact.
         weight: weight [cost]/[m/s^2]^2.
         kp: position gain Kp on the slip displacement [1/s^2].
         kd: velocity gain Kd on the material point's velocity [1/s].
@@ -54,34 +71,36 @@ class PivotTask(Task):
     """
 
     name: ClassVar[str] = "pivot"
-    kernel_code: ClassVar[int | None] = kernels.PIVOT
+    scope: ClassVar[Scope] = "contact"
 
     def __init__(
         self,
-        layout: VariableLayout,
+        contact: FingertipContact,
         weight: float,
-        kp: float,
-        kd: float,
+        kp: float = 0.0,
+        kd: float = 40.0,
         anchor_reset: float = 0.004,
     ) -> None:
-        super().__init__(layout, weight, 3)
+        super().__init__(3, weight)
+        self.contact = contact
         self.kp = float(kp)
         self.kd = float(kd)
         self.anchor_reset = float(anchor_reset)
-        self._qdd = layout.qdd
         self._last_point: list[float] | None = None
+
+    def variables(self) -> tuple[str, ...]:
+        """The chain's joint accelerations."""
+        return (self.contact.chain.qdd,)
 
     def reset(self) -> None:
         """Forget the previous contact point (new episode or new contact)."""
         self._last_point = None
 
-    def kernel_params(self) -> FloatArray:
-        """(kp, kd)."""
-        return np.array([self.kp, self.kd])
-
-    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
-        """Write ``[J_c, 0, 0]`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
-        compiled_fill(self, data, A, b)
+    def compute(self) -> None:
+        """Write ``J_c`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
+        k = self.contact.kinematics
+        J, r = self.out
+        pivot_rows(k.J_v, k.v, k.dJv_v, k.p_point, self.contact.anchor, self.kp, self.kd, J, r)
 
     def update_anchor(
         self,
@@ -116,7 +135,7 @@ class PivotTask(Task):
             return True
         return False
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {
             "name": self.name,
