@@ -120,9 +120,7 @@ def tangent_basis(n: Vec3, hint: Vec3) -> tuple[Vec3, Vec3]:
 
 
 @kernel
-def angle_axis_between(
-    f: Vec3, f_d: Vec3, eps: float
-) -> tuple[int, float, float, float, Vec3]:
+def angle_axis_between(f: Vec3, f_d: Vec3, eps: float) -> tuple[int, float, float, float, Vec3]:
     """Angle and axis of the rotation taking the direction of ``f`` onto that of ``f_d``.
 
     With u = f/|f| and u_d = f_d/|f_d|: c = u . u_d (clamped to [-1, 1]), w = u x u_d,

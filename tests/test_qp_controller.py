@@ -81,7 +81,7 @@ def observation(
 
 def lam_of(controller: QPController) -> np.ndarray:
     assert controller.last_solution is not None
-    return controller.last_solution.x[controller.layout.lam]
+    return controller.last_solution.x[controller.force_slice]
 
 
 def angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -106,8 +106,7 @@ def test_direction_phase_starts_on_stable_contact_and_records_anchor(controller,
     tick = finger.tick(measured_tilt=0.2, desired_tilt=0.3)
     cmd = controller.compute(observation(tick))
     assert cmd.info["phase"] == "direction" and cmd.info["phase_change"] == "direction"
-    assert controller._data is not None
-    np.testing.assert_allclose(controller._data.anchor, tick.kinematics.p_point)
+    np.testing.assert_allclose(controller.contact.anchor, tick.kinematics.p_point)
     np.testing.assert_allclose(controller._first_direction, tick.measured)
     assert "fallback" not in cmd.info and cmd.info["target_clamped"] is False
     assert cmd.info["theta"] == pytest.approx(angle(tick.measured, tick.desired))

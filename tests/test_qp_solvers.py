@@ -11,44 +11,41 @@ from qpsolvers import Problem
 
 from qpfinger.control.controller import safe_torque
 from qpfinger.control.qp import (
-    FrictionPyramid,
+    Formulation,
     ProxsuiteWorkspace,
-    QPBuffers,
-    VariableLayout,
-    assemble,
+    QPRecipe,
     load_recipe,
     make_solver,
     valid_backends,
     validate_recipe,
 )
-from qpfinger.control.qp.synthetic import SyntheticFinger, SyntheticTick, qp_data, tilted
+from qpfinger.control.qp.synthetic import SyntheticFinger, SyntheticTick, apply_tick, tilted
 from qpfinger.exceptions import NoSolutionFound, UnknownNameError
 
-LAYOUT = VariableLayout(4)
 TOL = 1e-6  # agreement between solvers and constraint satisfaction (eps_abs is 1e-9)
 
 
 @pytest.fixture(scope="module")
-def formulation():
-    recipe = validate_recipe(load_recipe("qp_direction.toml"))
-    tasks, constraints = recipe.build(LAYOUT)
-    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-    return recipe, tasks, constraints, pyramid
+def recipe() -> QPRecipe:
+    return validate_recipe(load_recipe("qp_direction.toml"))
+
+
+@pytest.fixture()
+def formulation(recipe: QPRecipe) -> Formulation:
+    return recipe.build()
 
 
 def _problems(
-    formulation, ticks: list[SyntheticTick], random_anchor: bool = False
+    formulation: Formulation, ticks: list[SyntheticTick], random_anchor: bool = False
 ) -> list[Problem]:
     """The QPs of ``ticks``; the pivot anchor offset is fixed (as in a controller) unless
     ``random_anchor`` (independent random ticks)."""
-    _, tasks, constraints, pyramid = formulation
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
     rng = np.random.default_rng(0)
     out = []
     for tick in ticks:
-        data = qp_data(tick, pyramid, rng=rng if random_anchor else np.random.default_rng(0))
-        assemble(data, tasks, constraints, buffers)
-        out.append(buffers.snapshot())
+        apply_tick(formulation, tick, rng=rng if random_anchor else np.random.default_rng(0))
+        formulation.assemble()
+        out.append(formulation.snapshot())
     return out
 
 
@@ -61,11 +58,12 @@ def _random_ticks(n: int) -> list[SyntheticTick]:
     return ticks
 
 
-def _solver(formulation, backend: str):
-    recipe, _, constraints, _ = formulation
-    buffers = QPBuffers(LAYOUT, [], constraints)
-    opts = recipe.solver_options if backend.startswith("proxsuite") else {}
-    return make_solver(backend, n=11, n_eq=buffers.n_eq, n_in=buffers.n_in, box=True, options=opts)
+RECIPE_OPTIONS = validate_recipe(load_recipe("qp_direction.toml")).solver_options
+
+
+def _solver(formulation: Formulation, backend: str):
+    opts = RECIPE_OPTIONS if backend.startswith("proxsuite") else {}
+    return formulation.make_solver(backend, opts)
 
 
 def _check_feasible(p: Problem, x: np.ndarray, tol: float) -> None:
@@ -147,8 +145,8 @@ def test_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> N
 
 @pytest.mark.parametrize("backend", ["proxsuite_warm", "daqp"])
 def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend: str) -> None:
-    _, tasks, constraints, pyramid = formulation
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    pyramid = formulation.contacts[0].pyramid
+    V = formulation.variables
     solver = _solver(formulation, backend)
     rng = np.random.default_rng(7)
     fingers = [SyntheticFinger(n, seed=200 + i) for i, n in enumerate(("index", "thumb"))]
@@ -158,12 +156,12 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
         tick = f.tick(
             normal_force=float(rng.uniform(0.1, 4.0)), desired_tilt=float(rng.uniform(0, 3))
         )
-        data = qp_data(tick, pyramid, rng=rng)
+        data = apply_tick(formulation, tick, rng=rng)
         try:
-            x = solver.solve(assemble(data, tasks, constraints, buffers)).x
+            x = solver.solve(formulation.assemble()).x
         except NoSolutionFound:
             continue  # too much force for the torque limits: the controller falls back
-        lam, tau = x[LAYOUT.lam], x[LAYOUT.tau]
+        lam, tau = x[V.slice(data.force)], x[V.slice("tau")]
         assert pyramid.margin_to_boundary(lam, data.normal, data.tangents, data.friction) >= -TOL
         # ... hence inside the true cone of the friction estimate minus margin
         tangential = lam - (lam @ data.normal) * data.normal
@@ -175,22 +173,22 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
         assert max(f_min, 0.05) - TOL <= lam @ data.normal <= f_max + TOL
         # the dynamics hold: M qdd + h = tau - J^T lam
         kin = tick.kinematics
-        np.testing.assert_allclose(kin.M @ x[LAYOUT.qdd] + kin.h, tau - kin.J_v.T @ lam, atol=TOL)
+        np.testing.assert_allclose(kin.M @ x[V.slice("qdd")] + kin.h, tau - kin.J_v.T @ lam,
+                                   atol=TOL)  # fmt: skip
 
 
 @pytest.mark.parametrize(
     "backend", ["proxsuite_warm", "proxsuite_cold", "daqp", "qpsolvers:daqp", "qpsolvers:proxqp"]
 )
 def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulation, backend) -> None:
-    _, tasks, constraints, pyramid = formulation
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
     solver = _solver(formulation, backend)
     f = SyntheticFinger("index", seed=9)
-    feasible = qp_data(f.tick(), pyramid)
-    solver.solve(assemble(feasible, tasks, constraints, buffers))
+    feasible = f.tick()
+    apply_tick(formulation, feasible)
+    solver.solve(formulation.assemble())
     # 100 N of normal force (f_min = 50 N) is far beyond the fingertip's torque limits
-    infeasible = qp_data(f.tick(normal_force=100.0), pyramid)
-    problem = assemble(infeasible, tasks, constraints, buffers)
+    apply_tick(formulation, f.tick(normal_force=100.0))
+    problem = formulation.assemble()
     with pytest.raises(NoSolutionFound) as err:
         solver.solve(problem)
     exc = err.value
@@ -198,9 +196,10 @@ def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulatio
     assert isinstance(exc.problem, Problem)
     np.testing.assert_array_equal(exc.problem.P, problem.P)
     np.testing.assert_array_equal(exc.problem.h, problem.h)
-    assert exc.problem.P is not buffers.P  # a copy: the buffers are reused next tick
+    assert exc.problem.P is not formulation.P  # a copy: the arrays are reused next tick
     # and the next (feasible) tick is solved again
-    x = solver.solve(assemble(feasible, tasks, constraints, buffers)).x
+    apply_tick(formulation, feasible)
+    x = solver.solve(formulation.assemble()).x
     assert np.isfinite(x).all()
 
 

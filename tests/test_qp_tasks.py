@@ -10,26 +10,52 @@ import pytest
 from qpfinger.control.qp import (
     CONSTRAINTS,
     TASKS,
+    Chain,
     DynamicsConstraint,
+    FingertipContact,
     ForceDirectionTask,
+    Formulation,
     FrictionPyramid,
     JointLimits,
     NormalForceBounds,
     NormalForceTask,
     PivotTask,
-    QPBuffers,
     Regularization,
     RotationTask,
     TorqueBounds,
-    VariableLayout,
-    assemble,
+    Variables,
 )
-from qpfinger.control.qp.synthetic import SyntheticFinger, qp_data, tilted
+from qpfinger.control.qp.synthetic import SyntheticFinger, apply_tick, tilted
 from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import matrix_to_axis_angle
 
-LAYOUT = VariableLayout(4)
-QDD, LAM, TAU = LAYOUT.qdd, LAYOUT.lam, LAYOUT.tau
+V = Variables([("finger", 4)], ["finger"])
+QDD, LAM, TAU = V.slice("qdd"), V.slice("force:finger"), V.slice("tau")
+
+
+def owners() -> tuple[Chain, FingertipContact]:
+    """A chain of 4 joints and its contact (the owners of the blocks)."""
+    chain = Chain("finger", 4)
+    return chain, FingertipContact("finger", chain)
+
+
+def formulation_of(blocks: list) -> Formulation:
+    """The formulation of blocks built on one chain and one contact (from their owners)."""
+    chains, contacts = [], []
+    for b in blocks:
+        owner = getattr(b, "contact", None) or getattr(b, "chain", None)
+        chain = getattr(owner, "chain", owner)
+        if isinstance(chain, Chain) and chain not in chains:
+            chains.append(chain)
+            contacts += [c for c in chain.contacts if c not in contacts]
+    return Formulation(chains, contacts, blocks)
+
+
+def with_pyramid(facets: int = 4, margin: float = 0.1) -> tuple[Formulation, FrictionPyramid]:
+    """A formulation with just a friction pyramid (what apply_tick needs)."""
+    chain, contact = owners()
+    pyramid = FrictionPyramid(contact, facets, margin)
+    return formulation_of([pyramid, TorqueBounds(chain)]), pyramid
 
 
 @pytest.fixture(scope="module")
@@ -43,29 +69,30 @@ def thumb() -> SyntheticFinger:
 
 
 def all_blocks() -> tuple[list, list]:
+    chain, contact = owners()
     tasks = [
-        PivotTask(LAYOUT, 1e5, 400.0, 40.0),
-        RotationTask(LAYOUT, 1.0, 20.0, 9.0),
-        NormalForceTask(LAYOUT, 1e3),
-        ForceDirectionTask(LAYOUT, 1e3),
-        Regularization(LAYOUT, 1e-3, 1e-4, 1e-3),
+        PivotTask(contact, 1e5, 400.0, 40.0),
+        RotationTask(contact, 1.0, 20.0, 9.0),
+        NormalForceTask(contact, 1e3),
+        ForceDirectionTask(contact, 1e3),
+        Regularization(V, 1e-3, 1e-4, 1e-3),
     ]
     constraints = [
-        DynamicsConstraint(LAYOUT),
-        FrictionPyramid(LAYOUT, 4, 0.1),
-        NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05),
-        TorqueBounds(LAYOUT),
-        JointLimits(LAYOUT, 0.02),
+        DynamicsConstraint(chain),
+        FrictionPyramid(contact, 4, 0.1),
+        NormalForceBounds(contact, 0.5, 2.0, 0.05),
+        TorqueBounds(chain),
+        JointLimits(chain, 0.02),
     ]
     return tasks, constraints
 
 
 def test_layout() -> None:
-    assert LAYOUT.size == 11
+    assert V.size == 11
     assert (slice(0, 4), slice(4, 7), slice(7, 11)) == (QDD, LAM, TAU)
-    assert len(LAYOUT.names()) == 11
-    with pytest.raises(ValueError):
-        VariableLayout(0)
+    assert len(V.names()) == 11
+    with pytest.raises(ConfigError):
+        Variables([("finger", 0)])
 
 
 def test_registry_matches_classes() -> None:
@@ -87,10 +114,9 @@ COLUMNS = {
 
 def test_blocks_have_right_shapes_and_columns(finger: SyntheticFinger) -> None:
     tasks, constraints = all_blocks()
-    pyramid = constraints[1]
-    data = qp_data(finger.tick(), pyramid)
+    apply_tick(formulation_of(tasks + constraints), finger.tick())
     for t in tasks:
-        A, b = t.residual(data)
+        A, b = t.evaluate(V)
         assert A.shape == (t.dim, 11) and b.shape == (t.dim,), t.name
         assert t.row_weights().shape == (t.dim,)
         assert np.isfinite(A).all() and np.isfinite(b).all()
@@ -98,12 +124,12 @@ def test_blocks_have_right_shapes_and_columns(finger: SyntheticFinger) -> None:
             mask = np.ones(11, dtype=bool)
             mask[COLUMNS[t.name]] = False
             assert not A[:, mask].any(), f"{t.name} writes outside its variables"
-        P, q = t.cost(data)
+        P, q = t.cost(V)
         assert P.shape == (11, 11) and q.shape == (11,)
         np.testing.assert_allclose(P, P.T, atol=0)
         assert np.linalg.eigvalsh(P).min() > -1e-9 * max(1.0, np.abs(P).max())
     for c in constraints:
-        M, v = c.matrices(data)
+        M, v = c.evaluate(V)
         if c.kind == "bounds":
             assert M.shape == v.shape == (c.dim,)
             assert np.all(v >= M), c.name
@@ -117,19 +143,23 @@ def test_blocks_have_right_shapes_and_columns(finger: SyntheticFinger) -> None:
 
 def test_assembly_equals_sum_of_task_costs(finger: SyntheticFinger) -> None:
     tasks, constraints = all_blocks()
-    data = qp_data(finger.tick(), constraints[1])
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
-    problem = assemble(data, tasks, constraints, buffers)
-    P = sum(t.cost(data)[0] for t in tasks)
-    q = sum(t.cost(data)[1] for t in tasks)
+    formulation = formulation_of(tasks + constraints)
+    tick = finger.tick()
+    apply_tick(formulation, tick)
+    problem = formulation.assemble()
+    P = sum(t.cost(V)[0] for t in tasks)
+    q = sum(t.cost(V)[1] for t in tasks)
     np.testing.assert_allclose(problem.P, P, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(problem.q, q, rtol=1e-12, atol=1e-12)
     assert problem.A is not None and problem.G is not None
     assert problem.lb is not None and problem.ub is not None
     assert problem.A.shape == (4, 11) and problem.G.shape == (4 + 2, 11)
     assert np.all(np.isinf(problem.lb[LAM])) and np.all(np.isinf(problem.ub[LAM]))
-    # the slow path (fresh buffers) gives the same problem
-    fresh = assemble(data, tasks, constraints)
+    # a second formulation of fresh blocks gives the same problem
+    fresh_tasks, fresh_constraints = all_blocks()
+    other = formulation_of(fresh_tasks + fresh_constraints)
+    apply_tick(other, tick)
+    fresh = other.assemble()
     for name in ("P", "q", "A", "b", "G", "h", "lb", "ub"):
         np.testing.assert_array_equal(getattr(fresh, name), getattr(problem, name))
     # regularisation makes P positive definite: a unique solution
@@ -137,10 +167,9 @@ def test_assembly_equals_sum_of_task_costs(finger: SyntheticFinger) -> None:
 
 
 def test_overlapping_bounds_are_rejected() -> None:
+    chain, contact = owners()
     with pytest.raises(ConfigError, match="overlap"):
-        QPBuffers(
-            LAYOUT, [NormalForceTask(LAYOUT, 1.0)], [TorqueBounds(LAYOUT), TorqueBounds(LAYOUT)]
-        )
+        formulation_of([NormalForceTask(contact, 1.0), TorqueBounds(chain), TorqueBounds(chain)])
 
 
 # -- kinematics behind the tasks, against finite differences -------------------------------
@@ -161,8 +190,10 @@ def test_contact_jacobian_and_pivot_acceleration_match_finite_differences(
 ) -> None:
     f: SyntheticFinger = request.getfixturevalue(which)
     rng = np.random.default_rng(3)
-    pivot = PivotTask(LAYOUT, 1.0, 400.0, 40.0)
-    dyn = DynamicsConstraint(LAYOUT)
+    chain, contact = owners()
+    pivot = PivotTask(contact, 1.0, 400.0, 40.0)
+    dyn = DynamicsConstraint(chain)
+    formulation = formulation_of([pivot, dyn, FrictionPyramid(contact), TorqueBounds(chain)])
     for _ in range(5):
         v16 = np.zeros(16)
         v16[f.slice] = rng.normal(0.0, 2.0, 4)  # fast enough for dJ v to matter
@@ -177,14 +208,14 @@ def test_contact_jacobian_and_pivot_acceleration_match_finite_differences(
             for e in np.eye(4)
         ])  # fmt: skip
         np.testing.assert_allclose(kin.J_v, J_fd, atol=1e-8)
-        data = qp_data(tick, FrictionPyramid(LAYOUT))
-        M_dyn, _ = dyn.matrices(data)
+        data = apply_tick(formulation, tick)
+        M_dyn, _ = dyn.evaluate(V)
         np.testing.assert_allclose(M_dyn[:, LAM], J_fd.T, atol=1e-8)
         # pivot: A x - b + (the PD target) = contact-point acceleration J qdd + dJ v
         qdd = rng.normal(0.0, 5.0, 4)
         x = np.zeros(11)
         x[QDD] = qdd
-        A, b = pivot.residual(data)
+        A, b = pivot.evaluate(V)
         target = -400.0 * (kin.p_point - data.anchor) - 40.0 * (kin.J_v @ v)
         acc_model = A @ x - b + target
         hh = 1e-4
@@ -195,7 +226,9 @@ def test_contact_jacobian_and_pivot_acceleration_match_finite_differences(
 
 def test_rotation_task_matches_finite_differences(finger: SyntheticFinger) -> None:
     rng = np.random.default_rng(4)
-    task = RotationTask(LAYOUT, 1.0, 20.0, 9.0)
+    chain, contact = owners()
+    task = RotationTask(contact, 1.0, 20.0, 9.0)
+    formulation = formulation_of([task, FrictionPyramid(contact), TorqueBounds(chain)])
     for _ in range(5):
         v16 = np.zeros(16)
         v16[finger.slice] = rng.normal(0.0, 2.0, 4)
@@ -211,10 +244,10 @@ def test_rotation_task_matches_finite_differences(finger: SyntheticFinger) -> No
         np.testing.assert_allclose(kin.J_w @ v, axis * angle / (2 * h), atol=1e-7)
         # angular acceleration J_w qdd + dJ_w v vs d/dt (J_w(q(t)) qdot(t))
         qdd = rng.normal(0.0, 5.0, 4)
-        data = qp_data(tick, FrictionPyramid(LAYOUT))
+        data = apply_tick(formulation, tick)
         x = np.zeros(11)
         x[QDD] = qdd
-        A, b = task.residual(data)
+        A, b = task.evaluate(V)
         target = 20.0 * data.theta * data.axis - 9.0 * (kin.J_w @ v)
         alpha_model = A @ x - b + target
         hh = 1e-5
@@ -229,11 +262,13 @@ def test_rotation_task_matches_finite_differences(finger: SyntheticFinger) -> No
 
 def test_force_blocks_linear_maps(finger: SyntheticFinger) -> None:
     """Normal-force, direction and pyramid rows are the derivatives of their definitions."""
-    pyramid = FrictionPyramid(LAYOUT, 6, 0.1)
-    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
-    n, T, s = data.normal, data.tangents, data.direction_ratio.copy()
-    normal = NormalForceTask(LAYOUT, 1.0)
-    direction = ForceDirectionTask(LAYOUT, 1.0)
+    chain, contact = owners()
+    pyramid = FrictionPyramid(contact, 6, 0.1)
+    normal = NormalForceTask(contact, 1.0)
+    direction = ForceDirectionTask(contact, 1.0)
+    formulation = formulation_of([normal, direction, pyramid, TorqueBounds(chain)])
+    data = apply_tick(formulation, finger.tick(desired_tilt=0.3))
+    n, T, s = data.normal, data.tangents, data.ratio.copy()
 
     def definitions(lam: np.ndarray) -> np.ndarray:
         return np.concatenate([
@@ -242,9 +277,7 @@ def test_force_blocks_linear_maps(finger: SyntheticFinger) -> None:
             pyramid.facet_normals(T) @ lam - pyramid.inner_coefficient(data.friction) * (n @ lam),
         ])  # fmt: skip
 
-    A = np.vstack(
-        [normal.residual(data)[0], direction.residual(data)[0], pyramid.matrices(data)[0]]
-    )
+    A = np.vstack([normal.evaluate(V)[0], direction.evaluate(V)[0], pyramid.evaluate(V)[0]])
     lam0 = np.array([0.1, -0.2, 0.4])
     J_fd = np.column_stack([
         (definitions(lam0 + 1e-6 * e) - definitions(lam0 - 1e-6 * e)) / 2e-6 for e in np.eye(3)
@@ -254,14 +287,14 @@ def test_force_blocks_linear_maps(finger: SyntheticFinger) -> None:
     for f_n in (0.1, 0.5, 2.0):
         x = np.zeros(11)
         x[LAM] = f_n * (n + T @ s)
-        A_d, b_d = direction.residual(data)
+        A_d, b_d = direction.evaluate(V)
         np.testing.assert_allclose(A_d @ x - b_d, 0.0, atol=1e-12)
-        A_n, b_n = normal.residual(data)
+        A_n, b_n = normal.evaluate(V)
         assert (A_n @ x - b_n)[0] == pytest.approx(f_n - data.normal_force)
 
 
 def test_normal_force_bounds_rows() -> None:
-    bounds = NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05)
+    bounds = NormalForceBounds(owners()[1], 0.5, 2.0, 0.05)
     assert bounds.bounds(1.0) == (0.5, 2.0)
     assert bounds.bounds(0.01) == (0.05, 0.05)  # the floor wins, f_max >= f_min
 
@@ -271,7 +304,7 @@ def test_normal_force_bounds_rows() -> None:
 
 @pytest.mark.parametrize("facets", [3, 4, 8])
 def test_pyramid_is_inside_the_margin_cone_with_a_vertex_on_o(facets: int) -> None:
-    pyr = FrictionPyramid(LAYOUT, facets, 0.1)
+    pyr = FrictionPyramid(None, facets, 0.1)
     mu = 0.8
     mu_eff = 0.7
     n = np.array([0.0, 0.0, 1.0])
@@ -293,7 +326,7 @@ def test_pyramid_is_inside_the_margin_cone_with_a_vertex_on_o(facets: int) -> No
 
 
 def test_closest_feasible_direction() -> None:
-    pyr = FrictionPyramid(LAYOUT, 4, 0.1)
+    pyr = FrictionPyramid(None, 4, 0.1)
     n = np.array([0.0, 0.0, 1.0])
     fallback = np.array([1.0, 0.0, 0.0])
     alpha_max = math.atan(0.7)
@@ -326,7 +359,7 @@ def test_closest_feasible_direction() -> None:
 
 
 def test_clamp_ratio_and_correction() -> None:
-    pyr = FrictionPyramid(LAYOUT, 4, 0.1)
+    pyr = FrictionPyramid(None, 4, 0.1)
     mu_in = pyr.inner_coefficient(0.8)
     s, clamped = pyr.clamp_ratio((0.3, 0.0), 0.8)
     assert not clamped and s == (0.3, 0.0)
@@ -346,7 +379,7 @@ def test_clamp_ratio_and_correction() -> None:
 
 @pytest.mark.parametrize("facets", [4, 6])
 def test_project_ratio_is_the_closest_point_of_the_pyramid(facets: int) -> None:
-    pyr = FrictionPyramid(LAYOUT, facets, 0.1)
+    pyr = FrictionPyramid(None, facets, 0.1)
     mu = 0.8
     mu_in = pyr.inner_coefficient(mu)
     rng = np.random.default_rng(5)
@@ -377,7 +410,7 @@ def test_project_ratio_is_the_closest_point_of_the_pyramid(facets: int) -> None:
 
 
 def test_pivot_anchor_rolls_with_the_contact_and_measures_slip() -> None:
-    pivot = PivotTask(LAYOUT, 1.0, 400.0, 40.0, anchor_reset=0.004)
+    pivot = PivotTask(owners()[1], 1.0, 400.0, 40.0, anchor_reset=0.004)
     anchor = np.array([0.1, 0.0, 0.0])
     p = anchor.copy()
     dt = 0.003
@@ -409,11 +442,12 @@ def test_pivot_anchor_rolls_with_the_contact_and_measures_slip() -> None:
 
 def test_pivot_without_position_gain_ignores_the_anchor(finger: SyntheticFinger) -> None:
     tick = finger.tick()
-    data = qp_data(tick, FrictionPyramid(LAYOUT))
-    pivot = PivotTask(LAYOUT, 1.0, 0.0, 40.0)
-    A, b = pivot.residual(data)
+    chain, contact = owners()
+    pivot = PivotTask(contact, 1.0, 0.0, 40.0)
+    data = apply_tick(formulation_of([pivot, FrictionPyramid(contact), TorqueBounds(chain)]), tick)
+    A, b = pivot.evaluate(V)
     data.anchor[:] += 0.01
-    A2, b2 = pivot.residual(data)
+    A2, b2 = pivot.evaluate(V)
     np.testing.assert_array_equal(A, A2)
     np.testing.assert_array_equal(b, b2)
     kin = tick.kinematics
@@ -434,21 +468,22 @@ def test_rotation_orientation_servo(finger: SyntheticFinger) -> None:
         np.testing.assert_allclose(orientation_error(R_ref, R), axis * angle, atol=1e-9)
     assert orientation_error(np.eye(3), np.eye(3)) == (0.0, 0.0, 0.0)
     tick = finger.tick()
-    data = qp_data(tick, FrictionPyramid(LAYOUT))
+    chain, contact = owners()
+    plain = RotationTask(contact, 1.0, 20.0, 9.0)
+    servo = RotationTask(contact, 1.0, 20.0, 9.0, k_orientation=10.0)
+    data = apply_tick(formulation_of([plain, FrictionPyramid(contact), TorqueBounds(chain)]), tick)
     kin = tick.kinematics
     data.orientation[:] = axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), 0.1) @ kin.R_WE
-    plain = RotationTask(LAYOUT, 1.0, 20.0, 9.0)
-    servo = RotationTask(LAYOUT, 1.0, 20.0, 9.0, k_orientation=10.0)
-    _, b0 = plain.residual(data)
-    _, b1 = servo.residual(data)
+    _, b0 = plain.evaluate(V)
+    _, b1 = servo.evaluate(V)
     np.testing.assert_allclose(b1 - b0, 10.0 * np.array([0.0, 0.1, 0.0]), atol=1e-12)
 
 
 def test_pyramid_rejects_bad_parameters() -> None:
     with pytest.raises(ConfigError, match="facets"):
-        FrictionPyramid(LAYOUT, 2)
+        FrictionPyramid(None, 2)
     with pytest.raises(ConfigError, match="margin"):
-        FrictionPyramid(LAYOUT, 4, -0.1)
+        FrictionPyramid(None, 4, -0.1)
 
 
 # -- joint limits and torque bounds ---------------------------------------------------------
@@ -457,7 +492,7 @@ def test_pyramid_rejects_bad_parameters() -> None:
 def test_joint_limit_bounds_keep_the_joints_inside_over_the_horizon(
     finger: SyntheticFinger,
 ) -> None:
-    jl = JointLimits(LAYOUT, horizon=0.02, max_acceleration=1e6)
+    jl = JointLimits(None, horizon=0.02, max_acceleration=1e6)
     lim = finger.limits
     rng = np.random.default_rng(5)
     dt = jl.horizon
@@ -486,75 +521,78 @@ def test_joint_limit_bounds_keep_the_joints_inside_over_the_horizon(
     pred = q + v * dt
     np.testing.assert_allclose(hi, 2 * (lim.q_max - pred) / dt**2)
     # the cap keeps them finite
-    capped = JointLimits(LAYOUT, horizon=0.001, max_acceleration=100.0)
+    capped = JointLimits(None, horizon=0.001, max_acceleration=100.0)
     lo_list, hi_list = capped.acceleration_bounds(lim.q_max + 1.0, np.zeros(4), lim)
     assert max(map(abs, lo_list)) <= 100.0 and max(map(abs, hi_list)) <= 100.0
 
 
 def test_torque_bounds(finger: SyntheticFinger) -> None:
-    data = qp_data(finger.tick(), FrictionPyramid(LAYOUT))
-    lo, hi = TorqueBounds(LAYOUT, 0.9).matrices(data)
+    chain, contact = owners()
+    bounds = TorqueBounds(chain, 0.9)
+    apply_tick(formulation_of([FrictionPyramid(contact), bounds]), finger.tick())
+    lo, hi = bounds.evaluate(V)
     np.testing.assert_allclose(hi, 0.9 * finger.limits.tau_max)
     np.testing.assert_allclose(lo, -0.9 * finger.limits.tau_max)
     with pytest.raises(ConfigError):
-        TorqueBounds(LAYOUT, 1.5)
+        TorqueBounds(owners()[0], 1.5)
 
 
 def test_regularization_cost() -> None:
-    reg = Regularization(LAYOUT, 1e-3, 1e-4, 1e-2)
-    data = None  # the regularisation does not read the data
-    P, q = reg.cost(data)  # type: ignore[arg-type]
+    reg = Regularization(V, 1e-3, 1e-4, 1e-2)
+    P, q = reg.cost(V)  # the regularisation reads no tick data
     expected = np.diag([1e-3] * 4 + [1e-4] * 3 + [1e-2] * 4) * 2.0
     np.testing.assert_allclose(P, expected)
     assert not q.any()
     with pytest.raises(ConfigError):
-        Regularization(LAYOUT, -1.0, 0.0, 0.0)
+        Regularization(V, -1.0, 0.0, 0.0)
 
 
 def test_force_direction_feedback_is_closed_on_the_measured_direction(
     finger: SyntheticFinger,
 ) -> None:
-    pyramid = FrictionPyramid(LAYOUT, 4, 0.1)
-    task = ForceDirectionTask(LAYOUT, 1.0, kp=0.5, ki=2.0, max_correction=0.5)
-    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
+    chain, contact = owners()
+    pyramid = FrictionPyramid(contact, 4, 0.1)
+    task = ForceDirectionTask(contact, 1.0, kp=0.5, ki=2.0, max_correction=0.5)
+    data = apply_tick(formulation_of([task, pyramid, TorqueBounds(chain)]),
+                      finger.tick(desired_tilt=0.3))  # fmt: skip
     n, o, t = data.normal, data.tangents[:, 0], data.tangents[:, 1]
     target = tilted(n, 0.3, 0.0)
     target = math.cos(0.3) * n + math.sin(0.3) * o  # tangential part along o
     s_d = math.tan(0.3)
     # measured = target: no correction, the ratio is the feed-forward
-    assert not task.update_target(data, target, target, 0.01, pyramid)
-    np.testing.assert_allclose(data.direction_ratio, [s_d, 0.0], atol=1e-12)
+    assert not task.update_target(target, target, 0.01, pyramid)
+    np.testing.assert_allclose(data.ratio, [s_d, 0.0], atol=1e-12)
     # no measurement: feed-forward only
     task.reset()
-    task.update_target(data, target, None, 0.01, pyramid)
-    np.testing.assert_allclose(data.direction_ratio, [s_d, 0.0], atol=1e-12)
+    task.update_target(target, None, 0.01, pyramid)
+    np.testing.assert_allclose(data.ratio, [s_d, 0.0], atol=1e-12)
     # measured less tilted than desired (e.g. the model overestimates the tangential force):
     # the correction asks for MORE tangential force, and the integral grows with new samples
     task.reset()
     measured = math.cos(0.2) * n + math.sin(0.2) * o
     error = s_d - math.tan(0.2)
-    task.update_target(data, target, measured, 0.0, pyramid)  # no new sample: P only
-    np.testing.assert_allclose(data.direction_ratio, [s_d + 0.5 * error, 0.0], atol=1e-12)
+    task.update_target(target, measured, 0.0, pyramid)  # no new sample: P only
+    np.testing.assert_allclose(data.ratio, [s_d + 0.5 * error, 0.0], atol=1e-12)
     ratios = []
     for _ in range(5):
-        task.update_target(data, target, measured, 0.01, pyramid)
-        ratios.append(data.direction_ratio[0])
+        task.update_target(target, measured, 0.01, pyramid)
+        ratios.append(data.ratio[0])
     assert np.all(np.diff(ratios) > 0.0)
     np.testing.assert_allclose(ratios[-1], s_d + 0.5 * error + 2.0 * 5 * 0.01 * error, atol=1e-12)
-    assert abs(data.direction_ratio[1]) < 1e-12
+    assert abs(data.ratio[1]) < 1e-12
     # an error along t is corrected along t
     task.reset()
     side = tilted(n, 0.3, 0.0)
     side = math.cos(0.3) * n + math.sin(0.3) * (math.cos(0.2) * o - math.sin(0.2) * t)
-    task.update_target(data, target, side, 0.01, pyramid)
-    assert data.direction_ratio[1] > 0.0
+    task.update_target(target, side, 0.01, pyramid)
+    assert data.ratio[1] > 0.0
     # anti-windup: a target on the cone boundary with a measurement that asks for more is
     # clamped into the pyramid and the integral does not grow
     task.reset()
     edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o
     for _ in range(50):
-        assert task.update_target(data, edge, n, 0.01, pyramid)
-    assert pyramid.margin_to_boundary(n + data.tangents @ data.direction_ratio, n,
+        assert task.update_target(edge, n, 0.01, pyramid)
+    assert pyramid.margin_to_boundary(n + data.tangents @ data.ratio, n,
                                       data.tangents, data.friction) >= -1e-12  # fmt: skip
     np.testing.assert_allclose(task._integral_W, 0.0, atol=1e-12)
 
@@ -564,9 +602,11 @@ def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFin
     too tangential asks for a correction with a sideways part: the integral's share is
     shortened into the pyramid, never frozen, so it keeps moving the ratio inward and
     sideways with every new sample; when the error changes sign the ratio follows at once."""
-    pyramid = FrictionPyramid(LAYOUT, 4, 0.1)
-    task = ForceDirectionTask(LAYOUT, 1.0, kp=0.3, ki=3.0, max_correction=0.5)
-    data = qp_data(finger.tick(desired_tilt=0.3), pyramid)
+    chain, contact = owners()
+    pyramid = FrictionPyramid(contact, 4, 0.1)
+    task = ForceDirectionTask(contact, 1.0, kp=0.3, ki=3.0, max_correction=0.5)
+    data = apply_tick(formulation_of([task, pyramid, TorqueBounds(chain)]),
+                      finger.tick(desired_tilt=0.3))  # fmt: skip
     n, o, t = data.normal, data.tangents[:, 0], data.tangents[:, 1]
     mu_in = pyramid.inner_coefficient(data.friction)
     edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o  # a vertex
@@ -576,24 +616,24 @@ def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFin
     measured /= np.linalg.norm(measured)
     ratios = []
     for _ in range(40):
-        task.update_target(data, edge, measured, 1.0 / 150.0, pyramid)
-        ratios.append(data.direction_ratio.copy())
-        rows = pyramid.facet_normals(data.tangents) @ (n + data.tangents @ data.direction_ratio)
+        task.update_target(edge, measured, 1.0 / 150.0, pyramid)
+        ratios.append(data.ratio.copy())
+        rows = pyramid.facet_normals(data.tangents) @ (n + data.tangents @ data.ratio)
         assert rows.max() <= mu_in + 1e-9  # always inside the pyramid
     ratios = np.array(ratios)
     assert np.all(np.diff(ratios[:, 0]) < 0.0)  # ever less tangential along o ...
     assert np.all(np.diff(ratios[:, 1]) < 0.0)  # ... and turning away from the side error
     assert np.linalg.norm(task._integral_W) > 0.0
     # the error flips (now not tangential enough): the ratio moves back out at once
-    before = data.direction_ratio.copy()
-    task.update_target(data, edge, n, 1.0 / 150.0, pyramid)
-    assert data.direction_ratio[0] > before[0]
+    before = data.ratio.copy()
+    task.update_target(edge, n, 1.0 / 150.0, pyramid)
+    assert data.ratio[0] > before[0]
 
 
 def _expected_rows(data, tasks, constraints):  # type: ignore[no-untyped-def]
     """Every shipped block's rows written out in numpy, independently of the kernels."""
-    kin, lim = data.kinematics, data.limits
-    n, T, s = data.normal, data.tangents, data.direction_ratio
+    kin, lim = data.kinematics, data.chain.limits
+    n, T, s = data.normal, data.tangents, data.ratio
     pivot, rotation = tasks[0], tasks[1]
     _, pyramid, nbounds, tbounds, jl = constraints
     A_c = np.zeros((3 + 3 + 1 + 2 + 11, 11))
@@ -651,31 +691,32 @@ def test_compiled_assembly_matches_the_formulas_in_numpy(
     """The compiled blocks against each block's maths written in numpy, over many ticks
     (position gain on the pivot, orientation servo, friction below the margin, joints near
     their limits, outside-the-cone targets)."""
+    chain, contact = owners()
     tasks = [
-        PivotTask(LAYOUT, 1e5, 400.0, 40.0),
-        RotationTask(LAYOUT, 1.0, 20.0, 9.0, k_orientation=10.0),
-        NormalForceTask(LAYOUT, 1e3),
-        ForceDirectionTask(LAYOUT, 1e3),
-        Regularization(LAYOUT, 1e-3, 1e-4, 1e-3),
+        PivotTask(contact, 1e5, 400.0, 40.0),
+        RotationTask(contact, 1.0, 20.0, 9.0, k_orientation=10.0),
+        NormalForceTask(contact, 1e3),
+        ForceDirectionTask(contact, 1e3),
+        Regularization(V, 1e-3, 1e-4, 1e-3),
     ]
     constraints = [
-        DynamicsConstraint(LAYOUT),
-        FrictionPyramid(LAYOUT, 5, 0.1),
-        NormalForceBounds(LAYOUT, 0.5, 2.0, 0.05),
-        TorqueBounds(LAYOUT, 0.8),
-        JointLimits(LAYOUT, 0.02),
+        DynamicsConstraint(chain),
+        FrictionPyramid(contact, 5, 0.1),
+        NormalForceBounds(contact, 0.5, 2.0, 0.05),
+        TorqueBounds(chain, 0.8),
+        JointLimits(chain, 0.02),
     ]
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    formulation = formulation_of(tasks + constraints)
     rng = np.random.default_rng(5)
     for k, tick in enumerate(finger.trajectory(40) + thumb.trajectory(40)):
-        data = qp_data(tick, constraints[1], rng=rng)
+        data = apply_tick(formulation, tick, rng=rng)
         data.theta = float(rng.uniform(0.0, 1.0))
         data.axis[:] = tilted(data.normal, 1.5, float(rng.uniform(0, 6)))
         data.orientation[:] = tick.kinematics.R_WE @ _rotation_about(rng.normal(size=3), 0.2)
-        data.direction_ratio[:] = rng.normal(scale=0.3, size=2)
+        data.ratio[:] = rng.normal(scale=0.3, size=2)
         if k % 4 == 0:
             data.friction = 0.05  # below the pyramid's margin: mu_in = 0
-        problem = assemble(data, tasks, constraints, buffers)
+        problem = formulation.assemble()
         for name, value in _expected_rows(data, tasks, constraints).items():
             got = getattr(problem, name)
             scale = max(1.0, float(np.abs(value[np.isfinite(value)]).max()))
@@ -695,54 +736,63 @@ def test_a_python_block_assembles_with_the_compiled_ones(finger: SyntheticFinger
 
     class ForceReference(Task):
         name = "force_reference"
+        scope = "contact"
 
-        def __init__(self) -> None:
-            super().__init__(LAYOUT, 10.0, 3)
+        def __init__(self, contact: FingertipContact) -> None:
+            super().__init__(3, 10.0)
+            self.contact = contact
 
-        def fill(self, data, A, b) -> None:  # type: ignore[no-untyped-def]
-            A[:, LAM] = np.eye(3)
-            b[:] = data.normal_force * data.normal
+        def variables(self) -> tuple[str, ...]:
+            return (self.contact.force,)
 
+        def compute(self) -> None:
+            J, r = self.out
+            J[:] = np.eye(3)
+            r[:] = self.contact.normal_force * self.contact.normal
+
+    tick = finger.tick()
     tasks, constraints = all_blocks()
-    data = qp_data(finger.tick(), constraints[1])
-    plain = assemble(data, tasks, constraints, QPBuffers(LAYOUT, tasks, constraints))
-    P0, q0 = plain.P.copy(), plain.q.copy()
-    extra = ForceReference()
-    mixed_tasks = [*tasks[:2], extra, *tasks[2:]]
-    mixed = assemble(data, mixed_tasks, constraints, QPBuffers(LAYOUT, mixed_tasks, constraints))
-    P_extra, q_extra = extra.cost(data)
+    plain_f = formulation_of(tasks + constraints)
+    apply_tick(plain_f, tick)
+    plain = plain_f.assemble()
+    mixed_tasks, mixed_constraints = all_blocks()
+    extra = ForceReference(mixed_constraints[1].contact)
+    mixed_f = formulation_of([*mixed_tasks[:2], extra, *mixed_tasks[2:], *mixed_constraints])
+    apply_tick(mixed_f, tick)
+    mixed = mixed_f.assemble()
+    P_extra, q_extra = extra.cost(V)
     assert np.abs(P_extra).max() > 0.0
-    np.testing.assert_allclose(mixed.P, P0 + P_extra, rtol=1e-13, atol=1e-9)
-    np.testing.assert_allclose(mixed.q, q0 + q_extra, rtol=1e-13, atol=1e-9)
+    np.testing.assert_allclose(mixed.P, plain.P + P_extra, rtol=1e-13, atol=1e-9)
+    np.testing.assert_allclose(mixed.q, plain.q + q_extra, rtol=1e-13, atol=1e-9)
     for name in ("A", "b", "G", "h", "lb", "ub"):
         np.testing.assert_array_equal(getattr(mixed, name), getattr(plain, name))
 
 
 def test_arrays_of_the_wrong_shape_are_rejected_before_the_kernels(finger: SyntheticFinger) -> None:
-    """The compiled blocks do not check bounds: a tick whose arrays do not fit the layout
-    raises a clear InputError instead of reading or writing past them."""
+    """The compiled blocks do not check bounds: a tick whose arrays do not fit the chain
+    raises a clear InputError (the chain keeps nothing of it) instead of reading or writing
+    past them."""
     from dataclasses import replace
 
     from qpfinger.exceptions import InputError
 
     tasks, constraints = all_blocks()
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
-    good = qp_data(finger.tick(), constraints[1])
-    kin = good.kinematics
-    bad_kinematics = {
-        "h": np.zeros(3), "J_v": np.zeros((3, 3)), "M": np.zeros((4, 5)),
-        "dJw_v": np.zeros(2), "R_WE": np.eye(2), "q": np.zeros(5),
-    }  # fmt: skip
-    for field, value in bad_kinematics.items():
-        data = qp_data(finger.tick(), constraints[1])
-        data.kinematics = replace(kin, **{field: value})
+    formulation = formulation_of(tasks + constraints)
+    chain = formulation.chains[0]
+    good = finger.tick()
+    apply_tick(formulation, good)
+    kin, limits = good.kinematics, good.limits
+    bad_kinematics = [
+        ("h", np.zeros(3)), ("J_v", np.zeros((3, 3))), ("M", np.zeros((4, 5))),
+        ("dJw_v", np.zeros(2)), ("R_WE", np.eye(2)), ("q", np.zeros(5)),
+        ("v", np.zeros(4, dtype=np.float32)), ("M", np.zeros((4, 4, 1))),
+    ]  # fmt: skip
+    for field, value in bad_kinematics:
         with pytest.raises(InputError, match="shapes"):
-            assemble(data, tasks, constraints, buffers)
-        with pytest.raises(InputError, match="shapes"):
-            tasks[0].residual(data)
-    data = qp_data(finger.tick(), constraints[1])
-    data.limits = replace(data.limits, tau_max=np.zeros(3))
+            chain.update(replace(kin, **{field: value}), limits)
+        assert chain.kinematics is kin  # nothing of the bad tick was kept
     with pytest.raises(InputError, match="shapes"):
-        assemble(data, tasks, constraints, buffers)
+        chain.update(kin, replace(limits, tau_max=np.zeros(3)))
     # and a good tick still assembles
-    assert np.isfinite(assemble(good, tasks, constraints, buffers).P).all()
+    chain.update(kin, limits)
+    assert np.isfinite(formulation.assemble().P).all()

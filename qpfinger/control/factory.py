@@ -1,18 +1,20 @@
-"""Formulation recipes (``formulations/*.toml``) and the controllers they build.
+"""The controllers that formulation recipes build.
 
 A recipe's ``controller`` key chooses the family: ``"paper_proportional"`` (the baseline) or
-``"qp"`` (a QP formulation); the rest of the recipe is the family's parameters.
+``"qp"`` (a QP formulation); the rest of the recipe is the family's parameters, checked by the
+family's own validator. Recipes are read by :func:`qpfinger.control.recipe.load_recipe`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from qpfinger.control.controller import Controller
-from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
-from qpfinger.resources import data_dir, read_toml, resolve_user_path
+from qpfinger.control.recipe import load_recipe, strip_meta
+from qpfinger.exceptions import DataFileError, UnknownNameError
+from qpfinger.resources import data_dir
 
 
 def _paper(recipe: dict[str, Any]) -> Controller:
@@ -33,34 +35,19 @@ CONTROLLER_FAMILIES: dict[str, Callable[[dict[str, Any]], Controller]] = {
 }
 
 
-def load_formulation(path: str | Path) -> dict[str, Any]:
-    """Read a recipe TOML (a path, or a file name inside ``formulations/``).
+def build_controller(recipe: Mapping[str, Any] | str | Path) -> Controller:
+    """Build the controller of a recipe (a dict, or a path/name of a recipe file).
 
     Raises:
-        DataFileError: missing file.
-        ConfigError: malformed TOML or no valid ``controller`` key.
+        UnknownNameError: the ``controller`` family is not one of :data:`CONTROLLER_FAMILIES`.
+        ConfigError, DataFileError: see :func:`~qpfinger.control.recipe.load_recipe` and the
+            family's validator.
     """
-    p = resolve_user_path(path, "formulations")
-    recipe = read_toml(p, "formulation")
-    family = recipe.get("controller")
-    if family not in CONTROLLER_FAMILIES:
-        raise ConfigError(
-            f"formulation {p}: 'controller' must be one of {', '.join(CONTROLLER_FAMILIES)}, "
-            f"got {family!r}"
-        )
-    recipe.setdefault("name", p.stem)
-    recipe["_path"] = str(p)
-    return recipe
-
-
-def build_controller(recipe: dict[str, Any] | str | Path) -> Controller:
-    """Build the controller of a recipe (a dict, or a path/name of a recipe file)."""
-    r = load_formulation(recipe) if isinstance(recipe, (str, Path)) else dict(recipe)
+    r = load_recipe(recipe) if isinstance(recipe, (str, Path)) else dict(recipe)
     family = r.get("controller")
     if family not in CONTROLLER_FAMILIES:
         raise UnknownNameError("controller family", family, CONTROLLER_FAMILIES)
-    r.pop("_path", None)
-    return CONTROLLER_FAMILIES[str(family)](r)
+    return CONTROLLER_FAMILIES[str(family)](strip_meta(r))
 
 
 def default_formulations() -> list[Path]:

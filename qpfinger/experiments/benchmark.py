@@ -290,34 +290,22 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
     Returns:
         (stages, extras) with extras the mean iteration counts and the problem size.
     """
-    from qpfinger.control.qp import (
-        FrictionPyramid,
-        QPBuffers,
-        VariableLayout,
-        assemble,
-        load_recipe,
-        make_solver,
-        validate_recipe,
-    )
-    from qpfinger.control.qp.synthetic import qp_data
+    from qpfinger.control.qp import load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp.synthetic import apply_tick
 
     recipe = validate_recipe(load_recipe(QP_RECIPE))
-    layout = VariableLayout(4)
-    tasks, constraints = recipe.build(layout)
-    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-    buffers = QPBuffers(layout, tasks, constraints)
+    formulation = recipe.build()
+    chain = formulation.chains[0]
+    nx = formulation.variables.size
     dims: dict[str, Any] = {
-        "n": layout.size, "n_eq": buffers.n_eq, "n_in": buffers.n_in, "box": True,
+        "n": nx, "n_eq": formulation.n_eq, "n_in": formulation.n_in, "box": True,
     }  # fmt: skip
-    datas = [
-        [qp_data(t, pyramid, rng=np.random.default_rng(settings.seed)) for t in traj]
-        for traj in _qp_trajectories(settings)
-    ]
+    trajectories = _qp_trajectories(settings)
     clock = _Clock()
     iterations: dict[str, list[int]] = {"fast": [], "cold": []}
     perf = time.perf_counter_ns
     for rnd in range(settings.qp_rounds + 1):  # round 0: warm-up
-        for traj in datas:
+        for traj in trajectories:
             paths = {
                 "qp_solve_fast": make_solver("proxsuite_warm", **dims,
                                              options=recipe.solver_options),
@@ -329,9 +317,13 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
             }  # fmt: skip
             gc.disable()
             try:
-                for data in traj:
+                for tick in traj:
+                    # the contact's data as the controller would set it (not timed)
+                    apply_tick(formulation, tick, rng=np.random.default_rng(settings.seed),
+                               update_chain=False)  # fmt: skip
                     t0 = perf()
-                    problem = assemble(data, tasks, constraints, buffers)
+                    chain.update(tick.kinematics, tick.limits)
+                    problem = formulation.assemble()
                     t1 = perf()
                     if rnd:
                         clock.add("qp_assembly", (t1 - t0) * 1e-3)
@@ -348,10 +340,10 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
             finally:
                 gc.enable()
     extras = {
-        "variables": layout.size,
-        "equalities": buffers.n_eq,
-        "inequalities": buffers.n_in,
-        "bounds": layout.size,
+        "variables": nx,
+        "equalities": formulation.n_eq,
+        "inequalities": formulation.n_in,
+        "bounds": nx,
         "iterations_fast_mean": round(float(np.mean(iterations["fast"])), 2),
         "iterations_cold_mean": round(float(np.mean(iterations["cold"])), 2),
     }
@@ -550,93 +542,28 @@ def _finger_ticks(n_ticks: int, seed: int) -> dict[str, list[Any]]:
     return out
 
 
-class StackedQP:
-    """One block-diagonal QP for several fingers, on one persistent warm proxsuite object.
-
-    The fingers of the hand are independent chains on a fixed palm, so the stacked QP is the
-    per-finger QPs side by side: P, A, G block-diagonal, the vectors concatenated. Each tick
-    copies every finger's assembled blocks into the stacked arrays and solves once.
-
-    Args:
-        buffers: the per-finger :class:`~qpfinger.control.qp.QPBuffers` (same formulation).
-        options: proxsuite options (the recipe's).
-    """
-
-    def __init__(self, buffers: Sequence[Any], options: dict[str, Any]) -> None:
-        from qpsolvers import Problem
-
-        from qpfinger.control.qp import make_solver
-
-        b0 = buffers[0]
-        self.k = len(buffers)
-        nx, ne, ni = b0.layout.size, b0.n_eq, b0.n_in
-        self.nx, self.ne, self.ni = nx, ne, ni
-        k = self.k
-        self.P = np.zeros((k * nx, k * nx))
-        self.q = np.zeros(k * nx)
-        self.A = np.zeros((k * ne, k * nx))
-        self.b = np.zeros(k * ne)
-        self.G = np.zeros((k * ni, k * nx))
-        self.h = np.zeros(k * ni)
-        self.lb = np.zeros(k * nx)
-        self.ub = np.zeros(k * nx)
-        self.problem = Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
-        self.solver = make_solver("proxsuite_warm", n=k * nx, n_eq=k * ne, n_in=k * ni,
-                                  box=True, options=options)  # fmt: skip
-        self._views = []
-        for i in range(k):
-            x = slice(i * nx, (i + 1) * nx)
-            e = slice(i * ne, (i + 1) * ne)
-            g = slice(i * ni, (i + 1) * ni)
-            self._views.append((self.P[x, x], self.q[x], self.A[e, x], self.b[e], self.G[g, x],
-                                self.h[g], self.lb[x], self.ub[x]))  # fmt: skip
-
-    def solve(self, problems: Sequence[Any]) -> list[np.ndarray]:
-        """Copy the fingers' problems in, solve once, return each finger's x."""
-        for p, (P, q, A, b, G, h, lb, ub) in zip(problems, self._views, strict=True):
-            P[:] = p.P
-            q[:] = p.q
-            A[:] = p.A
-            b[:] = p.b
-            G[:] = p.G
-            h[:] = p.h
-            lb[:] = p.lb
-            ub[:] = p.ub
-        x = self.solver.solve(self.problem).x
-        return [x[i * self.nx : (i + 1) * self.nx] for i in range(self.k)]
-
-
 def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
     """The tick with 1, 2, 4 fingers: per-finger QPs vs one stacked QP, and whole ticks.
 
     * ``qp_per_finger``: HandModel.update + per finger (finger_kinematics + assemble + warm
       solve of its 11-variable QP);
-    * ``qp_stacked``: HandModel.update + per finger (finger_kinematics + assemble) + one warm
-      solve of the stacked 11N-variable QP;
+    * ``qp_stacked``: HandModel.update + per finger (finger_kinematics + chain update) + the
+      assembly and one warm solve of ONE formulation of the N fingers (N chains, N contacts,
+      11N variables: :class:`~qpfinger.control.qp.Formulation` with several chains);
     * ``per_finger_qp``: the whole tick as the loop would run it for N fingers at once, every
       fingertip with a new frame: HandModel.update + per finger (tip pose, estimation,
       stability, finger_kinematics, ``QPController.compute``). The frames are synthetic
       presses, which the classifier does not always call stable: its output is computed
       (and timed) but the observation says stable, so that every finger runs its QP.
     """
-    from qpfinger.control.qp import (
-        FrictionPyramid,
-        QPBuffers,
-        QPController,
-        VariableLayout,
-        assemble,
-        load_recipe,
-        make_solver,
-        validate_recipe,
-    )
-    from qpfinger.control.qp.synthetic import qp_data
+    from qpfinger.control.qp import Formulation, QPController, load_recipe, validate_recipe
+    from qpfinger.control.qp.synthetic import apply_tick
     from qpfinger.stability import StabilityClassifier
     from qpfinger.tactile import ContactEstimator, TactileSensorSettings, TaxelLayout, XelaSensor
 
     n = settings.scaling_ticks
     ticks = _finger_ticks(n, settings.seed)
     recipe = validate_recipe(load_recipe(QP_RECIPE))
-    layout = VariableLayout(4)
     slices = {f: hand.description.finger_slice(f) for f in FINGERS}
     q16 = np.zeros((n, 16))
     v16 = np.zeros((n, 16))
@@ -647,20 +574,20 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"qp_per_finger": {}, "qp_stacked": {}, "per_finger_qp": {}}
     perf = time.perf_counter_ns
 
-    # (1) and (2): the QP part, separate vs stacked
+    def load(formulation: Formulation, f: str, k: int) -> None:
+        """Finger f's tick k into its contact (the data a controller would set; not timed)."""
+        apply_tick(formulation, ticks[f][k], contact=f, rng=np.random.default_rng(settings.seed),
+                   update_chain=False)  # fmt: skip
+
+    # (1) and (2): the QP part, one formulation per finger vs one formulation of all of them
     for count, fingers in FINGER_SETS.items():
-        blocks = {}
-        for f in fingers:
-            tasks, constraints = recipe.build(layout)
-            pyr = next(c for c in constraints if isinstance(c, FrictionPyramid))
-            buf = QPBuffers(layout, tasks, constraints)
-            datas = [qp_data(t, pyr, rng=np.random.default_rng(settings.seed)) for t in ticks[f]]
-            blocks[f] = (tasks, constraints, buf, datas)
-        dims: dict[str, Any] = {"n": layout.size, "n_eq": blocks[fingers[0]][2].n_eq,
-                "n_in": blocks[fingers[0]][2].n_in, "box": True}  # fmt: skip
-        separate = {f: make_solver("proxsuite_warm", **dims, options=recipe.solver_options)
+        single = {f: recipe.build(chains=[(f, 4)]) for f in fingers}
+        together = recipe.build(chains=[(f, 4) for f in fingers])
+        separate = {f: single[f].make_solver("proxsuite_warm", recipe.solver_options)
                     for f in fingers}  # fmt: skip
-        stacked = StackedQP([blocks[f][2] for f in fingers], dict(recipe.solver_options))
+        stacked = together.make_solver("proxsuite_warm", recipe.solver_options)
+        tau = {f: together.variables.slice(f"tau:{f}") for f in fingers}
+        tau1 = single[fingers[0]].variables.slice(f"tau:{fingers[0]}")
         sep_t: list[float] = []
         stk_t: list[float] = []
         max_dx = 0.0
@@ -668,31 +595,32 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
         try:
             for rnd in range(2):
                 for k in range(n):
-                    # separate QPs
+                    for f in fingers:
+                        load(single[f], f, k)
+                        load(together, f, k)
+                    # one formulation per finger
                     t0 = perf()
                     hand.update(q16[k], v16[k])
                     xs = []
                     for f in fingers:
-                        tasks, constraints, buf, datas = blocks[f]
-                        d = datas[k]
-                        d.kinematics = hand.finger_kinematics(f, d.kinematics.point_E)
-                        xs.append(separate[f].solve(assemble(d, tasks, constraints, buf)).x)
+                        tk = ticks[f][k]
+                        kin = hand.finger_kinematics(f, tk.kinematics.point_E)
+                        single[f].chains[0].update(kin, tk.limits)
+                        xs.append(separate[f].solve(single[f].assemble()).x)
                     t1 = perf()
-                    # one stacked QP (assemblies into the per-finger buffers, then one solve)
+                    # one formulation of every finger
                     hand.update(q16[k], v16[k])
-                    problems = []
                     for f in fingers:
-                        tasks, constraints, buf, datas = blocks[f]
-                        d = datas[k]
-                        d.kinematics = hand.finger_kinematics(f, d.kinematics.point_E)
-                        problems.append(assemble(d, tasks, constraints, buf))
-                    xk = stacked.solve(problems)
+                        tk = ticks[f][k]
+                        kin = hand.finger_kinematics(f, tk.kinematics.point_E)
+                        together.chain(f).update(kin, tk.limits)
+                    xk = stacked.solve(together.assemble()).x
                     t2 = perf()
                     if rnd:
                         sep_t.append((t1 - t0) * 1e-3)
                         stk_t.append((t2 - t1) * 1e-3)
-                        for a, b in zip(xs, xk, strict=True):
-                            max_dx = max(max_dx, float(np.abs(a[-4:] - b[-4:]).max()))
+                        for f, a in zip(fingers, xs, strict=True):
+                            max_dx = max(max_dx, float(np.abs(a[tau1] - xk[tau[f]]).max()))
         finally:
             gc.enable()
         out["qp_per_finger"][str(count)] = summary(sep_t)

@@ -32,7 +32,8 @@ def _emit_json(data: Any, target: str | None) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode, print its metrics, write its log and figure."""
-    from qpfinger.control.factory import build_controller, load_formulation
+    from qpfinger.control.factory import build_controller
+    from qpfinger.control.recipe import load_recipe
     from qpfinger.experiments.metrics import episode_metrics
     from qpfinger.experiments.plots import paper_figure
     from qpfinger.scenario import load_suite
@@ -40,7 +41,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     suite = _with_seed(load_suite(args.suite), args.seed)
     scenario = suite.get(args.scenario)
-    recipe = load_formulation(args.formulation)
+    recipe = load_recipe(args.formulation)
     log = run_episode(scenario, build_controller(recipe))
     m = episode_metrics(log, recipe["name"]).to_json()
     out = Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}")

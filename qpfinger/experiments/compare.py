@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from qpfinger.control.factory import build_controller, load_formulation
+from qpfinger.control.factory import build_controller
+from qpfinger.control.recipe import load_recipe
 from qpfinger.exceptions import DataFileError
 from qpfinger.scenario import Scenario, Suite
 
@@ -106,7 +107,7 @@ def run_job(
 
 def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
     """Every (scenario, formulation) pair, in suite order."""
-    recipes = [load_formulation(f) for f in formulations]
+    recipes = [load_recipe(f) for f in formulations]
     for r in recipes:  # an unknown task, solver or gain is an error now, not in every episode
         build_controller(r)
     names = [r["name"] for r in recipes]

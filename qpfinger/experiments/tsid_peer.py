@@ -269,32 +269,41 @@ def tsid_tangents(n_tsid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- our side --------------------------------------------------------------------------------------
 
 
-def force_reference_task(layout: Any, weight: float) -> Any:
-    """A :class:`~qpfinger.control.qp.Task` with residual ``lam - reference`` (3 rows)."""
+def force_reference_task(contact: Any, weight: float) -> Any:
+    """A :class:`~qpfinger.control.qp.Task` on a contact's force: residual ``f - reference``
+    (3 rows)."""
     from qpfinger.control.qp import Task
 
     class _ForceReference(Task):
         name = "force_reference"
+        scope = "contact"
 
         def __init__(self) -> None:
-            super().__init__(layout, weight, 3)
+            super().__init__(3, weight)
+            self.contact = contact
             self.reference = np.zeros(3)
-            self._lam = layout.lam
 
-        def initialize(self, A: np.ndarray, b: np.ndarray) -> None:
-            A[:, self._lam] = np.eye(3)
+        def variables(self) -> tuple[str, ...]:
+            return (contact.force,)
 
-        def fill(self, data: Any, A: np.ndarray, b: np.ndarray) -> None:
-            b[:] = self.reference
+        def initialize(self) -> None:
+            self.out[0][:] = np.eye(3)
+
+        def compute(self) -> None:
+            self.out[1][:] = self.reference
 
     return _ForceReference()
 
 
-def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any]]:
-    """Our tasks and constraints for a configuration (``full``: the qp_direction recipe)."""
+def our_formulation(config: str, params: PeerParameters) -> Any:
+    """Our :class:`~qpfinger.control.qp.Formulation` of one finger for a configuration
+    (``full``: the qp_direction recipe)."""
     from qpfinger.control.qp import (
+        Chain,
         DynamicsConstraint,
+        FingertipContact,
         ForceDirectionTask,
+        Formulation,
         FrictionPyramid,
         NormalForceBounds,
         NormalForceTask,
@@ -302,42 +311,47 @@ def our_blocks(config: str, params: PeerParameters) -> tuple[list[Any], list[Any
         Regularization,
         RotationTask,
         TorqueBounds,
-        VariableLayout,
         load_recipe,
         validate_recipe,
     )
 
-    layout = VariableLayout(4)
     if config == "full":
-        return validate_recipe(load_recipe("qp_direction.toml")).build(layout)
+        return validate_recipe(load_recipe("qp_direction.toml")).build()
     if config not in CONFIGURATIONS:
         from qpfinger.exceptions import UnknownNameError
 
         raise UnknownNameError("TSID comparison configuration", config, CONFIGURATIONS)
+    chain = Chain("finger", 4)
+    contact = FingertipContact("finger", chain)
+    variables = Formulation.variables_of([chain], [contact])
     eps = TSID_HESSIAN_REGULARIZATION
     tasks: list[Any] = []
     if config == "reduced_motion":
         tasks += [
             PivotTask(
-                layout, params.pivot_weight, params.pivot_kp, params.pivot_kd, anchor_reset=math.inf
+                contact,
+                params.pivot_weight,
+                params.pivot_kp,
+                params.pivot_kd,
+                anchor_reset=math.inf,
             ),
-            RotationTask(layout, params.rotation_weight, params.k_theta, params.k_omega),
+            RotationTask(contact, params.rotation_weight, params.k_theta, params.k_omega),
         ]
     if config == "reduced_motion":  # TSID's force reference, tilted
-        tasks.append(force_reference_task(layout, params.force_weight))
-    else:  # our own blocks: together exactly w ||lam - f* n||^2
+        tasks.append(force_reference_task(contact, params.force_weight))
+    else:  # our own blocks: together exactly w ||f - f* n||^2
         tasks += [
-            NormalForceTask(layout, params.force_weight),
-            ForceDirectionTask(layout, params.force_weight),
+            NormalForceTask(contact, params.force_weight),
+            ForceDirectionTask(contact, params.force_weight),
         ]
-    tasks.append(Regularization(layout, qdd=params.qdd_weight + eps, lam=eps, tau=0.0))
+    tasks.append(Regularization(variables, qdd=params.qdd_weight + eps, lam=eps, tau=0.0))
     constraints = [
-        DynamicsConstraint(layout),
-        FrictionPyramid(layout, facets=4, margin=0.0),
-        NormalForceBounds(layout, params.min_fraction, params.max_fraction, params.min_force),
-        TorqueBounds(layout, 1.0),
+        DynamicsConstraint(chain),
+        FrictionPyramid(contact, facets=4, margin=0.0),
+        NormalForceBounds(contact, params.min_fraction, params.max_fraction, params.min_force),
+        TorqueBounds(chain, 1.0),
     ]
-    return tasks, constraints
+    return Formulation([chain], [contact], [*tasks, *constraints])
 
 
 @dataclass
@@ -347,7 +361,8 @@ class PeerState:
     Attributes:
         tick: the :class:`~qpfinger.control.qp.synthetic.SyntheticTick` (kinematics at the
             contact point, limits, normal, measured and desired directions, mu, f*).
-        data: our :class:`~qpfinger.control.qp.QPData` for the configuration.
+        data: our contact's data for the configuration
+            (:class:`~qpfinger.control.qp.synthetic.ContactData`).
         force_ref: force reference on the OBJECT (ours' convention) [N].
         mu_tsid: friction coefficient given to TSID [-].
     """
@@ -358,22 +373,24 @@ class PeerState:
     mu_tsid: float
 
 
-def make_state(tick: Any, config: str, pyramid: Any, rng: np.random.Generator) -> PeerState:
-    """Fill our QPData and TSID's inputs from a synthetic tick for ``config``."""
-    from qpfinger.control.qp.synthetic import qp_data
+def make_state(tick: Any, config: str, formulation: Any, rng: np.random.Generator) -> PeerState:
+    """Our contact's data and TSID's inputs from a synthetic tick for ``config`` (the
+    formulation's contact and chain are left loaded with this tick)."""
+    from qpfinger.control.qp.synthetic import ContactData, apply_tick
 
-    data = qp_data(tick, pyramid, anchor_offset=0.001, rng=rng)
+    c = apply_tick(formulation, tick, anchor_offset=0.001, rng=rng)
     n = np.asarray(tick.normal, dtype=float)
     if config == "full":
-        target = n + data.tangents @ data.direction_ratio  # lam parallel to n + T s*
+        target = n + c.tangents @ c.ratio  # f parallel to n + T s*
         force_ref = tick.normal_force * target
-        return PeerState(tick, data, force_ref, float(tick.friction))
+        return PeerState(tick, ContactData.capture(c), force_ref, float(tick.friction))
     t1, t2 = tsid_tangents(-n)
     # our facets (o +- t)/sqrt(2) become TSID's +-t1, +-t2
-    data.tangents[:, 0] = (t1 - t2) / math.sqrt(2.0)
-    data.tangents[:, 1] = (t1 + t2) / math.sqrt(2.0)
-    data.direction_ratio[:] = 0.0
+    c.tangents[:, 0] = (t1 - t2) / math.sqrt(2.0)
+    c.tangents[:, 1] = (t1 + t2) / math.sqrt(2.0)
+    c.ratio[:] = 0.0
     mu_tsid = float(tick.friction) * math.cos(math.pi / 4.0)
+    data = ContactData.capture(c)
     if config == "reduced_motion":  # the desired direction, unclamped: often outside the cone
         d = np.asarray(tick.desired, dtype=float)
         return PeerState(tick, data, tick.normal_force * d / float(d @ n), mu_tsid)
@@ -531,23 +548,14 @@ class TSIDFinger:
 
 
 # -- the comparison --------------------------------------------------------------------------------
-def _set_force_reference(tasks: list[Any], force_ref: np.ndarray) -> None:
-    for t in tasks:
-        if t.name == "force_reference":
-            t.reference[:] = force_ref
+def _set_force_reference(formulation: Any, force_ref: np.ndarray) -> None:
+    for t in formulation.blocks("force_reference"):
+        t.reference[:] = force_ref
 
 
 def _pad_contact(rng: np.random.Generator) -> tuple[float, float]:
     """(polar, azimuth) [rad] of a contact on the palmar pad of the tip dome ({E} +x side)."""
     return float(rng.uniform(0.35, 1.25)), float(rng.uniform(-0.9, 0.9))
-
-
-def _our_solver(tasks: list[Any], constraints: list[Any], backend: str = "proxsuite_cold") -> Any:
-    from qpfinger.control.qp import QPBuffers, VariableLayout, make_solver
-
-    buffers = QPBuffers(VariableLayout(4), tasks, constraints)
-    solver = make_solver(backend, n=11, n_eq=buffers.n_eq, n_in=buffers.n_in, box=True)
-    return buffers, solver
 
 
 def compare_agreement(
@@ -564,7 +572,6 @@ def compare_agreement(
         "force_max_abs", "qdd_max_abs", "tau_max_abs_proxsuite", "proxsuite_failures",
         "active_pyramid", "active_torque_bounds"} (differences against DAQP unless named).
     """
-    from qpfinger.control.qp import FrictionPyramid, assemble
     from qpfinger.control.qp.synthetic import SyntheticFinger
 
     params = params or PeerParameters.from_recipe()
@@ -577,16 +584,18 @@ def compare_agreement(
     peer = FingerPeerModel(synth.model, finger, [t.kinematics.point_E for t in ticks])
     out: dict[str, dict[str, Any]] = {}
     for config in CONFIGURATIONS:
-        tasks, constraints = our_blocks(config, params)
-        pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-        buffers, daqp = _our_solver(tasks, constraints, "daqp")
-        _, prox = _our_solver(tasks, constraints, "proxsuite_warm")
+        formulation = our_formulation(config, params)
+        pyramid = formulation.contacts[0].pyramid
+        V = formulation.variables
+        qdd_s, f_s, tau_s = V.slice("qdd"), V.slice("force:finger"), V.slice("tau")
+        daqp = formulation.make_solver("daqp")
+        prox = formulation.make_solver("proxsuite_warm")
         d_tau, d_tau_prox, d_f, d_qdd, rel = [], [], [], [], []
         act_pyr = act_tau = prox_failures = 0
         for i, tick in enumerate(ticks):
-            state = make_state(tick, config, pyramid, np.random.default_rng(seed + i))
-            _set_force_reference(tasks, state.force_ref)
-            problem = assemble(state.data, tasks, constraints, buffers)
+            state = make_state(tick, config, formulation, np.random.default_rng(seed + i))
+            _set_force_reference(formulation, state.force_ref)
+            problem = formulation.assemble()
             x = daqp.solve(problem).x
             try:
                 x_prox: np.ndarray | None = prox.solve(problem).x
@@ -597,13 +606,13 @@ def compare_agreement(
             tf.set_references(state)
             q, v = peer.state(tick.kinematics.q, tick.kinematics.v)
             tau_t, dv_t, f_t = tf.solve(0.0, q, v)
-            tau_o = x[7:11]
+            tau_o = x[tau_s]
             d_tau.append(float(np.abs(tau_o - tau_t).max()))
             if x_prox is not None:
-                d_tau_prox.append(float(np.abs(x_prox[7:11] - tau_t).max()))
+                d_tau_prox.append(float(np.abs(x_prox[tau_s] - tau_t).max()))
             rel.append(float((np.abs(tau_o - tau_t) / tick.limits.tau_max).max()))
-            d_f.append(float(np.abs(x[4:7] - f_t).max()))
-            d_qdd.append(float(np.abs(x[0:4] - dv_t).max()))
+            d_f.append(float(np.abs(x[f_s] - f_t).max()))
+            d_qdd.append(float(np.abs(x[qdd_s] - dv_t).max()))
             G, h = problem.G, problem.h
             slack = h - G @ x
             act_pyr += bool(slack[: pyramid.dim].min() < 1e-7)
@@ -632,8 +641,9 @@ def compare_timing(
     * ``tsid_tick``: TSID's references for the tick + ``computeProblemData`` (its
       ``computeAllTerms`` on the 4-joint model) + ``solve`` + ``getActuatorForces``;
     * ``tsid_solve``: ``solve`` alone;
-    * ``ours_tick``: ``HandModel.update`` (16 joints) + ``finger_kinematics`` + QPData fill +
-      assembly + warm proxsuite solve (``ours_tick_daqp``: DAQP);
+    * ``ours_tick``: ``HandModel.update`` (16 joints) + ``finger_kinematics`` + the chain's
+      update and the contact's data + assembly + warm proxsuite solve (``ours_tick_daqp``:
+      DAQP);
     * ``ours_qp``: assembly + warm proxsuite solve alone.
 
     Returns:
@@ -642,7 +652,6 @@ def compare_timing(
     """
     import pinocchio as pin
 
-    from qpfinger.control.qp import FrictionPyramid, assemble
     from qpfinger.control.qp.synthetic import SyntheticFinger
     from qpfinger.experiments.timing import summary
     from qpfinger.hand import HandModel
@@ -667,9 +676,10 @@ def compare_timing(
         v16s.append(v)
     point_E = tick_list[0].kinematics.point_E
     peer = FingerPeerModel(synth.model, finger, [point_E])
-    tasks, constraints = our_blocks(config, params)
-    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-    states = [make_state(t, config, pyramid, np.random.default_rng(seed)) for t in tick_list]
+    formulation = our_formulation(config, params)
+    states = [make_state(t, config, formulation, np.random.default_rng(seed)) for t in tick_list]
+    contact, chain = formulation.contacts[0], formulation.chains[0]
+    tau_s = formulation.variables.slice("tau")
     tf = TSIDFinger(peer, peer.frame_names[0], config, params, tick_list[0].limits.tau_max)
     qv = [peer.state(t.kinematics.q, t.kinematics.v) for t in tick_list]
     # TSID's per-tick inputs, prepared outside the timed calls (as ours are)
@@ -682,29 +692,20 @@ def compare_timing(
                      tf._se3_sample(pin.SE3(R_ref, kin.p_tip)),
                      s.tick.normal_force))  # fmt: skip
     hand = HandModel()
-    buffers, prox = _our_solver(tasks, constraints, "proxsuite_warm")
-    _, daqp = _our_solver(tasks, constraints, "daqp")
+    prox = formulation.make_solver("proxsuite_warm")
+    daqp = formulation.make_solver("daqp")
     c = tf.contact
     times: dict[str, list[float]] = {k: [] for k in
                                      ("tsid_tick", "tsid_solve", "ours_tick", "ours_tick_daqp",
                                       "ours_qp")}  # fmt: skip
     perf = time.perf_counter_ns
     max_d = max_dd = 0.0
-    # our data objects are reused as the controller does: copy the per-tick numbers in
-    ours = make_state(tick_list[0], config, pyramid, np.random.default_rng(seed)).data
 
+    # our contact's data set as the controller does: copy the per-tick numbers in
     def fill_ours(k: int, kin: Any) -> None:
-        d = states[k].data
-        ours.kinematics = kin
-        ours.normal[:] = d.normal
-        ours.tangents[:] = d.tangents
-        ours.friction = d.friction
-        ours.normal_force = d.normal_force
-        ours.direction_ratio[:] = d.direction_ratio
-        ours.theta = d.theta
-        ours.axis[:] = d.axis
-        ours.anchor[:] = d.anchor
-        _set_force_reference(tasks, states[k].force_ref)
+        states[k].data.restore(contact)
+        chain.update(kin, states[k].tick.limits)
+        _set_force_reference(formulation, states[k].force_ref)
 
     for rnd in range(rounds + 1):
         gc.disable()
@@ -732,13 +733,13 @@ def compare_timing(
                 kin = hand.finger_kinematics(finger, point_E)
                 fill_ours(k, kin)
                 t4 = perf()
-                x = prox.solve(assemble(ours, tasks, constraints, buffers)).x
-                tau_o = x[7:11]
+                x = prox.solve(formulation.assemble()).x
+                tau_o = x[tau_s]
                 t5 = perf()
                 hand.update(q16s[k], v16s[k])
                 kin = hand.finger_kinematics(finger, point_E)
                 fill_ours(k, kin)
-                tau_d = daqp.solve(assemble(ours, tasks, constraints, buffers)).x[7:11]
+                tau_d = daqp.solve(formulation.assemble()).x[tau_s]
                 t6 = perf()
                 if rnd:
                     times["tsid_tick"].append((t3 - t0) * 1e-3)

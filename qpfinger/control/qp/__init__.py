@@ -1,49 +1,62 @@
 """The QP force-direction controller and its building blocks.
 
-Variables x = [qdd, lam, tau] (:mod:`~qpfinger.control.qp.layout`); one task or constraint
-per module, each writing its block of cost or constraints for that layout; one function,
-:func:`assemble`, turns them into a ``qpsolvers.Problem``; :func:`make_solver` picks the
-persistent warm-started proxsuite path or any qpsolvers backend; :class:`QPController` runs
-the whole tick from a formulation recipe (``formulations/qp_*.toml``).
+A :class:`Formulation` owns the decision vector x = [qdd | one force per contact | tau]
+(:class:`Variables`) over chains of joints (:class:`Chain`) and contacts
+(:class:`FingertipContact`); its blocks (one task or constraint per module, each computing
+its rows over its own variables, its compiled kernel beside it) are placed by the
+formulation into one ``qpsolvers.Problem``; :func:`make_solver` picks the persistent
+warm-started proxsuite path or any qpsolvers backend; :class:`QPController` runs the whole
+tick of one finger from a formulation recipe (``formulations/qp_*.toml``).
 """
 
-from qpfinger.control.qp.assembly import QPBuffers, assemble
-from qpfinger.control.qp.base import Constraint, Task
+from qpfinger.control.qp.base import Block, Constraint, Task
+from qpfinger.control.qp.chain import Chain
+from qpfinger.control.qp.contact import ContactStep, FingertipContact
 from qpfinger.control.qp.daqp_workspace import DaqpWorkspace
 from qpfinger.control.qp.dynamics import DynamicsConstraint
 from qpfinger.control.qp.force_direction_task import ForceDirectionTask
+from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.joint_limits import JointLimits
-from qpfinger.control.qp.layout import FINGER_LAYOUT, VariableLayout
 from qpfinger.control.qp.normal_force_task import NormalForceBounds, NormalForceTask
 from qpfinger.control.qp.pivot_task import PivotTask
-from qpfinger.control.qp.problem_data import QPData
 from qpfinger.control.qp.qp_controller import QPController
-from qpfinger.control.qp.recipe import CONSTRAINTS, TASKS, QPRecipe, load_recipe, validate_recipe
+from qpfinger.control.qp.recipe import (
+    CONSTRAINTS,
+    TASKS,
+    QPRecipe,
+    block_registry,
+    register_block,
+    validate_recipe,
+)
 from qpfinger.control.qp.regularization import Regularization
 from qpfinger.control.qp.rotation_task import RotationTask
 from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver, QpsolversSolver, make_solver, valid_backends
 from qpfinger.control.qp.torque_bounds import TorqueBounds
+from qpfinger.control.qp.variables import Variables
 from qpfinger.control.qp.workspace import ProxsuiteWorkspace
+from qpfinger.control.recipe import load_recipe
 
 __all__ = [
     "CONSTRAINTS",
-    "FINGER_LAYOUT",
     "TASKS",
+    "Block",
+    "Chain",
     "Constraint",
+    "ContactStep",
     "DaqpWorkspace",
     "DynamicsConstraint",
+    "FingertipContact",
     "ForceDirectionTask",
+    "Formulation",
     "FrictionPyramid",
     "JointLimits",
     "NormalForceBounds",
     "NormalForceTask",
     "PivotTask",
     "ProxsuiteWorkspace",
-    "QPBuffers",
     "QPController",
-    "QPData",
     "QPRecipe",
     "QPSolution",
     "QPSolver",
@@ -52,10 +65,11 @@ __all__ = [
     "RotationTask",
     "Task",
     "TorqueBounds",
-    "VariableLayout",
-    "assemble",
+    "Variables",
+    "block_registry",
     "load_recipe",
     "make_solver",
+    "register_block",
     "valid_backends",
     "validate_recipe",
 ]

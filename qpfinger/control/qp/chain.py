@@ -1,17 +1,15 @@
-"""A chain of controlled joints (a finger) and its dynamics at the current tick."""
+"""A chain of controlled joints (a finger) and its dynamics at the current tick, and what a
+contact on it offers its blocks (:class:`ContactLike`)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from qpfinger.exceptions import InputError
 from qpfinger.jit import kernel
 from qpfinger.types import FingerKinematics, FingerLimits, FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 _F64 = np.dtype(np.float64)
 
@@ -33,6 +31,37 @@ def _kinematics_shapes_ok(
     ok = ok and R_WE.shape[1] == 3 and h.shape[0] == nv and q.shape[0] == nv
     ok = ok and v.shape[0] == nv and dJv_v.shape[0] == 3 and dJw_v.shape[0] == 3
     return ok and p_point.shape[0] == 3
+
+
+class ContactLike(Protocol):
+    """What the blocks of a contact read (implemented by
+    :class:`~qpfinger.control.qp.FingertipContact`; see its attributes)."""
+
+    name: str
+    chain: Chain
+    normal: FloatArray
+    tangents: FloatArray
+    ratio: FloatArray
+    theta: float
+    axis: FloatArray
+    anchor: FloatArray
+    orientation: FloatArray
+    friction: float
+    normal_force: float
+
+    @property
+    def force(self) -> str:
+        """Name of the contact's force variable."""
+        ...
+
+    @property
+    def kinematics(self) -> FingerKinematics:
+        """The chain's terms at this tick, taken at the contact point."""
+        ...
+
+    def write_dynamics_term(self, out: FloatArray) -> None:
+        """Write J_c^T into the contact's columns of its chain's dynamics rows."""
+        ...
 
 
 class Chain:
@@ -58,7 +87,7 @@ class Chain:
         self.nv = int(nv)
         self.kinematics: FingerKinematics | None = None
         self.limits: FingerLimits | None = None
-        self.contacts: list[FingertipContact] = []
+        self.contacts: list[ContactLike] = []
         self.limits_changed = True
 
     @property

@@ -1,46 +1,70 @@
-"""Equation of motion of the finger in contact, as an equality constraint."""
+"""Equation of motion of a chain of joints in contact, as an equality constraint."""
 
 from __future__ import annotations
 
 from typing import ClassVar
 
-import numpy as np
-
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Constraint, Kind, Scope
+from qpfinger.control.qp.chain import Chain
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
 
+@kernel
+def dynamics_rows(M: FloatArray, h: FloatArray, J_qdd: FloatArray, r: FloatArray) -> None:
+    """M (nv, nv) on the chain's qdd and -h on the right-hand side [N m]."""
+    nv = M.shape[0]
+    for i in range(nv):
+        for j in range(nv):
+            J_qdd[i, j] = M[i, j]
+        r[i] = -h[i]
+
+
 class DynamicsConstraint(Constraint):
-    """Rigid-body dynamics with the contact force: ``M qdd + h = tau - J_c^T lam``.
+    """Rigid-body dynamics of a chain with its contact forces:
 
-    ``lam`` is the force of the fingertip on the object, so the object pushes the finger with
-    ``-lam`` at the contact point, whose linear Jacobian is ``J_c`` (``kinematics.J_v``, taken
-    at the estimated contact). Written as ``nv`` equality rows
+        M qdd + h = tau - sum_k J_k^T f_k,
 
-        [ M   J_c^T   -I ] x = -h,
+    ``f_k`` the force of contact k's fingertip on the object, so the object pushes the chain
+    with ``-f_k`` at the contact point, whose linear Jacobian is ``J_k`` (the contact's
+    ``kinematics.J_v``, taken at the estimated contact). Written as ``nv`` equality rows over
+    the chain's qdd, its tau and the force of each of its contacts:
 
-    with M (nv, nv) [kg m^2], J_c (3, nv) [m], h (nv,) [N m] (Coriolis, centrifugal and
-    gravity torques).
+        [ M | -I | J_1^T ... J_p^T ] = -h,
+
+    with M (nv, nv) [kg m^2], J_k (3, nv) [m], h (nv,) [N m] (Coriolis, centrifugal and
+    gravity torques). Each contact writes its own term J_k^T
+    (:meth:`~qpfinger.control.qp.FingertipContact.write_dynamics_term`).
+
+    Args:
+        chain: the chain (its contacts are the ones registered on it when the formulation is
+            built).
     """
 
     name: ClassVar[str] = "dynamics"
-    kind: ClassVar[ConstraintKind] = "equality"
-    kernel_code: ClassVar[int | None] = kernels.DYNAMICS
+    kind: ClassVar[Kind] = "equality"
+    scope: ClassVar[Scope] = "chain"
 
-    def __init__(self, layout: VariableLayout) -> None:
-        super().__init__(layout, layout.nv)
-        self._qdd = layout.qdd
-        self._lam = layout.lam
-        self._tau = layout.tau
-        self._minus_eye = -np.eye(layout.nv)
+    def __init__(self, chain: Chain) -> None:
+        super().__init__(chain.nv)
+        self.chain = chain
+        self.contacts = tuple(chain.contacts)
 
-    def initialize(self, M: FloatArray, v: FloatArray) -> None:
+    def variables(self) -> tuple[str, ...]:
+        """The chain's qdd and tau, then the force of each of its contacts."""
+        return (self.chain.qdd, self.chain.tau, *(c.force for c in self.contacts))
+
+    def initialize(self) -> None:
         """Write the constant ``-I`` on the tau columns."""
-        M[:, self._tau] = self._minus_eye
+        J_tau = self.out[1]
+        for i in range(self.dim):
+            J_tau[i, i] = -1.0
 
-    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``M`` and ``J_c^T`` (the ``-I`` is constant) and ``-h``."""
-        compiled_fill(self, data, M, v)
+    def compute(self) -> None:
+        """Write ``M``, each contact's ``J_k^T`` and ``-h``."""
+        k = self.chain.kinematics
+        assert k is not None
+        out = self.out
+        dynamics_rows(k.M, k.h, out[0], out[-1])
+        for i, c in enumerate(self.contacts):
+            c.write_dynamics_term(out[2 + i])

@@ -28,16 +28,14 @@ the correction is clamped stays stuck at a vertex when the error has a sideways 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
-from qpfinger.control.qp.friction_pyramid import clamp_ratio, project_correction
+from qpfinger.control.qp.chain import ContactLike
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid, clamp_ratio, project_correction
 from qpfinger.geometry import Vec3, VecLike, axpy, dot, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 _MIN_NORMAL_COMPONENT = 0.2
 """A measured direction with n^T u_m below this (beyond ~78 deg from n) gives no usable ratio."""
@@ -119,7 +117,7 @@ class ForceDirectionTask(Task):
 
     def __init__(
         self,
-        contact: FingertipContact,
+        contact: ContactLike,
         weight: float,
         kp: float = 0.0,
         ki: float = 0.0,
@@ -164,7 +162,9 @@ class ForceDirectionTask(Task):
         c = dot(u, vec(normal))
         return dot(u, vec(o)) / c, dot(u, vec(t)) / c
 
-    def update_target(self, target: VecLike, measured: VecLike | None, dt: float) -> bool:
+    def update_target(
+        self, target: VecLike, measured: VecLike | None, dt: float, pyramid: FrictionPyramid
+    ) -> bool:
         """Compute the contact's ``ratio`` s* from the feasible target and the measurement.
 
         The contact's ``normal``, ``tangents`` and ``friction`` must be set (the contact's
@@ -176,12 +176,12 @@ class ForceDirectionTask(Task):
             measured: unit measured direction in {W}, or None when there is none.
             dt: time since the previous tactile sample [s]; 0 when no new sample arrived
                 (the integral then does not advance).
+            pyramid: the contact's friction pyramid.
 
         Returns:
             True when s* had to be clamped into the pyramid.
         """
         c = self.contact
-        pyramid = c.pyramid
         T = c.tangents
         n, o, t = vec(c.normal), vec(T[:, 0]), vec(T[:, 1])
         r0, r1, clamped, self._integral_W, e0, e1, c0, c1 = direction_ratio(

@@ -17,18 +17,16 @@ pyramid stays inside the circular cone of mu': the linearisation is always conse
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from qpfinger.control.qp.base import Constraint, Kind, Scope
+from qpfinger.control.qp.chain import ContactLike
 from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import Vec3, VecLike, closest_in_cone, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 
 @kernel
@@ -141,9 +139,7 @@ class FrictionPyramid(Constraint):
     kind: ClassVar[Kind] = "inequality"
     scope: ClassVar[Scope] = "contact"
 
-    def __init__(
-        self, contact: FingertipContact | None, facets: int = 4, margin: float = 0.1
-    ) -> None:
+    def __init__(self, contact: ContactLike | None, facets: int = 4, margin: float = 0.1) -> None:
         if int(facets) != facets or facets < 3:
             raise ConfigError(f"friction_pyramid.facets must be an integer >= 3, got {facets!r}")
         if not (math.isfinite(margin) and margin >= 0.0):

@@ -3,16 +3,41 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Constraint, Kind, Scope
+from qpfinger.control.qp.chain import Chain
 from qpfinger.exceptions import ConfigError, InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FingerLimits, FloatArray
+
+
+@kernel
+def joint_acceleration_bounds(
+    q: FloatArray, v: FloatArray, q_min: FloatArray, q_max: FloatArray, v_max: FloatArray,
+    dt: float, a: float, lo: FloatArray, hi: FloatArray,
+) -> None:  # fmt: skip
+    """The bounds of :class:`JointLimits` into ``lo``, ``hi`` [rad/s^2]: over the horizon
+    ``dt`` [s], qdd in [2 (q_min - q - v dt) / dt^2, 2 (q_max - q - v dt) / dt^2] and in
+    [(-v_max - v) / dt, (v_max - v) / dt], intersected (the position interval when they are
+    disjoint) and clipped to [-a, a]."""
+    k = 2.0 / (dt * dt)
+    k_dt = k * dt
+    inv_dt = 1.0 / dt
+    for i in range(q.shape[0]):
+        pred = k * q[i] + k_dt * v[i]
+        pos_lo = k * q_min[i] - pred
+        pos_hi = k * q_max[i] - pred
+        vel_lo = -v_max[i] / dt - v[i] * inv_dt
+        vel_hi = v_max[i] / dt - v[i] * inv_dt
+        lower = vel_lo if vel_lo > pos_lo else pos_lo
+        upper = vel_hi if vel_hi < pos_hi else pos_hi
+        if lower > upper:  # disjoint position and velocity intervals: the position one
+            lower, upper = pos_lo, pos_hi
+        lo[i] = a if lower > a else (-a if lower < -a else lower)
+        hi[i] = a if upper > a else (-a if upper < -a else upper)
 
 
 class JointLimits(Constraint):
@@ -30,17 +55,17 @@ class JointLimits(Constraint):
     limit needs more than the velocity interval allows), the position interval wins.
 
     Args:
-        layout: the variable layout.
+        chain: the chain.
         horizon: dt [s] (a few control periods: shorter reacts later and harder).
         max_acceleration: finite cap on |qdd| bounds [rad/s^2].
     """
 
     name: ClassVar[str] = "joint_limits"
-    kind: ClassVar[ConstraintKind] = "bounds"
-    kernel_code: ClassVar[int | None] = kernels.JOINT_LIMITS
+    kind: ClassVar[Kind] = "bounds"
+    scope: ClassVar[Scope] = "chain"
 
     def __init__(
-        self, layout: VariableLayout, horizon: float = 0.02, max_acceleration: float = 1.0e4
+        self, chain: Chain | None, horizon: float = 0.02, max_acceleration: float = 1.0e4
     ) -> None:
         if not (math.isfinite(horizon) and horizon > 0.0):
             raise ConfigError(f"joint_limits.horizon must be > 0 [s], got {horizon!r}")
@@ -48,13 +73,15 @@ class JointLimits(Constraint):
             raise ConfigError(
                 f"joint_limits.max_acceleration must be > 0 [rad/s^2], got {max_acceleration!r}"
             )
-        super().__init__(layout, layout.nv, layout.qdd)
+        super().__init__(chain.nv if chain is not None else 0)
+        self.chain = chain
         self.horizon = float(horizon)
         self.max_acceleration = float(max_acceleration)
 
-    def kernel_params(self) -> FloatArray:
-        """(horizon, max_acceleration)."""
-        return np.array([self.horizon, self.max_acceleration])
+    def variables(self) -> tuple[str, ...]:
+        """The chain's joint accelerations."""
+        assert self.chain is not None, "joint limits without a chain have no bounds"
+        return (self.chain.qdd,)
 
     def acceleration_bounds(
         self, q: FloatArray, v: FloatArray, limits: FingerLimits
@@ -69,15 +96,21 @@ class JointLimits(Constraint):
                 f"{v.shape}, {q_min.shape}, {q_max.shape}, {v_max.shape}"
             )
         lower, upper = np.zeros(len(q)), np.zeros(len(q))
-        kernels.joint_acceleration_bounds(q, v, q_min, q_max, v_max, self.horizon,
-                                          self.max_acceleration, lower, upper, 0)  # fmt: skip
+        joint_acceleration_bounds(q, v, q_min, q_max, v_max, self.horizon,
+                                  self.max_acceleration, lower, upper)  # fmt: skip
         return lower.tolist(), upper.tolist()
 
-    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write the lower bounds into ``M`` and the upper bounds into ``v``."""
-        compiled_fill(self, data, M, v)
+    def compute(self) -> None:
+        """Write the lower and upper acceleration bounds."""
+        chain = self.chain
+        assert chain is not None
+        k, lim = chain.kinematics, chain.limits
+        assert k is not None and lim is not None
+        lo, hi = self.out
+        joint_acceleration_bounds(k.q, k.v, lim.q_min, lim.q_max, lim.v_max, self.horizon,
+                                  self.max_acceleration, lo, hi)  # fmt: skip
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {
             "name": self.name,

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Constraint, Kind, Scope, Task
+from qpfinger.control.qp.chain import ContactLike
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 
 @kernel
@@ -57,7 +55,7 @@ class NormalForceTask(Task):
     name: ClassVar[str] = "normal_force"
     scope: ClassVar[Scope] = "contact"
 
-    def __init__(self, contact: FingertipContact, weight: float) -> None:
+    def __init__(self, contact: ContactLike, weight: float) -> None:
         super().__init__(1, weight)
         self.contact = contact
 
@@ -93,7 +91,7 @@ class NormalForceBounds(Constraint):
 
     def __init__(
         self,
-        contact: FingertipContact,
+        contact: ContactLike,
         min_fraction: float = 0.5,
         max_fraction: float = 2.0,
         min_force: float = 0.05,

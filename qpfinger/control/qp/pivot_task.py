@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
+from qpfinger.control.qp.chain import ContactLike
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 
 @kernel
@@ -75,7 +73,7 @@ class PivotTask(Task):
 
     def __init__(
         self,
-        contact: FingertipContact,
+        contact: ContactLike,
         weight: float,
         kp: float = 0.0,
         kd: float = 40.0,

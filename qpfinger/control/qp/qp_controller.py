@@ -19,6 +19,12 @@ Phases:
    direction (the target when the scenario gives none). After ``lost_ticks`` ticks without a
    valid contact it approaches again.
 
+The QP is the recipe's :class:`~qpfinger.control.qp.Formulation` with one chain (the
+finger's joints) and one :class:`~qpfinger.control.qp.FingertipContact`; each tick the
+controller updates the chain (the finger's dynamics at the estimated contact) and the
+contact (target, tangent basis, rotation error, direction PI: one compiled call), then
+assembles and solves.
+
 A desired direction outside the friction cone (the friction estimate minus the pyramid's
 margin) is not an error: the controller steers to the closest direction on the cone's
 boundary and says ``info["target_clamped"] = True``. When the solver finds no solution the
@@ -42,27 +48,12 @@ from typing import Any
 import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
-from qpfinger.control.qp._vec3 import (
-    Vec3,
-    cross,
-    dot,
-    perpendicular,
-    reject,
-    rotation_error,
-    unit,
-)
-from qpfinger.control.qp.assembly import QPBuffers, assemble
-from qpfinger.control.qp.base import Constraint, Task
-from qpfinger.control.qp.force_direction_task import ForceDirectionTask, direction_ratio
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid, closest_feasible
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.pivot_task import PivotTask
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
 from qpfinger.control.qp.solution import QPSolution
-from qpfinger.control.qp.solvers import QPSolver, make_solver
-from qpfinger.exceptions import NoSolutionFound, SolverError
-from qpfinger.jit import kernel
+from qpfinger.control.qp.solvers import QPSolver
+from qpfinger.exceptions import InputError, NoSolutionFound, SolverError
+from qpfinger.geometry import Vec3
 from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
 
 _FLOAT64 = np.dtype(np.float64)
@@ -79,6 +70,9 @@ _MAX_TORQUE_LIMIT = 1.0e3
 _MAX_PROBLEM_ENTRY = 1.0e12
 """Largest magnitude of any entry of the assembled QP (P, q, A, b, G, h) that is not garbage.
 Nominal ticks stay below about 1e7 (the pivot's weight 1e5 times accelerations)."""
+CHAIN = "finger"
+"""Name of the controller's chain of joints and of its contact (the formulation's variables
+are ``qdd:finger``, ``force:finger`` and ``tau:finger``)."""
 
 
 def _all_sane(*arrays: FloatArray) -> bool:
@@ -112,64 +106,6 @@ def _unit_of(v: object) -> Vec3 | None:
     return (x * inv, y * inv, z * inv)
 
 
-_NO_VECTOR: Vec3 = (0.0, 0.0, 0.0)
-_NO_PI: tuple[float, float, float, Vec3] = (0.0, 0.0, 0.0, _NO_VECTOR)
-
-
-@kernel
-def direction_geometry(
-    desired: Vec3, n: Vec3, hint: Vec3, has_hint: bool, measured: Vec3, has_measured: bool,
-    mu_eff: float, mu_in: float, cs: FloatArray, has_task: bool, dt: float, kp: float,
-    ki: float, max_correction: float, integral: Vec3, normal_out: FloatArray,
-    tangents_out: FloatArray, axis_out: FloatArray, ratio_out: FloatArray,
-) -> tuple[Vec3, bool, float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
-    """The direction phase's geometry of one tick, in one compiled call.
-
-    1. target: ``desired`` if it lies in the cone of half-angle atan(mu') about n, else the
-       closest direction on its boundary (a vertex of the pyramid once o is aligned);
-    2. tangent basis (o, t, n), o along the target's tangential part (else the previous
-       tick's ``hint``, else any perpendicular), written to ``normal_out``/``tangents_out``;
-    3. rotation error (theta, r) taking the measured direction onto the target (``axis_out``
-       gets r), and theta against the desired direction when the target was clamped;
-    4. with a force-direction task, its target ratio s* (the PI closed on the measured
-       direction, :func:`~qpfinger.control.qp.force_direction_task.direction_ratio`) into
-       ``ratio_out``.
-
-    Returns:
-        (o, target_clamped, theta, theta_desired, ratio_clamped, integral, e_o, e_t,
-        correction_o, correction_t).
-    """
-    if not has_hint or abs(dot(hint, n)) > 0.99:
-        hint = perpendicular(n)
-    target, clamped = closest_feasible(desired, n, mu_eff, hint)
-    o, ok = unit(reject(target, n), 1e-6)
-    if not ok:
-        o, ok = unit(reject(hint, n), 1e-12)
-        if not ok:
-            o = hint
-    t = cross(n, o)
-    for i in range(3):
-        normal_out[i] = n[i]
-        tangents_out[i, 0] = o[i]
-        tangents_out[i, 1] = t[i]
-    theta = theta_desired = 0.0
-    if has_measured:
-        theta, axis = rotation_error(measured, target)
-        for i in range(3):
-            axis_out[i] = axis[i]
-        theta_desired = rotation_error(measured, desired)[0] if clamped else theta
-    ratio_clamped = False
-    e0 = e1 = c0 = c1 = 0.0
-    if has_task:
-        r0, r1, ratio_clamped, integral, e0, e1, c0, c1 = direction_ratio(
-            target, measured, has_measured, n, o, t, dt, kp, ki, max_correction, integral,
-            mu_in, mu_eff, cs,
-        )  # fmt: skip
-        ratio_out[0] = r0
-        ratio_out[1] = r1
-    return o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1
-
-
 class QPController(Controller):
     """Torque controller of one finger that solves the recipe's QP at every tick.
 
@@ -177,7 +113,7 @@ class QPController(Controller):
     tick), ``phase_change``, ``stable``, ``target_clamped``, ``theta`` (measured vs feasible
     target) [rad], ``theta_desired`` (measured vs desired) [rad], ``ratio_clamped``,
     ``anchor_reset``, ``target_invalid``, ``qp_time_us`` (assembly + solve) [us],
-    ``solver_iterations``, ``normal_force_qp`` (n^T lam of the solution) [N], ``fallback``
+    ``solver_iterations``, ``normal_force_qp`` (n^T f of the solution) [N], ``fallback``
     (reason), ``fallback_torque``, ``solver_failure``, ``solver_status``, ``fallback_count``,
     ``solver_failures``, ``clipped``, ``error`` (an unexpected exception, also a fallback),
     ``settling`` (approach only: the contact is classified stable but still slides at this
@@ -192,32 +128,25 @@ class QPController(Controller):
         phase: "approach" or "direction".
         fallback_count: fallback commands since the last :meth:`reset`.
         solver_failures: ticks whose QP had no solution since the last :meth:`reset`.
-        last_solution: the last QP solution (x = [qdd, lam, tau]), None after a failure.
+        last_solution: the last QP solution (x = [qdd, f, tau]), None after a failure.
         inject_solver_failure: fault injection; while True, every direction-phase solve fails
             as if the backend had raised NoSolutionFound (counted, fallback command,
             ``info["solver_failure"]``). Default False.
-        tasks, constraints, solver, buffers: the formulation's blocks, backend and arrays.
+        formulation: the recipe's QP for one finger; chain and contact: its chain of joints
+            and its contact (``CHAIN``); pyramid, pivot, direction_task: the contact's blocks
+            of those names (None when the recipe has none); solver: the backend.
     """
 
     def __init__(self, recipe: QPRecipe, nv: int = 4) -> None:
         self.recipe = recipe
         self.name = recipe.name
-        self.layout = VariableLayout(nv)
-        tasks, constraints = recipe.build(self.layout)
-        self.tasks: list[Task] = tasks
-        self.constraints: list[Constraint] = constraints
-        self.pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-        self.pivot = next((t for t in tasks if isinstance(t, PivotTask)), None)
-        self.direction_task = next((t for t in tasks if isinstance(t, ForceDirectionTask)), None)
-        self.buffers = QPBuffers(self.layout, tasks, constraints)
-        self.solver: QPSolver = make_solver(
-            recipe.backend,
-            n=self.layout.size,
-            n_eq=self.buffers.n_eq,
-            n_in=self.buffers.n_in,
-            box=self.buffers.lb is not None,
-            options=recipe.solver_options,
-        )
+        self.formulation: Formulation = recipe.build(chains=[(CHAIN, nv)])
+        self.chain = self.formulation.chain(CHAIN)
+        self.contact = self.formulation.contact(CHAIN)
+        self.pyramid = self.contact.pyramid
+        self.pivot = self.contact.pivot
+        self.direction_task = self.contact.direction
+        self.solver: QPSolver = self.formulation.make_solver(recipe.backend, recipe.solver_options)
         self.kp_approach = float(recipe.approach["kp"])
         self.kd_approach = float(recipe.approach["kd"])
         self.lost_ticks = int(recipe.contact["lost_ticks"])
@@ -225,12 +154,19 @@ class QPController(Controller):
         self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
         self.inject_solver_failure = False
         self.normal_push = float(recipe.fallback["normal_push"])
-        self._tau_slice = self.layout.tau
-        self._lam_slice = self.layout.lam
+        variables = self.formulation.variables
+        self._nv = int(nv)
+        self._tau_slice = variables.slice(self.chain.tau)
+        self._force_slice = variables.slice(self.contact.force)
         self.fallback_count = 0
         self.solver_failures = 0
         self.last_solution: QPSolution | None = None
         self.reset()
+
+    @property
+    def force_slice(self) -> slice:
+        """Where the contact force lies in the QP's solution x [N]."""
+        return self._force_slice
 
     # -- construction --------------------------------------------------------------------
     @classmethod
@@ -248,8 +184,8 @@ class QPController(Controller):
             "name": self.name,
             "controller": "qp",
             "solver": self.recipe.backend,
-            "tasks": [t.describe() for t in self.tasks],
-            "constraints": [c.describe() for c in self.constraints],
+            "tasks": [t.describe() for t in self.formulation.tasks],
+            "constraints": [c.describe() for c in self.formulation.constraints],
             "approach": dict(self.recipe.approach),
             "contact": dict(self.recipe.contact),
             "friction_margin": self.pyramid.margin,
@@ -258,13 +194,11 @@ class QPController(Controller):
     def reset(self) -> None:
         """Forget the episode: back to the approach phase, cold solver, zero integrals."""
         self.phase = "approach"
-        self._data: QPData | None = None
         self._normal: Vec3 | None = None
-        self._tangent: Vec3 | None = None
         self._first_direction: Vec3 | None = None
         self._last_sample_t: float | None = None
-        self._last_tick_t: float | None = None
         self._stable_since: float | None = None
+        self._starting = False
         self._invalid_ticks = 0
         self._limits_seen: FingerLimits | None = None
         self._limits_safe: FingerLimits | None = None
@@ -272,8 +206,7 @@ class QPController(Controller):
         self.solver_failures = 0
         self.last_solution = None
         self.solver.reset()
-        if self.direction_task is not None:
-            self.direction_task.reset()
+        self.contact.reset()
 
     # -- helpers -------------------------------------------------------------------------
     def _safe_limits(self, limits: FingerLimits) -> FingerLimits:
@@ -286,7 +219,7 @@ class QPController(Controller):
         # identity of the object kept alive here (an id() alone can be reused by a new object)
         if self._limits_seen is limits and self._limits_safe is not None:
             return self._limits_safe
-        nv = self.layout.nv
+        nv = self._nv
 
         def joints(a: object, default: float) -> FloatArray:
             # float64 (nv,) arrays throughout: the compiled blocks read them
@@ -308,25 +241,21 @@ class QPController(Controller):
     def _kinematics_ok(self, kin: FingerKinematics, nv: int) -> bool:
         """Shapes, and the entries this tick reads before the QP is assembled.
 
-        In the direction phase the assembled QP is checked as a whole after
-        :func:`assemble` (one reduction over every number the solver sees, see
-        :meth:`QPBuffers.finite_and_bounded`), so only what is read before it is checked here:
-        q, v and p_c (the pivot anchor keeps p_c across ticks); the arrays the compiled
-        assembly reads must be float64 arrays (their shapes it checks itself). The approach
+        In the direction phase the chain checks the type, dtype and shape of every array the
+        compiled blocks read (:meth:`~qpfinger.control.qp.Chain.update`) and the assembled QP
+        is checked as a whole after :meth:`~qpfinger.control.qp.Formulation.assemble` (one
+        reduction over every number the solver sees), so only what is read before it is
+        checked here: q, v and p_c (the pivot anchor keeps p_c across ticks). The approach
         phase reads M, g, q, v and J_c.
         """
         try:
             if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
                 return False
             if self.phase == "direction":
-                # the compiled assembly's inputs: float64 arrays of the right number of
-                # dimensions (any other type would make numba compile for it)
-                for a, ndim in ((kin.M, 2), (kin.h, 1), (kin.J_v, 2), (kin.J_w, 2),
-                                (kin.dJv_v, 1), (kin.dJw_v, 1), (kin.q, 1), (kin.v, 1),
-                                (kin.p_point, 1), (kin.R_WE, 2)):  # fmt: skip
-                    if type(a) is not np.ndarray or a.dtype != _FLOAT64 or a.ndim != ndim:
-                        return False
                 q, v, p = kin.q, kin.v, kin.p_point
+                if not (type(q) is np.ndarray and type(v) is np.ndarray
+                        and type(p) is np.ndarray):  # fmt: skip
+                    return False
                 # sums of squares: NaN and Inf propagate, and they bound every |entry|
                 return bool(q.dot(q) + v.dot(v) + p.dot(p) <= _MAX_KINEMATICS * _MAX_KINEMATICS)
             return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
@@ -340,10 +269,10 @@ class QPController(Controller):
         self.fallback_count += 1
         info["fallback"] = reason
         g = np.asarray(kin.g, dtype=float)
-        tau = g.copy() if g.shape == (self.layout.nv,) and np.isfinite(g).all() else None
+        tau = g.copy() if g.shape == (self._nv,) and np.isfinite(g).all() else None
         if tau is None:
             info["fallback_torque"] = "zero"
-            return np.zeros(self.layout.nv)
+            return np.zeros(self._nv)
         n = self._normal
         try:
             if n is not None and self.normal_push > 0.0 and np.isfinite(kin.J_v).all():
@@ -363,7 +292,7 @@ class QPController(Controller):
         limits = self._safe_limits(obs.limits)
         kin = obs.kinematics
         try:
-            if not self._kinematics_ok(kin, self.layout.nv):
+            if not self._kinematics_ok(kin, self._nv):
                 tau = self._fallback(kin, limits, "non-finite kinematics", info)
             else:
                 tau = self._tick(obs, kin, limits, info)
@@ -452,16 +381,8 @@ class QPController(Controller):
         self._invalid_ticks = 0
         if self._first_direction is None:
             self._first_direction = measured if measured is not None else normal
-        if self._data is None:
-            self._data = QPData(kinematics=kin, limits=limits)
-        self._data.anchor[:] = kin.p_point
-        self._data.orientation[:] = kin.R_WE
-        self._last_tick_t = None
-        if self.pivot is not None:
-            self.pivot.reset()
+        self._starting = True  # the contact starts once the chain has this tick's kinematics
         self.solver.reset()
-        if self.direction_task is not None:
-            self.direction_task.reset()
 
     def _desired(self, obs: Observation, info: dict[str, Any]) -> Vec3:
         d = obs.desired_direction_W
@@ -481,23 +402,22 @@ class QPController(Controller):
         measured: Vec3 | None,
         info: dict[str, Any],
     ) -> FloatArray:
-        data = self._data
         n = self._normal
-        assert data is not None and n is not None
+        assert n is not None
         mu = float(obs.friction_estimate)
         f_n = float(obs.normal_force_target)
         if not (0.0 <= mu <= _MAX_FRICTION and 0.0 <= f_n <= _MAX_FORCE_TARGET):  # NaN fails
             return self._fallback(kin, limits, "invalid friction estimate or force target", info)
-        data.kinematics = kin
-        data.limits = limits
-        data.friction = mu
-        data.normal_force = f_n
-
-        # target, tangent basis, rotation error and the direction PI: one compiled call
+        try:
+            self.chain.update(kin, limits)
+        except InputError:
+            return self._fallback(kin, limits, "kinematics of the wrong shape or type", info)
+        if self._starting:
+            self.contact.start()
+            self._starting = False
         desired = self._desired(obs, info)
-        task = self.direction_task
         dt = 0.0
-        if task is not None:
+        if self.direction_task is not None:
             # the direction integral advances on new tactile samples only
             tactile = obs.tactile
             if tactile is not None:
@@ -507,47 +427,20 @@ class QPController(Controller):
                     if last is not None:
                         dt = min(stamp - last, _MAX_SAMPLE_DT)
                     self._last_sample_t = stamp
-        hint = self._tangent
-        kp, ki, max_correction, integral = task.pi_state() if task is not None else _NO_PI
-        pyr = self.pyramid
-        o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1 = (
-            direction_geometry(
-                desired, n, hint if hint is not None else _NO_VECTOR, hint is not None,
-                measured if measured is not None else _NO_VECTOR, measured is not None,
-                pyr.effective_friction(mu), pyr.inner_coefficient(mu), pyr.facet_table,
-                task is not None, dt, kp, ki, max_correction, integral, data.normal,
-                data.tangents, data.axis, data.direction_ratio,
-            )
-        )  # fmt: skip
-        self._tangent = o
-        info["target_clamped"] = clamped
+        # target, tangent basis, rotation error and the direction PI: one compiled call
+        step = self.contact.update(n, measured, desired, mu, f_n, dt, float(obs.t))
+        info["target_clamped"] = step.target_clamped
         if measured is not None:
-            data.theta = theta
-            info["theta"] = theta
-            info["theta_desired"] = theta_desired
-        else:
-            data.theta = 0.0
-        if task is not None:
-            task.advance(integral, (e0, e1), (c0, c1))
-            if ratio_clamped:
-                info["ratio_clamped"] = True
-
-        # pivot anchor: rolls with the contact, so that p_c - p_c0 is the slip (only used,
-        # hence only kept up to date, when the pivot has a position gain)
-        pivot = self.pivot
-        if pivot is not None and pivot.kp != 0.0:
-            t_now = float(obs.t)
-            last_t = self._last_tick_t
-            tick_dt = t_now - last_t if last_t is not None and math.isfinite(t_now) else 0.0
-            self._last_tick_t = t_now if math.isfinite(t_now) else last_t
-            if pivot.update_anchor(
-                data.anchor, kin.p_point, kin.J_v @ kin.v, min(max(tick_dt, 0.0), _MAX_SAMPLE_DT)
-            ):
-                info["anchor_reset"] = True
+            info["theta"] = step.theta
+            info["theta_desired"] = step.theta_desired
+        if step.ratio_clamped:
+            info["ratio_clamped"] = True
+        if step.anchor_reset:
+            info["anchor_reset"] = True
 
         t0 = time.perf_counter()
-        problem = assemble(data, self.tasks, self.constraints, self.buffers)
-        if not self.buffers.finite_and_bounded(_MAX_PROBLEM_ENTRY):
+        problem = self.formulation.assemble()
+        if not self.formulation.finite_and_bounded(_MAX_PROBLEM_ENTRY):
             # garbage kinematics (NaN, Inf, absurd magnitudes) reached the QP's arrays
             return self._fallback(kin, limits, "non-finite kinematics", info)
         try:
@@ -555,7 +448,9 @@ class QPController(Controller):
                 # fault injection: the same path as a real failure (which also leaves the
                 # backend to start cold at the next solve)
                 self.solver.reset()
-                raise NoSolutionFound(self.solver.name, "injected", problem=self.buffers.snapshot())
+                raise NoSolutionFound(
+                    self.solver.name, "injected", problem=self.formulation.snapshot()
+                )
             solution = self.solver.solve(problem)
         except (NoSolutionFound, SolverError) as exc:
             self.last_solution = None
@@ -568,6 +463,6 @@ class QPController(Controller):
         info["solver_iterations"] = solution.iterations
         self.last_solution = solution
         x = solution.x
-        l0, l1, l2 = x[self._lam_slice].tolist()
+        l0, l1, l2 = x[self._force_slice].tolist()
         info["normal_force_qp"] = l0 * n[0] + l1 * n[1] + l2 * n[2]
         return x[self._tau_slice]

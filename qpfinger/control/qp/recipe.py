@@ -1,18 +1,19 @@
-"""Formulation recipes: which tasks and constraints, their weights and gains, and the solver.
+"""QP recipes: which tasks and constraints, their weights and gains, and the solver.
 
-A recipe is a TOML table (see ``formulations/qp_direction.toml``)::
+A QP recipe is a TOML table (see ``formulations/qp_direction.toml``; read by
+:func:`qpfinger.control.recipe.load_recipe`, which resolves ``extends``)::
 
     controller = "qp"
     name = "qp_direction"
     description = "..."
 
     [solver]
-    backend = "proxsuite_warm"       # or "proxsuite_cold", "qpsolvers:daqp", ...
+    backend = "proxsuite_warm"       # or "proxsuite_cold", "daqp", "qpsolvers:<name>"
     options = { eps_abs = 1e-9 }     # optional, forwarded to the backend
 
     [approach]                       # PD with gravity compensation before stable contact
-    kp = 100.0                       # [1/s^2]
-    kd = 20.0                        # [1/s]
+    kp = 400.0                       # [1/s^2]
+    kd = 40.0                        # [1/s]
 
     [contact]
     lost_ticks = 5                   # ticks without a valid contact before re-approaching
@@ -22,69 +23,73 @@ A recipe is a TOML table (see ``formulations/qp_direction.toml``)::
     [fallback]
     normal_push = 0.3                # [N] pressing force of the fallback command
 
-    [tasks.pivot]
+    [tasks.pivot]                    # a block, by name, with its parameters
     weight = 1e5
-    kp = 0.0                         # [1/s^2] (see PivotTask: a sticking contact holds itself)
-    ...
+    kp = 0.0                         # [1/s^2]
 
     [constraints.friction_pyramid]
     facets = 4
-    margin = 0.1
 
-The same recipe (gains and weights) serves every scenario of a suite. :func:`validate_recipe`
-checks every name and key and returns a :class:`QPRecipe`; errors list the valid choices.
+Blocks are found BY NAME in the registry (:func:`block_registry`: the shipped blocks, and any
+registered with :func:`register_block`); their parameters and defaults are their
+constructor's (one place: the class), so a new block needs no schema here. The order of the
+blocks is the recipe's (tasks, then constraints). :func:`validate_recipe` checks every name and
+key and returns a :class:`QPRecipe`; errors list the valid choices.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
-import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-from qpfinger.control.qp.base import Constraint, Task
+from qpfinger.control.qp.base import Block, Task
+from qpfinger.control.qp.chain import Chain
+from qpfinger.control.qp.contact import FingertipContact
 from qpfinger.control.qp.dynamics import DynamicsConstraint
 from qpfinger.control.qp.force_direction_task import ForceDirectionTask
+from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.joint_limits import JointLimits
-from qpfinger.control.qp.layout import VariableLayout
 from qpfinger.control.qp.normal_force_task import NormalForceBounds, NormalForceTask
 from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.control.qp.regularization import Regularization
 from qpfinger.control.qp.rotation_task import RotationTask
 from qpfinger.control.qp.solvers import check_options, valid_backends
 from qpfinger.control.qp.torque_bounds import TorqueBounds
-from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
+from qpfinger.control.recipe import META_KEYS
+from qpfinger.exceptions import ConfigError, UnknownNameError
 
-REQUIRED = object()
-"""Marker of a key without default."""
+REQUIRED = inspect.Parameter.empty
+"""Marker of a parameter without default."""
 
-# name -> (class, {key: default}); the order here is the order of the blocks in the QP.
-TASKS: dict[str, tuple[type[Task], dict[str, Any]]] = {
-    "pivot": (PivotTask, {"weight": REQUIRED, "kp": 0.0, "kd": 40.0, "anchor_reset": 0.004}),
-    "rotation": (
+TASKS: dict[str, type[Task]] = {
+    c.name: c
+    for c in (
+        PivotTask,
         RotationTask,
-        {"weight": REQUIRED, "k_theta": 20.0, "k_omega": 5.0, "k_orientation": 0.0},
-    ),
-    "normal_force": (NormalForceTask, {"weight": REQUIRED}),
-    "force_direction": (
+        NormalForceTask,
         ForceDirectionTask,
-        {"weight": REQUIRED, "kp": 0.0, "ki": 0.0, "max_correction": 0.5},
-    ),
-    "regularization": (Regularization, {"qdd": 1e-3, "lam": 1e-4, "tau": 1e-3}),
+        Regularization,
+    )
 }
-CONSTRAINTS: dict[str, tuple[type[Constraint], dict[str, Any]]] = {
-    "dynamics": (DynamicsConstraint, {}),
-    "friction_pyramid": (FrictionPyramid, {"facets": 4, "margin": 0.1}),
-    "normal_force_bounds": (
+"""The shipped tasks, by recipe name."""
+CONSTRAINTS: dict[str, type[Block]] = {
+    c.name: c
+    for c in (
+        DynamicsConstraint,
+        FrictionPyramid,
         NormalForceBounds,
-        {"min_fraction": 0.5, "max_fraction": 2.0, "min_force": 0.05},
-    ),
-    "torque_bounds": (TorqueBounds, {"fraction": 1.0}),
-    "joint_limits": (JointLimits, {"horizon": 0.02, "max_acceleration": 1.0e4}),
+        TorqueBounds,
+        JointLimits,
+    )
 }
+"""The shipped constraints, by recipe name."""
+_EXTRA: dict[str, type[Block]] = {}
+"""Blocks registered by users (:func:`register_block`)."""
+
 REQUIRED_CONSTRAINTS = ("dynamics", "friction_pyramid", "torque_bounds")
 """Without these the QP is not a controller of a finger in contact (no physics, no cone,
 unbounded torques)."""
@@ -94,16 +99,57 @@ SECTIONS: dict[str, dict[str, Any]] = {
     "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1},
     "fallback": {"normal_push": 0.3},
 }
+"""The controller's own settings and their defaults (the one place they are set)."""
 TOP_LEVEL = (
     "controller", "name", "description", "solver", "approach", "contact", "fallback", "tasks",
     "constraints",
 )  # fmt: skip
-INTEGER_KEYS = {"facets", "lost_ticks", "max_iter"}
+INTEGER_KEYS = {"lost_ticks", "max_iter", "max_iter_in", "reinit_after"}
+"""Integer settings of the sections and solver options (a block's are its ``int``
+parameters)."""
+
+
+def register_block(block: type[Block]) -> type[Block]:
+    """Make a block class (a :class:`Task` or a constraint) available to recipes by its
+    ``name``; usable as a class decorator.
+
+    Raises:
+        ConfigError: the name is a shipped block's, or taken by another class.
+    """
+    name = getattr(block, "name", "")
+    if not isinstance(name, str) or not name or name == Block.name:
+        raise ConfigError(f"block class {block.__name__} needs a class attribute 'name'")
+    if name in TASKS or name in CONSTRAINTS:
+        raise ConfigError(f"block name {name!r} is a shipped block's; choose another")
+    known = _EXTRA.get(name)
+    if known is not None and known is not block:
+        raise ConfigError(f"block name {name!r} is already registered by {known.__name__}")
+    _EXTRA[name] = block
+    return block
+
+
+def block_registry() -> dict[str, type[Block]]:
+    """Every block a recipe may name: the shipped ones, then the registered ones."""
+    return {**TASKS, **CONSTRAINTS, **_EXTRA}
+
+
+def _registry(kind: str) -> dict[str, type[Block]]:
+    is_task = kind == "tasks"
+    extra = {n: c for n, c in _EXTRA.items() if issubclass(c, Task) == is_task}
+    return {**(TASKS if is_task else CONSTRAINTS), **extra}
+
+
+def parameters(block: type[Block]) -> dict[str, tuple[Any, bool]]:
+    """A block's recipe parameters: name -> (default or :data:`REQUIRED`, is an integer),
+    from its constructor (every parameter after its contact, chain or variables)."""
+    sig = inspect.signature(block.__init__)
+    params = list(sig.parameters.values())[2:]  # self, then the owner
+    return {p.name: (p.default, p.annotation in (int, "int")) for p in params}
 
 
 @dataclass(frozen=True)
 class QPRecipe:
-    """A validated recipe.
+    """A validated QP recipe.
 
     Attributes:
         name: formulation name (reports).
@@ -122,24 +168,57 @@ class QPRecipe:
     backend: str
     solver_options: dict[str, Any] = field(default_factory=dict)
     approach: dict[str, float] = field(default_factory=dict)
-    contact: dict[str, int] = field(default_factory=dict)
+    contact: dict[str, Any] = field(default_factory=dict)
     fallback: dict[str, float] = field(default_factory=dict)
     tasks: dict[str, dict[str, Any]] = field(default_factory=dict)
     constraints: dict[str, dict[str, Any]] = field(default_factory=dict)
 
-    def build(self, layout: VariableLayout) -> tuple[list[Task], list[Constraint]]:
-        """Instantiate the tasks and constraints for ``layout``."""
-        tasks = [TASKS[n][0](layout, **p) for n, p in self.tasks.items()]
-        constraints = [CONSTRAINTS[n][0](layout, **p) for n, p in self.constraints.items()]
-        return tasks, constraints
+    def build(
+        self,
+        chains: Sequence[tuple[str, int]] = (("finger", 4),),
+        contacts: Sequence[tuple[str, str]] | None = None,
+    ) -> Formulation:
+        """The recipe's formulation for some chains and contacts: every block is built once
+        per contact, per chain, or once (its ``scope``), in the recipe's order (tasks, then
+        constraints).
+
+        Args:
+            chains: (name, number of joints) of each chain.
+            contacts: (contact name, chain name) of each contact; default: one contact per
+                chain, named after it.
+
+        Raises:
+            ConfigError, UnknownNameError: a contact on an unknown chain, or a block's
+                parameters out of range (its constructor says which).
+        """
+        registry = block_registry()
+        chain_objs = {name: Chain(name, nv) for name, nv in chains}
+        pairs = contacts if contacts is not None else [(n, n) for n, _ in chains]
+        contact_objs = []
+        for name, chain in pairs:
+            if chain not in chain_objs:
+                raise UnknownNameError("chain", chain, chain_objs)
+            contact_objs.append(FingertipContact(name, chain_objs[chain]))
+        variables = Formulation.variables_of(list(chain_objs.values()), contact_objs)
+        blocks: list[Block] = []
+        for section in (self.tasks, self.constraints):
+            for name, params in section.items():
+                make: Any = registry[name]  # a block class: its owner, then its parameters
+                if make.scope == "contact":
+                    blocks += [make(c, **params) for c in contact_objs]
+                elif make.scope == "chain":
+                    blocks += [make(c, **params) for c in chain_objs.values()]
+                else:
+                    blocks.append(make(variables, **params))
+        return Formulation(list(chain_objs.values()), contact_objs, blocks)
 
 
-def _number(where: str, key: str, value: Any) -> float | int:
+def _number(where: str, key: str, value: Any, integer: bool) -> float | int:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{where}.{key} must be a number, got {value!r}")
     if not math.isfinite(value):
         raise ConfigError(f"{where}.{key} must be finite, got {value!r}")
-    if key in INTEGER_KEYS:
+    if integer:
         if int(value) != value:
             raise ConfigError(f"{where}.{key} must be an integer, got {value!r}")
         return int(value)
@@ -154,15 +233,17 @@ def _table(where: str, value: Any) -> Mapping[str, Any]:
     return value
 
 
-def _params(where: str, given: Mapping[str, Any], schema: Mapping[str, Any]) -> dict[str, Any]:
+def _params(
+    where: str, given: Mapping[str, Any], schema: Mapping[str, tuple[Any, bool]]
+) -> dict[str, Any]:
     unknown = sorted(set(given) - set(schema))
     if unknown:
         valid = ", ".join(schema) or "(none)"
         raise ConfigError(f"unknown key(s) {unknown} in [{where}]; valid: {valid}")
     out: dict[str, Any] = {}
-    for key, default in schema.items():
+    for key, (default, integer) in schema.items():
         if key in given:
-            out[key] = _number(where, key, given[key])
+            out[key] = _number(where, key, given[key], integer)
         elif default is REQUIRED:
             raise ConfigError(f"[{where}] needs '{key}'")
         else:
@@ -170,21 +251,26 @@ def _params(where: str, given: Mapping[str, Any], schema: Mapping[str, Any]) -> 
     return out
 
 
-def _blocks(
-    kind: str, given: Mapping[str, Any], registry: Mapping[str, tuple[type, dict[str, Any]]]
-) -> dict[str, dict[str, Any]]:
-    for name in given:
+def _blocks(kind: str, given: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    registry = _registry(kind)
+    out = {}
+    for name, table in given.items():  # the recipe's order
         if name not in registry:
             raise UnknownNameError(kind[:-1], name, registry)
-    return {
-        name: _params(f"{kind}.{name}", _table(f"{kind}.{name}", given[name]), registry[name][1])
-        for name in registry
-        if name in given
-    }
+        where = f"{kind}.{name}"
+        out[name] = _params(where, _table(where, table), parameters(registry[name]))
+    return out
+
+
+def _section(key: str, value: Any) -> dict[str, Any]:
+    schema = {k: (d, k in INTEGER_KEYS) for k, d in SECTIONS[key].items()}
+    return _params(key, _table(key, value), schema)
 
 
 def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRecipe:
-    """Check a recipe dict (as read from TOML) and fill in the defaults.
+    """Check a recipe dict (as :func:`~qpfinger.control.recipe.load_recipe` gives it) and
+    fill in the defaults; the blocks are built once on a probe formulation, so that their
+    constructors check the remaining ranges.
 
     Raises:
         ConfigError: wrong controller, missing or unknown key, bad value.
@@ -192,7 +278,7 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     """
     if not isinstance(recipe, Mapping):
         raise ConfigError(f"a recipe must be a table, got {type(recipe).__name__}")
-    unknown = sorted(set(recipe) - set(TOP_LEVEL))
+    unknown = sorted(set(recipe) - set(TOP_LEVEL) - set(META_KEYS))
     if unknown:
         raise ConfigError(f"unknown top-level key(s) {unknown}; valid: {', '.join(TOP_LEVEL)}")
     controller = recipe.get("controller")
@@ -216,18 +302,15 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     if backend not in valid_backends():
         raise UnknownNameError("solver backend", backend, valid_backends())
     check_options(str(backend), options)
-    sections = {
-        key: _params(key, _table(key, recipe.get(key, {})), schema)
-        for key, schema in SECTIONS.items()
-    }
+    sections = {key: _section(key, recipe.get(key, {})) for key in SECTIONS}
     if sections["contact"]["lost_ticks"] < 1:
         raise ConfigError("contact.lost_ticks must be >= 1")
-    tasks = _blocks("tasks", _table("tasks", recipe.get("tasks", {})), TASKS)
+    tasks = _blocks("tasks", _table("tasks", recipe.get("tasks", {})))
     if not tasks:
-        raise ConfigError(f"a recipe needs at least one task; valid: {', '.join(TASKS)}")
-    constraints = _blocks(
-        "constraints", _table("constraints", recipe.get("constraints", {})), CONSTRAINTS
-    )
+        raise ConfigError(
+            f"a recipe needs at least one task; valid: {', '.join(_registry('tasks'))}"
+        )
+    constraints = _blocks("constraints", _table("constraints", recipe.get("constraints", {})))
     missing = [c for c in REQUIRED_CONSTRAINTS if c not in constraints]
     if missing:
         raise ConfigError(f"a QP recipe needs the constraints {missing} (give them, even empty)")
@@ -242,26 +325,5 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
         tasks=tasks,
         constraints=constraints,
     )
-    checked.build(VariableLayout(4))  # constructors check the remaining ranges
+    checked.build()  # the constructors check the remaining ranges
     return checked
-
-
-def load_recipe(path: str | Path) -> dict[str, Any]:
-    """Read a recipe TOML file (a path, or a name inside ``formulations/``).
-
-    Raises:
-        DataFileError: the file does not exist.
-        ConfigError: the file is not valid TOML.
-    """
-    from qpfinger.resources import resolve_user_path
-
-    p = resolve_user_path(path, "formulations")
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p.name}: not valid TOML: {exc}") from exc
-    except OSError as exc:
-        raise DataFileError(f"cannot read recipe {p}: {exc}") from exc
-    data.setdefault("name", p.stem)
-    return data

@@ -3,60 +3,68 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.base import Task
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Refresh, Scope, Task
+from qpfinger.control.qp.variables import Variables
 from qpfinger.exceptions import ConfigError
 from qpfinger.types import FloatArray
 
 
 class Regularization(Task):
-    """``w_qdd ||qdd||^2 + w_lam ||lam||^2 + w_tau ||tau||^2`` (one residual row per variable).
+    """``w_qdd ||qdd||^2 + w_f sum_k ||f_k||^2 + w_tau ||tau||^2`` (one residual row per
+    variable: identity rows, zero targets; constant, written once).
 
     With every weight > 0 the Hessian is positive definite and the solution unique, which is
     what lets different solvers agree on it.
 
     Args:
-        layout: the variable layout.
+        variables: the formulation's variables.
         qdd: weight on joint accelerations [cost]/[rad/s^2]^2.
-        lam: weight on the contact force [cost]/[N]^2.
+        lam: weight on the contact forces [cost]/[N]^2.
         tau: weight on the torques [cost]/[N m]^2.
     """
 
     name: ClassVar[str] = "regularization"
-    kernel_code: ClassVar[int | None] = kernels.NOOP  # constant rows (initialize)
+    scope: ClassVar[Scope] = "formulation"
+    refresh: ClassVar[Refresh] = "never"
 
-    def __init__(self, layout: VariableLayout, qdd: float, lam: float, tau: float) -> None:
+    def __init__(
+        self, variables: Variables, qdd: float = 1e-3, lam: float = 1e-4, tau: float = 1e-3
+    ) -> None:
         for key, value in (("qdd", qdd), ("lam", lam), ("tau", tau)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"regularization.{key} must be finite and >= 0, got {value!r}")
-        super().__init__(layout, 1.0, layout.size)
+        super().__init__(variables.size, 1.0)
+        self.vars = variables
         self.w_qdd = float(qdd)
         self.w_lam = float(lam)
         self.w_tau = float(tau)
-        self._eye = np.eye(layout.size)
+
+    def variables(self) -> tuple[str, ...]:
+        """qdd, every contact force, tau: all of x, in order."""
+        return ("qdd", *(f"force:{c}" for c in self.vars.contacts), "tau")
 
     def row_weights(self) -> FloatArray:
         """Per-variable weights."""
-        w = np.empty(self.layout.size)
-        w[self.layout.qdd] = self.w_qdd
-        w[self.layout.lam] = self.w_lam
-        w[self.layout.tau] = self.w_tau
+        w = np.full(self.vars.size, self.w_lam)
+        w[self.vars.slice("qdd")] = self.w_qdd
+        w[self.vars.slice("tau")] = self.w_tau
         return w
 
-    def initialize(self, A: FloatArray, b: FloatArray) -> None:
+    def initialize(self) -> None:
         """The rows are constant: identity, zero target."""
-        A[:] = self._eye
-        b[:] = 0.0
+        row = 0
+        for J in self.out[:-1]:
+            for j in range(J.shape[1]):
+                J[row + j, j] = 1.0
+            row += J.shape[1]
 
-    def fill(self, data: QPData, A: FloatArray, b: FloatArray) -> None:
+    def compute(self) -> None:
         """Nothing changes from tick to tick (see :meth:`initialize`)."""
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {"name": self.name, "qdd": self.w_qdd, "lam": self.w_lam, "tau": self.w_tau}

@@ -17,14 +17,12 @@ noise included. The second term gives that free direction a posture, so it does 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
+from qpfinger.control.qp.chain import ContactLike
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
-
-if TYPE_CHECKING:  # pragma: no cover
-    from qpfinger.control.qp.contact import FingertipContact
 
 
 @kernel
@@ -99,7 +97,7 @@ class RotationTask(Task):
 
     def __init__(
         self,
-        contact: FingertipContact,
+        contact: ContactLike,
         weight: float,
         k_theta: float = 20.0,
         k_omega: float = 5.0,

@@ -12,20 +12,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid
-from qpfinger.control.qp.problem_data import QPData
-from qpfinger.geometry import axis_angle_to_matrix
+from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.formulation import Formulation
+from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 
 def tilted(normal: FloatArray, angle: float, azimuth: float) -> FloatArray:
-    """Unit vector at ``angle`` [rad] from the unit ``normal``, at ``azimuth`` [rad] around it."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    o = helper - (helper @ normal) * normal
-    o /= np.linalg.norm(o)
-    t = np.cross(normal, o)
-    tangential = math.cos(azimuth) * o + math.sin(azimuth) * t
-    return math.cos(angle) * normal + math.sin(angle) * tangential
+    """Unit vector at ``angle`` [rad] from the unit ``normal``, at ``azimuth`` [rad] around it
+    (azimuth 0 along the default tangent of :func:`~qpfinger.geometry.frame_from_normal`)."""
+    R = frame_from_normal(normal)
+    tangential = math.cos(azimuth) * R[:, 0] + math.sin(azimuth) * R[:, 1]
+    return math.cos(angle) * R[:, 2] + math.sin(angle) * tangential
 
 
 @dataclass(frozen=True)
@@ -160,37 +158,94 @@ class SyntheticFinger:
         return ticks
 
 
-def qp_data(tick: SyntheticTick, pyramid: FrictionPyramid, anchor_offset: float = 0.001,
-            rng: np.random.Generator | None = None,
-            orientation_offset: float = 0.05) -> QPData:  # fmt: skip
-    """Fill a :class:`QPData` from a synthetic tick as the controller would (no feedback).
+def apply_tick(
+    formulation: Formulation,
+    tick: SyntheticTick,
+    contact: str | None = None,
+    anchor_offset: float = 0.001,
+    rng: np.random.Generator | None = None,
+    orientation_offset: float = 0.05,
+    update_chain: bool = True,
+) -> FingertipContact:
+    """Load a synthetic tick into a formulation's contact and its chain, as the controller
+    would without feedback; return the contact.
 
-    The target is the desired direction clamped into the pyramid's cone, the tangent basis
-    has ``o`` along its tangential part, the ratio is the target's, the anchor is the
-    contact point moved by up to ``anchor_offset`` [m], and the orientation reference (the
+    The target is the desired direction clamped into the contact pyramid's cone, the tangent
+    basis has ``o`` along its tangential part, the ratio is the target's, theta and the axis
+    are the rotation from the measured direction onto the target, the anchor is the contact
+    point moved by up to ``anchor_offset`` [m], and the orientation reference (the
     fingertip's orientation at the start of the direction phase) is the tip's orientation
     turned by ``orientation_offset`` [rad] about a random axis.
+
+    Args:
+        formulation: the formulation.
+        tick: the synthetic tick.
+        contact: the contact's name (default: the formulation's first contact).
+        update_chain: also give the contact's chain the tick's kinematics and limits
+            (:meth:`~qpfinger.control.qp.Chain.update`); False leaves that to the caller (the
+            chain must have them before the formulation is assembled).
     """
     rng = rng or np.random.default_rng(0)
+    c = formulation.contacts[0] if contact is None else formulation.contact(contact)
+    kin = tick.kinematics
+    if update_chain:
+        c.chain.update(kin, tick.limits)
     n = tick.normal
     fallback = tilted(n, math.pi / 2, 0.0)
-    target, _ = pyramid.closest_feasible_direction(tick.desired, n, tick.friction, fallback)
+    clamped_target, _ = c.pyramid.closest_feasible_direction(
+        tick.desired, n, tick.friction, fallback
+    )
+    target = np.asarray(clamped_target)
     o = target - (target @ n) * n
     o = o / np.linalg.norm(o) if np.linalg.norm(o) > 1e-9 else fallback
-    data = QPData(kinematics=tick.kinematics, limits=tick.limits)
-    data.normal[:] = n
-    data.tangents[:, 0] = o
-    data.tangents[:, 1] = np.cross(n, o)
-    data.friction = tick.friction
-    data.normal_force = tick.normal_force
-    data.direction_ratio[:] = (data.tangents.T @ target) / (n @ target)
+    c.normal[:] = n
+    c.tangents[:, 0] = o
+    c.tangents[:, 1] = np.cross(n, o)
+    c.friction = tick.friction
+    c.normal_force = tick.normal_force
+    c.ratio[:] = (c.tangents.T @ target) / (n @ target)
     w = np.cross(tick.measured, target)
     s = float(np.linalg.norm(w))
-    data.theta = math.atan2(s, float(tick.measured @ target))
-    data.axis[:] = w / s if s > 1e-12 else fallback
-    data.anchor[:] = tick.kinematics.p_point + rng.uniform(-anchor_offset, anchor_offset, 3)
+    c.theta = math.atan2(s, float(tick.measured @ target))
+    c.axis[:] = w / s if s > 1e-12 else fallback
+    c.anchor[:] = kin.p_point + rng.uniform(-anchor_offset, anchor_offset, 3)
     axis = rng.normal(size=3)
-    data.orientation[:] = (
-        axis_angle_to_matrix(axis / np.linalg.norm(axis), orientation_offset) @ tick.kinematics.R_WE
+    c.orientation[:] = (
+        axis_angle_to_matrix(axis / np.linalg.norm(axis), orientation_offset) @ kin.R_WE
     )
-    return data
+    return c
+
+
+@dataclass(frozen=True)
+class ContactData:
+    """A copy of a contact's tick data (normal, tangents, ratio, theta, axis, anchor,
+    orientation, friction, normal_force), to set it again later (:meth:`restore`)."""
+
+    normal: FloatArray
+    tangents: FloatArray
+    ratio: FloatArray
+    theta: float
+    axis: FloatArray
+    anchor: FloatArray
+    orientation: FloatArray
+    friction: float
+    normal_force: float
+
+    @classmethod
+    def capture(cls, c: FingertipContact) -> ContactData:
+        """The contact's data now (copies)."""
+        return cls(c.normal.copy(), c.tangents.copy(), c.ratio.copy(), float(c.theta),
+                   c.axis.copy(), c.anchor.copy(), c.orientation.copy(), float(c.friction),
+                   float(c.normal_force))  # fmt: skip
+
+    def restore(self, c: FingertipContact) -> None:
+        """Set the contact's data to this copy (in place: the blocks' views stay valid)."""
+        c.normal[:] = self.normal
+        c.tangents[:] = self.tangents
+        c.ratio[:] = self.ratio
+        c.theta = self.theta
+        c.axis[:] = self.axis
+        c.anchor[:] = self.anchor
+        c.orientation[:] = self.orientation
+        c.friction = self.friction
+        c.normal_force = self.normal_force

@@ -3,44 +3,55 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
-import numpy as np
-
-from qpfinger.control.qp import kernels
-from qpfinger.control.qp.base import Constraint, ConstraintKind, compiled_fill
-from qpfinger.control.qp.layout import VariableLayout
-from qpfinger.control.qp.problem_data import QPData
+from qpfinger.control.qp.base import Constraint, Kind, Refresh, Scope
+from qpfinger.control.qp.chain import Chain
 from qpfinger.exceptions import ConfigError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
 
+@kernel
+def torque_bounds(tau_max: FloatArray, fraction: float, lo: FloatArray, hi: FloatArray) -> None:
+    """lo = -s tau_max, hi = s tau_max [N m]."""
+    for i in range(tau_max.shape[0]):
+        u = tau_max[i] * fraction
+        hi[i] = u
+        lo[i] = -u
+
+
 class TorqueBounds(Constraint):
-    """``-s tau_max <= tau <= s tau_max`` with ``tau_max`` from the finger's limits [N m].
+    """``-s tau_max <= tau <= s tau_max`` with ``tau_max`` from the chain's limits [N m].
 
     Args:
-        layout: the variable layout.
+        chain: the chain.
         fraction: s in (0, 1], the share of the actuator limit the QP may use [-].
     """
 
     name: ClassVar[str] = "torque_bounds"
-    kind: ClassVar[ConstraintKind] = "bounds"
-    kernel_code: ClassVar[int | None] = kernels.TORQUE_BOUNDS
+    kind: ClassVar[Kind] = "bounds"
+    scope: ClassVar[Scope] = "chain"
+    refresh: ClassVar[Refresh] = "limits"
 
-    def __init__(self, layout: VariableLayout, fraction: float = 1.0) -> None:
+    def __init__(self, chain: Chain, fraction: float = 1.0) -> None:
         if not (math.isfinite(fraction) and 0.0 < fraction <= 1.0):
             raise ConfigError(f"torque_bounds.fraction must be in (0, 1], got {fraction!r}")
-        super().__init__(layout, layout.nv, layout.tau)
+        super().__init__(chain.nv)
+        self.chain = chain
         self.fraction = float(fraction)
 
-    def kernel_params(self) -> FloatArray:
-        """(fraction,)."""
-        return np.array([self.fraction])
+    def variables(self) -> tuple[str, ...]:
+        """The chain's torques."""
+        return (self.chain.tau,)
 
-    def fill(self, data: QPData, M: FloatArray, v: FloatArray) -> None:
-        """Write ``lb = -s tau_max`` into ``M`` and ``ub = s tau_max`` into ``v``."""
-        compiled_fill(self, data, M, v)
+    def compute(self) -> None:
+        """Write ``-s tau_max`` and ``s tau_max``."""
+        limits = self.chain.limits
+        assert limits is not None
+        lo, hi = self.out
+        torque_bounds(limits.tau_max, self.fraction, lo, hi)
 
-    def describe(self) -> dict[str, float | int | str]:
+    def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {"name": self.name, "kind": self.kind, "fraction": self.fraction}
