@@ -39,21 +39,17 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from qpfinger.control.qp import (
-    FrictionPyramid,
-    QPBuffers,
-    QPController,
-    VariableLayout,
-    assemble,
-    load_recipe,
-    make_solver,
-    validate_recipe,
+from qpfinger.control.qp import QPController, load_recipe, make_solver, validate_recipe
+from qpfinger.control.qp.synthetic import (
+    ContactData,
+    SyntheticFinger,
+    SyntheticTick,
+    apply_tick,
+    tilted,
 )
-from qpfinger.control.qp.problem_data import QPData
-from qpfinger.control.qp.synthetic import SyntheticFinger, SyntheticTick, qp_data, tilted
 from qpfinger.types import ContactEstimate, Observation, Stability, TactileFrame
 
-LAYOUT = VariableLayout(4)
+Loaded = tuple[SyntheticTick, ContactData]
 
 
 def make_ticks(n: int) -> list[list[SyntheticTick]]:
@@ -104,16 +100,26 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     recipe = validate_recipe(load_recipe(args.recipe))
-    tasks, constraints = recipe.build(LAYOUT)
-    pyramid = next(c for c in constraints if isinstance(c, FrictionPyramid))
-    buffers = QPBuffers(LAYOUT, tasks, constraints)
+    formulation = recipe.build()
+    contact, chain = formulation.contacts[0], formulation.chains[0]
     dims: dict[str, Any] = {
-        "n": LAYOUT.size, "n_eq": buffers.n_eq, "n_in": buffers.n_in, "box": True,
+        "n": formulation.variables.size, "n_eq": formulation.n_eq, "n_in": formulation.n_in,
+        "box": True,
     }  # fmt: skip
     trajectories = make_ticks(args.ticks)
-    datas: list[list[QPData]] = [
-        [qp_data(t, pyramid, rng=np.random.default_rng(0)) for t in traj] for traj in trajectories
-    ]
+    datas: list[list[Loaded]] = [
+        [(t, ContactData.capture(apply_tick(formulation, t, rng=np.random.default_rng(0))))
+         for t in traj]
+        for traj in trajectories
+    ]  # fmt: skip
+
+    def assemble(loaded: Loaded) -> Any:
+        """The tick's QP: its contact data set, its chain updated, assembled."""
+        tick, data = loaded
+        data.restore(contact)
+        chain.update(tick.kinematics, tick.limits)
+        return formulation.assemble()
+
     tight: dict[str, Any] = {
         "eps_abs": recipe.solver_options.get("eps_abs", 1e-9), "eps_rel": 0.0,
     }  # fmt: skip
@@ -127,30 +133,26 @@ def main(argv: list[str] | None = None) -> int:
             daqp = make_solver("qpsolvers:daqp", **dims)
             direct = make_solver("daqp", **dims)
 
-            def tick_warm(k: int, d: list[QPData] = traj_data, s=warm) -> None:
-                iterations["warm"].append(
-                    s.solve(assemble(d[k], tasks, constraints, buffers)).iterations
-                )
+            def tick_warm(k: int, d: list[Loaded] = traj_data, s=warm) -> None:
+                iterations["warm"].append(s.solve(assemble(d[k])).iterations)
 
-            def tick_cold(k: int, d: list[QPData] = traj_data, s=cold) -> None:
-                iterations["cold"].append(
-                    s.solve(assemble(d[k], tasks, constraints, buffers)).iterations
-                )
+            def tick_cold(k: int, d: list[Loaded] = traj_data, s=cold) -> None:
+                iterations["cold"].append(s.solve(assemble(d[k])).iterations)
 
-            def tick_daqp(k: int, d: list[QPData] = traj_data, s=daqp) -> None:
-                s.solve(assemble(d[k], tasks, constraints, buffers))
+            def tick_daqp(k: int, d: list[Loaded] = traj_data, s=daqp) -> None:
+                s.solve(assemble(d[k]))
 
-            def tick_direct(k: int, d: list[QPData] = traj_data, s=direct) -> None:
-                s.solve(assemble(d[k], tasks, constraints, buffers))
+            def tick_direct(k: int, d: list[Loaded] = traj_data, s=direct) -> None:
+                s.solve(assemble(d[k]))
 
-            def tick_oneshot(k: int, d: list[QPData] = traj_data, **opts: Any) -> None:
-                p = assemble(d[k], tasks, constraints, buffers)
+            def tick_oneshot(k: int, d: list[Loaded] = traj_data, **opts: Any) -> None:
+                p = assemble(d[k])
                 qpsolvers.solve_qp(
                     p.P, p.q, p.G, p.h, p.A, p.b, p.lb, p.ub, solver="proxqp", **opts
                 )
 
-            def tick_assembly(k: int, d: list[QPData] = traj_data) -> None:
-                assemble(d[k], tasks, constraints, buffers)
+            def tick_assembly(k: int, d: list[Loaded] = traj_data) -> None:
+                assemble(d[k])
 
             paths: dict[str, Callable[[int], object]] = {
                 "warm": tick_warm,
@@ -163,10 +165,12 @@ def main(argv: list[str] | None = None) -> int:
             }
             for name, step in paths.items():
                 samples.setdefault(name, []).extend(time_path(step, len(traj_data)))
-        daqp_recipe = dataclasses.replace(recipe, backend="daqp", solver_options={})
+        # the synthetic ticks move: without the settle gate the controller runs its QP at once
+        moving = dataclasses.replace(recipe, contact={**recipe.contact, "settle_speed": 0.0})
+        daqp_recipe = dataclasses.replace(moving, backend="daqp", solver_options={})
         for traj in trajectories:
             obs = [observation(t, 0.003 * k) for k, t in enumerate(traj)]
-            for name, r in (("controller", recipe), ("controller daqp", daqp_recipe)):
+            for name, r in (("controller", moving), ("controller daqp", daqp_recipe)):
                 controller = QPController(r)
                 controller.compute(obs[0])  # enter the direction phase
 

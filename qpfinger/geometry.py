@@ -168,7 +168,7 @@ def closest_in_cone(u: Vec3, n: Vec3, mu: float, fallback: Vec3) -> tuple[Vec3, 
     if s <= mu * c:
         return u, False
     alpha_max = math.atan(mu)
-    tangent = scale(1.0 / s, w) if s > 1e-9 else fallback
+    tangent = (w[0] / s, w[1] / s, w[2] / s) if s > 1e-9 else fallback
     return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
 
 

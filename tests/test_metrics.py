@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from qpfinger.experiments.metrics import episode_metrics
+from qpfinger.geometry import closest_direction_in_cone
 from qpfinger.simulation.episode_log import SERIES_SHAPES, EpisodeLog
-from qpfinger.simulation.runner import reference_direction
 
 
 def _log(
@@ -82,10 +82,10 @@ def test_calibrated_episode_also_needs_the_true_angle() -> None:
 def test_reference_direction_is_the_cone_boundary_when_infeasible() -> None:
     n = np.array([0.0, 0.0, 1.0])
     inside = np.array([np.sin(0.3), 0.0, np.cos(0.3)])
-    d, ok = reference_direction(inside, n, mu=0.5)
+    d, ok = closest_direction_in_cone(inside, n, mu=0.5)
     assert ok and np.allclose(d, inside)
     outside = np.array([np.sin(1.0), 0.0, np.cos(1.0)])
-    d, ok = reference_direction(outside, n, mu=0.5)
+    d, ok = closest_direction_in_cone(outside, n, mu=0.5)
     assert not ok
     assert np.arccos(d @ n) == pytest.approx(np.arctan(0.5))
     assert d[1] == pytest.approx(0.0) and d[0] > 0  # same plane, same side

@@ -6,7 +6,8 @@ half-written log. Loading a truncated or corrupted file raises
 :class:`~qpfinger.exceptions.DataFileError` naming the file.
 
 Series (n = number of control ticks; finger joints only):
-    t [s], q, v [rad, rad/s] (n, 4), tau [N m] (n, 4), f_meas_W (n, 3) measured pseudo-force in
+    t [s], q, v [rad, rad/s] (n, nv), tau [N m] (n, nv) (nv: the finger's joints, 4 on the
+    Allegro hand), f_meas_W (n, 3) measured pseudo-force in
     {W}, f_true_W [N] (n, 3) true total contact force of the tip on the object, normal_true_W
     (n, 3), theta_meas, theta_true [rad] angle to the desired direction f_d,
     theta_meas_ref, theta_true_ref [rad] angle to the reference direction (f_d when feasible,
@@ -116,10 +117,16 @@ class EpisodeLog:
 
 
 class LogBuilder:
-    """Preallocated arrays filled one control tick at a time."""
+    """Preallocated arrays filled one control tick at a time.
 
-    def __init__(self, capacity: int) -> None:
-        self._data = {k: np.full((capacity, *shape), np.nan) for k, shape in SERIES_SHAPES.items()}
+    Args:
+        capacity: ticks allocated at first (the arrays grow when needed).
+        nv: joints of the logged finger (the width of q, v and tau).
+    """
+
+    def __init__(self, capacity: int, nv: int = 4) -> None:
+        shapes = {k: ((nv,) if s == (4,) else s) for k, s in SERIES_SHAPES.items()}
+        self._data = {k: np.full((capacity, *shape), np.nan) for k, shape in shapes.items()}
         self._capacity = capacity
         self._i = 0
 

@@ -1,0 +1,35 @@
+"""The last check between a controller and the motors: finite torques within the limits."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from qpfinger.control.controller import safe_torque
+from qpfinger.types import FingerLimits, FloatArray
+
+Verdict = Literal["ok", "clipped", "nonfinite"]
+
+
+def guard_torques(
+    tau: object, limits: FingerLimits, fallback: FloatArray
+) -> tuple[FloatArray, Verdict]:
+    """The torques to send for a controller's command ``tau`` [N m].
+
+    A command with a non-finite entry (or that is not a vector of numbers) is replaced by
+    ``fallback`` (e.g. gravity compensation) clipped to the limits; an out-of-limit one is
+    clipped (:func:`~qpfinger.control.safe_torque`). The result is always finite and within
+    ``limits.tau_max``, whatever the controller returned.
+
+    Returns:
+        (torques, verdict): ``"ok"``, ``"clipped"`` or ``"nonfinite"``.
+    """
+    safe, modified = safe_torque(tau, limits)  # type: ignore[arg-type]
+    try:
+        finite = bool(np.all(np.isfinite(np.asarray(tau, dtype=float))))
+    except (TypeError, ValueError):
+        finite = False
+    if not finite:
+        return safe_torque(np.asarray(fallback, dtype=float), limits)[0], "nonfinite"
+    return safe, ("clipped" if modified else "ok")

@@ -1,0 +1,163 @@
+"""The perception chain of one fingertip: what arrives from a hand turned into what its
+controller observes.
+
+Per control tick, given the latest tactile frame that has arrived and the hand model already
+updated to the joint state of the tick (:meth:`~qpfinger.hand.HandModel.update`):
+
+1. the :class:`~qpfinger.tactile.SensorMonitor` checks the stream (non-finite, saturated,
+   stale, frozen frames block; late or noisy ones warn);
+2. on a NEW usable frame, the :class:`~qpfinger.tactile.ContactEstimator` estimates the
+   contact frame and the (pseudo-)force at the fingertip pose of the model, and the
+   :class:`~qpfinger.stability.StabilityClassifier` updates the contact state y;
+3. a blocking fault drops the estimate and forces y = 0 (and restarts the classifier's
+   window on a new faulty frame), so that the controllers fall back to their approach;
+4. the finger's dynamics are taken at the estimated contact point (the pad centre without
+   a valid contact);
+5. the :class:`~qpfinger.perception.ModelResidualMonitor` judges the free-motion torque
+   residual (a model mismatch).
+
+Between new frames the contact estimate and the stability are held. The same chain serves
+the simulated hand (:mod:`qpfinger.simulation.runner`) and a real one: it never looks at
+where the frames come from. What happened is reported as ``events`` (the fault's name,
+``contact_unstable`` when y falls from 1 to 0, ``model_mismatch`` when the monitor first
+flags), for the loop to record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from qpfinger.exceptions import InputError
+from qpfinger.hand import HandModel
+from qpfinger.perception.model_monitor import ModelResidualMonitor
+from qpfinger.stability import StabilityClassifier
+from qpfinger.tactile import ContactEstimator
+from qpfinger.tactile.sensor_monitor import SensorMonitor
+from qpfinger.types import ContactEstimate, FingerKinematics, FloatArray, Stability, TactileFrame
+
+NO_FRAME = Stability(0.0, 0, "no frame yet")
+
+
+@dataclass(frozen=True)
+class Percept:
+    """What the chain made of one tick.
+
+    Attributes:
+        frame: the latest frame the chain took (None before the first one).
+        new_frame: a new usable frame went through the estimator and the classifier at
+            this tick.
+        contact: the contact estimate (None before the first usable frame and during a
+            blocking sensor fault).
+        stability: the classifier's output (y = 0 during a blocking fault, with the reason).
+        fault: "" when the stream is healthy, else the fault the monitor found (blocking or
+            a warning, see :mod:`qpfinger.tactile.sensor_monitor`).
+        kinematics: the finger's dynamics at the estimated contact point (the pad centre
+            without a valid estimate).
+        events: what happened at this tick: the fault's name (on every tick it lasts),
+            ``contact_unstable``, ``model_mismatch``.
+    """
+
+    frame: TactileFrame | None
+    new_frame: bool
+    contact: ContactEstimate | None
+    stability: Stability
+    fault: str
+    kinematics: FingerKinematics
+    events: tuple[str, ...]
+
+
+class PerceptionChain:
+    """Monitor -> estimator -> classifier -> kinematics at the contact, for one fingertip.
+
+    Args:
+        finger: the fingertip's finger.
+        hand: the controller's hand model (updated by the loop at every tick, before
+            :meth:`update`).
+        estimator: the fingertip's contact estimator.
+        classifier: the contact-stability classifier.
+        monitor: the tactile stream's health monitor.
+        model_monitor: the free-motion model residual monitor (None: not judged).
+        pad_point_E: the point of the fingertip in {E} where the dynamics are taken without
+            a valid contact estimate [m] (default: the estimator's pad centre).
+    """
+
+    def __init__(
+        self,
+        finger: str,
+        hand: HandModel,
+        estimator: ContactEstimator,
+        classifier: StabilityClassifier,
+        monitor: SensorMonitor,
+        model_monitor: ModelResidualMonitor | None = None,
+        pad_point_E: FloatArray | None = None,
+    ) -> None:
+        self.finger = finger
+        self.hand = hand
+        self.estimator = estimator
+        self.classifier = classifier
+        self.monitor = monitor
+        self.model_monitor = model_monitor
+        self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode (stream, estimate, classifier window, model residuals)."""
+        self.frame: TactileFrame | None = None
+        self.contact: ContactEstimate | None = None
+        self.stability = NO_FRAME
+        self.monitor.reset()
+        self.classifier.reset()
+        if self.model_monitor is not None:
+            self.model_monitor.reset()
+
+    def _estimate(self, frame: TactileFrame) -> ContactEstimate | None:
+        """The frame's estimate at the model's fingertip pose; a frame the estimator rejects
+        (NaN, wrong shape) gives no estimate instead of stopping the loop."""
+        _, R_WE = self.hand.tip_pose(self.finger)
+        try:
+            return self.estimator.estimate(frame, R_WE)
+        except InputError:
+            return None
+
+    def update(
+        self, frame: TactileFrame | None, t: float, tau_applied: FloatArray | None
+    ) -> Percept:
+        """This tick's percept.
+
+        Args:
+            frame: the latest tactile frame that has arrived (None before the first).
+            t: the tick's time [s].
+            tau_applied: the finger's torques held over the interval that ends now [N m]
+                (None at the first tick), for the model residual.
+        """
+        events: list[str] = []
+        fresh = False
+        health = self.monitor.check(frame, t)
+        if not health.ok:
+            self.contact = None
+            self.stability = Stability(0.0, 0, f"sensor fault: {health.fault}")
+            if health.new_frame:
+                self.frame = frame
+                self.classifier.reset()
+            events.append(health.fault)
+        elif frame is not None and frame is not self.frame:
+            if health.fault:  # a warning: the frame is still the best there is
+                events.append(health.fault)
+            self.frame = frame
+            fresh = True
+            self.contact = self._estimate(frame)
+            y_before = self.stability.y
+            self.stability = self.classifier.update(frame, t)
+            if y_before == 1 and self.stability.y == 0:
+                events.append("contact_unstable")
+        contact = self.contact
+        valid = contact is not None and contact.valid
+        point_E = contact.position_E if valid else self.pad_point_E  # type: ignore[union-attr]
+        kin = self.hand.finger_kinematics(self.finger, point_E)
+        mm = self.model_monitor
+        if mm is not None:
+            was_flagged = mm.flagged
+            if mm.update(t, kin, tau_applied, not valid and health.ok) and not was_flagged:
+                events.append("model_mismatch")
+        return Percept(self.frame, fresh, contact, self.stability, health.fault, kin,
+                       tuple(events))  # fmt: skip
