@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.geometry import matrix_to_rpy
+from qpfinger.geometry import angle_between, matrix_to_rpy
 from qpfinger.tactile.contact_estimator import ContactEstimator
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
@@ -120,10 +120,10 @@ class ContactSample:
 
 
 def _angle_deg(a: FloatArray, b: FloatArray) -> float:
-    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
-    if na < 1e-15 or nb < 1e-15:
-        return 180.0
-    return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
+    """Angle between two vectors [deg] (:func:`qpfinger.geometry.angle_between`); a zero
+    vector counts as the worst error, 180 deg."""
+    angle = angle_between(a, b)
+    return 180.0 if math.isnan(angle) else math.degrees(angle)
 
 
 class _Region:

@@ -252,9 +252,10 @@ class PeerParameters:
         return cls(**kw)
 
     def normal_bounds(self, f_n: float) -> tuple[float, float]:
-        """(f_min, f_max) [N] for the target f_n [N] (as our NormalForceBounds)."""
-        f_min = max(self.min_fraction * f_n, self.min_force)
-        return f_min, max(self.max_fraction * f_n, f_min)
+        """(f_min, f_max) [N] for the target f_n [N] (our NormalForceBounds' formula)."""
+        from qpfinger.control.qp.normal_force_task import force_bounds
+
+        return force_bounds(float(f_n), self.min_fraction, self.max_fraction, self.min_force)
 
 
 def tsid_tangents(n_tsid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -50,6 +50,7 @@ import math
 import numpy as np
 
 from qpfinger.exceptions import InputError, UnknownNameError
+from qpfinger.geometry import tangent_basis
 from qpfinger.jit import kernel
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import XelaSensor
@@ -313,25 +314,13 @@ _OUT_SIZE = 21
 def _frame_into(
     n0: float, n1: float, n2: float, h0: float, h1: float, h2: float, out: FloatArray, at: int
 ) -> None:
-    """Write the rotation with columns (o, t, n), row-major, into ``out[at:at + 9]``:
-    o = hint h made orthogonal to the unit n (Gram-Schmidt; any perpendicular when h is
-    parallel to n), t = n x o."""
-    d = h0 * n0 + h1 * n1 + h2 * n2
-    o0, o1, o2 = h0 - d * n0, h1 - d * n1, h2 - d * n2
-    no = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-    if no < 1e-9:
-        if abs(n0) < 0.9:
-            h0, h1, h2 = 1.0, 0.0, 0.0
-        else:
-            h0, h1, h2 = 0.0, 1.0, 0.0
-        d = h0 * n0 + h1 * n1 + h2 * n2
-        o0, o1, o2 = h0 - d * n0, h1 - d * n1, h2 - d * n2
-        no = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-    o0, o1, o2 = o0 / no, o1 / no, o2 / no
-    t0, t1, t2 = n1 * o2 - n2 * o1, n2 * o0 - n0 * o2, n0 * o1 - n1 * o0
-    out[at + 0], out[at + 1], out[at + 2] = o0, t0, n0
-    out[at + 3], out[at + 4], out[at + 5] = o1, t1, n1
-    out[at + 6], out[at + 7], out[at + 8] = o2, t2, n2
+    """Write the rotation with columns (o, t, n), row-major, into ``out[at:at + 9]``: the
+    tangent basis of the unit n with o along the hint h
+    (:func:`~qpfinger.geometry.tangent_basis`)."""
+    o, t = tangent_basis((n0, n1, n2), (h0, h1, h2))
+    out[at + 0], out[at + 1], out[at + 2] = o[0], t[0], n0
+    out[at + 3], out[at + 4], out[at + 5] = o[1], t[1], n1
+    out[at + 6], out[at + 7], out[at + 8] = o[2], t[2], n2
 
 
 @kernel

@@ -9,7 +9,7 @@ warm-started proxsuite path or any qpsolvers backend; :class:`QPController` runs
 tick of one finger from a formulation recipe (``formulations/qp_*.toml``).
 """
 
-from qpfinger.control.qp.base import Block, Constraint, Task
+from qpfinger.control.qp.base import Block, Constraint, Kind, Refresh, Scope, Task
 from qpfinger.control.qp.chain import Chain
 from qpfinger.control.qp.contact import ContactStep, FingertipContact
 from qpfinger.control.qp.daqp_workspace import DaqpWorkspace
@@ -27,6 +27,7 @@ from qpfinger.control.qp.recipe import (
     QPRecipe,
     block_registry,
     register_block,
+    unregister_block,
     validate_recipe,
 )
 from qpfinger.control.qp.regularization import Regularization
@@ -52,6 +53,7 @@ __all__ = [
     "Formulation",
     "FrictionPyramid",
     "JointLimits",
+    "Kind",
     "NormalForceBounds",
     "NormalForceTask",
     "PivotTask",
@@ -61,8 +63,10 @@ __all__ = [
     "QPSolution",
     "QPSolver",
     "QpsolversSolver",
+    "Refresh",
     "Regularization",
     "RotationTask",
+    "Scope",
     "Task",
     "TorqueBounds",
     "Variables",
@@ -70,6 +74,7 @@ __all__ = [
     "load_recipe",
     "make_solver",
     "register_block",
+    "unregister_block",
     "valid_backends",
     "validate_recipe",
 ]

@@ -30,9 +30,10 @@ A QP recipe is a TOML table (see ``formulations/qp_direction.toml``; read by
     [constraints.friction_pyramid]
     facets = 4
 
-Blocks are found BY NAME in the registry (:func:`block_registry`: the shipped blocks, and any
-registered with :func:`register_block`); their parameters and defaults are their
-constructor's (one place: the class), so a new block needs no schema here. The order of the
+Blocks are found BY NAME in the registry (:func:`block_registry`: the shipped blocks, found in
+the package's modules, and any registered with :func:`register_block`); their parameters and
+defaults are their constructor's (one place: the class), so a new block needs no schema and
+no list entry here: a new task is its file, its test and its table in a recipe. The order of the
 blocks is the recipe's (tasks, then constraints). :func:`validate_recipe` checks every name and
 key and returns a :class:`QPRecipe`; errors list the valid choices.
 """
@@ -45,50 +46,65 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from qpfinger.control.qp.base import Block, Task
+from qpfinger.control.qp.base import Block
 from qpfinger.control.qp.chain import Chain
 from qpfinger.control.qp.contact import FingertipContact
-from qpfinger.control.qp.dynamics import DynamicsConstraint
-from qpfinger.control.qp.force_direction_task import ForceDirectionTask
 from qpfinger.control.qp.formulation import Formulation
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid
-from qpfinger.control.qp.joint_limits import JointLimits
-from qpfinger.control.qp.normal_force_task import NormalForceBounds, NormalForceTask
-from qpfinger.control.qp.pivot_task import PivotTask
-from qpfinger.control.qp.regularization import Regularization
-from qpfinger.control.qp.rotation_task import RotationTask
 from qpfinger.control.qp.solvers import check_options, valid_backends
-from qpfinger.control.qp.torque_bounds import TorqueBounds
 from qpfinger.control.recipe import META_KEYS
 from qpfinger.exceptions import ConfigError, UnknownNameError
 
 REQUIRED = inspect.Parameter.empty
 """Marker of a parameter without default."""
 
-TASKS: dict[str, type[Task]] = {
-    c.name: c
-    for c in (
-        PivotTask,
-        RotationTask,
-        NormalForceTask,
-        ForceDirectionTask,
-        Regularization,
-    )
-}
-"""The shipped tasks, by recipe name."""
-CONSTRAINTS: dict[str, type[Block]] = {
-    c.name: c
-    for c in (
-        DynamicsConstraint,
-        FrictionPyramid,
-        NormalForceBounds,
-        TorqueBounds,
-        JointLimits,
-    )
-}
-"""The shipped constraints, by recipe name."""
+ORDER = (
+    "pivot", "rotation", "normal_force", "force_direction", "regularization",
+    "dynamics", "friction_pyramid", "normal_force_bounds", "torque_bounds", "joint_limits",
+)  # fmt: skip
+"""The order in which the shipped blocks are listed (errors, docs); other blocks follow."""
 _EXTRA: dict[str, type[Block]] = {}
 """Blocks registered by users (:func:`register_block`)."""
+_SHIPPED: dict[str, type[Block]] = {}
+
+
+def _is_block(obj: Any, module: str) -> bool:
+    return (
+        isinstance(obj, type)
+        and issubclass(obj, Block)
+        and obj.__module__ == module
+        and not inspect.isabstract(obj)
+        and isinstance(getattr(obj, "name", None), str)
+        and obj.name != Block.name
+    )
+
+
+def shipped_blocks() -> dict[str, type[Block]]:
+    """Every block class of this package, found in its modules (a new block is one file: no
+    list to edit), the blocks of :data:`ORDER` first, in that order."""
+    if not _SHIPPED:
+        import importlib
+        import pkgutil
+
+        package = __name__.rsplit(".", 1)[0]
+        found: dict[str, type[Block]] = {}
+        for info in pkgutil.iter_modules(importlib.import_module(package).__path__):
+            module = importlib.import_module(f"{package}.{info.name}")
+            for obj in vars(module).values():
+                if _is_block(obj, module.__name__):
+                    found[obj.name] = obj
+        for name in (*[n for n in ORDER if n in found], *sorted(set(found) - set(ORDER))):
+            _SHIPPED[name] = found[name]
+    return _SHIPPED
+
+
+def __getattr__(name: str) -> Any:
+    """``TASKS`` and ``CONSTRAINTS``: the shipped tasks and constraints by recipe name (found
+    lazily, once every module of the package is importable)."""
+    if name in ("TASKS", "CONSTRAINTS"):
+        want_task = name == "TASKS"
+        return {n: c for n, c in shipped_blocks().items() if (c.kind == "task") == want_task}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 REQUIRED_CONSTRAINTS = ("dynamics", "friction_pyramid", "torque_bounds")
 """Without these the QP is not a controller of a finger in contact (no physics, no cone,
@@ -119,7 +135,7 @@ def register_block(block: type[Block]) -> type[Block]:
     name = getattr(block, "name", "")
     if not isinstance(name, str) or not name or name == Block.name:
         raise ConfigError(f"block class {block.__name__} needs a class attribute 'name'")
-    if name in TASKS or name in CONSTRAINTS:
+    if name in shipped_blocks():
         raise ConfigError(f"block name {name!r} is a shipped block's; choose another")
     known = _EXTRA.get(name)
     if known is not None and known is not block:
@@ -128,15 +144,20 @@ def register_block(block: type[Block]) -> type[Block]:
     return block
 
 
+def unregister_block(name: str) -> None:
+    """Forget a block registered with :func:`register_block` (no error if it was not)."""
+    _EXTRA.pop(name, None)
+
+
 def block_registry() -> dict[str, type[Block]]:
     """Every block a recipe may name: the shipped ones, then the registered ones."""
-    return {**TASKS, **CONSTRAINTS, **_EXTRA}
+    return {**shipped_blocks(), **_EXTRA}
 
 
 def _registry(kind: str) -> dict[str, type[Block]]:
+    """The blocks a recipe may name in its ``[tasks]`` or ``[constraints]``."""
     is_task = kind == "tasks"
-    extra = {n: c for n, c in _EXTRA.items() if issubclass(c, Task) == is_task}
-    return {**(TASKS if is_task else CONSTRAINTS), **extra}
+    return {n: c for n, c in block_registry().items() if (c.kind == "task") == is_task}
 
 
 def parameters(block: type[Block]) -> dict[str, tuple[Any, bool]]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from qpfinger.control.qp.contact import FingertipContact
 from qpfinger.control.qp.formulation import Formulation
-from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal
+from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal, tangent_basis, vec
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 
@@ -196,11 +196,11 @@ def apply_tick(
         tick.desired, n, tick.friction, fallback
     )
     target = np.asarray(clamped_target)
-    o = target - (target @ n) * n
-    o = o / np.linalg.norm(o) if np.linalg.norm(o) > 1e-9 else fallback
+    along = target if np.linalg.norm(target - (target @ n) * n) > 1e-9 else fallback
+    o, t = tangent_basis(vec(n), vec(along))
     c.normal[:] = n
     c.tangents[:, 0] = o
-    c.tangents[:, 1] = np.cross(n, o)
+    c.tangents[:, 1] = t
     c.friction = tick.friction
     c.normal_force = tick.normal_force
     c.ratio[:] = (c.tangents.T @ target) / (n @ target)
