@@ -88,6 +88,8 @@ class ContactEstimate:
         normal_W: contact normal n in {W}.
         active_taxels: number of taxels above the activity threshold.
         total_signal: sum of the taxel magnitudes ||f_k||.
+        in_newtons: the forces are in newtons (the estimator applied a calibration), not
+            sensor counts: a controller may then close a force loop on them.
     """
 
     valid: bool
@@ -98,6 +100,7 @@ class ContactEstimate:
     normal_W: FloatArray
     active_taxels: int = 0
     total_signal: float = 0.0
+    in_newtons: bool = False
 
 
 @dataclass(frozen=True)

@@ -433,3 +433,37 @@ def test_kinematics_of_the_wrong_shape_or_type_fall_back_safely(controller, fing
     # the controller is still fine afterwards
     cmd = controller.compute(observation(tick, t=0.01))
     assert cmd.info["phase"] == "direction" and "fallback" not in cmd.info
+
+
+def test_normal_force_is_closed_on_the_measured_force_in_newtons(finger) -> None:
+    """With an estimate in newtons and gains on the normal-force task, a measured normal force
+    below the target raises what the QP asks of its model (P at once, I with every new
+    sample), within max_correction; raw counts (not newtons) leave the target as it is."""
+    r = load_recipe("qp_direction.toml")
+    r["contact"]["settle_speed"] = 0.0
+    r["tasks"]["normal_force"].update(kp=0.5, ki=4.0, max_correction=0.3)
+    controller = QPController.from_recipe(r)
+    tick = finger.tick(measured_tilt=0.1, desired_tilt=0.15, normal_force=0.8)
+    commands = []
+    for k in range(12):
+        obs = observation(tick, t=0.007 * k)
+        assert obs.contact is not None
+        # the sensor measures 0.6 N along the normal: 0.2 N short of the target
+        force = 0.6 * tick.measured / float(tick.measured @ tick.normal)
+        obs = dataclasses.replace(
+            obs, contact=dataclasses.replace(obs.contact, force_W=force, in_newtons=True)
+        )
+        cmd = controller.compute(obs)
+        assert "fallback" not in cmd.info
+        assert cmd.info["normal_force_measured"] == pytest.approx(0.6)
+        commands.append(cmd.info["normal_force_command"])
+        # the QP's model force follows the command, within the bounds that follow it too
+        assert lam_of(controller) @ tick.normal == pytest.approx(commands[-1], rel=1e-3)
+    assert commands[0] == pytest.approx(0.8 + 0.5 * 0.2, rel=1e-9)  # P only: no sample yet
+    assert np.all(np.diff(commands) > 0.0) or commands[-1] == pytest.approx(0.8 + 0.3)
+    assert max(commands) <= 0.8 + 0.3 + 1e-12  # max_correction
+    # pseudo-force in counts: no force loop, the target is asked as it is
+    plain = QPController.from_recipe(r)
+    cmd = plain.compute(observation(tick))
+    assert "normal_force_command" not in cmd.info
+    assert lam_of(plain) @ tick.normal == pytest.approx(0.8, rel=1e-4)

@@ -29,6 +29,7 @@ from qpfinger.control.qp.base import Block
 from qpfinger.control.qp.chain import Chain
 from qpfinger.control.qp.force_direction_task import ForceDirectionTask, direction_ratio
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid, effective_friction
+from qpfinger.control.qp.normal_force_task import NormalForceTask
 from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import (
@@ -155,7 +156,10 @@ class FingertipContact:
         orientation: (3, 3) reference orientation of the fingertip frame {E} in {W}: the
             orientation at the start of the direction phase.
         friction: friction coefficient the controller is told [-] (the pyramid subtracts its
-            margin); normal_force: normal-force target f_n* [N].
+            margin).
+        normal_force_target: the normal-force target f_n* [N]; normal_force: what the QP asks
+            of its model, the target or, closed on a measured force in newtons, the target
+            corrected by the normal-force task's PI [N].
         blocks: the contact's blocks by name (the formulation registers them).
     """
 
@@ -177,6 +181,7 @@ class FingertipContact:
         self.orientation = np.eye(3)
         self.friction = 0.8
         self.normal_force = 0.5
+        self.normal_force_target = 0.5
         self.blocks: dict[str, Block] = {}
         self._tangent: Vec3 | None = None
         self._last_tick_t: float | None = None
@@ -233,7 +238,7 @@ class FingertipContact:
         self.anchor[:] = kinematics.p_point
         self.orientation[:] = kinematics.R_WE
         self._last_tick_t = None
-        for name in ("pivot", "force_direction"):
+        for name in ("pivot", "force_direction", "normal_force"):
             b = self.blocks.get(name)
             if b is not None:
                 b.reset()  # type: ignore[attr-defined]
@@ -247,6 +252,7 @@ class FingertipContact:
         normal_force: float,
         sample_dt: float,
         t: float,
+        measured_normal_force: float | None = None,
     ) -> ContactStep:
         """This tick's contact data from the estimated contact and the desired direction (the
         chain must have this tick's kinematics, at the estimated contact point).
@@ -260,10 +266,19 @@ class FingertipContact:
             sample_dt: time since the previous NEW tactile sample [s], 0 when none arrived
                 (the direction integral advances on new samples only).
             t: controller time [s] (the pivot anchor rolls with the contact between ticks).
+            measured_normal_force: the normal force the sensor measures [N] (None when the
+                sensor does not measure newtons): with gains on it, the normal-force task
+                and bounds ask the model for the target corrected by a PI on it
+                (:meth:`~qpfinger.control.qp.NormalForceTask.command`).
         """
         kinematics = self.kinematics
         self.friction = friction
-        self.normal_force = normal_force
+        self.normal_force_target = normal_force
+        nf = self.blocks.get("normal_force")
+        if isinstance(nf, NormalForceTask) and nf.closed_loop:
+            self.normal_force = nf.command(normal_force, measured_normal_force, sample_dt)
+        else:
+            self.normal_force = normal_force
         pyr = self.pyramid
         task = self.direction
         hint = self._tangent

@@ -11,6 +11,39 @@ from qpfinger.types import FloatArray
 
 
 @kernel
+def normal_force_command(
+    target: float, measured: float, has_measured: bool, dt: float, kp: float, ki: float,
+    max_correction: float, integral: float,
+) -> tuple[float, float]:  # fmt: skip
+    """The normal force the QP asks of its model, closed on the MEASURED normal force [N]:
+
+        e = f_n* - f_n,meas,   command = max(f_n* + c, 0),   c = clip(kp e + ki I, +-c_max),
+
+    with I the integral of e over the new samples (``dt`` > 0), kept so that |ki I| <= c_max
+    (anti-windup). Without a measurement (or gains) the command is the target.
+
+    Returns:
+        (command [N], new integral [N s]).
+    """
+    if not has_measured or (kp == 0.0 and ki == 0.0):
+        return target, integral
+    e = target - measured
+    if dt > 0.0 and ki != 0.0:
+        integral += e * dt
+        bound = max_correction / ki
+        if integral > bound:
+            integral = bound
+        elif integral < -bound:
+            integral = -bound
+    c = kp * e + ki * integral
+    if c > max_correction:
+        c = max_correction
+    elif c < -max_correction:
+        c = -max_correction
+    return max(target + c, 0.0), integral
+
+
+@kernel
 def normal_force_row(n: FloatArray, f_n: float, J: FloatArray, r: FloatArray) -> None:
     """J = n^T (1, 3) on the contact force, r = f_n* [N]."""
     for k in range(3):
@@ -42,22 +75,62 @@ def normal_force_bound_rows(
 
 
 class NormalForceTask(Task):
-    """Normal-force tracking: residual ``n^T f - f_n*`` (1 row, [N]).
+    """Normal-force tracking: residual ``n^T f - f_n,cmd`` (1 row, [N]).
 
-    ``n`` is the contact's outward normal and ``f_n*`` its ``normal_force`` target; ``f`` is
-    the force on the object, so pressing is positive.
+    ``n`` is the contact's outward normal; ``f`` the force on the object, so pressing is
+    positive. ``f_n,cmd`` is the contact's ``normal_force``: the target f_n*, or, when the
+    sensor measures the force in newtons and the task has gains, the target corrected by a PI
+    on the MEASURED normal force (:func:`normal_force_command`, run by the contact once per
+    tick), so that model errors (masses, joint friction, torque offsets) do not leave the real
+    force off the target. The normal-force bounds follow the same command.
 
     Args:
         contact: the contact.
         weight: weight [cost]/[N]^2.
+        kp: proportional gain on the measured normal-force error [-].
+        ki: integral gain on it [1/s].
+        max_correction: bound on |kp e + ki int(e)| [N].
     """
 
     name: ClassVar[str] = "normal_force"
     scope: ClassVar[Scope] = "contact"
 
-    def __init__(self, contact: ContactLike, weight: float) -> None:
+    def __init__(
+        self,
+        contact: ContactLike,
+        weight: float,
+        kp: float = 0.0,
+        ki: float = 0.0,
+        max_correction: float = 0.5,
+    ) -> None:
         super().__init__(1, weight)
         self.contact = contact
+        self.kp = float(kp)
+        self.ki = float(ki)
+        self.max_correction = float(max_correction)
+        self.integral = 0.0
+
+    @property
+    def closed_loop(self) -> bool:
+        """True when the task has gains on the measured normal force."""
+        return self.kp != 0.0 or self.ki != 0.0
+
+    def command(self, target: float, measured: float | None, dt: float) -> float:
+        """The normal force to ask of the model this tick [N] (advances the integral)."""
+        value, self.integral = normal_force_command(
+            float(target), 0.0 if measured is None else float(measured), measured is not None,
+            float(dt), self.kp, self.ki, self.max_correction, self.integral,
+        )  # fmt: skip
+        return value
+
+    def reset(self) -> None:
+        """Forget the integral (new episode or new contact)."""
+        self.integral = 0.0
+
+    def describe(self) -> dict[str, Any]:
+        """Parameters for reports."""
+        return {"name": self.name, "weight": self.weight, "kp": self.kp, "ki": self.ki,
+                "max_correction": self.max_correction}  # fmt: skip
 
     def variables(self) -> tuple[str, ...]:
         """The contact's force."""

@@ -113,7 +113,9 @@ class QPController(Controller):
     tick), ``phase_change``, ``stable``, ``target_clamped``, ``theta`` (measured vs feasible
     target) [rad], ``theta_desired`` (measured vs desired) [rad], ``ratio_clamped``,
     ``anchor_reset``, ``target_invalid``, ``qp_time_us`` (assembly + solve) [us],
-    ``solver_iterations``, ``normal_force_qp`` (n^T f of the solution) [N], ``fallback``
+    ``solver_iterations``, ``normal_force_qp`` (n^T f of the solution) [N],
+    ``normal_force_measured`` and ``normal_force_command`` (with an estimate in newtons: the
+    measured normal force and what the normal-force task asks of the model) [N], ``fallback``
     (reason), ``fallback_torque``, ``solver_failure``, ``solver_status``, ``fallback_count``,
     ``solver_failures``, ``clipped``, ``error`` (an unexpected exception, also a fallback),
     ``settling`` (approach only: the contact is classified stable but still slides at this
@@ -316,6 +318,18 @@ class QPController(Controller):
             return None, None
         return n, _unit_of(c.force_W)
 
+    def _measured_normal_force(self, obs: Observation, n: Vec3) -> float | None:
+        """The measured normal force [N] when the estimate is in newtons, else None."""
+        c = obs.contact
+        if c is None or not c.valid or not c.in_newtons:
+            return None
+        try:
+            f0, f1, f2 = (float(x) for x in c.force_W)
+        except (TypeError, ValueError):
+            return None
+        value = f0 * n[0] + f1 * n[1] + f2 * n[2]
+        return value if math.isfinite(value) and abs(value) <= _MAX_FORCE_TARGET else None
+
     def _tick(
         self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
     ) -> FloatArray:
@@ -416,19 +430,19 @@ class QPController(Controller):
             self.contact.start()
             self._starting = False
         desired = self._desired(obs, info)
+        # the direction and normal-force integrals advance on new tactile samples only
         dt = 0.0
-        if self.direction_task is not None:
-            # the direction integral advances on new tactile samples only
-            tactile = obs.tactile
-            if tactile is not None:
-                stamp = float(tactile.timestamp)
-                last = self._last_sample_t
-                if math.isfinite(stamp) and (last is None or stamp > last):
-                    if last is not None:
-                        dt = min(stamp - last, _MAX_SAMPLE_DT)
-                    self._last_sample_t = stamp
+        tactile = obs.tactile
+        if tactile is not None:
+            stamp = float(tactile.timestamp)
+            last = self._last_sample_t
+            if math.isfinite(stamp) and (last is None or stamp > last):
+                if last is not None:
+                    dt = min(stamp - last, _MAX_SAMPLE_DT)
+                self._last_sample_t = stamp
         # target, tangent basis, rotation error and the direction PI: one compiled call
-        step = self.contact.update(n, measured, desired, mu, f_n, dt, float(obs.t))
+        f_meas = self._measured_normal_force(obs, n) if measured is not None else None
+        step = self.contact.update(n, measured, desired, mu, f_n, dt, float(obs.t), f_meas)
         info["target_clamped"] = step.target_clamped
         if measured is not None:
             info["theta"] = step.theta
@@ -437,6 +451,9 @@ class QPController(Controller):
             info["ratio_clamped"] = True
         if step.anchor_reset:
             info["anchor_reset"] = True
+        if f_meas is not None:
+            info["normal_force_measured"] = f_meas
+            info["normal_force_command"] = self.contact.normal_force
 
         t0 = time.perf_counter()
         problem = self.formulation.assemble()
