@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Callable, Sequence
 
@@ -94,10 +95,14 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 ]
 
 
-def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
-    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+def _run(parser: argparse.ArgumentParser, argv: Sequence[str], command: Sequence[str]) -> int:
+    """Parse ``argv`` and run its handler; ``command`` is the command line as the user typed
+    it (program and arguments), which reports and run manifests record."""
+    debug = "--debug" in argv
     try:
         args = parser.parse_args(argv)
+        args.argv = list(command)
+        args.command_line = shlex.join(command)
         handler: Handler = args.handler
         return handler(args)
     except QPFingerError as exc:
@@ -111,14 +116,15 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``qpfinger``."""
-    return _run(build_parser(), argv)
+    """Entry point of ``qpfinger`` (``argv``: the arguments; default ``sys.argv[1:]``)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    return _run(build_parser(), args, ["qpfinger", *args])
 
 
 def compare_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``compare-controllers`` (same as ``qpfinger compare``)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    return main(["compare", *args])
+    return _run(build_parser(), ["compare", *args], ["compare-controllers", *args])
 
 
 if __name__ == "__main__":

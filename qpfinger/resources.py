@@ -118,7 +118,12 @@ def write_atomic(path: str | Path, data: bytes | str | Callable[[Path], None]) -
     """
     p = output_file(path)
     # the same suffix as the target: writers such as np.savez append theirs otherwise
-    fd, tmp_name = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}")
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            dir=p.parent, prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}"
+        )
+    except OSError as exc:
+        raise OutputPathError(f"{p} cannot be written: {exc.strerror or exc}") from None
     tmp = Path(tmp_name)
     try:
         if callable(data):
@@ -129,6 +134,10 @@ def write_atomic(path: str | Path, data: bytes | str | Callable[[Path], None]) -
                 fh.write(data.encode() if isinstance(data, str) else data)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files
         os.replace(tmp, p)
+    except OutputPathError:
+        raise
+    except OSError as exc:  # a full disk, a file system that refuses the rename
+        raise OutputPathError(f"{p} cannot be written: {exc.strerror or exc}") from None
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -136,8 +145,16 @@ def write_atomic(path: str | Path, data: bytes | str | Callable[[Path], None]) -
 
 
 def _writable_folder(folder: Path, what: str) -> None:
+    """Raise unless a file can be created in ``folder``: the permission bits first, then a
+    probe file (the only test that also holds for root, a read-only mount or /proc)."""
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputPathError(f"{what} {folder} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".qpfinger-probe-")
+    except OSError as exc:
+        raise OutputPathError(f"{what} {folder} is not writable: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def output_dir(path: str | Path, what: str = "output folder") -> Path:

@@ -82,3 +82,64 @@ def test_run_unknown_scenario(tmp_path: Path) -> None:
 def test_debug_shows_the_traceback(tmp_path: Path) -> None:
     out = _run("--debug", "compare", "--suite", str(tmp_path / "nope.toml"))
     assert out.returncode != 0 and "Traceback" in out.stderr
+
+
+UNWRITABLE = "/proc/qpfinger-cannot-be-here"
+"""A place no process may create anything in, root included (procfs)."""
+
+RUN = ["run", "regression.toml", "--scenario", "reg_index_flat_pad"]
+RUN += ["--formulation", "paper_proportional.toml"]
+EVAL_SET = str(Path(__file__).parents[1] / "qpfinger" / "stability" / "models" / "eval_small.npz")
+
+
+def _paths(tmp_path: Path) -> dict[str, str]:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    npz_dir = tmp_path / "data.npz"
+    npz_dir.mkdir(exist_ok=True)
+    return {"FILE": str(a_file), "DIR": str(tmp_path), "NPZDIR": str(npz_dir)}
+
+
+PATH_CASES = [
+    (["compare", "--out", "FILE"], "is a file, not a folder"),
+    (["compare", "--out", "FILE/run"], "is a file, not a folder"),
+    (["compare", "--out", UNWRITABLE], "cannot be created"),
+    (["compare", "--out", "DIR/r", "--json", "DIR"], "is a folder, not a file"),
+    (["compare", "--out", "DIR/r", "--json", "FILE/m.json"], "is a file, not a folder"),
+    (["compare", "--out", "DIR/r", "--json", f"{UNWRITABLE}/m.json"], "cannot be created"),
+    (["compare", "--out", "DIR/r", "--json", "/proc/m.json"], "not writable"),
+    (["compare", "--resume", "FILE"], "is a file, not a run folder"),
+    (["compare", "--resume", "DIR/nope"], "no such run folder"),
+    (["compare", "--resume", "/proc"], "not writable"),
+    ([*RUN, "--out", "FILE"], "is a file, not a folder"),
+    ([*RUN, "--out", UNWRITABLE, "--video"], "cannot be created"),
+    (["stability", "generate", "--episodes", "1", "--out", "NPZDIR"], "is a folder, not a file"),
+    (["stability", "generate", "--episodes", "1", "--out", "FILE/d.npz"], "is a file"),
+    (["stability", "generate", "--episodes", "1", "--out", "/proc/d.npz"], "not writable"),
+    (["stability", "train", "--data", EVAL_SET, "--out", "DIR"], "is a folder, not a file"),
+    (["stability", "train", "--data", EVAL_SET, "--out", "/proc/m.json"], "not writable"),
+    (["stability", "train", "--rebuild-default", "--keep-data", "NPZDIR"], "is a folder"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), PATH_CASES, ids=[" ".join(c[0]) for c in PATH_CASES])
+def test_a_bad_output_path_is_one_line_and_exit_2(
+    argv: list[str], needle: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every path argument: a file where a folder is needed, a folder where a file is needed,
+    or a place that cannot be written ends with one line and exit 2, before anything runs."""
+    from qpfinger.cli import main
+
+    paths = _paths(tmp_path)
+    args = []
+    for a in argv:
+        for key, value in paths.items():
+            a = a.replace(key, value) if a.startswith(key) else a
+        args.append(a)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert needle in lines[0], lines[0]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written

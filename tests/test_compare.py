@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import shlex
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +13,7 @@ from typing import Any
 
 import pytest
 
+from qpfinger import cli
 from qpfinger.control import factory
 from qpfinger.control.controller import Controller
 from qpfinger.experiments.compare import make_jobs, run_jobs
@@ -171,3 +175,145 @@ def test_a_crashing_episode_is_recorded_and_the_others_run(
     assert all(e["success"] is False for e in crashed)
     assert len(fine) == 2 and all(e["error"] is None for e in fine)
     assert (tmp_path / "out" / "episodes" / "tiny__tiny_index__exploding.json").is_file()
+
+
+ONE = """
+name = "one"
+[[scenario]]
+name = "one_index"
+finger = "index"
+duration = 1.0
+seed = 5
+object = { shape = "box", size = [0.02, 0.02, 0.01], friction = 0.8 }
+approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }
+target = { frame = "normal", angle = 0.3 }
+"""
+
+
+def _fenced_command(report: Path) -> str:
+    lines = report.read_text().splitlines()
+    return lines[lines.index("```") + 1]
+
+
+@pytest.mark.parametrize("entry", ["compare-controllers", "qpfinger"])
+def test_the_report_records_the_real_command_line(
+    entry: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Both entry points, called as the console scripts call them (``sys.argv``), record the
+    whole command line: the first argument is not dropped, and every file the run writes
+    has mode 0666 less the umask."""
+    suite = tmp_path / "one.toml"
+    suite.write_text(ONE)
+    out = tmp_path / "run"
+    args = [
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+        "--suite",
+        str(suite),
+        "--formulation",
+        "paper_proportional.toml",
+        "--json",
+        str(tmp_path / "m.json"),
+        "--quiet",
+    ]
+    argv = [entry, *args] if entry == "compare-controllers" else [entry, "compare", *args]
+    monkeypatch.setattr(sys, "argv", [f"/some/bin/{entry}", *argv[1:]])
+    old = os.umask(0o022)
+    try:
+        code = cli.compare_main() if entry == "compare-controllers" else cli.main()
+    finally:
+        os.umask(old)
+    assert code == 0
+    assert _fenced_command(out / "report.md") == shlex.join(argv)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["argv"] == argv[1:]
+    assert manifest["command_line"] == shlex.join(argv)
+    written = [p for p in [*out.rglob("*"), tmp_path / "m.json"] if p.is_file()]
+    assert len(written) >= 9  # report, metrics x2, manifest, 2 pictures, log, json, figure
+    for p in written:
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644, (p, oct(p.stat().st_mode))
+
+
+@pytest.fixture
+def interrupted(tiny_suite: Path, tmp_path: Path) -> tuple[Path, Path]:
+    """A run of the QP alone on a copy of the tiny suite, then one episode removed."""
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(tiny_suite.read_text())
+    out = tmp_path / "run"
+    args = ["--suite", str(suite), "--formulation", "qp_direction.toml", "--out", str(out)]
+    code = cli.main(["compare", *args, "--quiet", "--jobs", "1", "--seed", "2"])
+    assert code == 0
+    (out / "episodes" / "tiny__tiny_thumb__qp_direction.json").unlink()
+    return suite, out
+
+
+def test_resume_alone_continues_exactly_that_run(interrupted: tuple[Path, Path]) -> None:
+    suite, out = interrupted
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["inputs"]["seed"] == 2
+    assert manifest["inputs"]["suites"] == [str(suite.resolve())]
+    recipe = manifest["inputs"]["formulations"]
+    assert [Path(r).name for r in recipe] == ["qp_direction.toml"]
+    assert set(manifest["files"]) == {str(suite.resolve()), *recipe}
+    kept = out / "episodes" / "tiny__tiny_index__qp_direction.json"
+    before = kept.stat().st_mtime_ns
+    assert cli.main(["compare", "--resume", str(out), "--quiet", "--jobs", "1"]) == 0
+    data = json.loads((out / "metrics.json").read_text())
+    assert data["formulations"] == ["qp_direction"]  # not every recipe of formulations/
+    assert sorted(e["scenario"] for e in data["episodes"]) == ["tiny_index", "tiny_thumb"]
+    assert kept.stat().st_mtime_ns == before
+    assert (out / "episodes" / "tiny__tiny_thumb__qp_direction.json").is_file()
+    # the same seed as the run (seed 6 + 2 in the thumb's log), not the command's default
+    redone = json.loads((out / "episodes" / "tiny__tiny_thumb__qp_direction.json").read_text())
+    assert redone["error"] is None
+    from qpfinger.simulation.episode_log import EpisodeLog
+
+    log = EpisodeLog.load(out / "episodes" / "tiny__tiny_thumb__qp_direction.npz")
+    assert log.meta["scenario"]["seed"] == 8
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--formulation", "paper_proportional.toml"], "formulations: the run used"),
+        (["--seed", "3"], "seed: the run used 2, now 3"),
+        (["--video"], "video: the run used False, now True"),
+        (["--out", "elsewhere"], "name different folders"),
+    ],
+)
+def test_resume_with_conflicting_arguments_stops(
+    interrupted: tuple[Path, Path], extra: list[str], needle: str, capsys: pytest.CaptureFixture
+) -> None:
+    _, out = interrupted
+    capsys.readouterr()
+    assert cli.main(["compare", "--resume", str(out), "--quiet", *extra]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not (out / "episodes" / "tiny__tiny_thumb__qp_direction.json").exists()
+
+
+def test_resume_with_the_same_arguments_goes_on(interrupted: tuple[Path, Path]) -> None:
+    suite, out = interrupted
+    args = ["--suite", str(suite), "--formulation", "qp_direction.toml", "--seed", "2"]
+    assert cli.main(["compare", "--resume", str(out), "--quiet", *args]) == 0
+    assert (out / "episodes" / "tiny__tiny_thumb__qp_direction.json").is_file()
+
+
+def test_resume_after_the_suite_changed_stops(
+    interrupted: tuple[Path, Path], capsys: pytest.CaptureFixture
+) -> None:
+    suite, out = interrupted
+    suite.write_text(suite.read_text().replace("duration = 1.2", "duration = 1.5", 1))
+    capsys.readouterr()
+    assert cli.main(["compare", "--resume", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{suite.resolve()} changed since the run started" in err
+
+
+def test_resume_of_a_folder_without_manifest_stops(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    assert cli.main(["compare", "--resume", str(tmp_path), "--quiet"]) == 2
+    assert "has no manifest.json" in capsys.readouterr().err

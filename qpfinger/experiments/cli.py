@@ -1,23 +1,40 @@
-"""``qpfinger run`` and ``qpfinger compare`` / ``compare-controllers``."""
+"""``qpfinger run`` and ``qpfinger compare`` / ``compare-controllers``.
+
+Every output path is checked before the first episode runs (one line and exit 2 for a file
+where a folder is needed, a folder where a file is needed, or a place that cannot be
+written), and every file is written atomically with the usual mode
+(:func:`qpfinger.resources.write_atomic`). A comparison writes ``manifest.json`` into its run
+folder at the start (:mod:`qpfinger.experiments.run_manifest`); ``--resume DIR`` reads the
+suites, formulations, seed and video setting from it and continues exactly that run.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from qpfinger.exceptions import ConfigError
+from qpfinger.exceptions import ConfigError, OutputPathError
+from qpfinger.resources import output_dir, output_file, write_atomic
+
+COMPARE_INPUTS = ("suites", "formulations", "seed", "video")
+"""The inputs of a comparison that its manifest records and a resume must not change."""
 
 
 def _with_seed(suite: Any, seed: int | None) -> Any:
-    if seed is None:
+    if not seed:
         return suite
     scen = tuple(s.model_copy(update={"seed": s.seed + seed}) for s in suite.scenarios)
     return suite.model_copy(update={"scenarios": scen})
+
+
+def _json_target(target: str | None) -> Path | None:
+    """The ``--json FILE`` path, checked before anything runs (None: no file, or stdout)."""
+    if target is None or target == "-":
+        return None
+    return output_file(target, "--json")
 
 
 def _emit_json(data: Any, target: str | None) -> None:
@@ -27,7 +44,7 @@ def _emit_json(data: Any, target: str | None) -> None:
     if target == "-":
         print(text)
     else:
-        Path(target).write_text(text + "\n")
+        write_atomic(target, text + "\n")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -41,9 +58,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     suite = _with_seed(load_suite(args.suite), args.seed)
     scenario = suite.get(args.scenario)
     recipe = load_formulation(args.formulation)
-    log = run_episode(scenario, build_controller(recipe))
+    controller = build_controller(recipe)
+    out = output_dir(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}", "--out")
+    log = run_episode(scenario, controller)
     m = episode_metrics(log, recipe["name"]).to_json()
-    out = Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}")
     stem = f"{scenario.name}__{recipe['name']}"
     log.save(out / f"{stem}.npz")
     paper_figure(log, out / f"{stem}.png")
@@ -60,31 +78,101 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resume_folder(path: str) -> Path:
+    """The folder of ``--resume``: it must exist, be a folder, and be writable."""
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"--resume {p} is a file, not a run folder")
+    if not p.is_dir():
+        raise ConfigError(f"--resume {p}: no such run folder")
+    return output_dir(p, "--resume")
+
+
+def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
+    """The inputs of a comparison (suite and recipe files resolved, seed, video) and its run
+    folder (for a new run not created yet); with ``--resume`` they come from the folder's
+    manifest, checked against what the command line gives again.
+
+    Raises:
+        ConfigError: a resume whose inputs conflict with the manifest, or whose files changed
+            since the run started (each difference named).
+        DataFileError: a resume folder without a manifest.
+        OutputPathError: an output folder that cannot be used.
+    """
+    from qpfinger.control.factory import default_formulations, load_formulation
+    from qpfinger.experiments.run_manifest import manifest_differences, read_manifest
+    from qpfinger.scenario import default_suite_path, load_suite
+
+    given: dict[str, Any] = {}
+    if args.suite:
+        given["suites"] = [load_suite(s).path for s in args.suite]
+    if args.formulation:
+        given["formulations"] = [load_formulation(f)["_path"] for f in args.formulation]
+    if args.seed is not None:
+        given["seed"] = int(args.seed)
+    if args.video is not None:
+        given["video"] = bool(args.video)
+    if not args.resume:
+        inputs = {
+            "suites": given.get("suites", [str(default_suite_path())]),
+            "formulations": given.get(
+                "formulations", [str(p.resolve()) for p in default_formulations()]
+            ),
+            "seed": given.get("seed", 0),
+            "video": given.get("video", False),
+        }
+        return inputs, Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}")
+    out = _resume_folder(args.resume)
+    if args.out and Path(args.out).expanduser().resolve() != out.resolve():
+        raise ConfigError(
+            f"--out {args.out} and --resume {args.resume} name different folders: a resume "
+            "writes into the run folder it continues"
+        )
+    manifest = read_manifest(out)
+    diffs = manifest_differences(manifest, "compare", given)
+    if diffs:
+        raise ConfigError(
+            f"--resume {out} cannot continue that run: "
+            + "; ".join(diffs)
+            + " (resume with --resume alone, or start a new run with --out)"
+        )
+    missing = [k for k in COMPARE_INPUTS if k not in manifest.inputs]
+    if missing:
+        raise ConfigError(f"--resume {out}: the manifest lacks the inputs {missing}")
+    return {k: manifest.inputs[k] for k in COMPARE_INPUTS}, out
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Every formulation on every scenario of the suites; report in --out."""
+    """Every formulation on every scenario of the suites; report in --out (or the --resume
+    folder)."""
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table
 
-    from qpfinger.control.factory import default_formulations
     from qpfinger.experiments.compare import make_jobs, run_jobs, summarise
+    from qpfinger.experiments.faults_report import faults_table
     from qpfinger.experiments.report import write_report
-    from qpfinger.scenario import default_suite_path, load_suite
+    from qpfinger.experiments.run_manifest import write_manifest
+    from qpfinger.scenario import load_suite
 
     if args.jobs == 0 or args.jobs < -1:
         raise ConfigError(f"--jobs must be >= 1 or -1 (all cores), got {args.jobs}")
-    suites = [
-        _with_seed(load_suite(s), args.seed) for s in (args.suite or [str(default_suite_path())])
-    ]
-    forms = args.formulation or [str(p) for p in default_formulations()]
-    jobs = make_jobs(suites, forms)
-    if args.resume:
-        out = Path(args.resume)
-        if not out.is_dir():
-            raise ConfigError(f"--resume {out}: no such run folder")
-    else:
-        out = Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}")
-    out.mkdir(parents=True, exist_ok=True)
+    inputs, out = compare_inputs(args)
+    suites = [_with_seed(load_suite(s), inputs["seed"]) for s in inputs["suites"]]
+    jobs = make_jobs(suites, inputs["formulations"])
+    _json_target(args.json)  # checked now, written at the end
+    command = getattr(args, "argv", None) or ["compare-controllers"]
+    command_line = getattr(args, "command_line", "")
+    if not args.resume:
+        out = output_dir(out, "--out")
+        write_manifest(
+            out,
+            "compare",
+            inputs,
+            files=[*inputs["suites"], *inputs["formulations"]],
+            argv=command[1:],
+            command_line=command_line,
+        )
     console = Console(stderr=True, quiet=args.quiet)
     if not console.is_terminal:
         console.width = 140  # a log file or a pipe: room for the whole table
@@ -98,7 +186,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 progress.console.print(f"  {m['scenario']:<32} {m['formulation']:<20} {flag}")
 
         episodes = run_jobs(
-            jobs, out, n_jobs=args.jobs, resume=bool(args.resume), progress=tick, video=args.video
+            jobs,
+            out,
+            n_jobs=args.jobs,
+            resume=bool(args.resume),
+            progress=tick,
+            video=bool(inputs["video"]),
         )
     recipes = list(dict.fromkeys(j.formulation for j in jobs))
     result: dict[str, Any] = {
@@ -107,12 +200,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "episodes": episodes,
         "summary": summarise(episodes),
     }
-    from qpfinger.experiments.faults_report import faults_table
-
     faults = faults_table(out, episodes)
     if faults:
         result["faults"] = faults
-    command_line = shlex.join(["compare-controllers", *sys.argv[2:]]) if sys.argv else ""
     write_report(out, result, command_line)
     _emit_json(result, args.json)
     if not args.quiet:
@@ -181,6 +271,13 @@ def add_compare_arguments(c: argparse.ArgumentParser) -> None:
     c.add_argument("--json", metavar="FILE", help="write the JSON there ('-' for stdout)")
     c.add_argument("--seed", type=int, help="offset added to every scenario's seed")
     c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
-    c.add_argument("--resume", metavar="DIR", help="finish an interrupted run in DIR")
-    c.add_argument("--video", action="store_true", help="also render an MP4 per episode")
+    c.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="finish the interrupted run in DIR, with the suites, formulations, seed and video "
+        "setting of its manifest.json",
+    )
+    c.add_argument(
+        "--video", action="store_true", default=None, help="also render an MP4 per episode"
+    )
     c.add_argument("--debug", action="store_true", help="show tracebacks of errors")

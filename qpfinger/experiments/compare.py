@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -21,6 +19,7 @@ import numpy as np
 
 from qpfinger.control.factory import build_controller, load_formulation
 from qpfinger.exceptions import DataFileError
+from qpfinger.resources import write_atomic
 from qpfinger.scenario import Scenario, Suite
 
 
@@ -43,12 +42,9 @@ class EpisodeJob:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` atomically (temporary file + rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=False)
-    os.replace(tmp, path)
+    """Write ``data`` as JSON (no NaN) to ``path`` with :func:`~qpfinger.resources.write_atomic`
+    (temporary file + rename, mode 0666 less the umask)."""
+    write_atomic(path, json.dumps(data, indent=1, allow_nan=False))
 
 
 def _clean(v: Any) -> Any:

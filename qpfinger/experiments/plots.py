@@ -10,10 +10,20 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
+from qpfinger.resources import write_atomic
 from qpfinger.simulation.episode_log import EpisodeLog
 
 TACTILE_RATE_HZ = 150.0
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG to ``path`` atomically (usual file mode) and close it."""
+    try:
+        return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def paper_figure(log: EpisodeLog, path: str | Path, title: str | None = None) -> Path:
@@ -48,11 +58,7 @@ def paper_figure(log: EpisodeLog, path: str | Path, title: str | None = None) ->
         title or f"{sc.get('name', '')} - {log.meta.get('controller', {}).get('name', '')}"
     )
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
@@ -76,10 +82,7 @@ def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel(r"$\theta_{true}$ to reference [rad]")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def summary_bars(episodes: list[dict[str, Any]], path: str | Path) -> Path:
@@ -105,7 +108,4 @@ def summary_bars(episodes: list[dict[str, Any]], path: str | Path) -> Path:
     ax[0].set_ylim(0, 1.05)
     ax[0].legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import platform
 import sys
 from collections.abc import Sequence
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.experiments.compare import EPISODE_KEYS, write_json_atomic
+from qpfinger.resources import output_dir, write_atomic
 
 FAULT_KEYS = ("fault", "detected", "time_to_detect_s", "recovered", "worst_torque_ratio")
 
@@ -90,13 +92,14 @@ def write_report(
     figures: bool = True,
 ) -> Path:
     """Write ``report.md``, ``metrics.json``, ``metrics.csv`` (and pictures) into ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = output_dir(out_dir)
     write_json_atomic(out_dir / "metrics.json", result)
-    with open(out_dir / "metrics.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=[*EPISODE_KEYS, "error"], extrasaction="ignore")
-        w.writeheader()
-        for e in result["episodes"]:
-            w.writerow({k: e.get(k) for k in [*EPISODE_KEYS, "error"]})
+    table = io.StringIO(newline="")
+    w = csv.DictWriter(table, fieldnames=[*EPISODE_KEYS, "error"], extrasaction="ignore")
+    w.writeheader()
+    for e in result["episodes"]:
+        w.writerow({k: e.get(k) for k in [*EPISODE_KEYS, "error"]})
+    write_atomic(out_dir / "metrics.csv", table.getvalue())
     pics = []
     if figures:
         from qpfinger.experiments.plots import summary_bars, theta_overview
@@ -148,5 +151,4 @@ def write_report(
         "",
     ]
     lines += [f"- {k}: {v}" for k, v in versions().items()]
-    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
-    return out_dir / "report.md"
+    return write_atomic(out_dir / "report.md", "\n".join(lines) + "\n")

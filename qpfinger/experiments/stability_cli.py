@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
+from qpfinger.resources import output_dir, output_file
 from qpfinger.stability.classifier import DEFAULT_MODEL_PATH
 
 MODELS_DIR = DEFAULT_MODEL_PATH.parent
@@ -133,8 +134,9 @@ def _clean(v: Any) -> Any:
 def cmd_generate(args: argparse.Namespace) -> int:
     """``stability generate``."""
     from qpfinger.simulation.stability_episodes import generate_dataset
-    from qpfinger.stability.dataset import GeneratorSettings
+    from qpfinger.stability.dataset import GeneratorSettings, StabilityDataset
 
+    StabilityDataset.check_output(args.out, "--out")
     cfg = GeneratorSettings(n_episodes=args.episodes, seed=args.seed)
     ds = generate_dataset(cfg, n_jobs=args.jobs, first_id=args.first_id)
     path = ds.save(args.out)
@@ -150,16 +152,20 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``stability train``."""
+    from qpfinger.stability.dataset import StabilityDataset
     from qpfinger.stability.features import FeatureSettings
     from qpfinger.stability.training import TrainSettings, train
 
     if args.rebuild_default:
         keep = Path(args.keep_data) if args.keep_data else None
+        if keep is not None:
+            StabilityDataset.check_output(keep, "--keep-data")
         ev = rebuild_default(n_jobs=args.jobs, keep_training_data=keep)
         _print_eval(ev, args.json, f"bundled model rebuilt: {MODELS_DIR / 'default.json'}")
         return 0
     if not args.data or not args.out:
         raise ConfigError("stability train needs --data and --out (or --rebuild-default)")
+    output_file(args.out, "--out")
     ds = _load_many(args.data)
     res = train(
         ds,
@@ -210,7 +216,7 @@ def rebuild_default(
     from qpfinger.stability.training import TrainSettings, evaluate_on, train
 
     r = DEFAULT_RECIPE
-    out = out_dir or MODELS_DIR
+    out = output_dir(out_dir or MODELS_DIR, "model folder")
     data = generate_dataset(
         GeneratorSettings(n_episodes=r["train_episodes"], seed=r["train_seed"]), n_jobs=n_jobs
     )

@@ -1,8 +1,8 @@
 """The record of one episode: time series at the control rate plus JSON metadata.
 
 Saved as one ``.npz`` file (arrays, and the metadata as a JSON string under ``meta_json``),
-written atomically (temporary file, then rename), so an interrupted run never leaves a
-half-written log. Loading a truncated or corrupted file raises
+written atomically (temporary file, then rename; mode 0666 less the umask), so an interrupted
+run never leaves a half-written log. Loading a truncated or corrupted file raises
 :class:`~qpfinger.exceptions.DataFileError` naming the file.
 
 Series (n = number of control ticks; finger joints only):
@@ -21,8 +21,6 @@ Series (n = number of control ticks; finger joints only):
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import DataFileError
+from qpfinger.resources import write_atomic
 
 SERIES_SHAPES: dict[str, tuple[int, ...]] = {
     "t": (),
@@ -75,23 +74,14 @@ class EpisodeLog:
         return int(self.series["t"].shape[0])
 
     def save(self, path: str | Path) -> Path:
-        """Write the log atomically to ``path`` (``.npz``); return the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                arrays: dict[str, Any] = {
-                    "meta_json": np.array(json.dumps(self.meta)),
-                    **self.series,
-                }
-                np.savez_compressed(fh, **arrays)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        """Write the log atomically to ``path`` (``.npz``, mode 0666 less the umask); return
+        the path.
+
+        Raises:
+            OutputPathError: ``path`` is a folder or cannot be written.
+        """
+        arrays: dict[str, Any] = {"meta_json": np.array(json.dumps(self.meta)), **self.series}
+        return write_atomic(path, lambda tmp: np.savez_compressed(tmp, **arrays))
 
     @classmethod
     def load(cls, path: str | Path) -> EpisodeLog:

@@ -15,8 +15,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from qpfinger.exceptions import EpisodeError
+from qpfinger.exceptions import EpisodeError, OutputPathError
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.resources import output_file, write_atomic
 from qpfinger.scenario import Scenario
 from qpfinger.simulation.episode_log import EpisodeLog
 from qpfinger.simulation.scenario_world import build_episode
@@ -101,17 +102,25 @@ def render_episode(
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = output_file(path, "video file")
     try:
         import imageio.v2 as imageio
 
-        imageio.mimwrite(path, frames, fps=fps)
-        return path
+        return write_atomic(path, lambda tmp: imageio.mimwrite(tmp, frames, fps=fps))
+    except OutputPathError:
+        raise
     except Exception:  # no imageio / no ffmpeg backend: GIF through Pillow
         from PIL import Image
 
-        gif = path.with_suffix(".gif")
         imgs = [Image.fromarray(f) for f in frames]
-        imgs[0].save(gif, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
-        return gif
+        return write_atomic(
+            path.with_suffix(".gif"),
+            lambda tmp: imgs[0].save(
+                tmp,
+                format="GIF",
+                save_all=True,
+                append_images=imgs[1:],
+                duration=int(1000 / fps),
+                loop=0,
+            ),
+        )

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import DataFileError, InputError
+from qpfinger.resources import write_atomic
 from qpfinger.stability.features import (
     FEATURE_SCHEMA,
     FEATURE_SCHEMA_NAME,
@@ -172,11 +173,12 @@ class StabilityModel:
         }
 
     def save(self, path: str | Path) -> Path:
-        """Write the model file (JSON)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(self.to_json(), indent=1) + "\n")
-        return p
+        """Write the model file (JSON) atomically, with the usual file mode.
+
+        Raises:
+            OutputPathError: ``path`` is a folder or cannot be written.
+        """
+        return write_atomic(path, json.dumps(self.to_json(), indent=1) + "\n")
 
     @classmethod
     def from_json(cls, d: dict[str, Any], source: str = "model") -> StabilityModel:

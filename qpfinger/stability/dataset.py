@@ -99,6 +99,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
+from qpfinger.resources import output_file, write_atomic
 from qpfinger.types import FINGERS, FloatArray
 
 DATASET_FORMAT = "qpfinger-stability-dataset"
@@ -482,20 +483,35 @@ class StabilityDataset:
 
     # -- files -------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write ``<path>.npz`` and ``<path>.json`` (suffix ``.npz`` optional); return the npz."""
-        p = Path(path)
-        if p.suffix != ".npz":
-            p = p.with_suffix(".npz")
-        p.parent.mkdir(parents=True, exist_ok=True)
+        """Write ``<path>.npz`` and ``<path>.json`` (suffix ``.npz`` optional) atomically, with
+        the usual file mode; return the npz.
+
+        Raises:
+            OutputPathError: a path is a folder or cannot be written.
+        """
+        p, meta_path = self.check_output(path)
         text = json.dumps(self.metadata, indent=1, sort_keys=True)
         arrays = dict(self.arrays)
         c = arrays["counts"]
         if c.size and np.all(np.abs(c) < 32767) and np.all(c == np.round(c)):
             arrays["counts"] = c.astype(np.int16)  # whole counts: exact and half the size
         arrays["metadata"] = np.array(text)
-        np.savez_compressed(p, **arrays)  # type: ignore[arg-type]
-        p.with_suffix(".json").write_text(text + "\n")
+        write_atomic(p, lambda tmp: np.savez_compressed(tmp, **arrays))  # type: ignore[arg-type]
+        write_atomic(meta_path, text + "\n")
         return p
+
+    @staticmethod
+    def check_output(path: str | Path, what: str = "dataset file") -> tuple[Path, Path]:
+        """The two files :meth:`save` writes for ``path`` (``.npz`` and ``.json``), each checked
+        to be writable, so that a bad path fails before a dataset is generated.
+
+        Raises:
+            OutputPathError: a path is a folder, a parent is a file, or it cannot be written.
+        """
+        p = Path(path)
+        if p.suffix != ".npz":
+            p = p.with_suffix(".npz")
+        return output_file(p, what), output_file(p.with_suffix(".json"), what)
 
     @classmethod
     def load(cls, path: str | Path) -> StabilityDataset:

@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 from qpfinger.exceptions import InputError
+from qpfinger.resources import write_atomic
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.types import ContactEstimate, FloatArray, TactileFrame
 
@@ -150,9 +151,7 @@ def plot_taxel_frame(
         )
     fig.suptitle(title or f"{frame.finger} fingertip, t = {frame.timestamp:.3f} s{status}")
     if path is not None:
-        out = Path(path)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, format="png")
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
     return fig
 
 
