@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from qpfinger.exceptions import DataFileError
+from qpfinger.exceptions import DataFileError, OutputPathError
 from qpfinger.simulation.episode_log import SERIES_SHAPES, EpisodeLog, LogBuilder
 
 
@@ -20,12 +22,22 @@ def _log(n: int = 5) -> EpisodeLog:
 
 def test_round_trip(tmp_path: Path) -> None:
     log = _log()
-    p = log.save(tmp_path / "a" / "ep.npz")
+    old = os.umask(0o022)
+    try:
+        p = log.save(tmp_path / "a" / "ep.npz")
+    finally:
+        os.umask(old)
     back = EpisodeLog.load(p)
     assert back.n == 5 and back.meta == log.meta
     for k in SERIES_SHAPES:
         np.testing.assert_array_equal(back[k], log[k])
-    assert not list((tmp_path / "a").glob(".tmp-*"))
+    assert [q.name for q in (tmp_path / "a").iterdir()] == ["ep.npz"]  # no temporary left
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644  # the usual mode, not mkstemp's 0600
+
+
+def test_a_bad_path_is_an_output_path_error(tmp_path: Path) -> None:
+    with pytest.raises(OutputPathError, match="is a folder, not a file"):
+        _log().save(tmp_path)
 
 
 def test_damaged_files_name_the_file(tmp_path: Path) -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -230,7 +232,12 @@ def _write(tmp_path: Path, d: dict) -> Path:
 def test_model_file_of_another_schema_is_refused(tmp_path: Path, fitted) -> None:
     _, model = fitted
     d = model.to_json()
-    p = model.save(tmp_path / "ok.json")
+    old = os.umask(0o022)
+    try:
+        p = model.save(tmp_path / "ok.json")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
     assert StabilityModel.load(p).feature_names == FEATURE_SCHEMA
     other = json.loads(json.dumps(d))
     other["feature_schema"]["version"] = 99

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -105,8 +107,14 @@ def test_small_set_covers_the_ground(small: StabilityDataset) -> None:
 
 
 def test_dataset_files_round_trip(small: StabilityDataset, tmp_path: Path) -> None:
-    p = small.save(tmp_path / "set")
+    old = os.umask(0o022)
+    try:
+        p = small.save(tmp_path / "set")
+    finally:
+        os.umask(old)
     assert p.suffix == ".npz" and p.with_suffix(".json").is_file()
+    for f in (p, p.with_suffix(".json")):
+        assert stat.S_IMODE(f.stat().st_mode) == 0o644, f
     back = StabilityDataset.load(p)
     np.testing.assert_array_equal(back.arrays["counts"], small.arrays["counts"])
     assert back.metadata == json.loads(p.with_suffix(".json").read_text())

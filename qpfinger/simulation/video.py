@@ -51,7 +51,13 @@ def render_episode(
     width: int = 640,
     height: int = 480,
 ) -> Path:
-    """Render ``log`` of ``scenario`` to ``path`` (MP4, or GIF without ffmpeg); return the path."""
+    """Render ``log`` of ``scenario`` to ``path`` (MP4, or GIF without ffmpeg); return the path.
+
+    Raises:
+        OutputPathError: ``path`` is a folder or cannot be written (checked before rendering).
+        EpisodeError: no offscreen rendering on this machine.
+    """
+    path = output_file(path, "video file")
     hand = HandModel()
     setup = build_episode(scenario, hand)
     world = setup.world
@@ -102,7 +108,6 @@ def render_episode(
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
-    path = output_file(path, "video file")
     try:
         import imageio.v2 as imageio
 
