@@ -89,3 +89,16 @@ def test_reference_direction_is_the_cone_boundary_when_infeasible() -> None:
     assert not ok
     assert np.arccos(d @ n) == pytest.approx(np.arctan(0.5))
     assert d[1] == pytest.approx(0.0) and d[0] > 0  # same plane, same side
+
+
+@pytest.mark.parametrize(("fn", "ok"), [(0.5, True), (0.59, True), (0.41, True), (0.61, False)])
+def test_success_needs_the_normal_force_within_20_percent(fn: float, ok: bool) -> None:
+    """The normal force counts for every formulation: a 22 % error fails, 18 % passes."""
+    th = np.full(400, 0.01)
+    f = np.zeros((400, 3))
+    f[:, 2] = -fn
+    m = episode_metrics(_log(theta_meas_ref=th, theta_true_ref=th, f_true_W=f))
+    assert m.normal_force_rel_error == pytest.approx(abs(fn - 0.5) / 0.5)
+    assert m.success is ok, m.failure_reason
+    if not ok:
+        assert m.failure_reason == "normal force 0.610 N is 22% off its target 0.500 N (> 20%)"

@@ -1,9 +1,15 @@
 """Numbers of one episode, from its :class:`~qpfinger.simulation.episode_log.EpisodeLog`.
 
 The direction phase starts when the controller first enters it (phase 1) and runs to the end.
-Final angles are means over the last 0.5 s (``FINAL_WINDOW``). Both angles are reported:
-from the pseudo-force (what the controller sees, what the paper plots) and from the true
-contact force MuJoCo knows.
+Final angles and the final normal force are means over the last 0.5 s (``FINAL_WINDOW``). Both
+angles are reported: from the pseudo-force (what the controller sees, what the paper plots) and
+from the true contact force MuJoCo knows.
+
+An episode is a **success** when it reached the direction phase with no contact loss and no
+slip in it, no MuJoCo warning and no non-finite command, theta_meas_final <= 0.05 rad
+(``SUCCESS_ANGLE``; theta_true_final too where the sensor is calibrated), and the true normal
+force within 20 % of its target (``normal_force_rel_error <= SUCCESS_FORCE_ERROR``), for every
+formulation alike.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from qpfinger.simulation.episode_log import EpisodeLog
 
 FINAL_WINDOW = 0.5  # [s]
 SUCCESS_ANGLE = 0.05  # [rad]
+SUCCESS_FORCE_ERROR = 0.2  # [-] |final mean normal force - target| / target
 SETTLE_ANGLE = 0.1  # [rad]
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
 
@@ -138,6 +145,11 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         reasons.append(f"theta_meas_final {theta_meas:.3f} rad > {SUCCESS_ANGLE}")
     if calibrated and not (theta_true <= SUCCESS_ANGLE):
         reasons.append(f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated)")
+    if reached and not (fn_err <= SUCCESS_FORCE_ERROR):
+        reasons.append(
+            f"normal force {fn_mean:.3f} N is {fn_err:.0%} off its target {fn_target:.3f} N "
+            f"(> {SUCCESS_FORCE_ERROR:.0%})"
+        )
     if warnings:
         reasons.append(f"MuJoCo warnings {meta.get('mujoco_warnings')}")
     if counts.get("nonfinite_commands", 0):
