@@ -1,5 +1,6 @@
 """The faults suite with the QP controller: nothing unsafe reaches the hand, every injected
-fault is detected and recorded, contact is recovered after a bump or a friction drop."""
+fault is detected and recorded, the task recovers after every transient fault, and
+"recovered" means the task recovered."""
 
 from __future__ import annotations
 
@@ -51,11 +52,35 @@ def test_every_injected_fault_is_detected(run: tuple[list[dict], list[dict]]) ->
     assert not missed
 
 
-def test_contact_is_recovered_after_bump_and_friction_drop(
+TRANSIENT = ("nan_frames", "drop_frames", "freeze_sensor", "saturate", "solver_fail", "bump")
+
+
+def test_the_task_recovers_within_a_second_of_every_transient_fault(
     run: tuple[list[dict], list[dict]],
 ) -> None:
+    """After NaN, dropped, frozen or saturated frames, a solver failure or a bump, the QP has
+    theta_meas back within 0.05 rad, in contact and without slip within 1 s."""
     _, rows = run
-    world_faults = [r for r in rows if r["fault"] in ("bump", "friction_drop")]
-    assert world_faults
-    recovered = sum(r["recovered"] for r in world_faults) / len(world_faults)
-    assert recovered >= 0.8
+    for r in rows:
+        if r["fault"] in TRANSIENT:
+            assert r["recovered"] is True, r
+            assert 0.0 <= r["time_to_recover_s"] <= 1.0, r
+
+
+def test_recovered_means_the_task_recovered(run: tuple[list[dict], list[dict]]) -> None:
+    """On real episodes: a persistent fault counts as recovered exactly when the episode ends
+    on target (its final theta_meas, from the metrics, within 0.05 rad)."""
+    episodes, rows = run
+    by_name = {e["scenario"]: e for e in episodes}
+    assert {r["recovered"] for r in rows} == {True, False}  # the table tells them apart
+    for r in rows:
+        e = by_name[r["scenario"]]
+        if r["persistent"]:
+            if e["theta_meas_final_rad"] > 0.05:
+                assert r["recovered"] is False, (r, e["theta_meas_final_rad"])
+            if r["recovered"]:
+                assert e["theta_meas_final_rad"] <= 0.05, r
+    # the episodes that fail on a persistent fault (model mismatch, noise x5, the friction
+    # drop) are not "recovered" (all 13 were before recovery meant the task)
+    failed = [r for r in rows if r["persistent"] and not by_name[r["scenario"]]["success"]]
+    assert failed and not any(r["recovered"] for r in failed)

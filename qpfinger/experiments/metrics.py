@@ -64,7 +64,7 @@ class EpisodeMetrics:
         }
 
 
-def _count_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
+def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
     """Contact losses after the first contact that last at least LOSS_DEBOUNCE."""
     idx = np.flatnonzero(in_contact > 0.5)
     if idx.size == 0:
@@ -112,8 +112,8 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         below = np.flatnonzero(np.isfinite(th) & (th < SETTLE_ANGLE))
         if below.size:
             settle = float(t[start + below[0]] - t[start])
-    losses = _count_losses(s["in_contact"], t)
-    losses_dir = _count_losses(s["in_contact"][start:], t[start:]) if reached else 0
+    losses = count_contact_losses(s["in_contact"], t)
+    losses_dir = count_contact_losses(s["in_contact"][start:], t[start:]) if reached else 0
     slip_dir = s["slip_speed"][start:] > meta.get("slip_threshold", 1e-3)
     slip_fraction = float(np.mean(slip_dir)) if reached and slip_dir.size else 0.0
     fn_target = float(meta.get("normal_force_target", 0.5))

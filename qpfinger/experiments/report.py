@@ -14,7 +14,17 @@ from typing import Any
 from qpfinger.experiments.compare import EPISODE_KEYS, write_json_atomic
 from qpfinger.resources import output_dir, write_atomic
 
-FAULT_KEYS = ("fault", "detected", "time_to_detect_s", "recovered", "worst_torque_ratio")
+FAULT_KEYS = (
+    "scenario",
+    "formulation",
+    "fault",
+    "persistent",
+    "detected",
+    "time_to_detect_s",
+    "recovered",
+    "time_to_recover_s",
+    "worst_torque_ratio",
+)
 
 
 def versions() -> dict[str, str]:
