@@ -27,38 +27,58 @@ def _save(fig: Figure, path: str | Path) -> Path:
 
 
 def paper_figure(log: EpisodeLog, path: str | Path, title: str | None = None) -> Path:
-    """The paper's figure: over the time step k at the tactile rate, (top) the three
-    components of the measured force f in {W}, (middle) theta, measured solid and true
-    dashed, (bottom) the contact state y. Saved as PNG."""
+    """The paper's figure of an episode (:func:`paper_figure_of`), saved as PNG."""
+    return _save(paper_figure_of(log, title), path)
+
+
+def paper_figure_of(log: EpisodeLog, title: str | None = None) -> Figure:
+    """The paper's figure, over the time step k at the tactile rate, in four panels:
+
+    1. the three components of the MEASURED force f in {W}: sensor counts where the sensor is
+       uncalibrated (the paper's pseudo-force), N where it is calibrated;
+    2. the TRUE contact force of the fingertip on the object in {W} [N], on its own axis (the
+       counts are hundreds, the force below a newton: on one axis it would be a flat line);
+    3. theta [rad], measured (solid) and true (dashed), and for a target outside the friction
+       cone the true angle to the cone's boundary;
+    4. the contact state y of the classifier and the true contact.
+    """
     s = log.series
     t = s["t"]
-    rate = float(log.meta.get("scenario", {}).get("sensor", {}).get("rate_hz", TACTILE_RATE_HZ))
+    sensor = log.meta.get("scenario", {}).get("sensor", {})
+    rate = float(sensor.get("rate_hz", TACTILE_RATE_HZ))
+    unit = "N" if sensor.get("calibrated") else "counts"
     k = t * rate
-    fig, ax = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
-    for i, (c, lab) in enumerate(zip("rgb", ("$f_x$", "$f_y$", "$f_z$"), strict=True)):
-        ax[0].plot(k, s["f_meas_W"][:, i], c, lw=1.2, label=lab + " measured")
-        ax[0].plot(k, s["f_true_W"][:, i], c + "--", lw=0.8, alpha=0.7, label=lab + " true [N]")
-    ax[0].set_ylabel("f in {W}")
-    ax[0].legend(ncol=3, fontsize=7, loc="upper left")
-    ax[1].plot(k, s["theta_meas"], "k", lw=1.3, label=r"$\theta$ measured")
-    ax[1].plot(k, s["theta_true"], "k--", lw=1.0, label=r"$\theta$ true")
+    fig, ax = plt.subplots(
+        4, 1, figsize=(7, 8.0), sharex=True, gridspec_kw={"height_ratios": [1, 1, 1, 0.6]}
+    )
+    names = ("$f_x$", "$f_y$", "$f_z$")
+    for i, (c, lab) in enumerate(zip("rgb", names, strict=True)):
+        ax[0].plot(k, s["f_meas_W"][:, i], c, lw=1.2, label=lab)
+        ax[1].plot(k, s["f_true_W"][:, i], c, lw=1.2, label=lab)
+    ax[0].set_ylabel(f"measured f in {{W}} [{unit}]")
+    ax[1].set_ylabel("true f in {W} [N]")
+    for a in ax[:2]:
+        a.legend(ncol=3, fontsize=7, loc="upper left")
+        a.grid(alpha=0.3)
+    ax[2].plot(k, s["theta_meas"], "k", lw=1.3, label=r"$\theta$ measured")
+    ax[2].plot(k, s["theta_true"], "k--", lw=1.0, label=r"$\theta$ true")
     if log.meta.get("feasible") is False:
-        ax[1].plot(k, s["theta_true_ref"], "m:", lw=1.0, label=r"$\theta$ to cone boundary")
-    ax[1].set_ylabel(r"$\theta$ [rad]")
-    ax[1].legend(fontsize=7)
-    ax[1].grid(alpha=0.3)
-    ax[2].step(k, s["y"], "b", where="post", label="y")
-    ax[2].plot(k, s["in_contact"] * 0.9, "0.6", lw=0.8, label="true contact (x0.9)")
-    ax[2].set_ylabel("y")
-    ax[2].set_xlabel(f"time step k at {rate:.0f} Hz")
-    ax[2].set_ylim(-0.1, 1.1)
+        ax[2].plot(k, s["theta_true_ref"], "m:", lw=1.0, label=r"$\theta$ true to cone boundary")
+    ax[2].set_ylabel(r"$\theta$ [rad]")
     ax[2].legend(fontsize=7)
+    ax[2].grid(alpha=0.3)
+    ax[3].step(k, s["y"], "b", where="post", label="y")
+    ax[3].plot(k, s["in_contact"] * 0.9, "0.6", lw=0.8, label="true contact (x0.9)")
+    ax[3].set_ylabel("y")
+    ax[3].set_xlabel(f"time step k at {rate:.0f} Hz")
+    ax[3].set_ylim(-0.1, 1.1)
+    ax[3].legend(fontsize=7)
     sc = log.meta.get("scenario", {})
     fig.suptitle(
         title or f"{sc.get('name', '')} - {log.meta.get('controller', {}).get('name', '')}"
     )
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def theta_overview(logs: dict[str, list[EpisodeLog]], path: str | Path) -> Path:
