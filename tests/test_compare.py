@@ -64,6 +64,10 @@ EPISODE_KEYS = {
 SUMMARY_KEYS = {
     "episodes",
     "success_rate",
+    "feasible",
+    "success_rate_feasible",
+    "infeasible",
+    "success_rate_infeasible",
     "median_theta_true_final_rad",
     "p90_theta_true_final_rad",
     "median_theta_meas_final_rad",

@@ -142,6 +142,10 @@ def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     return {k: manifest.inputs[k] for k in COMPARE_INPUTS}, out
 
 
+def _count_and_rate(count: int, rate: float | None) -> str:
+    return f"{count} ({rate:.0%})" if rate is not None else str(count)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """Every formulation on every scenario of the suites; report in --out (or the --resume
     folder)."""
@@ -211,6 +215,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             "formulation",
             "episodes",
             "success",
+            "feasible (success)",
+            "infeasible (success)",
             "median θ_true",
             "p90 θ_true",
             "median θ_meas",
@@ -228,6 +234,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 name,
                 str(s["episodes"]),
                 f"{s['success_rate']:.0%}",
+                _count_and_rate(s["feasible"], s["success_rate_feasible"]),
+                _count_and_rate(s["infeasible"], s["success_rate_infeasible"]),
                 f(s["median_theta_true_final_rad"]),
                 f(s["p90_theta_true_final_rad"]),
                 f(s["median_theta_meas_final_rad"]),

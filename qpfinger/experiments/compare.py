@@ -152,8 +152,16 @@ def _indexed(
     return i, run_job(job, out_dir, video=video)
 
 
+def _success_rate(episodes: Sequence[dict[str, Any]]) -> float | None:
+    return float(np.mean([bool(e.get("success")) for e in episodes])) if episodes else None
+
+
 def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-formulation summary of the episodes (JSON ``summary``)."""
+    """Per-formulation summary of the episodes (JSON ``summary``).
+
+    ``feasible`` and ``infeasible`` count the episodes whose target lay inside (outside) the
+    friction cone when the direction phase started, each with its own success rate (None
+    without such episodes); an episode that never fixed a target is in neither."""
     out: dict[str, dict[str, Any]] = {}
     for name in dict.fromkeys(e["formulation"] for e in episodes):
         sel = [e for e in episodes if e["formulation"] == name]
@@ -163,10 +171,16 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
         tt = vals("theta_true_final_rad")
         tm = vals("theta_meas_final_rad")
+        feasible = [e for e in sel if e.get("feasible") is True]
+        infeasible = [e for e in sel if e.get("feasible") is False]
         out[name] = _clean(
             {
                 "episodes": len(sel),
-                "success_rate": float(np.mean([bool(e.get("success")) for e in sel])),
+                "success_rate": _success_rate(sel),
+                "feasible": len(feasible),
+                "success_rate_feasible": _success_rate(feasible),
+                "infeasible": len(infeasible),
+                "success_rate_infeasible": _success_rate(infeasible),
                 "median_theta_true_final_rad": float(np.median(tt)) if tt.size else None,
                 "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
                 "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,

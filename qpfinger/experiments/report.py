@@ -53,6 +53,10 @@ def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
     cols = (
         "episodes",
         "success_rate",
+        "feasible",
+        "success_rate_feasible",
+        "infeasible",
+        "success_rate_infeasible",
         "median_theta_true_final_rad",
         "p90_theta_true_final_rad",
         "median_theta_meas_final_rad",
