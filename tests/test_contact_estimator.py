@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from qpfinger.exceptions import InputError, UnknownNameError
@@ -200,6 +200,26 @@ def test_interior_contacts_are_located(
     assert frc < 1.0
 
 
+def thumb_bounds(f_n: float) -> tuple[float, float, float]:
+    """The errors the thumb's estimate meets with the default noisy sensor and its true gains:
+    (location [m], normal [deg], force direction [deg]) at normal force ``f_n`` [N].
+
+    Measured over 2 x 40,000 uniform draws of the test's ranges (sensor seed 0, and 40 seeds)
+    and a grid of the ranges' edges (phi 0, +-0.3, +-0.45, +-0.6 rad; s from 8 to 30 mm; every
+    tangential corner of +-0.5 f_n; 6 sensor seeds; 31,500 estimates per load): noise-free,
+    the location is within 1.2 mm and the normal within 5.6 deg at any load and the force
+    direction is exact; the sensor's noise (2 counts per sample) and residual offsets
+    (3 counts) add errors that scale with 1/f_n, as a fixed count error does against a
+    signal of about 1000 counts/N. The largest errors found, at f_n = 0.2 / 0.5 / 1.2 / 2 N:
+    location 2.78 / 1.71 / 1.46 / 1.31 mm, normal 13.3 / 8.2 / 7.0 / 6.3 deg, force direction
+    9.45 / 3.76 / 1.41 / 0.99 deg (largest force error times f_n over all draws: 1.98 deg N).
+    The bounds add about 25 % to that envelope: 1.4 mm + 0.4 mm N / f_n, 6.5 deg + 2 deg N /
+    f_n and 2.5 deg N / f_n (at 0.2 N: 3.4 mm, 16.5 deg, 12.5 deg; at 2 N: 1.6 mm, 7.5 deg,
+    1.25 deg). The former fixed bounds (1.5 mm, 8 deg, 5 deg) hold from about 1 N only.
+    """
+    return 1.4e-3 + 0.4e-3 / f_n, 6.5 + 2.0 / f_n, 2.5 / f_n
+
+
 @settings(max_examples=30, deadline=None)
 @given(
     phi=st.floats(-0.6, 0.6),
@@ -207,14 +227,21 @@ def test_interior_contacts_are_located(
     f_n=st.floats(0.2, 2.0),
     t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
 )
+# the light load of the report that found the fixed 5 deg bound too tight (5.15 deg)
+@example(phi=-0.375, s=0.012360354620784015, f_n=0.203125, t=(0.4375, -0.25, 0.0))
+# the largest location and normal errors of this sensor on the grid of the ranges' edges
+@example(phi=0.6, s=0.008, f_n=0.2, t=(-0.5, -0.25, -0.25))
 def test_thumb_with_default_noisy_sensor(
     thumb_layout: TaxelLayout, phi: float, s: float, f_n: float, t: tuple[float, float, float]
 ) -> None:
+    """The thumb with the default noisy sensor and its true gains: location, normal and force
+    direction within the load-dependent bounds of :func:`thumb_bounds`."""
     loc, nrm, frc, e = _errors(
         thumb_layout, TactileSensorSettings(), phi, s, f_n, f_n * np.array(t), np.eye(3), True
     )
     assert e.valid
-    assert loc < 1.5e-3 and nrm < 8.0 and frc < 5.0
+    loc_bound, nrm_bound, frc_bound = thumb_bounds(f_n)
+    assert loc < loc_bound and nrm < nrm_bound and frc < frc_bound, (loc, nrm, frc, f_n)
 
 
 def test_uncalibrated_counts_bias_the_force_towards_the_tangent(layout: TaxelLayout) -> None:
