@@ -95,13 +95,17 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 ]
 
 
-def _run(parser: argparse.ArgumentParser, argv: Sequence[str], command: Sequence[str]) -> int:
+def _run(
+    parser: argparse.ArgumentParser, argv: Sequence[str], command: Sequence[str] | None = None
+) -> int:
     """Parse ``argv`` and run its handler; ``command`` is the command line as the user typed
-    it (program and arguments), which reports and run manifests record."""
+    it (program and arguments; default ``qpfinger`` and ``argv``), which reports and run
+    manifests record."""
     debug = "--debug" in argv
+    command = ["qpfinger", *argv] if command is None else list(command)
     try:
         args = parser.parse_args(argv)
-        args.argv = list(command)
+        args.argv = command
         args.command_line = shlex.join(command)
         handler: Handler = args.handler
         return handler(args)

@@ -29,7 +29,7 @@ from qpfinger.experiments.tsid_peer import (
 REQUIRED_STAGES = (
     "tactile_sensor", "contact_estimation", "stability", "qp_assembly", "qp_solve_fast",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
-    "control_tick_baseline",
+    "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
 )  # fmt: skip
 
 TINY = replace(BenchSettings.quick(), samples=30, warmup=5, qp_ticks=15, replay_rounds=1,
@@ -83,6 +83,10 @@ def test_cli_quick_json_has_the_schema(capsys: pytest.CaptureFixture[str],
         s = result["stages"][stage]
         assert s["median_us"] > 0.0 and s["p99_us"] >= s["median_us"] and s["n"] > 0
     assert result["ratios"]["qp_fast_vs_qpsolvers_proxqp"] > 0.0
+    assert result["ratios"]["control_tick_in_loop_vs_control_tick_qp"] > 0.0
+    # the in-loop tick is the runner's own tick_us: its direction-phase ticks, some with a frame
+    loop = result["stages"]
+    assert 0 < loop["control_tick_in_loop"]["n"] < loop["control_tick_in_loop_any"]["n"]
     assert result["closed_loop_rtf"] > 0.0
     assert result["episode"]["solver_failures"] == 0
     assert _finite_numbers(result)
@@ -165,7 +169,7 @@ def test_check_targets_reads_paths() -> None:
 
 def test_missing_tsid_is_a_clear_qpfinger_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "tsid", None)  # makes "import tsid" fail
-    with pytest.raises(MissingDependencyError, match=r"qpfinger\[bench\]") as info:
+    with pytest.raises(MissingDependencyError, match=r"benchmarks/README\.md") as info:
         import_tsid()
     assert isinstance(info.value, QPFingerError)
     assert not tsid_available()

@@ -36,6 +36,13 @@ Stages (``result["stages"]``):
   ticks of every phase (its cost hardly depends on the phase, and with the QP episode's
   states its own classifier-gated phase is mostly "approach").
 * ``hand_model_update``: ``HandModel.update`` + ``finger_kinematics`` alone.
+* ``control_tick_in_loop``: the closed loop's own ``tick_us`` (what ``qpfinger run`` and
+  ``compare-controllers`` report) in the timed reference episode, on the same ticks as
+  ``control_tick_qp`` (direction phase, a new frame); ``control_tick_in_loop_any``: every
+  direction-phase tick. It adds the runner's own per-tick work (monitors, fault hooks,
+  torque check, the hold PD of the other fingers, ``set_torques``), the garbage collector and
+  the MuJoCo steps between ticks; the ratio ``control_tick_in_loop_vs_control_tick_qp`` is
+  the in-loop cost of one replayed tick.
 
 ``closed_loop_rtf``: simulated seconds per wall second of one episode of the default suite
 (``index_flat_pad``, MuJoCo 1 kHz, control 333 Hz, tactile 150 Hz) with the QP controller,
@@ -509,6 +516,30 @@ def _replay_ticks(
     return times, {"ticks_per_round": len(t_log), "phases": phases}
 
 
+def in_loop_ticks(replay: EpisodeReplay) -> dict[str, dict[str, float]]:
+    """``control_tick_in_loop``: the runner's own ``tick_us`` of the timed reference episode
+    (what ``qpfinger run`` reports), on the ticks ``control_tick_qp`` replays: the direction
+    phase, a new tactile frame arrived; ``control_tick_in_loop_any``: every direction-phase
+    tick. The runner's tick also holds the sensor and model monitors, the fault hooks, the
+    torque check, the hold PD of the other fingers and ``set_torques``, and it runs between
+    MuJoCo steps with the garbage collector on (docs/benchmarks.md measures each part)."""
+    from qpfinger.simulation.episode_log import PHASES
+
+    log = replay.log
+    t = np.asarray(log["t"])
+    latency = replay.scenario.sensor.latency_s
+    received = np.sort([ts + latency for ts, _ in log.meta["frames"]])
+    # a frame is new at the first tick at or after its arrival
+    arrived = np.searchsorted(received, t + 1e-9, side="right")
+    new = np.diff(np.concatenate([[0], arrived])) > 0
+    direction = np.asarray(log["phase"]) == PHASES["direction"]
+    tick = np.asarray(log["tick_us"])
+    return {
+        "control_tick_in_loop": summary(tick[direction & new]),
+        "control_tick_in_loop_any": summary(tick[direction]),
+    }
+
+
 def bench_control_ticks(
     settings: BenchSettings, replay: EpisodeReplay, hand: Any
 ) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
@@ -858,6 +889,7 @@ def run_benchmarks(
     say("control ticks (replay)")
     tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
     stages.update(tick_stages)
+    stages.update(in_loop_ticks(replay))
     order = ["tactile_sensor", "contact_estimation", "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
              "control_tick_baseline"]  # fmt: skip
@@ -876,6 +908,9 @@ def run_benchmarks(
                                            / fast, 2),
         "control_tick_qp_vs_baseline": round(stages["control_tick_qp"]["median_us"]
                                              / stages["control_tick_baseline"]["median_us"], 2),
+        "control_tick_in_loop_vs_control_tick_qp": round(
+            stages["control_tick_in_loop"]["median_us"]
+            / stages["control_tick_qp"]["median_us"], 2),
     }  # fmt: skip
     result["closed_loop_rtf"] = round(replay.rtf, 2)
     result["qp_problem"] = qp_extra

@@ -108,15 +108,24 @@ class MissingDependencyError(QPFingerError, ImportError):
     Args:
         package: the PyPI name of the package.
         what: the feature that needs it.
-        extra: the qpfinger extra that installs it.
+        extra: the qpfinger extra that installs it (None: no extra does, see ``how``).
+        how: how to install it when no extra does.
     """
 
-    def __init__(self, package: str, what: str, extra: str) -> None:
+    def __init__(self, package: str, what: str, extra: str | None, how: str = "") -> None:
         self.package = package
+        install = f"pip install 'qpfinger[{extra}]' (or pip install {package})" if extra else how
         super().__init__(
             f"{what} needs the optional package {package!r}, which is not installed; "
-            f"install it with: pip install 'qpfinger[{extra}]' (or pip install {package})"
+            f"install it with: {install}"
         )
+
+
+TSID_INSTALL = (
+    "a build of tsid against the installed pinocchio, or the wheels of tsid 1.7.1 with "
+    "pin 3.4.0: see 'TSID' in benchmarks/README.md (no qpfinger extra installs TSID: no "
+    "set of its wheels installs beside pin 4)"
+)
 
 
 class IncompatibleDependencyError(QPFingerError, ImportError):
@@ -127,6 +136,8 @@ _PROBE = """
 import sys, warnings
 warnings.simplefilter("ignore")
 import numpy as np, pinocchio as pin, tsid
+if not hasattr(tsid, "RobotWrapper"):  # the 1.7.1 wheel: see _tsid_module
+    from tsid import tsid_pywrap as tsid
 m = pin.buildModelFromUrdf(sys.argv[1])
 r = tsid.RobotWrapper(m, tsid.FIXED_BASE_SYSTEM, False)
 d = r.data()
@@ -161,6 +172,24 @@ def _probe_tsid() -> str:
     return f"exit code {run.returncode}: {tail}"
 
 
+def _tsid_module() -> ModuleType:
+    """``import tsid``, and for the PyPI tsid 1.7.1 wheel (the one whose wheels install with a
+    pinocchio they were built against, see benchmarks/README.md) its compiled module: that
+    wheel ships its ``__init__.py`` one folder too deep (``tsid/tsid/__init__.py``), so
+    ``tsid`` is an empty namespace package beside ``tsid/tsid_pywrap``, which holds the API.
+
+    Raises:
+        ImportError: TSID is not installed.
+    """
+    import tsid
+
+    if hasattr(tsid, "RobotWrapper"):
+        return tsid
+    from tsid import tsid_pywrap
+
+    return tsid_pywrap
+
+
 def import_tsid(check: bool = True) -> ModuleType:
     """The ``tsid`` module.
 
@@ -176,9 +205,9 @@ def import_tsid(check: bool = True) -> ModuleType:
         with warnings.catch_warnings():
             # tsid and pinocchio both register converters for a few shared types
             warnings.simplefilter("ignore", RuntimeWarning)
-            import tsid
+            tsid = _tsid_module()
     except ImportError as exc:
-        raise MissingDependencyError("tsid", "the TSID comparison", "bench") from exc
+        raise MissingDependencyError("tsid", "the TSID comparison", None, TSID_INSTALL) from exc
     if check:
         why = _probe_tsid()
         if why:
