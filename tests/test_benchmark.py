@@ -184,7 +184,9 @@ def test_bench_tsid_without_tsid_exits_2(monkeypatch: pytest.MonkeyPatch,
     assert "tsid" in capsys.readouterr().err
 
 
-needs_tsid = pytest.mark.skipif(not tsid_available(), reason="tsid (bench extra) not usable")
+needs_tsid = pytest.mark.skipif(
+    not tsid_available(), reason="tsid not installed or not usable (benchmarks/README.md)"
+)
 
 
 @needs_tsid
