@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -22,6 +20,7 @@ import numpy as np
 from qpfinger.control.factory import build_controller
 from qpfinger.control.recipe import load_recipe
 from qpfinger.exceptions import DataFileError
+from qpfinger.resources import write_atomic
 from qpfinger.scenario import Scenario, Suite
 
 
@@ -44,12 +43,9 @@ class EpisodeJob:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` atomically (temporary file + rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=False)
-    os.replace(tmp, path)
+    """Write ``data`` as JSON (no NaN) to ``path`` with :func:`~qpfinger.resources.write_atomic`
+    (temporary file + rename, mode 0666 less the umask)."""
+    write_atomic(path, json.dumps(data, indent=1, allow_nan=False))
 
 
 def _clean(v: Any) -> Any:
@@ -157,8 +153,16 @@ def _indexed(
     return i, run_job(job, out_dir, video=video)
 
 
+def _success_rate(episodes: Sequence[dict[str, Any]]) -> float | None:
+    return float(np.mean([bool(e.get("success")) for e in episodes])) if episodes else None
+
+
 def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-formulation summary of the episodes (JSON ``summary``)."""
+    """Per-formulation summary of the episodes (JSON ``summary``).
+
+    ``feasible`` and ``infeasible`` count the episodes whose target lay inside (outside) the
+    friction cone when the direction phase started, each with its own success rate (None
+    without such episodes); an episode that never fixed a target is in neither."""
     out: dict[str, dict[str, Any]] = {}
     for name in dict.fromkeys(e["formulation"] for e in episodes):
         sel = [e for e in episodes if e["formulation"] == name]
@@ -168,10 +172,16 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
         tt = vals("theta_true_final_rad")
         tm = vals("theta_meas_final_rad")
+        feasible = [e for e in sel if e.get("feasible") is True]
+        infeasible = [e for e in sel if e.get("feasible") is False]
         out[name] = _clean(
             {
                 "episodes": len(sel),
-                "success_rate": float(np.mean([bool(e.get("success")) for e in sel])),
+                "success_rate": _success_rate(sel),
+                "feasible": len(feasible),
+                "success_rate_feasible": _success_rate(feasible),
+                "infeasible": len(infeasible),
+                "success_rate_infeasible": _success_rate(infeasible),
                 "median_theta_true_final_rad": float(np.median(tt)) if tt.size else None,
                 "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
                 "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
