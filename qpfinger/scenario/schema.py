@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from qpfinger.exceptions import ConfigError
 
@@ -49,6 +49,26 @@ class ObjectConfig(_Strict):
         if not v or any((not math.isfinite(x)) or x <= 0 or x > 0.5 for x in v):
             raise ValueError("sizes must be in (0, 0.5] m")
         return v
+
+    @model_validator(mode="after")
+    def _size_fits_shape(self) -> ObjectConfig:
+        count = SIZE_COUNT[self.shape]
+        if len(self.size) != count:
+            raise ValueError(
+                f"a {self.shape} takes {count} size numbers ({SIZE_DOC[self.shape]}), "
+                f"got {len(self.size)}"
+            )
+        return self
+
+
+SIZE_COUNT = {"box": 3, "cylinder": 2, "sphere": 1, "capsule": 2}
+"""How many size numbers each object shape takes (MuJoCo's geom sizes)."""
+SIZE_DOC = {
+    "box": "half-sizes x, y, z",
+    "cylinder": "radius, half-length",
+    "sphere": "radius",
+    "capsule": "radius, half-length",
+}
 
 
 class ApproachConfig(_Strict):

@@ -319,6 +319,13 @@ class World:
         # bundled hand: one copy, no index array)
         self._geom_name = [m.geom(g).name for g in range(m.ngeom)]
         self._geom_body = m.geom_bodyid.tolist()
+        self._body_of_geom_name = {
+            name: self._geom_body[g] for g, name in enumerate(self._geom_name)
+        }
+        self._slide: dict[str, float] = dict.fromkeys(FINGERS, 0.0)
+        self._slide_anchor: dict[str, tuple[int, FloatArray, int, FloatArray] | None] = (
+            dict.fromkeys(FINGERS)
+        )
         self._body_moves = (m.body_weldid != 0).tolist()
         self._jacp = np.zeros((3, m.nv))
         self._f6 = np.zeros(6)
@@ -368,6 +375,8 @@ class World:
         self.data.qpos[self.qpos_adr] = q
         self.data.qvel[self.dof_adr] = v
         self.data.qfrc_applied[self.dof_adr] = self.torque_offset
+        self._slide = dict.fromkeys(FINGERS, 0.0)
+        self._slide_anchor = dict.fromkeys(FINGERS)
         mujoco.mj_forward(self.model, self.data)
 
     def joint_state(self) -> JointState:
@@ -530,6 +539,59 @@ class World:
                 )
             )
         return out
+
+    def slide_distance(self, finger: str, contacts: list[ContactPoint] | None = None) -> float:
+        """Distance [m] the fingertip has slid over what it touches since :meth:`reset`.
+
+        At each call the centre of pressure c of the fingertip's contacts with one body (the
+        one it presses hardest) is fixed as two MATERIAL points, one on the fingertip and one
+        on that body (c in each body's frame). At the next call, both points are moved with
+        their bodies; the part of their separation r = p_tip - p_other tangent to the
+        current normal n is what the fingertip slid over the body in between:
+
+            s += || r - (r . n) n ||
+
+        Rolling (the fingertip turning about the contact, as the direction phase does) moves
+        the contact over both surfaces but not the two material points apart (to second
+        order in the time between calls); sliding does, and creep too. The sum is the path
+        length of the sliding sampled at the calls (once per control tick: 3 ms), whatever
+        happened between them; no contact between two calls adds nothing.
+
+        Args:
+            finger: one of :data:`~qpfinger.types.FINGERS`.
+            contacts: :meth:`contacts` of ``finger`` now, if the caller already has them.
+        """
+        if finger not in self._slide:
+            raise UnknownNameError("finger", finger, FINGERS)
+        cs = self.contacts(finger) if contacts is None else contacts
+        d = self.data
+        anchor = self._slide_anchor[finger]
+        if not cs:
+            self._slide_anchor[finger] = None
+            return self._slide[finger]
+        fn = [max(float(c.force.dot(c.normal)), 0.0) for c in cs]
+        main = int(np.argmax(fn))
+        b_other = self._body_of_geom_name.get(cs[main].other, 0)
+        sel = [i for i, c in enumerate(cs) if self._body_of_geom_name.get(c.other, 0) == b_other]
+        w = np.array([fn[i] for i in sel]) + 1e-12
+        centre = np.einsum("i,ij->j", w / w.sum(), np.array([cs[i].position for i in sel]))
+        normal = np.einsum("i,ij->j", w, np.array([cs[i].normal for i in sel]))
+        normal /= max(float(np.linalg.norm(normal)), 1e-12)
+        b_tip = self.tip_body[finger]
+        if anchor is not None and anchor[2] == b_other:
+            _, p_tip, _, p_other = anchor
+            r = (d.xpos[b_tip] + d.xmat[b_tip].reshape(3, 3) @ p_tip) - (
+                d.xpos[b_other] + d.xmat[b_other].reshape(3, 3) @ p_other
+            )
+            r_t = r - r.dot(normal) * normal
+            self._slide[finger] += math.sqrt(float(r_t.dot(r_t)))
+        self._slide_anchor[finger] = (
+            b_tip,
+            (centre - d.xpos[b_tip]) @ d.xmat[b_tip].reshape(3, 3),
+            b_other,
+            (centre - d.xpos[b_other]) @ d.xmat[b_other].reshape(3, 3),
+        )
+        return self._slide[finger]
 
     def total_contact_force(self, finger: str) -> FloatArray:
         """Sum of the fingertip's contact forces on the world [N] (zeros without contact)."""
