@@ -250,7 +250,9 @@ class SweepSpec:
                     sc = Scenario.model_validate(data)
                 except ValidationError as exc:
                     what = ", ".join(f"{k} = {_short(v)}" for k, v in values.items())
-                    raise _explain(exc, f"{self.path or self.name}, scenario {i} ({what})") from None
+                    raise _explain(
+                        exc, f"{self.path or self.name}, scenario {i} ({what})"
+                    ) from None
                 points.append(SweepPoint(i, g, s, values, sc))
         return points
 
@@ -307,7 +309,9 @@ def _apply(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
         k in values for k in approach_keys
     ):
         loc = _get(data, "approach.contact_location", "pad_centre")
-        preset = APPROACH_PRESETS[(str(data["finger"]), loc if isinstance(loc, str) else "pad_centre")]
+        preset = APPROACH_PRESETS[
+            (str(data["finger"]), loc if isinstance(loc, str) else "pad_centre")
+        ]
         approach = dict(_get(data, "approach", {}) or {})
         for k in ("q_start", "q_target"):
             approach.pop(k, None)
@@ -315,7 +319,9 @@ def _apply(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
         data["approach"] = approach
     if "control.friction_estimate_scale" in values:
         mu = float(_get(data, "object.friction", Scenario.model_fields["object"].default.friction))
-        _set(data, "control.friction_estimate", mu * float(values["control.friction_estimate_scale"]))
+        _set(
+            data, "control.friction_estimate", mu * float(values["control.friction_estimate_scale"])
+        )
     return data
 
 
@@ -524,9 +530,7 @@ def parse_sweep(
     raw_axes = data.get("axes")
     if not isinstance(raw_axes, dict) or not raw_axes:
         raise ConfigError(f"{where}: a sweep needs an [axes] table with at least one axis")
-    axes = tuple(
-        _parse_axis(k, v, base, where) for k, v in _flatten_axes(raw_axes).items()
-    )
+    axes = tuple(_parse_axis(k, v, base, where) for k, v in _flatten_axes(raw_axes).items())
     seen: dict[str, str] = {}
     for a in axes:
         for f in a.fields:

@@ -1,0 +1,267 @@
+"""``qpfinger sweep``: run a sweep spec, resume one, or redraw its report.
+
+    qpfinger sweep SPEC [--formulation F ...] [--backend joblib|ray] [--address ADDR]
+                   [--workers N] [--out DIR] [--json F|-] [--seed S] [--quiet]
+    qpfinger sweep --resume DIR [...]
+    qpfinger sweep --report DIR
+
+Everything a user can get wrong is checked before an episode runs (and, for an unreachable
+Ray address, before anything is written): one line, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from qpfinger.exceptions import ConfigError
+
+
+def _speed_column() -> Any:
+    from rich.progress import ProgressColumn
+    from rich.text import Text
+
+    class SpeedColumn(ProgressColumn):
+        """Episodes per second over the last 30 s."""
+
+        def render(self, task: Any) -> Text:
+            speed = task.finished_speed or task.speed
+            return Text("- ep/s" if speed is None else f"{speed:.2f} ep/s", style="cyan")
+
+    return SpeedColumn()
+
+
+def _progress(console: Any, quiet: bool) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _speed_column(),
+        TextColumn("elapsed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[failed]} failed"),
+        console=console,
+        transient=True,
+        disable=quiet,
+    )
+
+
+def json_result(spec_name: str, rows: list[dict[str, Any]], swept: list[str]) -> dict[str, Any]:
+    """The ``--json`` document: compare-controllers' shape (``suite``, ``formulations``,
+    ``episodes`` with its keys plus ``episode`` and the swept fields, ``summary``)."""
+    from qpfinger.experiments.compare import _clean, summarise
+
+    hidden = {"traceback", "worker", "grid_point", "sample"}
+    from qpfinger.scenario.sweep import DERIVED_AXES, VALID_FIELDS
+
+    scenario_cols = set(VALID_FIELDS) | set(DERIVED_AXES)
+    episodes = []
+    for r in rows:
+        e = {k: v for k, v in r.items() if k not in hidden and (k not in scenario_cols)}
+        e.update({k: r.get(k) for k in swept})
+        episodes.append(e)
+    return _clean(
+        {
+            "suite": spec_name,
+            "formulations": list(dict.fromkeys(str(r["formulation"]) for r in rows)),
+            "swept": swept,
+            "episodes": episodes,
+            "summary": summarise(episodes) if episodes else {},
+        }
+    )
+
+
+def _emit_json(data: Any, target: str | None) -> None:
+    if target is None:
+        return
+    text = json.dumps(data, indent=1, allow_nan=False)
+    if target == "-":
+        print(text)
+    else:
+        from qpfinger.resources import write_atomic
+
+        write_atomic(target, text + "\n")
+
+
+def _recipes(names: list[str] | None) -> list[dict[str, Any]]:
+    from qpfinger.control.factory import build_controller, default_formulations, load_formulation
+    from qpfinger.exceptions import DataFileError
+
+    forms = names or [str(p) for p in default_formulations()]
+    recipes = [load_formulation(f) for f in forms]
+    for r in recipes:  # an unknown task or gain fails now, not in every episode
+        build_controller(r)
+    got = [r["name"] for r in recipes]
+    if len(set(got)) != len(got):
+        raise DataFileError(f"formulation names must be unique, got {got}")
+    return recipes
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run (or resume) a sweep, or redraw a sweep's report."""
+    from rich.console import Console
+
+    from qpfinger.experiments.sweep_backends import make_backend
+    from qpfinger.experiments.sweep_report import write_sweep_report
+    from qpfinger.experiments.sweep_runner import make_sweep_jobs, run_sweep
+    from qpfinger.experiments.sweep_table import (
+        ResultTable,
+        compare_manifest,
+        new_manifest,
+        read_manifest,
+        read_table,
+        write_manifest,
+    )
+    from qpfinger.resources import output_file
+    from qpfinger.scenario.sweep import load_sweep
+
+    console = Console(stderr=True, quiet=args.quiet)
+    if args.report:
+        if args.spec or args.resume:
+            raise ConfigError("--report DIR redraws an existing sweep's report: give no SPEC")
+        frame, swept = read_table(Path(args.report))
+        folder = Path(args.report) if Path(args.report).is_dir() else Path(args.report).parent
+        report = write_sweep_report(folder, frame, swept, command_line=_command_line())
+        console.print(f"report: {report}")
+        return 0
+    old: dict[str, Any] | None = None
+    if args.resume:
+        old = read_manifest(Path(args.resume))
+        spec = load_sweep(args.spec or str(old.get("spec")))
+        if spec.path != old.get("spec"):
+            raise ConfigError(
+                f"--resume {args.resume} ran the spec {old.get('spec')}, not {spec.path}"
+            )
+        seed = old.get("seed") if args.seed is None else args.seed
+        forms = args.formulation or list(old.get("formulations") or [])
+    else:
+        if not args.spec:
+            raise ConfigError(
+                "give a sweep spec (a path, or a name in sim/sweeps/), or --resume DIR"
+            )
+        spec = load_sweep(args.spec)
+        seed = args.seed
+        forms = args.formulation
+    if seed is not None and seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
+    points = spec.expand(seed)
+    recipes = _recipes(forms)
+    manifest = new_manifest(spec, recipes, seed, args.backend, len(points) * len(recipes))
+    if old is not None:
+        diff = compare_manifest(old, manifest)
+        if diff:
+            raise ConfigError(f"--resume {args.resume}: " + "; ".join(diff))
+        out = Path(args.resume)
+    else:
+        out = Path(args.out or f"runs/sweep-{spec.name}-{datetime.now():%Y%m%d-%H%M%S}")
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"--out {out} is a file, not a folder")
+        if (out / "manifest.json").is_file():
+            raise ConfigError(f"--out {out} already holds a sweep: resume it with --resume {out}")
+    if args.json and args.json != "-":
+        p = Path(args.json)
+        if p.is_dir():
+            raise ConfigError(f"--json {p} is a folder, not a file")
+    jobs = make_sweep_jobs(spec.name, points, recipes)
+    backend = make_backend(args.backend, args.workers, args.address)
+    backend.start()  # an unreachable cluster fails here, before anything is written
+    try:
+        if args.json and args.json != "-":
+            output_file(args.json, "--json file")
+        table = ResultTable(out, spec.swept_fields, [str(r["name"]) for r in recipes])
+        if old is None:
+            write_manifest(out, manifest)
+        console.print(
+            f"sweep {spec.name}: {len(points)} scenarios x {len(recipes)} formulations = "
+            f"{len(jobs)} episodes on {args.backend} ({backend.workers} workers); {out}/"
+        )
+        with _progress(console, args.quiet) as progress:
+            task = progress.add_task("episodes", total=len(jobs), failed=0)
+            failed = 0
+            progress.update(task, completed=len(table.done() & {j.key for j in jobs}))
+
+            def tick(n: int, row: dict[str, Any]) -> None:
+                nonlocal failed
+                failed += 0 if row.get("success") else 1
+                progress.update(task, advance=n, failed=failed)
+
+            stats = run_sweep(jobs, backend, table, progress=tick)
+    finally:
+        backend.stop()
+    rows = [table.rows[j.key] for j in jobs if j.key in table.rows]
+    frame, swept = read_table(out)
+    report = write_sweep_report(out, frame, swept, command_line=_command_line())
+    result = json_result(spec.name, rows, list(spec.swept_fields))
+    _emit_json(result, args.json)
+    if not args.quiet:
+        from rich.table import Table
+
+        t = Table(title=f"sweep {spec.name}: {len(points)} scenarios")
+        for col in ("formulation", "episodes", "success", "errors", "slip eps", "losses"):
+            t.add_column(col)
+        for name, s in result["summary"].items():
+            t.add_row(
+                name,
+                str(s["episodes"]),
+                f"{s['success_rate']:.0%}",
+                str(s["errors"]),
+                str(s["slip_episodes"]),
+                str(s["contact_losses"]),
+            )
+        console.print(t)
+        rate = stats["episodes"] / stats["wall_s"] if stats["wall_s"] > 0 else 0.0
+        console.print(
+            f"{stats['episodes']} episodes run ({stats['skipped']} already done) in "
+            f"{stats['wall_s']:.1f} s: {rate:.2f} episodes/s; table: {out / 'results.parquet'}; "
+            f"report: {report}"
+        )
+    return 0
+
+
+def _command_line() -> str:
+    import shlex
+
+    return shlex.join(["qpfinger", *sys.argv[1:]]) if sys.argv else ""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``qpfinger sweep`` to the ``qpfinger`` parser."""
+    p = sub.add_parser(
+        "sweep",
+        help="run every formulation over a sweep spec's scenarios (grid or random axes)",
+        description="Run a sweep spec (sim/sweeps/*.toml): a base scenario plus axes, every "
+        "formulation on every expanded scenario, results in one table (Parquet + CSV) and "
+        "a report (success maps per finger, per axis, the worst scenarios).",
+    )
+    p.add_argument("spec", nargs="?", help="sweep spec TOML (path, or name in sim/sweeps/)")
+    p.add_argument(
+        "--formulation",
+        action="append",
+        help="recipe TOML (repeatable; default: every recipe in formulations/)",
+    )
+    p.add_argument("--backend", default="joblib", help="joblib (this machine; default) or ray")
+    p.add_argument("--address", help="a Ray cluster's address (host:port, ray://host:port, auto)")
+    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--out", help="output folder (default runs/sweep-<name>-<timestamp>/)")
+    p.add_argument("--resume", metavar="DIR", help="finish an interrupted sweep in DIR")
+    p.add_argument("--json", metavar="FILE", help="write the JSON there ('-' for stdout)")
+    p.add_argument("--seed", type=int, help="seed of the random draws (added to scenario seeds)")
+    p.add_argument("--report", metavar="DIR", help="redraw DIR's report from its table only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    p.set_defaults(handler=cmd_sweep)

@@ -1,0 +1,271 @@
+"""A sweep's results on disk: one row per episode, streamed as the episodes finish.
+
+Folder of a sweep::
+
+    manifest.json      what was run: argv, qpfinger version, spec path and hash, recipes and
+                       their hashes, seed, backend (written first; ``--resume`` checks it)
+    parts/*.json       the rows of each finished batch (one file per batch, written
+                       atomically): what ``--resume`` reads to skip finished episodes
+    results.parquet    the table (pyarrow), rewritten atomically as rows arrive and at the end
+    results.csv        the same table as CSV
+    report.md, *.png   the map (:mod:`qpfinger.experiments.sweep_report`)
+
+A row holds the episode's identity (``episode`` = its index in the sweep, ``grid_point``,
+``sample``, ``scenario``, ``formulation``), every field of its scenario by dotted name
+(``object.friction``, ``target.angle``, ...; lists as JSON text), the derived axes' values
+(``object.size_scale``, ...), every metric of
+:class:`~qpfinger.experiments.metrics.EpisodeMetrics`, ``error`` (an episode that crashed,
+or whose worker died twice), ``wall_s`` (its run time in the worker [s]) and ``worker``. The
+Parquet file's schema metadata names the swept fields (``qpfinger.swept``), so the report
+can be redrawn from the table alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.resources import output_dir, write_atomic
+
+MANIFEST = "manifest.json"
+TABLE = "results.parquet"
+TABLE_CSV = "results.csv"
+PARTS = "parts"
+MANIFEST_FORMAT = "qpfinger-sweep"
+MANIFEST_VERSION = 1
+
+ID_COLUMNS = ("episode", "grid_point", "sample", "scenario", "formulation")
+
+
+def episode_key(index: int, formulation: str) -> str:
+    """Identity of one episode of a sweep (its point's index and the formulation)."""
+    return f"{index}:{formulation}"
+
+
+def row_key(row: dict[str, Any]) -> str:
+    """:func:`episode_key` of a table row."""
+    return episode_key(int(row["episode"]), str(row["formulation"]))
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def recipe_hash(recipe: dict[str, Any]) -> str:
+    """sha256 of a loaded recipe (what the controller is built from, ``extends`` resolved)."""
+    return hashlib.sha256(json.dumps(recipe, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def new_manifest(
+    spec: Any,
+    recipes: Sequence[dict[str, Any]],
+    seed: int | None,
+    backend: str,
+    episodes: int,
+    argv: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """The manifest of a new sweep (argv, version, spec hash, recipes, seed)."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("qpfinger")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    return {
+        "format": MANIFEST_FORMAT,
+        "format_version": MANIFEST_VERSION,
+        "qpfinger_version": version,
+        "argv": list(sys.argv if argv is None else argv),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "sweep": spec.name,
+        "spec": spec.path,
+        "spec_hash": spec.text_hash,
+        "formulations": [str(r["name"]) for r in recipes],
+        "recipe_hashes": {str(r["name"]): recipe_hash(dict(r)) for r in recipes},
+        "seed": seed,
+        "backend": backend,
+        "episodes": episodes,
+        "swept": list(spec.swept_fields),
+    }
+
+
+def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
+    """Write ``manifest.json`` into a sweep folder (atomically)."""
+    return write_atomic(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+
+
+def read_manifest(folder: Path) -> dict[str, Any]:
+    """The manifest of a sweep folder.
+
+    Raises:
+        ConfigError: no sweep there, or not a sweep manifest.
+    """
+    p = Path(folder) / MANIFEST
+    if not Path(folder).is_dir():
+        raise ConfigError(f"--resume {folder}: no such folder")
+    if not p.is_file():
+        raise ConfigError(f"--resume {folder}: no {MANIFEST} there (not a sweep folder)")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{p} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        raise ConfigError(f"{p} is not a qpfinger sweep manifest")
+    return data
+
+
+def compare_manifest(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """What differs between a sweep's manifest and the one a resume would write."""
+    out = []
+    if old.get("spec_hash") != new.get("spec_hash"):
+        out.append(f"the sweep spec {old.get('spec')} (or its base suite) changed since")
+    if old.get("formulations") != new.get("formulations"):
+        out.append(f"formulations {old.get('formulations')} -> {new.get('formulations')}")
+    for name, h in (old.get("recipe_hashes") or {}).items():
+        if new.get("recipe_hashes", {}).get(name, h) != h:
+            out.append(f"the recipe {name} changed since")
+    if old.get("seed") != new.get("seed"):
+        out.append(f"--seed {old.get('seed')} -> {new.get('seed')}")
+    return out
+
+
+class ResultTable:
+    """The rows of a sweep folder: read back on resume, added as batches finish, written as
+    Parquet and CSV."""
+
+    def __init__(
+        self, folder: Path, swept: Sequence[str] = (), formulations: Sequence[str] = ()
+    ) -> None:
+        self.folder = output_dir(folder, "sweep folder")
+        self.swept = list(swept)
+        self.formulations = list(formulations)
+        self.rows: dict[str, dict[str, Any]] = {}
+        self._parts = 0
+        parts = self.folder / PARTS
+        if parts.is_dir():
+            for p in sorted(parts.glob("*.json")):
+                try:
+                    for row in json.loads(p.read_text()):
+                        self.rows[row_key(row)] = row
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    continue  # a part that does not parse: its episodes run again
+                self._parts += 1
+
+    def done(self) -> set[str]:
+        """Keys of the episodes already in the table."""
+        return set(self.rows)
+
+    def add(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Add a finished batch's rows (one part file, atomically)."""
+        if not rows:
+            return
+        clean = [{k: _clean(v) for k, v in r.items()} for r in rows]
+        self._parts += 1
+        stamp = datetime.now().strftime("%Y%m%d%H%M%S%f")
+        write_atomic(
+            self.folder / PARTS / f"part-{stamp}-{self._parts:05d}.json",
+            json.dumps(clean, allow_nan=False),
+        )
+        for r in clean:
+            self.rows[row_key(r)] = r
+
+    def sorted_rows(self) -> list[dict[str, Any]]:
+        """Rows in sweep order: by episode, then in the order of the formulations."""
+        order = {f: i for i, f in enumerate(self.formulations)}
+
+        def key(r: dict[str, Any]) -> tuple[int, int, str]:
+            f = str(r["formulation"])
+            return int(r["episode"]), order.get(f, len(order)), f
+
+        return sorted(self.rows.values(), key=key)
+
+    def write(self) -> tuple[Path, Path]:
+        """Write ``results.parquet`` and ``results.csv`` (atomically); return their paths."""
+        return write_table(self.folder, self.sorted_rows(), self.swept)
+
+
+def _column_order(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> list[str]:
+    seen: dict[str, None] = dict.fromkeys(ID_COLUMNS)
+    for s in swept:
+        seen.setdefault(s, None)
+    for r in rows:
+        for k in r:
+            seen.setdefault(k, None)
+    return list(seen)
+
+
+def to_frame(rows: Sequence[dict[str, Any]], swept: Sequence[str] = ()) -> Any:
+    """The rows as a pandas DataFrame (columns: identity, swept fields, then the rest)."""
+    import pandas as pd
+
+    cols = _column_order(rows, swept)
+    frame = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
+    for c in frame.columns:
+        if frame[c].dtype == object:
+            vals = [v for v in frame[c] if v is not None]
+            if vals and not all(isinstance(v, bool) for v in vals):
+                if all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+                    frame[c] = pd.to_numeric(frame[c])
+                else:  # one type per column: text
+                    frame[c] = frame[c].map(lambda v: None if v is None else str(v))
+    return frame
+
+
+def write_table(
+    folder: Path, rows: Sequence[dict[str, Any]], swept: Sequence[str] = ()
+) -> tuple[Path, Path]:
+    """Write rows as ``results.parquet`` (swept fields in its schema metadata) and
+    ``results.csv`` into ``folder``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    frame = to_frame(rows, swept)
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[b"qpfinger.swept"] = json.dumps(list(swept)).encode()
+    table = table.replace_schema_metadata(meta)
+    parquet = write_atomic(folder / TABLE, lambda tmp: pq.write_table(table, tmp))
+    csv = write_atomic(folder / TABLE_CSV, frame.to_csv(index=False))
+    return parquet, csv
+
+
+def read_table(path: Path) -> tuple[Any, list[str]]:
+    """A sweep's table (a folder, or its ``results.parquet`` / ``results.csv``) as a
+    DataFrame, and the swept fields (from the Parquet metadata; for a CSV: the scenario
+    fields that take more than one value).
+
+    Raises:
+        DataFileError: no table there, or it cannot be read.
+    """
+    import pandas as pd
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / TABLE if (p / TABLE).is_file() else p / TABLE_CSV
+    if not p.is_file():
+        raise DataFileError(f"no sweep table at {path} (looked for {TABLE} and {TABLE_CSV})")
+    try:
+        if p.suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(p)
+            meta = table.schema.metadata or {}
+            swept = json.loads(meta.get(b"qpfinger.swept", b"[]"))
+            return table.to_pandas(), list(swept)
+        frame = pd.read_csv(p)
+    except Exception as exc:  # pyarrow and pandas raise many kinds
+        raise DataFileError(f"sweep table {p} cannot be read: {exc}") from None
+    from qpfinger.scenario.sweep import DERIVED_AXES, VALID_FIELDS
+
+    candidates = [c for c in frame.columns if c in VALID_FIELDS or c in DERIVED_AXES]
+    swept = [c for c in candidates if c not in ("seed", "description") and frame[c].nunique() > 1]
+    return frame, swept
