@@ -158,6 +158,8 @@ def _indexed(
 
 def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per-formulation summary of the episodes (JSON ``summary``)."""
+    from qpfinger.experiments.metrics import SLIP_DISTANCE_MM
+
     out: dict[str, dict[str, Any]] = {}
     for name in dict.fromkeys(e["formulation"] for e in episodes):
         sel = [e for e in episodes if e["formulation"] == name]
@@ -175,7 +177,7 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
                 "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
                 "contact_losses": int(vals("contact_losses").sum()),
-                "slip_episodes": int(np.sum(vals("slip_fraction") > 0)),
+                "slip_episodes": int(np.sum(vals("slip_distance_mm") > SLIP_DISTANCE_MM)),
                 "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
                 "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
                 "errors": sum(1 for e in sel if e.get("error")),
@@ -196,6 +198,7 @@ EPISODE_KEYS = (
     "settle_time_s",
     "contact_losses",
     "slip_fraction",
+    "slip_distance_mm",
     "normal_force_rel_error",
     "max_torque_ratio",
     "friction_ratio_max",

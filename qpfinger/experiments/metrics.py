@@ -20,6 +20,7 @@ FINAL_WINDOW = 0.5  # [s]
 SUCCESS_ANGLE = 0.05  # [rad]
 SETTLE_ANGLE = 0.1  # [rad]
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
+SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in the direction phase
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class EpisodeMetrics:
     settle_time_s: float
     contact_losses: int
     slip_fraction: float
+    slip_distance_mm: float
     normal_force_mean: float
     normal_force_rel_error: float
     max_torque_ratio: float
@@ -109,6 +111,8 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     losses_dir = _count_losses(s["in_contact"][start:], t[start:]) if reached else 0
     slip_dir = s["slip_speed"][start:] > meta.get("slip_threshold", 1e-3)
     slip_fraction = float(np.mean(slip_dir)) if reached and slip_dir.size else 0.0
+    slid = s["slip_distance"][start:] if reached else np.zeros(0)
+    slip_mm = float(1e3 * (slid[-1] - slid[0])) if slid.size else 0.0
     fn_target = float(meta.get("normal_force_target", 0.5))
     f_true = s["f_true_W"]
     n_true = s["normal_true_W"]
@@ -132,8 +136,8 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         reasons.append("never reached the direction phase")
     if losses_dir:
         reasons.append(f"{losses_dir} contact losses")
-    if slip_fraction > 0:
-        reasons.append(f"slip {slip_fraction:.0%} of the direction phase")
+    if slip_mm > SLIP_DISTANCE_MM:
+        reasons.append(f"slip {slip_mm:.2f} mm > {SLIP_DISTANCE_MM} mm in the direction phase")
     if not (theta_meas <= SUCCESS_ANGLE):
         reasons.append(f"theta_meas_final {theta_meas:.3f} rad > {SUCCESS_ANGLE}")
     if calibrated and not (theta_true <= SUCCESS_ANGLE):
@@ -156,6 +160,7 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         settle_time_s=settle,
         contact_losses=losses,
         slip_fraction=slip_fraction,
+        slip_distance_mm=slip_mm,
         normal_force_mean=fn_mean,
         normal_force_rel_error=fn_err,
         max_torque_ratio=max_ratio,

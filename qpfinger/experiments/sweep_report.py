@@ -149,7 +149,8 @@ def reason_kinds(reason: str | None, error: str | None) -> list[str]:
             continue
         kind = re.sub(r"\(.*?\)|\{.*\}", "", part)
         kind = re.sub(r"[-+]?\d[\d.e+-]*\s*(%|rad|mm|s\b)?", "", kind)
-        kind = re.sub(r"\s+", " ", kind).strip(" >")
+        kind = re.sub(r"\s*>\s*", " ", kind)
+        kind = re.sub(r"\s+", " ", kind).strip()
         out.append(kind or part)
     return out
 

@@ -5,7 +5,10 @@ Batches: whole episodes, about :data:`TASK_SIM_SECONDS` simulated seconds each (
 seconds of wall time at the closed loop's real-time factor of 6-10, so that a task's fixed
 cost is small against its work), and at least 4 batches per worker while there is work for
 them (so the workers finish together). A batch whose worker died is retried once, one episode
-per task; an episode whose worker dies again is recorded as an error, and the sweep goes on.
+per task, after the other batches and one task at a time: a process pool that loses a worker
+(joblib's) fails every batch running in it, and one at a time no episode can fail for another's
+crash on its retry. An episode whose worker dies again is recorded as an error, and the sweep
+goes on.
 """
 
 from __future__ import annotations
@@ -130,15 +133,18 @@ def run_sweep(
     retried = lost = 0
     episode_wall = 0.0
     last_write = time.perf_counter()
+    retries: list[SweepJob] = []
     try:
-        while pending:
+        while pending or retries:
+            if not pending:  # the first pass is over: the retries, one at a time
+                j = retries.pop(0)
+                pending[backend.submit([j.job])] = ([j], 1)
             for handle, outcome in backend.wait(list(pending)):
                 batch, attempt = pending.pop(handle)
                 if isinstance(outcome, WorkerLost):
                     if attempt == 0:
                         retried += len(batch)
-                        for j in batch:  # once more, each on its own
-                            pending[backend.submit([j.job])] = ([j], 1)
+                        retries.extend(batch)
                         continue
                     lost += len(batch)
                     rows = [

@@ -309,9 +309,11 @@ def _apply(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
         k in values for k in approach_keys
     ):
         loc = _get(data, "approach.contact_location", "pad_centre")
-        preset = APPROACH_PRESETS[
-            (str(data["finger"]), loc if isinstance(loc, str) else "pad_centre")
-        ]
+        preset = APPROACH_PRESETS.get(
+            (str(data.get("finger")), loc if isinstance(loc, str) else "pad_centre")
+        )
+        if preset is None:  # an invalid finger or location: the schema says which are valid
+            return data
         approach = dict(_get(data, "approach", {}) or {})
         for k in ("q_start", "q_target"):
             approach.pop(k, None)
@@ -351,7 +353,10 @@ def _flatten_axes(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in raw.items():
         name = f"{prefix}{key}"
-        if isinstance(value, dict) and not (set(value) & set(_SAMPLER_KEYS)) and value:
+        leaf = name in VALID_AXES or bool(set(value) & set(_SAMPLER_KEYS)) if isinstance(
+            value, dict
+        ) else True
+        if isinstance(value, dict) and value and not leaf:
             out.update(_flatten_axes(value, f"{name}."))
         else:
             out[name] = value

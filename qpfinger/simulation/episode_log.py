@@ -12,7 +12,8 @@ Series (n = number of control ticks; finger joints only):
     theta_meas_ref, theta_true_ref [rad] angle to the reference direction (f_d when feasible,
     else the closest direction on the friction cone about the current true normal), p, y
     (stability), in_contact (true contact), slip_speed [m/s] (max over contact points),
-    contact_valid (estimator),
+    slip_distance [m] (distance the fingertip has slid over the object since the start,
+    :meth:`World.slide_distance`), contact_valid (estimator),
     phase (0 approach, 1 direction, 2 fallback), nonfinite (controller returned a non-finite
     or out-of-limit torque that was sanitised), solver_failure, fault_active, tick_us
     (compute time of the control tick [us]).
@@ -48,6 +49,7 @@ SERIES_SHAPES: dict[str, tuple[int, ...]] = {
     "y": (),
     "in_contact": (),
     "slip_speed": (),
+    "slip_distance": (),
     "contact_valid": (),
     "phase": (),
     "nonfinite": (),

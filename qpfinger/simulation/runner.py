@@ -326,6 +326,7 @@ def run_episode(
                 y=stab.y,
                 in_contact=float(bool(cs) and f_true @ n_true > 1e-3),
                 slip_speed=slip,
+                slip_distance=world.slide_distance(finger, cs),
                 contact_valid=float(contact is not None and contact.valid),
                 phase=PHASES.get(phase, 0),
                 nonfinite=float(bad),
