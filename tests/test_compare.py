@@ -48,6 +48,7 @@ EPISODE_KEYS = {
     "settle_time_s",
     "contact_losses",
     "slip_fraction",
+    "slip_distance_mm",
     "normal_force_rel_error",
     "max_torque_ratio",
     "friction_ratio_max",

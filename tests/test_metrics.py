@@ -64,11 +64,28 @@ def test_losses_are_debounced_and_counted() -> None:
 def test_slip_and_angles_make_failures() -> None:
     slip = np.zeros(400)
     slip[150:170] = 5e-3
+    slid = np.cumsum(slip * 0.003) + 2e-3  # 2 mm before the direction phase do not count
+    slid[:100] = np.linspace(0.0, 2e-3, 100)
     th = np.full(400, 0.2)
-    m = episode_metrics(_log(slip_speed=slip, theta_meas_ref=th, theta_true_ref=th))
+    m = episode_metrics(
+        _log(slip_speed=slip, slip_distance=slid, theta_meas_ref=th, theta_true_ref=th)
+    )
     assert m.slip_fraction == pytest.approx(20 / 300)
+    assert m.slip_distance_mm == pytest.approx(0.3, abs=0.02)
     assert not m.success
-    assert "slip" in m.failure_reason and "theta_meas_final" in m.failure_reason
+    assert "slip" not in m.failure_reason  # 0.3 mm <= 0.5 mm
+    assert "theta_meas_final" in m.failure_reason
+
+
+def test_slip_is_a_distance_over_the_direction_phase() -> None:
+    th = np.full(400, 0.01)
+    creep = np.cumsum(np.full(400, 0.9e-3 * 0.003))  # 0.9 mm/s, below the old 1 mm/s
+    m = episode_metrics(_log(slip_distance=creep, theta_meas_ref=th, theta_true_ref=th))
+    assert m.slip_fraction == 0.0
+    assert m.slip_distance_mm == pytest.approx(0.9 * 0.9, abs=0.01)  # 0.9 s of phase
+    assert not m.success and "slip 0.81 mm > 0.5 mm" in m.failure_reason
+    small = np.cumsum(np.full(400, 0.4e-3 * 0.003))
+    assert episode_metrics(_log(slip_distance=small, theta_meas_ref=th, theta_true_ref=th)).success
 
 
 def test_calibrated_episode_also_needs_the_true_angle() -> None:

@@ -205,3 +205,47 @@ def test_mismatch_changes_the_simulated_hand_only(hand_model: HandModel) -> None
     assert np.all(world.model.dof_frictionloss[world.dof_adr] == 0.01)
     world.reset(hand_model.neutral())
     np.testing.assert_allclose(world.data.qfrc_applied[world.dof_adr], 0.02)
+
+
+@pytest.mark.parametrize("shape", ["box", "sphere"])
+@pytest.mark.parametrize("force", [0.2, 1.0, 3.0])
+def test_a_held_load_inside_the_cone_does_not_creep(
+    hand_model: HandModel, shape: str, force: float
+) -> None:
+    """Creep under 0.9 mu f_n held for 1 s stays below a tenth of the old 1 mm/s slip
+    threshold at every force the schema allows (the no-slip solver of the scenes)."""
+    from qpfinger.simulation.creep import measure_creep
+
+    c = measure_creep("index", shape, force, ratio=0.9, hand=hand_model)
+    assert c.in_contact
+    assert c.normal_force == pytest.approx(force, rel=0.1)
+    assert c.creep_speed < 1e-4, c
+    assert c.max_slip_speed < 1e-4, c
+
+
+def test_a_load_outside_the_cone_still_slides(hand_model: HandModel) -> None:
+    """The stick-slip the classifier learns from: 1.3 mu f_n slides, and the slid distance
+    is the integral of the sliding speed."""
+    from qpfinger.simulation.creep import measure_creep
+
+    c = measure_creep("index", "sphere", 1.0, ratio=1.3, hand=hand_model)
+    assert c.friction_ratio == pytest.approx(1.0, abs=0.02)
+    assert c.creep_speed > 1e-3  # above the 1 mm/s slip threshold
+    assert c.slid > 1e-3
+
+
+def test_slide_distance_of_a_normal_press_is_nil_and_reset_clears_it(
+    hand_model: HandModel,
+) -> None:
+    q = hand_model.neutral()
+    world = World(hand_model.description, [_object_in_front_of_index_pad(hand_model, q)])
+    world.reset(q)
+    for _ in range(200):  # a tick every 3 ms, as the runner reads it
+        _press_index(world, hand_model, 1.0, steps=3)
+        slid = world.slide_distance("index")
+    assert world.contacts("index")
+    assert slid < 5e-6  # [m] pressing along the normal slides nothing
+    world.reset(q)
+    assert world.slide_distance("index") == 0.0
+    with pytest.raises(UnknownNameError):
+        world.slide_distance("pinky")

@@ -4,7 +4,7 @@
 <mujoco model="qpfinger_hand_scene">
   <compiler angle="radian"/>
   <option timestep="0.001" gravity="0 0 -9.81" integrator="implicitfast" cone="elliptic"
-          impratio="10"/>
+          impratio="10" noslip_iterations="4"/>
   <visual>
     <global offwidth="960" offheight="720"/>
     <headlight ambient="0.3 0.3 0.3" diffuse="0.5 0.5 0.5"/>

@@ -18,6 +18,7 @@ KEYS = (
     "theta_true_final_rad",
     "normal_force_rel_error",
     "slip_fraction",
+    "slip_distance_mm",
 )
 
 if __name__ == "__main__":
