@@ -53,17 +53,25 @@ def data_path(folder: str, *parts: str) -> Path:
     return path
 
 
-def resolve_user_path(path: str | Path, folder: str) -> Path:
+def resolve_user_path(path: str | Path, folder: str, subdir: str | None = None) -> Path:
     """Resolve a user-given path: as given if it exists, else relative to a data folder.
 
     This lets a user write ``--suite default.toml`` or ``--suite sim/suites/default.toml``
     as well as a path of their own.
+
+    Args:
+        path: what the user gave.
+        folder: the data folder to look in (``"sim"``, ``"formulations"``, ...).
+        subdir: look only in this subfolder of it (``"suites"``, ``"sweeps"``), and list
+            only its files when nothing is found.
     """
     p = Path(path).expanduser()
     if p.exists():
         return p.resolve()
     base = data_dir(folder)
     subdirs = [d for d in base.iterdir() if d.is_dir()]
+    if subdir is not None:
+        subdirs = [d for d in subdirs if d.name == subdir]
     names = [p] if p.suffix else [p, p.with_name(p.name + ".toml")]  # "default" = "default.toml"
     for q in names:
         for candidate in (base / q, base.parent / q, base / q.name, *(d / q.name for d in subdirs)):

@@ -136,14 +136,18 @@ def test_a_worker_that_dies_is_retried_once_then_recorded(backend: str, tmp_path
         ray = pytest.importorskip("ray")
         ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray's own copy
     spec_file = tmp_path / "tiny.toml"
-    spec_file.write_text(SPEC.replace('"target.angle" = [0.1, 0.2, 0.3]', '"target.angle" = [0.1, 0.2]'))
+    spec_file.write_text(
+        SPEC.replace('"target.angle" = [0.1, 0.2, 0.3]', '"target.angle" = [0.1, 0.2]')
+    )
     always = functools.partial(_dies, marker=str(tmp_path / "a"), once=False)
     rows = _run(spec_file, backend, tmp_path / "always", episode_fn=always)
     assert len(rows) == 4
     bad = [r for r in rows if r["error"]]
     assert [r["scenario"] for r in bad] == ["tiny_0001"]
     assert "worker died twice" in bad[0]["error"] and bad[0]["success"] is False
-    assert all(r["error"] is None and r["theta_meas_final_rad"] is not None for r in rows if r not in bad)
+    assert all(
+        r["error"] is None and r["theta_meas_final_rad"] is not None for r in rows if r not in bad
+    )
     once = functools.partial(_dies, marker=str(tmp_path / "b"), once=True)
     rows = _run(spec_file, backend, tmp_path / "once", episode_fn=once)
     assert all(r["error"] is None for r in rows)  # the retry succeeded

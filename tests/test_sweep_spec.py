@@ -137,17 +137,17 @@ def test_shipped_sweeps_expand(name: str) -> None:
         fn = [x.target.normal_force for x in sc]
         assert 0.2 <= min(fn) < 0.4 and 2.8 < max(fn) <= 3.0
         rate = [x.sensor.rate_hz for x in sc]
-        assert 100 <= min(rate) and max(rate) <= 1000
+        assert min(rate) >= 100 and max(rate) <= 1000
         assert max(x.sensor.latency_s for x in sc) <= 0.02
         assert {x.sensor.calibrated for x in sc} == {False, True}
 
 
 # -- bad input ---------------------------------------------------------------------------
 def test_an_unknown_axis_lists_the_valid_ones() -> None:
-    with pytest.raises(ConfigError, match="unknown axis 'target.angel'") as exc:
+    with pytest.raises(ConfigError, match=r"unknown axis 'target\.angel'") as exc:
         spec({"target.angel": [0.1]})
     assert "target.angle" in str(exc.value) and "object.size_scale" in str(exc.value)
-    with pytest.raises(ConfigError, match="unknown axis 'object.colour'"):
+    with pytest.raises(ConfigError, match=r"unknown axis 'object\.colour'"):
         spec({"pair": [{"object.colour": 1}]})
     assert "name" not in VALID_AXES
 

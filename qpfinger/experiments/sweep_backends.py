@@ -16,6 +16,7 @@ once, one per task, and records them as errors if they die again).
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import tempfile
@@ -214,7 +215,7 @@ class RayBackend:
                     address=self.address,
                     runtime_env=runtime_env,
                     log_to_driver=False,
-                    logging_level="ERROR",
+                    logging_level=logging.ERROR,
                 )
             except (ConnectionError, RuntimeError, TimeoutError) as exc:
                 raise ClusterUnreachableError(
@@ -228,7 +229,7 @@ class RayBackend:
                 include_dashboard=False,
                 runtime_env=runtime_env,
                 log_to_driver=False,
-                logging_level="ERROR",
+                logging_level=logging.ERROR,
                 object_store_memory=200 * 1024 * 1024,
             )
         self._started = True

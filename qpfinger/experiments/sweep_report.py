@@ -236,7 +236,7 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
     for form in forms:
         sel = frame[frame["formulation"] == form].copy()
         sel["_fail"] = ~_success(sel)
-        sel["_err"] = sel["theta_meas_final_rad"] if "theta_meas_final_rad" in sel else 0.0
+        sel["_err"] = sel.get("theta_meas_final_rad", 0.0)
         worst = sel[sel["_fail"]].sort_values("_err", ascending=False, na_position="first")
         lines += [f"**{form}**: {int(sel['_fail'].sum())} of {len(sel)} failed", ""]
         if len(worst):

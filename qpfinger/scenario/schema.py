@@ -258,7 +258,7 @@ def load_suite(path: str | Path) -> Suite:
     """
     from qpfinger.resources import read_toml, resolve_user_path
 
-    p = resolve_user_path(path, "sim")
+    p = resolve_user_path(path, "sim", "suites")
     return parse_suite(read_toml(p, "suite"), name=p.stem, path=str(p))
 
 

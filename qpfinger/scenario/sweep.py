@@ -353,9 +353,11 @@ def _flatten_axes(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in raw.items():
         name = f"{prefix}{key}"
-        leaf = name in VALID_AXES or bool(set(value) & set(_SAMPLER_KEYS)) if isinstance(
-            value, dict
-        ) else True
+        leaf = (
+            name in VALID_AXES or bool(set(value) & set(_SAMPLER_KEYS))
+            if isinstance(value, dict)
+            else True
+        )
         if isinstance(value, dict) and value and not leaf:
             out.update(_flatten_axes(value, f"{name}."))
         else:
@@ -501,7 +503,7 @@ def _load_suite_hashed(name: str) -> tuple[Any, str]:
     from qpfinger.resources import resolve_user_path
     from qpfinger.scenario.schema import load_suite
 
-    path = resolve_user_path(name, "sim")
+    path = resolve_user_path(name, "sim", "suites")
     return load_suite(path), hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -577,7 +579,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     """
     from qpfinger.resources import read_toml, resolve_user_path
 
-    p = resolve_user_path(path, "sim")
+    p = resolve_user_path(path, "sim", "sweeps")
     text = p.read_text() if p.is_file() else ""
     return parse_sweep(read_toml(p, "sweep"), name=p.stem, path=str(p), text=text)
 
