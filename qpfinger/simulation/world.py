@@ -22,7 +22,10 @@ objects alike. The resulting normal stiffness at the index pad, measured by pres
 1.5 N): the order of a few-mm silicone skin. A stiffer contact (MuJoCo's default gives over
 100 N/mm here) would make the skin a rigid shell. Friction: the tip geoms carry zero
 friction and MuJoCo takes the larger of the two geoms', so the object's friction coefficient
-is the contact's.
+is the contact's. The scenes (``sim/scenes/*.xml``) run MuJoCo's no-slip solver
+(``noslip_iterations = 4``): without it the soft contact creeps under a held tangential load
+inside the cone (0.12-2.0 mm/s at 0.2-3 N and 0.8 mu f_n); with it the creep is at most
+0.0004 mm/s, while a load above the cone still slides (:mod:`qpfinger.simulation.creep`).
 """
 
 from __future__ import annotations
