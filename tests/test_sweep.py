@@ -185,6 +185,10 @@ def test_command_table_json_resume_and_report(spec_file: Path, tmp_path: Path) -
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["spec_hash"] and manifest["formulations"] == ["qp_direction"]
     assert (out / "report.md").is_file() and (out / "success_by_axis.png").is_file()
+    from qpfinger.scenario import load_suite
+
+    again = load_suite(out / "scenarios.toml")  # one scenario runs alone from it
+    assert [s.name for s in again.scenarios] == [f"tiny_{i:04d}" for i in range(6)]
     # an interruption leaves the parts of finished batches: drop half, resume
     parts = sorted((out / "parts").glob("*.json"))
     assert len(parts) == 6  # one episode per batch here

@@ -204,6 +204,18 @@ def test_a_bad_base_is_refused() -> None:
         parse_sweep({"base": {**BASE, "duration": -1.0}, "axes": {"target.angle": [0.1]}})
 
 
+def test_the_expanded_scenarios_round_trip_as_a_suite(tmp_path: Any) -> None:
+    from qpfinger.scenario import load_suite
+    from qpfinger.scenario.sweep import suite_toml
+
+    s = load_sweep("random")
+    pts = s.expand()[:20]
+    path = tmp_path / "scenarios.toml"
+    path.write_text(suite_toml(s.name, pts, s.description))
+    suite = load_suite(path)
+    assert list(suite.scenarios) == [p.scenario for p in pts]
+
+
 def test_nominal_sizes_fit_their_shapes() -> None:
     from qpfinger.scenario.schema import SIZE_COUNT
 

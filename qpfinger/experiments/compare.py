@@ -104,14 +104,21 @@ def run_job(
     return m
 
 
-def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
-    """Every (scenario, formulation) pair, in suite order."""
+def load_recipes(formulations: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Load and check recipes: each builds a controller (an unknown task, solver or gain is an
+    error now, not in every episode), and their names are unique."""
     recipes = [load_formulation(f) for f in formulations]
-    for r in recipes:  # an unknown task, solver or gain is an error now, not in every episode
+    for r in recipes:
         build_controller(r)
     names = [r["name"] for r in recipes]
     if len(set(names)) != len(names):
         raise DataFileError(f"formulation names must be unique, got {names}")
+    return recipes
+
+
+def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
+    """Every (scenario, formulation) pair, in suite order."""
+    recipes = load_recipes(formulations)
     return [EpisodeJob(s.name, sc, r) for s in suites for sc in s.scenarios for r in recipes]
 
 

@@ -16,6 +16,7 @@ worker (imports and the compiled kernels loaded, as in a long sweep). Per run:
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -48,6 +49,8 @@ def benchmark_sweep(
         "episodes": len(jobs),
         "simulated_s": sim_s,
         "formulation": formulation,
+        "cores": os.cpu_count(),
+        "load_average_before": round(os.getloadavg()[0], 2),
         "runs": {},
     }
     for name in backends:
@@ -82,6 +85,7 @@ def benchmark_sweep(
             for n in workers:
                 r = out["runs"][f"{name}_{n}"]
                 r["speedup"] = round(r["episodes_per_s"] / base["episodes_per_s"], 3)
+    out["load_average_after"] = round(os.getloadavg()[0], 2)
     return out
 
 
@@ -89,7 +93,9 @@ def format_sweep_benchmark(result: dict[str, Any]) -> str:
     """A human-readable table of :func:`benchmark_sweep`'s result."""
     lines = [
         f"sweep throughput: {result['episodes']} episodes of {result['spec']} "
-        f"({result['simulated_s']:.0f} s simulated), {result['formulation']}",
+        f"({result['simulated_s']:.0f} s simulated), {result['formulation']}; "
+        f"{result['cores']} cores, load average {result['load_average_before']} before, "
+        f"{result['load_average_after']} after (other work on the machine slows every run)",
         f"{'run':<10}{'ep/s':>8}{'speedup':>9}{'mean ep [s]':>13}"
         f"{'overhead/ep [s]':>17}{'overhead':>10}{'start [s]':>11}",
     ]

@@ -99,17 +99,10 @@ def _emit_json(data: Any, target: str | None) -> None:
 
 
 def _recipes(names: list[str] | None) -> list[dict[str, Any]]:
-    from qpfinger.control.factory import build_controller, default_formulations, load_formulation
-    from qpfinger.exceptions import DataFileError
+    from qpfinger.control.factory import default_formulations
+    from qpfinger.experiments.compare import load_recipes
 
-    forms = names or [str(p) for p in default_formulations()]
-    recipes = [load_formulation(f) for f in forms]
-    for r in recipes:  # an unknown task or gain fails now, not in every episode
-        build_controller(r)
-    got = [r["name"] for r in recipes]
-    if len(set(got)) != len(got):
-        raise DataFileError(f"formulation names must be unique, got {got}")
-    return recipes
+    return load_recipes(names or [str(p) for p in default_formulations()])
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -127,8 +120,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         read_table,
         write_manifest,
     )
-    from qpfinger.resources import output_file
-    from qpfinger.scenario.sweep import load_sweep
+    from qpfinger.resources import output_file, write_atomic
+    from qpfinger.scenario.sweep import load_sweep, suite_toml
 
     console = Console(stderr=True, quiet=args.quiet)
     if args.report:
@@ -186,6 +179,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         table = ResultTable(out, spec.swept_fields, [str(r["name"]) for r in recipes])
         if old is None:
             write_manifest(out, manifest)
+            write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
         console.print(
             f"sweep {spec.name}: {len(points)} scenarios x {len(recipes)} formulations = "
             f"{len(jobs)} episodes on {args.backend} ({backend.workers} workers); {out}/"

@@ -114,7 +114,7 @@ def run_sweep(
         table: the sweep's table; finished episodes (its rows) are skipped, new rows are
             added as each batch finishes, and the Parquet/CSV files rewritten every
             :data:`TABLE_EVERY_S` seconds and at the end.
-        progress: called with (episodes finished in this batch, one row) per row.
+        progress: called with (1, row) for every finished episode.
         task_sim_seconds: simulated seconds per batch.
 
     Returns:

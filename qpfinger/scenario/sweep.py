@@ -600,3 +600,30 @@ def flatten_scenario(scenario: Scenario) -> dict[str, Any]:
 
     walk(scenario.model_dump(mode="json"), "")
     return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML for {type(v).__name__}")
+
+
+def suite_toml(name: str, points: list[SweepPoint], description: str = "") -> str:
+    """The expanded scenarios as a suite TOML (fields left at their defaults omitted), so
+    that one of them runs alone: ``qpfinger run scenarios.toml --scenario <name>_0042``."""
+    lines = [f"name = {_toml_value(name)}", f"description = {_toml_value(description)}", ""]
+    for p in points:
+        data = p.scenario.model_dump(mode="json", exclude_defaults=True)
+        lines.append("[[scenario]]")
+        for k, v in data.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        lines.append("")
+    return "\n".join(lines)
