@@ -148,7 +148,7 @@ def reason_kinds(reason: str | None, error: str | None) -> list[str]:
         if not part:
             continue
         kind = re.sub(r"\(.*?\)|\{.*\}", "", part)
-        kind = re.sub(r"[-+]?\d[\d.e+-]*\s*(%|rad|mm|s\b)?", "", kind)
+        kind = re.sub(r"([-+]?\d[\d.e+-]*|\bnan\b|\binf\b)\s*(%|rad|mm|s\b)?", "", kind)
         kind = re.sub(r"\s*>\s*", " ", kind)
         kind = re.sub(r"\s+", " ", kind).strip()
         out.append(kind or part)
