@@ -129,7 +129,7 @@ def _dies(job: Any, marker: str, once: bool) -> dict[str, Any]:
 
 @pytest.mark.parametrize("backend", ["joblib", "ray"])
 def test_a_worker_that_dies_is_retried_once_then_recorded(backend: str, tmp_path: Path) -> None:
-    from joblib.externals import cloudpickle
+    import cloudpickle  # joblib's own dependency
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # loky's pickler
     if backend == "ray":
