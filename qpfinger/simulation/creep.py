@@ -26,22 +26,14 @@ import numpy as np
 
 from qpfinger.hand import HandModel
 from qpfinger.scenario import Scenario
+from qpfinger.scenario.sweep import APPROACH_PRESETS, NOMINAL_SIZE
 from qpfinger.simulation.scenario_world import build_episode
 
 APPROACH: dict[str, tuple[float, float, float, float]] = {
-    "index": (0.0, 0.6, 0.6, 0.5),
-    "middle": (0.0, 0.6, 0.6, 0.5),
-    "ring": (0.0, 0.6, 0.6, 0.5),
-    "thumb": (1.0, 0.3, 0.4, 0.4),
+    f: APPROACH_PRESETS[(f, "pad_centre")]["q_contact"]
+    for f in ("index", "middle", "ring", "thumb")
 }
-"""Finger joints [rad] at first touch of the pad centre (those of the default suite)."""
-
-NOMINAL_SIZE: dict[str, tuple[float, ...]] = {
-    "box": (0.02, 0.02, 0.01),
-    "cylinder": (0.015, 0.03),
-    "sphere": (0.02,),
-    "capsule": (0.015, 0.03),
-}
+"""Finger joints [rad] at first touch of the pad centre (the sweeps' presets)."""
 
 
 @dataclass(frozen=True)
