@@ -305,3 +305,14 @@ def test_bad_specs_and_folders_exit_2(tmp_path: Path) -> None:
     f.write_text("x")
     r = _sweep(str(bad).replace("bad", "x"), "--out", str(f))
     assert r.returncode == 2
+
+
+def test_the_throughput_benchmark_runs() -> None:
+    """The machinery of benchmarks/bench_sweep.py (numbers are read there, never asserted)."""
+    from qpfinger.experiments.sweep_benchmark import benchmark_sweep, format_sweep_benchmark
+
+    r = benchmark_sweep(episodes=2, workers=(1,), backends=("joblib",))
+    run = r["runs"]["joblib_1"]
+    assert r["episodes"] == 2 and run["workers"] == 1 and run["speedup"] == 1.0
+    assert run["episodes_per_s"] > 0 and run["mean_episode_s"] > 0
+    assert "joblib_1" in format_sweep_benchmark(r)
