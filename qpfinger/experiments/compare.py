@@ -101,14 +101,21 @@ def run_job(
     return m
 
 
-def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
-    """Every (scenario, formulation) pair, in suite order."""
+def load_recipes(formulations: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Load and check recipes: each builds a controller (an unknown task, solver or gain is an
+    error now, not in every episode), and their names are unique."""
     recipes = [load_recipe(f) for f in formulations]
-    for r in recipes:  # an unknown task, solver or gain is an error now, not in every episode
+    for r in recipes:
         build_controller(r)
     names = [r["name"] for r in recipes]
     if len(set(names)) != len(names):
         raise DataFileError(f"formulation names must be unique, got {names}")
+    return recipes
+
+
+def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
+    """Every (scenario, formulation) pair, in suite order."""
+    recipes = load_recipes(formulations)
     return [EpisodeJob(s.name, sc, r) for s in suites for sc in s.scenarios for r in recipes]
 
 
@@ -162,7 +169,10 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
     ``feasible`` and ``infeasible`` count the episodes whose target lay inside (outside) the
     friction cone when the direction phase started, each with its own success rate (None
-    without such episodes); an episode that never fixed a target is in neither."""
+    without such episodes); an episode that never fixed a target is in neither;
+    ``slip_episodes`` those that slid more than the success bound in the direction phase."""
+    from qpfinger.experiments.metrics import SLIP_DISTANCE_MM
+
     out: dict[str, dict[str, Any]] = {}
     for name in dict.fromkeys(e["formulation"] for e in episodes):
         sel = [e for e in episodes if e["formulation"] == name]
@@ -186,7 +196,7 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 "p90_theta_true_final_rad": float(np.percentile(tt, 90)) if tt.size else None,
                 "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
                 "contact_losses": int(vals("contact_losses").sum()),
-                "slip_episodes": int(np.sum(vals("slip_fraction") > 0)),
+                "slip_episodes": int(np.sum(vals("slip_distance_mm") > SLIP_DISTANCE_MM)),
                 "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
                 "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
                 "errors": sum(1 for e in sel if e.get("error")),
@@ -207,6 +217,7 @@ EPISODE_KEYS = (
     "settle_time_s",
     "contact_losses",
     "slip_fraction",
+    "slip_distance_mm",
     "normal_force_rel_error",
     "max_torque_ratio",
     "friction_ratio_max",

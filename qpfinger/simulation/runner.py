@@ -54,8 +54,8 @@ from qpfinger.types import (
 )
 
 SLIP_THRESHOLD = 1e-3
-"""Ground-truth slip: tangential sliding speed above 1 mm/s (MuJoCo's soft contact creeps
-about 0.2 mm/s under load inside the cone)."""
+"""Ground-truth sliding speed [m/s] above which a contact slips (the classifier's labels use
+it; the episodes' success counts the distance slid, ``slip_distance``)."""
 
 HOLD_KP = 2.0  # [N m / rad] PD of the fingers not in use
 HOLD_KD = 0.05  # [N m s / rad]
@@ -206,6 +206,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     """One control tick: perception, target, controller, safety, torques, log."""
     world, hand, sc = ep.setup.world, ep.hand, ep.scenario
     f_true, n_true, slip = _ground_truth(cs)  # outside the tick's timing
+    slid = world.slide_distance(sc.finger, cs)
     t0 = time.perf_counter()
     st = world.joint_state()
     hand.update(st.q, st.v)
@@ -232,7 +233,8 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     world.set_torques(np.clip(tau16, -hand.tau_max, hand.tau_max))
     ep.tau_held = tau_f
     tick_us = (time.perf_counter() - t0) * 1e6
-    _log_tick(ep, t, st.q, st.v, tau_f, p, cmd, bad, (f_true, n_true, slip, bool(cs)), tick_us)
+    truth = (f_true, n_true, slip, slid, bool(cs))
+    _log_tick(ep, t, st.q, st.v, tau_f, p, cmd, bad, truth, tick_us)
     ep.last_info = cmd.info
     what = (
         "nonfinite_command" if bad else ("solver_failure" if cmd.info.get("solver_failure") else "")
@@ -243,10 +245,12 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
 
 def _log_tick(
     ep: _Episode, t: float, q: FloatArray, v: FloatArray, tau: FloatArray, p: Percept,
-    cmd: Command, bad: bool, truth: tuple[FloatArray, FloatArray, float, bool], tick_us: float,
+    cmd: Command, bad: bool, truth: tuple[FloatArray, FloatArray, float, float, bool],
+    tick_us: float,
 ) -> None:  # fmt: skip
-    """One row of the episode log: what the controller saw beside the ground truth."""
-    f_true, n_true, slip, touching = truth
+    """One row of the episode log: what the controller saw beside the ground truth (total
+    force, mean normal, slip speed, distance slid since the start, in contact)."""
+    f_true, n_true, slip, slid, touching = truth
     c = p.contact
     valid = c is not None and c.valid
     f_meas = c.force_W if valid else np.zeros(3)  # type: ignore[union-attr]
@@ -266,6 +270,7 @@ def _log_tick(
         theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else nan,
         p=p.stability.p, y=p.stability.y,
         in_contact=float(touching and f_true @ n_true > 1e-3), slip_speed=slip,
+        slip_distance=slid,
         contact_valid=float(valid), phase=PHASES.get(str(cmd.info.get("phase", "approach")), 0),
         nonfinite=float(bad), solver_failure=float(bool(cmd.info.get("solver_failure"))),
         fault_active=float(ep.faults.active(t)), tick_us=tick_us,
