@@ -594,7 +594,7 @@ def test_force_direction_feedback_is_closed_on_the_measured_direction(
         assert task.update_target(edge, n, 0.01, pyramid)
     assert pyramid.margin_to_boundary(n + data.tangents @ data.ratio, n,
                                       data.tangents, data.friction) >= -1e-12  # fmt: skip
-    np.testing.assert_allclose(task._integral_W, 0.0, atol=1e-12)
+    np.testing.assert_allclose(task.integral, 0.0, atol=1e-12)
 
 
 def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFinger) -> None:
@@ -623,7 +623,7 @@ def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFin
     ratios = np.array(ratios)
     assert np.all(np.diff(ratios[:, 0]) < 0.0)  # ever less tangential along o ...
     assert np.all(np.diff(ratios[:, 1]) < 0.0)  # ... and turning away from the side error
-    assert np.linalg.norm(task._integral_W) > 0.0
+    assert np.linalg.norm(task.integral) > 0.0
     # the error flips (now not tangential enough): the ratio moves back out at once
     before = data.ratio.copy()
     task.update_target(edge, n, 1.0 / 150.0, pyramid)

@@ -8,29 +8,11 @@ from typing import Protocol
 import numpy as np
 
 from qpfinger.exceptions import InputError
-from qpfinger.jit import kernel
 from qpfinger.types import FingerKinematics, FingerLimits, FloatArray
 
 _F64 = np.dtype(np.float64)
-
-
-_KINEMATICS_NDIM = (2, 1, 2, 2, 1, 1, 1, 1, 1, 2)
-"""Dimensions of (M, h, J_v, J_w, dJv_v, dJw_v, q, v, p_point, R_WE)."""
-
-
-@kernel
-def _kinematics_shapes_ok(
-    nv: int, M: FloatArray, h: FloatArray, J_v: FloatArray, J_w: FloatArray,
-    dJv_v: FloatArray, dJw_v: FloatArray, q: FloatArray, v: FloatArray, p_point: FloatArray,
-    R_WE: FloatArray,
-) -> bool:  # fmt: skip
-    """True when the kinematic arrays have the shapes the compiled blocks index for ``nv``
-    joints (the kernels do not check bounds: a wrong shape must not reach them)."""
-    ok = M.shape[0] == nv and M.shape[1] == nv and J_v.shape[0] == 3 and J_v.shape[1] == nv
-    ok = ok and J_w.shape[0] == 3 and J_w.shape[1] == nv and R_WE.shape[0] == 3
-    ok = ok and R_WE.shape[1] == 3 and h.shape[0] == nv and q.shape[0] == nv
-    ok = ok and v.shape[0] == nv and dJv_v.shape[0] == 3 and dJw_v.shape[0] == 3
-    return ok and p_point.shape[0] == 3
+_VEC3 = (3,)
+_MAT3 = (3, 3)
 
 
 class ContactLike(Protocol):
@@ -89,6 +71,7 @@ class Chain:
         self.limits: FingerLimits | None = None
         self.contacts: list[ContactLike] = []
         self.limits_changed = True
+        self._shapes = ((self.nv, self.nv), (self.nv,), (3, self.nv))
 
     @property
     def qdd(self) -> str:
@@ -109,19 +92,30 @@ class Chain:
                 joints (nothing is kept then).
         """
         k = kinematics
-        arrays = (k.M, k.h, k.J_v, k.J_w, k.dJv_v, k.dJw_v, k.q, k.v, k.p_point, k.R_WE)
-        # float64 arrays of the right dimensions only: any other type would make numba
-        # compile for it
-        for a, ndim in zip(arrays, _KINEMATICS_NDIM, strict=True):
-            if type(a) is not np.ndarray or a.dtype != _F64 or a.ndim != ndim:
-                raise InputError(self._shape_message())
-        if not _kinematics_shapes_ok(self.nv, *arrays):
+        nd, f64 = np.ndarray, _F64
+        M, h, J_v, J_w, dJv, dJw = k.M, k.h, k.J_v, k.J_w, k.dJv_v, k.dJw_v
+        q, v, p, R = k.q, k.v, k.p_point, k.R_WE
+        # float64 arrays of the right shapes only: any other type would make numba compile
+        # for it, any other shape would make the kernels read or write past the arrays.
+        # One expression of plain comparisons: this runs at every tick.
+        square, joints, jacobian = self._shapes
+        if not (
+            type(M) is nd and type(h) is nd and type(J_v) is nd and type(J_w) is nd
+            and type(dJv) is nd and type(dJw) is nd and type(q) is nd and type(v) is nd
+            and type(p) is nd and type(R) is nd
+            and M.dtype is f64 and h.dtype is f64 and J_v.dtype is f64 and J_w.dtype is f64
+            and dJv.dtype is f64 and dJw.dtype is f64 and q.dtype is f64 and v.dtype is f64
+            and p.dtype is f64 and R.dtype is f64
+            and M.shape == square and h.shape == joints and J_v.shape == jacobian
+            and J_w.shape == jacobian and dJv.shape == _VEC3 and dJw.shape == _VEC3
+            and q.shape == joints and v.shape == joints and p.shape == _VEC3
+            and R.shape == _MAT3
+        ):  # fmt: skip
             raise InputError(self._shape_message())
         changed = limits is not self.limits
         if changed:
-            shape = (self.nv,)
             for a in (limits.tau_max, limits.q_min, limits.q_max, limits.v_max):
-                if type(a) is not np.ndarray or a.dtype != _F64 or a.shape != shape:
+                if type(a) is not nd or a.dtype is not f64 or a.shape != joints:
                     raise InputError(self._shape_message())
         self.limits_changed = changed
         self.kinematics = kinematics

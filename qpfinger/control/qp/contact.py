@@ -183,6 +183,10 @@ class FingertipContact:
         self.normal_force = 0.5
         self.normal_force_target = 0.5
         self.blocks: dict[str, Block] = {}
+        self._pyramid: FrictionPyramid | None = None
+        self._direction: ForceDirectionTask | None = None
+        self._pivot: PivotTask | None = None
+        self._normal_task: NormalForceTask | None = None
         self._tangent: Vec3 | None = None
         self._last_tick_t: float | None = None
 
@@ -203,23 +207,33 @@ class FingertipContact:
         """The contact's block called ``name`` (None when the formulation has none)."""
         return self.blocks.get(name)
 
+    def attach(self, block: Block) -> None:
+        """Register one of the contact's blocks (the formulation does, once, when built)."""
+        self.blocks[block.name] = block
+        # the blocks the contact's update drives, found once by name
+        pyramid = self.blocks.get("friction_pyramid")
+        self._pyramid = pyramid if isinstance(pyramid, FrictionPyramid) else None
+        self._direction = cast("ForceDirectionTask | None", self.blocks.get("force_direction"))
+        self._pivot = cast("PivotTask | None", self.blocks.get("pivot"))
+        normal = self.blocks.get("normal_force")
+        self._normal_task = normal if isinstance(normal, NormalForceTask) else None
+
     @property
     def pyramid(self) -> FrictionPyramid:
         """The contact's friction pyramid (every contact has one)."""
-        b = self.blocks.get("friction_pyramid")
-        if not isinstance(b, FrictionPyramid):
+        if self._pyramid is None:
             raise ConfigError(f"contact {self.name!r} has no friction_pyramid constraint")
-        return b
+        return self._pyramid
 
     @property
     def direction(self) -> ForceDirectionTask | None:
         """The contact's force-direction task, if the formulation has one."""
-        return cast("ForceDirectionTask | None", self.blocks.get("force_direction"))
+        return self._direction
 
     @property
     def pivot(self) -> PivotTask | None:
         """The contact's pivot task, if the formulation has one."""
-        return cast("PivotTask | None", self.blocks.get("pivot"))
+        return self._pivot
 
     def reset(self) -> None:
         """Forget the episode: tangent hint, tick time, the blocks' own state."""
@@ -271,19 +285,21 @@ class FingertipContact:
                 and bounds ask the model for the target corrected by a PI on it
                 (:meth:`~qpfinger.control.qp.NormalForceTask.command`).
         """
-        kinematics = self.kinematics
+        kinematics = self.chain.kinematics
+        if kinematics is None:
+            raise ConfigError(f"contact {self.name!r}: update its chain first (Chain.update)")
         self.friction = friction
         self.normal_force_target = normal_force
-        nf = self.blocks.get("normal_force")
-        if isinstance(nf, NormalForceTask) and nf.closed_loop:
+        nf = self._normal_task
+        if nf is not None and nf.closed_loop:
             self.normal_force = nf.command(normal_force, measured_normal_force, sample_dt)
         else:
             self.normal_force = normal_force
         pyr = self.pyramid
-        task = self.direction
+        task = self._direction
         hint = self._tangent
         if task is not None:
-            kp, ki, max_correction, integral = task.pi_state()
+            kp, ki, max_correction, integral = task.kp, task.ki, task.max_correction, task.integral
         else:
             kp = ki = max_correction = 0.0
             integral = _NO_VECTOR
@@ -291,7 +307,7 @@ class FingertipContact:
             contact_geometry(
                 desired, normal, hint if hint is not None else _NO_VECTOR, hint is not None,
                 measured if measured is not None else _NO_VECTOR, measured is not None,
-                friction, pyr.margin, pyr.cos_half, pyr.facet_table, task is not None,
+                friction, pyr.margin, pyr._cos_half, pyr._csT, task is not None,
                 sample_dt, kp, ki, max_correction,
                 integral, self.normal, self.tangents, self.axis, self.ratio,
             )
@@ -299,11 +315,13 @@ class FingertipContact:
         self._tangent = o
         self.theta = theta if measured is not None else 0.0
         if task is not None:
-            task.advance(integral, (e0, e1), (c0, c1))
+            task.integral = integral
+            task.last_error = (e0, e1)
+            task.last_correction = (c0, c1)
         # the pivot anchor rolls with the contact, so that p_c - p_c0 is the slip (only used,
         # hence only kept up to date, when the pivot has a position gain)
         anchor_reset = False
-        pivot = self.pivot
+        pivot = self._pivot
         if pivot is not None and pivot.kp != 0.0:
             last = self._last_tick_t
             tick_dt = t - last if last is not None and math.isfinite(t) else 0.0
@@ -316,4 +334,4 @@ class FingertipContact:
 
     def write_dynamics_term(self, out: FloatArray) -> None:
         """Write J_c^T (nv, 3) into ``out``: the contact's columns of its chain's dynamics."""
-        jacobian_transpose_into(self.kinematics.J_v, out)
+        jacobian_transpose_into(self.chain.kinematics.J_v, out)  # type: ignore[union-attr]

@@ -128,7 +128,8 @@ class ForceDirectionTask(Task):
         self.kp = float(kp)
         self.ki = float(ki)
         self.max_correction = float(max_correction)
-        self._integral_W: Vec3 = (0.0, 0.0, 0.0)
+        self.integral: Vec3 = (0.0, 0.0, 0.0)
+        """The PI's integral of the ratio error, in {W} [s]."""
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
 
@@ -138,19 +139,19 @@ class ForceDirectionTask(Task):
 
     def pi_state(self) -> tuple[float, float, float, Vec3]:
         """(kp, ki, max_correction, integral in {W}): what the compiled PI reads."""
-        return self.kp, self.ki, self.max_correction, self._integral_W
+        return self.kp, self.ki, self.max_correction, self.integral
 
     def advance(
         self, integral: Vec3, error: tuple[float, float], correction: tuple[float, float]
     ) -> None:
         """Keep the compiled PI's new state (integral in {W}, the tick's error and correction)."""
-        self._integral_W = integral
+        self.integral = integral
         self.last_error = error
         self.last_correction = correction
 
     def reset(self) -> None:
         """Forget the integral (new episode or new contact)."""
-        self._integral_W = (0.0, 0.0, 0.0)
+        self.integral = (0.0, 0.0, 0.0)
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
 
@@ -184,10 +185,10 @@ class ForceDirectionTask(Task):
         c = self.contact
         T = c.tangents
         n, o, t = vec(c.normal), vec(T[:, 0]), vec(T[:, 1])
-        r0, r1, clamped, self._integral_W, e0, e1, c0, c1 = direction_ratio(
+        r0, r1, clamped, self.integral, e0, e1, c0, c1 = direction_ratio(
             vec(target), vec(measured) if measured is not None else (0.0, 0.0, 0.0),
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
-            self._integral_W, pyramid.inner_coefficient(c.friction),
+            self.integral, pyramid.inner_coefficient(c.friction),
             pyramid.effective_friction(c.friction), pyramid.facet_table,
         )  # fmt: skip
         c.ratio[:] = (r0, r1)

@@ -118,7 +118,7 @@ class Formulation:
             if contact is not None:
                 if contact not in self.contacts:
                     raise ConfigError(f"block {b.name!r} acts on a contact of another formulation")
-                contact.blocks[b.name] = b
+                contact.attach(b)
         m = sum(t.dim for t in self.tasks)
         eqs = [c for c in self.constraints if c.kind == "equality"]
         ins = [c for c in self.constraints if c.kind == "inequality"]

@@ -96,7 +96,8 @@ class PivotTask(Task):
 
     def compute(self) -> None:
         """Write ``J_c`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
-        k = self.contact.kinematics
+        k = self.contact.chain.kinematics
+        assert k is not None, "Chain.update() first"
         J, r = self.out
         pivot_rows(k.J_v, k.v, k.dJv_v, k.p_point, self.contact.anchor, self.kp, self.kd, J, r)
 

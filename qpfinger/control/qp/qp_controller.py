@@ -251,15 +251,12 @@ class QPController(Controller):
         phase reads M, g, q, v and J_c.
         """
         try:
-            if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
-                return False
             if self.phase == "direction":
                 q, v, p = kin.q, kin.v, kin.p_point
-                if not (type(q) is np.ndarray and type(v) is np.ndarray
-                        and type(p) is np.ndarray):  # fmt: skip
-                    return False
                 # sums of squares: NaN and Inf propagate, and they bound every |entry|
                 return bool(q.dot(q) + v.dot(v) + p.dot(p) <= _MAX_KINEMATICS * _MAX_KINEMATICS)
+            if kin.M.shape != (nv, nv) or kin.J_v.shape != (3, nv) or kin.J_w.shape != (3, nv):
+                return False
             return _all_sane(kin.M, kin.g, kin.q, kin.v, kin.J_v, kin.p_point)
         except (AttributeError, TypeError, ValueError):
             return False

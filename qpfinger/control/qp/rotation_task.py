@@ -116,7 +116,8 @@ class RotationTask(Task):
     def compute(self) -> None:
         """Write ``J_w`` and ``K_theta theta r + K_R e_R - K_w J_w v - dJ_w v``."""
         c = self.contact
-        k = c.kinematics
+        k = c.chain.kinematics
+        assert k is not None, "Chain.update() first"
         J, r = self.out
         rotation_rows(k.J_w, k.v, k.dJw_v, k.R_WE, c.orientation, c.theta, c.axis,
                       self.k_theta, self.k_omega, self.k_orientation, J, r)  # fmt: skip
