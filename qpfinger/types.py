@@ -186,6 +186,9 @@ class Observation:
         sensor_fault: "" when the tactile stream is healthy, else the fault the loop detected
             (``non_finite``, ``saturated``, ``stale``, ``frozen``, ``late``, ``noisy``); the
             contact estimate is then None and the stability y = 0.
+        torque_bias: (4,) the joint torques the controller's model misses [N m], estimated in
+            free motion (:class:`~qpfinger.perception.ModelResidualMonitor`): the hand needs
+            tau = M qdd + h - torque_bias + J^T f. None when not (yet) estimated.
     """
 
     t: float
@@ -200,6 +203,7 @@ class Observation:
     normal_force_target: float = 0.5
     friction_estimate: float = 0.8
     sensor_fault: str = ""
+    torque_bias: FloatArray | None = None
 
 
 @dataclass(frozen=True)

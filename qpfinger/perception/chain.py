@@ -55,6 +55,8 @@ class Percept:
             without a valid estimate).
         events: what happened at this tick: the fault's name (on every tick it lasts),
             ``contact_unstable``, ``model_mismatch``.
+        torque_bias: the joint torques the model misses, estimated in free motion [N m]
+            (None before the model monitor has enough free motion, or without one).
     """
 
     frame: TactileFrame | None
@@ -64,6 +66,7 @@ class Percept:
     fault: str
     kinematics: FingerKinematics
     events: tuple[str, ...]
+    torque_bias: FloatArray | None = None
 
 
 class PerceptionChain:
@@ -155,9 +158,11 @@ class PerceptionChain:
         point_E = contact.position_E if valid else self.pad_point_E  # type: ignore[union-attr]
         kin = self.hand.finger_kinematics(self.finger, point_E)
         mm = self.model_monitor
+        bias = None
         if mm is not None:
             was_flagged = mm.flagged
             if mm.update(t, kin, tau_applied, not valid and health.ok) and not was_flagged:
                 events.append("model_mismatch")
+            bias = mm.torque_bias
         return Percept(self.frame, fresh, contact, self.stability, health.fault, kin,
-                       tuple(events))  # fmt: skip
+                       tuple(events), bias)  # fmt: skip

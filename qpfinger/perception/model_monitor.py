@@ -17,6 +17,13 @@ meantime: a contact discards the residuals of the last ``guard`` seconds. ``pers
 consecutive judged residuals above ``threshold`` on any joint flag ``model_mismatch``. In
 contact the residual also holds J^T f_ext, which the uncalibrated sensor cannot give in
 Newtons, so the monitor judges free motion only (the approach).
+
+The judged residuals also give an estimate of the torque the model misses,
+``torque_bias`` = the mean of the judged residuals (an exponential average over
+``bias_time`` seconds): a torque offset exactly, a wrong gravity (link masses) near the
+configurations of the approach, joint friction in the direction the joints moved. A
+controller that subtracts it from its model's h (tau = M qdd + h - bias) drives the hand it
+has instead of the one it models; in contact the last free-motion estimate is held.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ class ModelResidualMonitor:
         persistence: consecutive judged residuals above the threshold before flagging.
         guard: age [s] a residual must reach, with no contact seen, before it is judged
             (0.05: the sensor's latency and sampling, with margin for 20 ms of extra latency).
+        bias_time: time constant of the average behind ``torque_bias`` [s].
+        bias_samples: judged residuals needed before ``torque_bias`` is given.
     """
 
     def __init__(
@@ -47,15 +56,21 @@ class ModelResidualMonitor:
         threshold: float = 0.004,
         persistence: int = 3,
         guard: float = 0.05,
+        bias_time: float = 0.05,
+        bias_samples: int = 10,
     ) -> None:
-        if not (threshold > 0 and persistence >= 1 and guard >= 0):
+        if not (threshold > 0 and persistence >= 1 and guard >= 0 and bias_time > 0
+                and bias_samples >= 1):  # fmt: skip
             raise InputError(
-                "ModelResidualMonitor needs threshold > 0 [N m], persistence >= 1, guard >= 0 [s]"
+                "ModelResidualMonitor needs threshold > 0 [N m], persistence >= 1, guard >= 0 [s], "
+                "bias_time > 0 [s], bias_samples >= 1"
             )
         self.damping = np.asarray(damping, dtype=float)
         self.threshold = float(threshold)
         self.persistence = int(persistence)
         self.guard = float(guard)
+        self.bias_time = float(bias_time)
+        self.bias_samples = int(bias_samples)
         self.reset()
 
     def reset(self) -> None:
@@ -64,10 +79,12 @@ class ModelResidualMonitor:
         self._M_prev = np.zeros((4, 4))
         self._h_prev = np.zeros(4)
         self._t_prev = 0.0
-        self._pending: deque[tuple[float, bool]] = deque()
+        self._pending: deque[tuple[float, bool, FloatArray, float]] = deque()
         self._run = 0
         self.flagged = False
         self.last_residual = np.zeros(4)
+        self._bias = np.zeros(4)
+        self._bias_n = 0
 
     def update(
         self, t: float, kin: FingerKinematics, tau_held: FloatArray | None, free_motion: bool
@@ -95,15 +112,27 @@ class ModelResidualMonitor:
             tau = np.asarray(tau_held, dtype=float)
             r = M @ qdd + h + self.damping * 0.5 * (v + self._v_prev) - tau
             self.last_residual = r
-            above = bool(np.all(np.isfinite(r)) and float(np.max(np.abs(r))) > self.threshold)
-            self._pending.append((t, above))
+            finite = bool(np.all(np.isfinite(r)))
+            above = finite and float(np.max(np.abs(r))) > self.threshold
+            self._pending.append((t, above, r if finite else np.zeros(0), t - self._t_prev))
         while self._pending and self._pending[0][0] <= t - self.guard:
-            _, above = self._pending.popleft()
+            _, above, r_old, dt = self._pending.popleft()
             self._run = self._run + 1 if above else 0
             if self._run >= self.persistence:
                 self.flagged = True
+            if r_old.shape == self._bias.shape:
+                # exponential average over bias_time (the first samples: their mean)
+                self._bias_n += 1
+                a = max(dt / self.bias_time, 1.0 / self._bias_n)
+                self._bias += min(a, 1.0) * (r_old - self._bias)
         self._v_prev = np.array(v, dtype=float)
         self._M_prev = np.array(kin.M, dtype=float)
         self._h_prev = np.array(kin.h, dtype=float)
         self._t_prev = t
         return self.flagged
+
+    @property
+    def torque_bias(self) -> FloatArray | None:
+        """The torque the model misses in free motion [N m] (see the module docstring), None
+        before ``bias_samples`` judged residuals."""
+        return self._bias.copy() if self._bias_n >= self.bias_samples else None

@@ -224,7 +224,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
         t=t, finger=sc.finger, kinematics=p.kinematics, limits=ep.limits, tactile=p.frame,
         contact=p.contact, stability=p.stability, q_target=ep.setup.q_target,
         desired_direction_W=ep.f_d, normal_force_target=sc.target.normal_force,
-        friction_estimate=ep.mu_est, sensor_fault=p.fault,
+        friction_estimate=ep.mu_est, sensor_fault=p.fault, torque_bias=p.torque_bias,
     )  # fmt: skip
     tau_f, cmd, bad = _command(ep, obs, t)
     # hold the other fingers

@@ -24,6 +24,7 @@ class ContactLike(Protocol):
     normal: FloatArray
     tangents: FloatArray
     ratio: FloatArray
+    ratio_offset: FloatArray
     theta: float
     axis: FloatArray
     anchor: FloatArray
@@ -60,6 +61,8 @@ class Chain:
 
     Attributes:
         kinematics, limits: the terms of the last :meth:`update` (None before it).
+        torque_bias: (nv,) the joint torques the model misses [N m] (zero without an
+            estimate).
         contacts: the contacts on this chain (the formulation registers them).
         limits_changed: True when the last :meth:`update` brought another limits object.
     """
@@ -71,6 +74,7 @@ class Chain:
         self.limits: FingerLimits | None = None
         self.contacts: list[ContactLike] = []
         self.limits_changed = True
+        self.torque_bias = np.zeros(self.nv)
         self._shapes = ((self.nv, self.nv), (self.nv,), (3, self.nv))
 
     @property
@@ -83,9 +87,16 @@ class Chain:
         """Name of its torque variable."""
         return f"tau:{self.name}"
 
-    def update(self, kinematics: FingerKinematics, limits: FingerLimits) -> None:
+    def update(
+        self,
+        kinematics: FingerKinematics,
+        limits: FingerLimits,
+        torque_bias: FloatArray | None = None,
+    ) -> None:
         """This tick's dynamics and limits (the limits are checked when they change: pass the
-        same :class:`~qpfinger.types.FingerLimits` object at every tick).
+        same :class:`~qpfinger.types.FingerLimits` object at every tick), and the joint torques
+        the model misses (``torque_bias`` [N m]: the dynamics then ask
+        tau = M qdd + h - bias + J^T f; None or a malformed bias: zero).
 
         Raises:
             InputError: an array is not a float64 array of the shape of a chain of ``nv``
@@ -120,6 +131,13 @@ class Chain:
         self.limits_changed = changed
         self.kinematics = kinematics
         self.limits = limits
+        b = torque_bias
+        if b is None:
+            self.torque_bias[:] = 0.0
+        elif type(b) is nd and b.dtype is f64 and b.shape == joints and b.dot(b) < 1.0:
+            self.torque_bias[:] = b  # (finite and below 1 N m: a bias, not garbage)
+        else:
+            self.torque_bias[:] = 0.0
 
     def _shape_message(self) -> str:
         n = self.nv

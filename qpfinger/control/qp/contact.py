@@ -56,8 +56,10 @@ def contact_geometry(
     mu: float, margin: float, cos_half: float, cs: FloatArray, has_task: bool, dt: float, kp: float,
     ki: float, max_correction: float, integral: Vec3, normal_out: FloatArray,
     tangents_out: FloatArray, axis_out: FloatArray, ratio_out: FloatArray,
+    offset_out: FloatArray,
 ) -> tuple[Vec3, bool, float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
-    """The contact's data of one tick, in one compiled call.
+    """The contact's data of one tick, in one compiled call (``offset_out`` gets the
+    force-direction PI's integral share, the estimated disturbance the pyramid follows).
 
     1. target: ``desired`` if it lies in the cone of half-angle atan(mu') about n, else the
        closest direction on its boundary (:func:`~qpfinger.geometry.closest_in_cone`);
@@ -96,12 +98,14 @@ def contact_geometry(
     ratio_clamped = False
     e0 = e1 = c0 = c1 = 0.0
     if has_task:
-        r0, r1, ratio_clamped, integral, e0, e1, c0, c1 = direction_ratio(
+        r0, r1, ratio_clamped, integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
             target, measured, has_measured, n, o, t, dt, kp, ki, max_correction, integral,
             mu_in, mu_eff, cs,
         )  # fmt: skip
         ratio_out[0] = r0
         ratio_out[1] = r1
+        offset_out[0] = g0
+        offset_out[1] = g1
     return o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1
 
 
@@ -149,6 +153,9 @@ class FingertipContact:
         tangents: (3, 2) T = [o, t], (o, t, n) right-handed, o along the target's tangential
             part (a vertex of the friction pyramid there).
         ratio: (2,) target tangential-to-normal ratio s* in (o, t): f parallel to n + T s*.
+        ratio_offset: (2,) the part of s* that compensates the estimated disturbance between
+            the model's force and the measured one (the force-direction PI's integral share):
+            the friction pyramid constrains s* less it, the force the contact will feel.
         theta, axis: rotation (angle [rad], unit axis in {W}) from the MEASURED force
             direction onto the (feasible) target.
         anchor: (3,) pivot anchor p_c0 in {W} [m] (see
@@ -175,6 +182,7 @@ class FingertipContact:
         self.normal = np.array([0.0, 0.0, 1.0])
         self.tangents = np.eye(3)[:, :2].copy()
         self.ratio = np.zeros(2)
+        self.ratio_offset = np.zeros(2)
         self.theta = 0.0
         self.axis = np.array([0.0, 0.0, 1.0])
         self.anchor = np.zeros(3)
@@ -309,7 +317,7 @@ class FingertipContact:
                 measured if measured is not None else _NO_VECTOR, measured is not None,
                 friction, pyr.margin, pyr._cos_half, pyr._csT, task is not None,
                 sample_dt, kp, ki, max_correction,
-                integral, self.normal, self.tangents, self.axis, self.ratio,
+                integral, self.normal, self.tangents, self.axis, self.ratio, self.ratio_offset,
             )
         )  # fmt: skip
         self._tangent = o

@@ -11,26 +11,31 @@ from qpfinger.types import FloatArray
 
 
 @kernel
-def dynamics_rows(M: FloatArray, h: FloatArray, J_qdd: FloatArray, r: FloatArray) -> None:
-    """M (nv, nv) on the chain's qdd and -h on the right-hand side [N m]."""
+def dynamics_rows(
+    M: FloatArray, h: FloatArray, bias: FloatArray, J_qdd: FloatArray, r: FloatArray
+) -> None:
+    """M (nv, nv) on the chain's qdd and -(h - bias) on the right-hand side [N m]."""
     nv = M.shape[0]
     for i in range(nv):
         for j in range(nv):
             J_qdd[i, j] = M[i, j]
-        r[i] = -h[i]
+        r[i] = bias[i] - h[i]
 
 
 class DynamicsConstraint(Constraint):
     """Rigid-body dynamics of a chain with its contact forces:
 
-        M qdd + h = tau - sum_k J_k^T f_k,
+        M qdd + h - b = tau - sum_k J_k^T f_k,
+
+    b the joint torques the model misses (the chain's ``torque_bias``, estimated in free
+    motion; zero without an estimate),
 
     ``f_k`` the force of contact k's fingertip on the object, so the object pushes the chain
     with ``-f_k`` at the contact point, whose linear Jacobian is ``J_k`` (the contact's
     ``kinematics.J_v``, taken at the estimated contact). Written as ``nv`` equality rows over
     the chain's qdd, its tau and the force of each of its contacts:
 
-        [ M | -I | J_1^T ... J_p^T ] = -h,
+        [ M | -I | J_1^T ... J_p^T ] = -(h - b),
 
     with M (nv, nv) [kg m^2], J_k (3, nv) [m], h (nv,) [N m] (Coriolis, centrifugal and
     gravity torques). Each contact writes its own term J_k^T
@@ -65,6 +70,6 @@ class DynamicsConstraint(Constraint):
         k = self.chain.kinematics
         assert k is not None
         out = self.out
-        dynamics_rows(k.M, k.h, out[0], out[-1])
+        dynamics_rows(k.M, k.h, self.chain.torque_bias, out[0], out[-1])
         for i, c in enumerate(self.contacts):
             c.write_dynamics_term(out[2 + i])

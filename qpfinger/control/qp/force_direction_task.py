@@ -32,7 +32,7 @@ from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
 from qpfinger.control.qp.chain import ContactLike
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid, clamp_ratio, project_correction
+from qpfinger.control.qp.friction_pyramid import FrictionPyramid, project_correction
 from qpfinger.geometry import Vec3, VecLike, axpy, dot, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
@@ -46,19 +46,27 @@ def direction_ratio(
     u: Vec3, m: Vec3, has_measured: bool, n: Vec3, o: Vec3, t: Vec3, dt: float, kp: float,
     ki: float, max_correction: float, integral: Vec3, mu_in: float, radius: float,
     cs: FloatArray,
-) -> tuple[float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
+) -> tuple[float, float, bool, Vec3, float, float, float, float, float, float]:  # fmt: skip
     """The target ratio s* of :meth:`ForceDirectionTask.update_target` (see the module
     docstring): u the feasible target, m the measurement, (n, o, t) the contact basis,
     (mu_in, radius, cs) the pyramid's section.
 
+    The integral's share g = ki int(e) estimates the disturbance between the ratio the QP
+    asks of its model and the one the sensor measures (model errors: masses, joint friction,
+    torque offsets); it is kept within max_correction (anti-windup) but NOT projected onto the
+    pyramid: the pyramid constrains the force the contact will feel, the model's force less
+    that disturbance (:class:`~qpfinger.control.qp.FrictionPyramid` shifts its facets by g).
+    The proportional part is projected with the feed-forward onto the pyramid:
+    s* = g + P(s_d + kp e), P the projection onto the pyramid's section.
+
     Returns:
-        (s*_o, s*_t, was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t).
+        (s*_o, s*_t, was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t,
+        g_o, g_t): the correction is s* - s_d, g the integral's share.
     """
     c_d = dot(u, n)
     s_d0, s_d1 = (dot(u, o) / c_d, dot(u, t) / c_d) if c_d > 1e-9 else (0.0, 0.0)
     e0 = e1 = 0.0
     candidate = integral
-    moved = False
     if has_measured and (kp != 0.0 or ki != 0.0):
         c_m = dot(m, n)
         if c_m > _MIN_NORMAL_COMPONENT:
@@ -67,30 +75,23 @@ def direction_ratio(
             if dt > 0.0 and ki != 0.0:
                 # integral of the error, stored in {W}: T e dt
                 candidate = axpy(e1 * dt, t, axpy(e0 * dt, o, integral))
-                moved = True
     i0, i1 = dot(candidate, o), dot(candidate, t)
-    if moved:
-        # anti-windup: the integral's own share of the correction, ki * i, is kept within
-        # max_correction and inside the pyramid (projected onto it), so it never winds up
-        # beyond the boundary and is never frozen there either
-        g0, g1 = ki * i0, ki * i1
-        size = math.hypot(g0, g1)
-        k = max_correction / size if size > max_correction else 1.0
+    g0, g1 = ki * i0, ki * i1
+    size = math.hypot(g0, g1)
+    if size > max_correction:  # anti-windup: the integral's share within max_correction
+        k = max_correction / size
         g0, g1 = g0 * k, g1 * k
-        r0, r1, shortened = project_correction(s_d0, s_d1, g0, g1, mu_in, radius, cs)
-        if shortened or k < 1.0:
-            b0, b1, _ = clamp_ratio(s_d0, s_d1, mu_in, cs)
-            i0, i1 = (r0 - b0) / ki, (r1 - b1) / ki
-        # keep only the in-plane part, so the integral does not grow along n
-        integral = (o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1)
-    c0 = kp * e0 + ki * i0
-    c1 = kp * e1 + ki * i1
-    size = math.hypot(c0, c1)
+        i0, i1 = i0 * k, i1 * k
+    # keep only the in-plane part, so the integral does not grow along n
+    integral = (o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1)
+    p0, p1 = kp * e0, kp * e1
+    size = math.hypot(p0, p1)
     if size > max_correction:
         k = max_correction / size
-        c0, c1 = c0 * k, c1 * k
-    r0, r1, clamped = project_correction(s_d0, s_d1, c0, c1, mu_in, radius, cs)
-    return r0, r1, clamped, integral, e0, e1, c0, c1
+        p0, p1 = p0 * k, p1 * k
+    r0, r1, clamped = project_correction(s_d0, s_d1, p0, p1, mu_in, radius, cs)
+    r0, r1 = r0 + g0, r1 + g1
+    return r0, r1, clamped, integral, e0, e1, r0 - s_d0, r1 - s_d1, g0, g1
 
 
 @kernel
@@ -185,13 +186,14 @@ class ForceDirectionTask(Task):
         c = self.contact
         T = c.tangents
         n, o, t = vec(c.normal), vec(T[:, 0]), vec(T[:, 1])
-        r0, r1, clamped, self.integral, e0, e1, c0, c1 = direction_ratio(
+        r0, r1, clamped, self.integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
             vec(target), vec(measured) if measured is not None else (0.0, 0.0, 0.0),
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
             self.integral, pyramid.inner_coefficient(c.friction),
             pyramid.effective_friction(c.friction), pyramid.facet_table,
         )  # fmt: skip
         c.ratio[:] = (r0, r1)
+        c.ratio_offset[:] = (g0, g1)
         self.last_error = (e0, e1)
         self.last_correction = (c0, c1)
         return bool(clamped)

@@ -110,20 +110,27 @@ def inner_coefficient(mu: float, margin: float, cos_half: float) -> float:
 @kernel
 def pyramid_rows(
     n: FloatArray, T: FloatArray, mu: float, margin: float, cos_half: float, cs: FloatArray,
-    J: FloatArray,
+    offset: FloatArray, J: FloatArray,
 ) -> None:  # fmt: skip
-    """Rows c_k o^T + s_k t^T - mu_in n^T (N, 3) on the contact force (the right-hand side is
-    0); (c_k, s_k) = ``cs[k]`` the facet normals in (o, t), T = [o, t],
-    mu_in = :func:`inner_coefficient` (mu, margin, cos_half)."""
+    """Rows c_k o^T + s_k t^T - (mu_in + (c_k, s_k) . g) n^T (N, 3) on the contact force (the
+    right-hand side is 0); (c_k, s_k) = ``cs[k]`` the facet normals in (o, t), T = [o, t],
+    mu_in = :func:`inner_coefficient` (mu, margin, cos_half), g = ``offset`` the ratio the
+    model's force is shifted by (the estimated disturbance): the facets hold the ratio of the
+    force less g."""
     mu_in = inner_coefficient(mu, margin, cos_half)
+    g0, g1 = offset[0], offset[1]
     for f in range(cs.shape[0]):
         c, sn = cs[f, 0], cs[f, 1]
+        mu_f = mu_in + c * g0 + sn * g1
         for k in range(3):
-            J[f, k] = (c * T[k, 0] + sn * T[k, 1]) - mu_in * n[k]
+            J[f, k] = (c * T[k, 0] + sn * T[k, 1]) - mu_f * n[k]
 
 
 class FrictionPyramid(Constraint):
-    """Friction pyramid of the contact force: ``facets`` rows ``(t_k - mu_in n)^T f <= 0``.
+    """Friction pyramid of the contact force: ``facets`` rows ``(t_k - mu_k n)^T f <= 0``,
+    mu_k = mu_in + c_k . g with g the contact's ``ratio_offset`` (the estimated disturbance
+    between the model's force and the measured one, zero without feedback): the pyramid holds
+    the force the contact will feel, ``f`` less that disturbance.
 
     Also the reusable geometric object behind the target clamping
     (:meth:`closest_feasible_direction`) and the direction-ratio clamp (:meth:`clamp_ratio`).
@@ -186,7 +193,7 @@ class FrictionPyramid(Constraint):
         c = self.contact
         assert c is not None
         pyramid_rows(c.normal, c.tangents, c.friction, self.margin, self._cos_half, self._csT,
-                     self.out[0])  # fmt: skip
+                     c.ratio_offset, self.out[0])  # fmt: skip
 
     def margin_to_boundary(
         self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float

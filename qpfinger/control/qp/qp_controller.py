@@ -382,7 +382,13 @@ class QPController(Controller):
         if q_target.shape != kin.q.shape or not np.isfinite(q_target).all():
             return self._fallback(kin, limits, "non-finite approach target", info)
         acc = self.kp_approach * (q_target - kin.q) - self.kd_approach * kin.v
-        return kin.M @ acc + kin.g
+        tau = kin.M @ acc + kin.g
+        bias = obs.torque_bias
+        if bias is not None:
+            b = np.asarray(bias, dtype=float)
+            if b.shape == tau.shape and b.dot(b) < 1.0:  # finite, and a bias, not garbage
+                tau = tau - b
+        return tau
 
     def _enter_direction_phase(
         self, kin: FingerKinematics, limits: FingerLimits, normal: Vec3, measured: Vec3 | None
@@ -420,7 +426,7 @@ class QPController(Controller):
         if not (0.0 <= mu <= _MAX_FRICTION and 0.0 <= f_n <= _MAX_FORCE_TARGET):  # NaN fails
             return self._fallback(kin, limits, "invalid friction estimate or force target", info)
         try:
-            self.chain.update(kin, limits)
+            self.chain.update(kin, limits, obs.torque_bias)
         except InputError:
             return self._fallback(kin, limits, "kinematics of the wrong shape or type", info)
         if self._starting:
