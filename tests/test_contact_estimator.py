@@ -223,7 +223,9 @@ def test_uncalibrated_counts_bias_the_force_towards_the_tangent(layout: TaxelLay
     With G_k = diag(g_s, g_s, g_n) and shares s_k = w_k F, the raw pseudo-force is
     sum_k R_k G_k R_k^T s_k = sum_k w_k (g_s F - (g_s - g_n) n_k (n_k . F)).
     """
-    quiet = replace(QUIET, gain_spread=0.0, crosstalk=0.0)
+    quiet = replace(
+        QUIET, gain_spread=0.0, crosstalk=0.0, stiffening=0.0, hysteresis=0.0, temperature_std=0.0
+    )  # the linear model, whose raw sum is the formula above
     f_t = np.array([0.0, 0.0, 0.5])
     _, _, raw, e_raw = _errors(layout, quiet, 0.0, 0.025, 1.0, f_t, np.eye(3), False)
     _, _, cal, _ = _errors(layout, quiet, 0.0, 0.025, 1.0, f_t, np.eye(3), True)

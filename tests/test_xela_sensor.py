@@ -15,8 +15,17 @@ from qpfinger.hand import HandDescription
 from qpfinger.tactile import TactileSensorSettings, TaxelLayout, XelaSensor
 from qpfinger.types import ContactPoint
 
-QUIET = TactileSensorSettings(offset_std=0.0, drift_std=0.0, noise_std=0.0, quantisation=0.0)
-"""No baseline, no noise, no rounding: the physics of the model alone."""
+QUIET = TactileSensorSettings(
+    offset_std=0.0,
+    drift_std=0.0,
+    noise_std=0.0,
+    quantisation=0.0,
+    stiffening=0.0,
+    hysteresis=0.0,
+    temperature_std=0.0,
+)
+"""No baseline, no noise, no rounding, a linear silicone at a constant temperature: the
+spreading and the gains of the model alone."""
 
 
 @pytest.fixture(scope="module")
@@ -329,10 +338,13 @@ def _reference_sample(
     p_tip: np.ndarray,
     R_WE: np.ndarray,
     rng: np.random.Generator,
+    play: np.ndarray | None = None,
+    beta: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Noise-free counts G_k R_Ek^T s_k plus the slip vibration of one sample, recomputed with
-    numpy from the model's formulas (module docstring, ``slip_vibration``); the vibration's
-    draws come from ``rng``."""
+    """Noise-free counts G_k R_Ek^T s_k h_k plus the slip vibration of one sample, recomputed
+    with numpy from the model's formulas (module docstring, ``slip_vibration``); the
+    vibration's draws come from ``rng``. With ``play`` (the hysteresis state, updated in
+    place) and ``beta``, h_k = (p_k / c_k) / (1 + beta_k p_k); else h_k = 1."""
     layout, s = sensor.layout, sensor.settings
     surf = layout.surface
     assert surf is not None
@@ -356,6 +368,13 @@ def _reference_sample(
     counts = np.einsum(
         "kij,kj->ki", sensor.gain_matrices, np.einsum("kji,kj->ki", layout.rotations, share)
     )
+    if play is not None and beta is not None:
+        c = np.maximum(np.einsum("kj,kj->k", layout.normals, share), 0.0)
+        eta = s.hysteresis
+        play[:] = np.clip(play, (1 - eta) * c, (1 + eta) * c)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            h = np.where(c > 0, play / c / (1 + beta * play), 1.0)
+        counts *= h[:, None]
     if std.any():
         gain = s.gain_normal if s.calibrated else s.gain_shear
         counts[:, :2] += (gain * std)[:, None] * rng.standard_normal((len(P), 2))
@@ -364,10 +383,67 @@ def _reference_sample(
 
 def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -> None:
     """Two contacts (one sliding) under a rotated fingertip, then a sample with drift: the
-    counts equal the model recomputed with numpy and a Generator replaying the sensor's
-    random stream (construction: gains, cross-talk, offsets; per sample: vibration, drift,
-    noise)."""
+    counts of the ideal sensor equal the linear model recomputed with numpy and a Generator
+    replaying the sensor's random stream (construction: offsets; per sample: vibration,
+    drift, noise), those of the uncalibrated one the full model (construction: gains,
+    cross-talk, offsets, stiffening, temperature coefficients and the first temperature; per
+    sample: vibration, drift, noise, temperature; a load that grows, then falls)."""
     s = replace(TactileSensorSettings(), quantisation=0.0, full_scale=1e9, seed=13)
+    cal = replace(s, calibrated=True)
+    sensor = XelaSensor(layout, cal)
+    R = rpy_to_matrix(0.4, -0.7, 1.9)
+    p = np.array([0.05, -0.02, 0.11])
+    a, b = taxel_contact(layout, 11, 1.2, np.array([0.0, 0.1, 0.3])), taxel_contact(layout, 23, 0.6)
+    contacts = [
+        ContactPoint(p + R @ a.position, R @ a.normal, R @ a.force, slip_speed=0.0012),
+        ContactPoint(p + R @ b.position, R @ b.normal, R @ b.force, slip_speed=0.0),
+    ]
+    n = layout.n_taxels
+    rng = np.random.default_rng(s.seed)
+    offset = s.offset_std * rng.standard_normal((n, 3))
+    first = _reference_sample(sensor, contacts, p, R, rng)
+    first += offset + s.noise_std * rng.standard_normal((n, 3))
+    got = sensor.measure(1.0, contacts, p, R).counts
+    np.testing.assert_allclose(got, first, rtol=1e-12, atol=1e-12 * np.abs(first).max())
+
+    sensor = XelaSensor(layout, s)
+    rng = np.random.default_rng(s.seed)
+    rng.standard_normal((n, 3))  # gain spread
+    rng.standard_normal((n, 3, 3))  # cross-talk
+    offset = s.offset_std * rng.standard_normal((n, 3))
+    beta = s.stiffening * np.exp(s.stiffening_spread * rng.standard_normal(n))
+    tempco = s.offset_tempco * rng.standard_normal((n, 3))
+    temp0 = float(np.clip(s.temperature_std * rng.standard_normal(), -4.5, 4.5))
+    np.testing.assert_allclose(sensor.stiffening, beta, rtol=1e-15)
+    assert sensor.temperature == temp0
+    play = np.zeros(n)
+    t_prev, temp, drift = 1.0, temp0, np.zeros((n, 3))
+    for i, scale in enumerate([1.0, 2.5, 1.5, 0.4]):  # loading, then unloading
+        t = 1.0 + 7.0 * i
+        loads = [
+            ContactPoint(c.position, c.normal, scale * c.force, c.slip_speed) for c in contacts
+        ]
+        want = _reference_sample(sensor, loads, p, R, rng, play, beta)
+        if i:
+            drift += s.drift_std * math.sqrt(t - t_prev) * rng.standard_normal((n, 3))
+        noise = s.noise_std * rng.standard_normal((n, 3))
+        if i:
+            decay = math.exp(-(t - t_prev) / s.temperature_time_constant)
+            step = s.temperature_std * math.sqrt(1 - decay**2) * rng.standard_normal()
+            temp = float(np.clip(temp * decay + step, -4.5, 4.5))
+        want = (1 + s.gain_tempco * temp) * want + tempco * (temp - temp0)
+        want += offset + drift + noise
+        got = sensor.measure(t, loads, p, R).counts
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+        np.testing.assert_allclose(sensor.hysteresis_state, play, rtol=1e-15)
+        t_prev = t
+    assert sensor.temperature == temp
+
+
+def test_samples_of_the_linear_model_match_a_numpy_recomputation(layout: TaxelLayout) -> None:
+    """The same check as above for the linear uncalibrated model (no stiffening, hysteresis
+    or temperature): gains and cross-talk, vibration, drift, noise."""
+    s = replace(QUIET, offset_std=3.0, drift_std=1.0, noise_std=2.0, full_scale=1e9, seed=13)
     sensor = XelaSensor(layout, s)
     R = rpy_to_matrix(0.4, -0.7, 1.9)
     p = np.array([0.05, -0.02, 0.11])
@@ -381,6 +457,9 @@ def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -
     rng.standard_normal((n, 3))  # gain spread
     rng.standard_normal((n, 3, 3))  # cross-talk
     offset = s.offset_std * rng.standard_normal((n, 3))
+    rng.standard_normal(n)  # stiffening spread (drawn whatever the stiffening)
+    rng.standard_normal((n, 3))  # offset temperature coefficients
+    rng.standard_normal()  # first temperature
     first = _reference_sample(sensor, contacts, p, R, rng)
     first += offset + s.noise_std * rng.standard_normal((n, 3))
     dt = 0.25
@@ -420,3 +499,141 @@ def test_same_seed_same_frames_in_independent_arrays(layout: TaxelLayout) -> Non
         kept.append(b)
         a[:] = 1e6  # the caller's array: must not leak into the next sample
     assert len({k.tobytes() for k in kept}) == len(kept)
+
+
+# -- the silicone's non-linearity, hysteresis and the temperature drift -------------------
+def _normal_reading(sensor: XelaSensor, layout: TaxelLayout, loads: np.ndarray) -> np.ndarray:
+    """Noise-free normal reading of taxel 11 along a sequence of normal loads [N] (the
+    sensor's state carried from one sample to the next)."""
+    out = []
+    for i, f in enumerate(loads):
+        out.append(sensor.measure(0.01 * i, [taxel_contact(layout, 11, float(f))], Z3, I3).counts)
+    return np.array(out)[:, 11, 2]
+
+
+SILICONE = replace(QUIET, stiffening=0.2, hysteresis=0.02)
+"""The quiet sensor with the default silicone."""
+
+
+def test_the_reading_grows_monotonically_and_sub_linearly_with_load(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, replace(SILICONE, hysteresis=0.0))
+    loads = np.linspace(0.0, 6.0, 200)
+    r = _normal_reading(sensor, layout, loads)
+    assert np.all(np.diff(r) > 0)  # monotonic
+    assert np.all(np.diff(r, 2) < 1e-9)  # concave: each newton adds less
+    linear = XelaSensor(layout, QUIET)
+    lin = _normal_reading(linear, layout, loads)
+    np.testing.assert_allclose(lin[1:] / loads[1:], lin[-1] / loads[-1], rtol=1e-9)
+    ratio = r[1:] / lin[1:]
+    assert ratio[0] > 0.99 and 0.5 < ratio[-1] < 0.8  # linear at small loads, not at 6 N
+
+
+def test_hysteresis_loop_has_positive_area_and_closes(layout: TaxelLayout) -> None:
+    sensor = XelaSensor(layout, SILICONE)
+    up = np.linspace(0.0, 3.0, 61)
+    loads = np.concatenate([up, up[::-1][1:]])
+    r = _normal_reading(sensor, layout, loads)
+    rising, falling = r[: len(up)], r[len(up) - 1 :][::-1]
+    # the unloading branch reads above the loading branch at every inner load
+    assert np.all(falling[1:-1] > rising[1:-1])
+    area = float(np.sum(np.diff(up) * 0.5 * ((falling - rising)[1:] + (falling - rising)[:-1])))
+    assert area > 0.01 * float(np.trapezoid(rising, up))  # about 2 eta of the work
+    assert r[-1] == pytest.approx(0.0, abs=1e-9)  # back to rest: no reading left
+    # rate-independent: the same path sampled at other times reads the same
+    again = XelaSensor(layout, SILICONE)
+    slow = [again.measure(1.0 * i, [taxel_contact(layout, 11, float(f))], Z3, I3).counts[11, 2]
+            for i, f in enumerate(loads)]  # fmt: skip
+    np.testing.assert_allclose(slow, r, rtol=1e-12)
+
+
+def test_hysteresis_width_is_the_setting(layout: TaxelLayout) -> None:
+    """At the turning point the branches differ by the factor (1 + eta) / (1 - eta)."""
+    s = replace(SILICONE, stiffening=0.0, hysteresis=0.05)
+    sensor = XelaSensor(layout, s)
+    r = _normal_reading(sensor, layout, np.array([2.0, 1.0]))
+    loading = XelaSensor(layout, s)
+    r_up = _normal_reading(loading, layout, np.array([1.0]))
+    # unloading from 2 N to 1 N: the play stays at 0.95 x 2 N = 1.9 N, clipped to 1.05 N
+    assert r[1] / r_up[0] == pytest.approx(1.05 / 0.95, rel=1e-12)
+
+
+def test_temperature_drift_is_slow_and_bounded(layout: TaxelLayout) -> None:
+    s = replace(QUIET, temperature_std=1.5, temperature_time_constant=300.0, seed=4)
+    sensor = XelaSensor(layout, s)
+    temps = []
+    for i in range(3000):  # 50 min at 1 sample/s
+        sensor.measure(float(i), [], Z3, I3)
+        temps.append(sensor.temperature)
+    T = np.array(temps)
+    assert np.all(np.abs(T) <= 3.0 * s.temperature_std + 1e-12)  # bounded
+    # slow: about 0.12 K per second, correlated over minutes
+    step = s.temperature_std * math.sqrt(1.0 - math.exp(-2.0 / s.temperature_time_constant))
+    assert np.std(np.diff(T)) == pytest.approx(step, rel=0.1)
+    assert np.corrcoef(T[:-60], T[60:])[0, 1] > 0.6
+    assert 0.5 < np.std(T) < 3.0  # it does move
+    # a large standard deviation hits the bound and stays within it
+    wild = XelaSensor(layout, replace(s, temperature_std=2.0, temperature_time_constant=1.0))
+    for i in range(500):
+        wild.measure(float(i), [], Z3, I3)
+        assert abs(wild.temperature) <= 6.0 + 1e-12
+
+
+def test_temperature_changes_gain_and_offset_and_tare_removes_the_offset(
+    layout: TaxelLayout,
+) -> None:
+    s = replace(QUIET, temperature_std=1.5, temperature_time_constant=5.0, seed=2)
+    sensor = XelaSensor(layout, s)
+    c = [taxel_contact(layout, 11, 1.0)]
+    first = sensor.measure(0.0, c, Z3, I3).counts
+    later = sensor.measure(20.0, c, Z3, I3).counts
+    dT = sensor.temperature
+    assert abs(dT - XelaSensor(layout, s).temperature) > 0.1  # it has moved
+    assert not np.allclose(first, later)
+    sensor.tare()
+    empty = sensor.measure(20.0, [], Z3, I3).counts
+    np.testing.assert_allclose(empty, 0.0, atol=1e-9)  # tared at this temperature
+    ratio = (
+        sensor.measure(20.0, c, Z3, I3).counts[11, 2]
+        / XelaSensor(layout, replace(s, temperature_std=0.0)).measure(0.0, c, Z3, I3).counts[11, 2]
+    )
+    assert ratio == pytest.approx(1.0 + s.gain_tempco * dT, rel=1e-9)
+
+
+def test_the_ideal_sensor_stays_linear_without_hysteresis_or_temperature(
+    layout: TaxelLayout,
+) -> None:
+    """calibrated = True: unit gains, linear, no hysteresis, no temperature, whatever the
+    silicone settings; its frames are those of the linear model with unit gains."""
+    s = replace(TactileSensorSettings(), calibrated=True, seed=5)
+    sensor = XelaSensor(layout, s)
+    assert sensor.temperature == 0.0 and not sensor.stiffening.any()
+    linear = XelaSensor(
+        layout, replace(s, stiffening=0.0, hysteresis=0.0, temperature_std=0.0, gain_tempco=0.0)
+    )
+    for i, f in enumerate([0.5, 3.0, 1.0, 4.0, 0.2]):
+        c = [taxel_contact(layout, 11, f, np.array([0.0, 0.1 * f, 0.0]))]
+        np.testing.assert_array_equal(
+            sensor.measure(0.1 * i, c, Z3, I3).counts, linear.measure(0.1 * i, c, Z3, I3).counts
+        )
+    quiet = XelaSensor(layout, replace(QUIET, calibrated=True, stiffening=0.2, hysteresis=0.1))
+    a = quiet.ideal_counts([taxel_contact(layout, 12, 0.5)], Z3, I3)
+    b = quiet.ideal_counts([taxel_contact(layout, 12, 2.0)], Z3, I3)
+    np.testing.assert_allclose(b, 4 * a, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("stiffening", -0.1),
+        ("hysteresis", 0.5),
+        ("hysteresis", -0.01),
+        ("temperature_std", -1.0),
+        ("temperature_time_constant", 0.0),
+        ("offset_tempco", -1.0),
+        ("gain_tempco", 1.0),
+    ],
+)
+def test_bad_silicone_and_temperature_settings(field: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=field):
+        kwargs: dict[str, Any] = {field: value}
+        replace(TactileSensorSettings(), **kwargs)

@@ -24,13 +24,39 @@ expressed in {E}):
    G_k = diag(g_s e^{a_kx}, g_s e^{a_ky}, g_n e^{a_kz}) (I + X_k); a ~ N(0, gain_spread^2)
    is the taxel-to-taxel variation of sensitivity, X_k (zero diagonal, entries
    ~ N(0, crosstalk^2)) the cross-talk between axes. A calibrated sensor has G_k = g_n I.
-3. Baseline: a residual offset o_k ~ N(0, offset_std^2) left by the tare, plus a slow drift
-   b_k(t) (random walk: b_k(t + dt) = b_k(t) + drift_std sqrt(dt) N(0, 1)).
+   The silicone is not linear (``stiffening``, ``hysteresis``): with c_k = max(n_k . s_k, 0)
+   the normal load on taxel k [N] (n_k its normal in {E}), a per-taxel play operator with a
+   width proportional to the load
+
+       p_k <- clip(p_k, (1 - eta) c_k, (1 + eta) c_k)          (p_k = 0 at rest)
+
+   lags the load on unloading (rate-independent hysteresis: the loading branch reads
+   (1 - eta) c_k, the unloading branch up to (1 + eta) c_k, a loop of area > 0 for any cycle),
+   and the compressed silicone stiffens, so that the reading grows sub-linearly with load:
+
+       r_k = (1 + kappa dT) G_k R_Ek^T s_k h_k,   h_k = (p_k / c_k) / (1 + beta_k p_k)
+
+   (h_k = 1 when c_k = 0). Along the normal the reading is g_n p_k / (1 + beta_k p_k), strictly
+   increasing in p_k (monotonic, concave). beta_k = stiffening exp(stiffening_spread z_k),
+   z_k ~ N(0, 1). kappa = ``gain_tempco`` is the temperature coefficient of the gain and dT
+   the temperature deviation of step 3.
+3. Baseline: a residual offset o_k ~ N(0, offset_std^2) left by the tare, a slow drift
+   b_k(t) (random walk: b_k(t + dt) = b_k(t) + drift_std sqrt(dt) N(0, 1)), and the
+   temperature drift d_k (dT(t) - dT_tare), d_k ~ N(0, offset_tempco^2) per taxel and axis
+   [counts/K]. The temperature deviation dT(t) [K] is one Ornstein-Uhlenbeck process per
+   fingertip (stationary standard deviation ``temperature_std``, time constant
+   ``temperature_time_constant``, exact discretisation
+   dT <- dT e^{-dt/tau} + temperature_std sqrt(1 - e^{-2 dt/tau}) N(0, 1)), clipped to
+   +-3 temperature_std: slow, random, and bounded.
 4. White noise n_k ~ N(0, noise_std^2) per sample, and, while a contact slides, a shear
    vibration (``slip_vibration``: stick-slip and texture, from the onset of slip on).
 5. Saturation to +-full_scale and quantisation to multiples of ``quantisation`` counts:
 
-       counts_k = q round(clip(r_k + o_k + b_k + n_k, -full_scale, full_scale) / q)
+       counts_k = q round(clip(r_k + o_k + b_k + d_k dT + n_k, -full_scale, full_scale) / q)
+
+The ideal sensor (``calibrated = True``) has unit gains (g_n on every axis), no stiffening, no
+hysteresis and no temperature effects; its random stream and frames are those of the linear
+model.
 
 Rate and latency: :meth:`XelaSensor.update` takes a sample when the next sample time of its
 grid (period 1/rate_hz from the first call) is due, stamps it with the time of the state it
@@ -38,8 +64,10 @@ was given, and delivers it ``latency_s`` later; it returns the latest DELIVERED 
 before the first one), which is what a controller holds. All randomness comes from one
 ``numpy.random.Generator`` seeded by ``settings.seed``: the same calls give the same frames.
 
-The per-sample arithmetic is two compiled kernels: :func:`_share_kernel` (steps 1-2 and the
-level of the slip vibration, no random numbers) and :func:`_sample_kernel` (steps 3-5). The
+The per-sample arithmetic is three compiled kernels: :func:`_share_kernel` (steps 1-2 without
+the silicone's non-linearity, and the level of the slip vibration, no random numbers),
+:func:`_response_kernel` (stiffening and hysteresis, the per-taxel state) and
+:func:`_sample_kernel` (steps 3-5). The
 validation, the error messages, the random draws (with the sensor's Generator, between the
 two kernels, so that a rejected input draws nothing) and the returned frames stay in Python.
 """
@@ -56,6 +84,9 @@ from qpfinger.exceptions import ConfigError, InputError, require_finite
 from qpfinger.jit import kernel
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.types import ContactPoint, FloatArray, TactileFrame
+
+_TEMPERATURE_BOUND = 3.0
+"""The temperature deviation is clipped to +-this x ``temperature_std``."""
 
 
 @dataclass(frozen=True)
@@ -119,10 +150,35 @@ class TactileSensorSettings:
             rim of a soft pad slips first (partial slip), and the vibration starts.
         slip_speed_ref: sliding speed at which the vibration is full [m/s]. 0.002 (2 mm/s:
             gross slip, stick-slip events at about the sampling rate or faster, see above).
+        stiffening: nominal stiffening beta of the silicone under compression [1/N]. 0.2:
+            the normal reading of a taxel is g_n c / (1 + beta c) for a normal load c on it,
+            17 % below linear at 1 N and 38 % at 3 N (the safe load). uSkin's published
+            load curves are non-linear at high loads (Tomo et al., Sensors 2016; RA-L 2018)
+            without a closed form; an elastomer layer stiffens as it is compressed, and the
+            1/(1 + beta c) form (a displacement that saturates) is our modelling choice.
+        stiffening_spread: standard deviation of the log of beta across taxels [-]. 0.2
+            (modelling choice, like ``gain_spread``: silicone thickness varies).
+        hysteresis: relative half-width eta of the loading/unloading loop [-]. 0.02: the
+            unloading branch reads up to 4 % of the load above the loading branch. Tomo et
+            al. report hysteresis for uSkin (more with 3D-printed silicone) but publish no
+            percentage (FACTS.md): the value and the model (a play operator whose width is
+            proportional to the load, rate-independent) are our choice.
+        temperature_std: stationary standard deviation of the temperature deviation dT [K].
+            1.5: a fingertip warms up and cools by a few kelvin with the motors and contact
+            (modelling choice; Tomo et al. compensate a temperature drift with the chip's
+            temperature sensor, which this sensor does not report). dT is clipped to +-3x.
+        temperature_time_constant: correlation time of dT [s]. 300 (minutes; modelling
+            choice).
+        gain_tempco: relative change of every gain per kelvin [1/K]. -0.0012: the reversible
+            temperature coefficient of the remanence of NdFeB magnets (about -0.12 %/K),
+            the magnets whose field the uSkin's Hall chips read.
+        offset_tempco: standard deviation of each taxel's and axis's offset change per kelvin
+            [counts/K]. 2 (modelling choice: Hall-sensor offset drift, a few counts per K).
         calibrated: True gives an ideal, calibrated sensor: every axis of every taxel has
-            the gain g_n (no spread, no cross-talk, no shear/normal difference), so
-            counts / gain_normal are Newtons. Offset, drift, noise, quantisation, saturation,
-            rate and latency stay. False (default): the uncalibrated uSkin of the paper.
+            the gain g_n (no spread, no cross-talk, no shear/normal difference), linear, no
+            hysteresis, no temperature effects, so counts / gain_normal are Newtons. Offset,
+            drift, noise, quantisation, saturation, rate and latency stay. False (default):
+            the uncalibrated uSkin, with every effect above.
         seed: seed of the random generator (gains, offsets, drift, noise) [-]. 0.
     """
 
@@ -141,6 +197,13 @@ class TactileSensorSettings:
     slip_vibration: float = 0.3
     slip_speed_stick: float = 0.0005
     slip_speed_ref: float = 0.002
+    stiffening: float = 0.2
+    stiffening_spread: float = 0.2
+    hysteresis: float = 0.02
+    temperature_std: float = 1.5
+    temperature_time_constant: float = 300.0
+    gain_tempco: float = -0.0012
+    offset_tempco: float = 2.0
     calibrated: bool = False
     seed: int = 0
 
@@ -160,6 +223,7 @@ class TactileSensorSettings:
             "gain_shear",
             "full_scale",
             "slip_speed_ref",
+            "temperature_time_constant",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -176,6 +240,11 @@ class TactileSensorSettings:
             "quantisation",
             "slip_vibration",
             "slip_speed_stick",
+            "stiffening",
+            "stiffening_spread",
+            "hysteresis",
+            "temperature_std",
+            "offset_tempco",
         )
         for name in non_negative:
             if getattr(self, name) < 0:
@@ -186,6 +255,17 @@ class TactileSensorSettings:
             raise ConfigError(
                 f"tactile sensor setting slip_speed_ref ({self.slip_speed_ref} m/s) must exceed "
                 f"slip_speed_stick ({self.slip_speed_stick} m/s)"
+            )
+        if self.hysteresis >= 0.5:
+            raise ConfigError(
+                f"tactile sensor setting hysteresis must be in [0, 0.5), got {self.hysteresis}"
+            )
+        worst = abs(self.gain_tempco) * _TEMPERATURE_BOUND * self.temperature_std
+        if worst >= 0.5:
+            raise ConfigError(
+                "tactile sensor settings gain_tempco and temperature_std change the gain by "
+                f"{worst:.0%} at the temperature bound ({_TEMPERATURE_BOUND:g} x "
+                "temperature_std); it must stay below 50 %"
             )
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ConfigError(f"tactile sensor setting seed must be an integer, got {self.seed!r}")
@@ -202,9 +282,12 @@ class XelaSensor:
 
     Attributes:
         finger: the fingertip's finger.
-        gain_matrices: (n, 3, 3) true gain matrices G_k [counts/N]: r_k = G_k f_k, f_k the
-            force share in {k}. They are what a calibration against a reference force sensor
-            would find; pass them to the estimator to get Newtons from an uncalibrated sensor.
+        gain_matrices: (n, 3, 3) true gain matrices G_k [counts/N]: r_k = G_k f_k h_k, f_k
+            the force share in {k}, h_k the silicone's factor (1 at small loads and for the
+            ideal sensor). Passed to the estimator they give Newtons from an uncalibrated
+            sensor up to its stiffening, hysteresis and temperature drift (an oracle: a
+            calibration has to find them, see :mod:`qpfinger.calibration`).
+        stiffening: (n,) stiffening beta_k of each taxel [1/N] (zeros for the ideal sensor).
     """
 
     def __init__(self, layout: TaxelLayout, settings: TactileSensorSettings | None = None) -> None:
@@ -235,6 +318,20 @@ class XelaSensor:
         # counts_k = G_k R_Ek^T s_k: one (n, 3, 3) matrix per taxel
         self._M = np.ascontiguousarray(np.einsum("kij,klj->kil", G, layout.rotations))
         self._offset0 = s.offset_std * rng.standard_normal((n, 3))
+        # the silicone's non-linearity and the temperature: drawn for the uncalibrated sensor
+        # only (the ideal sensor keeps the random stream of the linear model)
+        if s.calibrated:
+            self.stiffening: FloatArray = np.zeros(n)
+            self._tempco = np.zeros((n, 3))
+            self._temperature0 = 0.0
+        else:
+            self.stiffening = s.stiffening * np.exp(s.stiffening_spread * rng.standard_normal(n))
+            self._tempco = s.offset_tempco * rng.standard_normal((n, 3))
+            bound = _TEMPERATURE_BOUND * s.temperature_std
+            self._temperature0 = min(max(s.temperature_std * rng.standard_normal(), -bound), bound)
+        self._eta = 0.0 if s.calibrated else s.hysteresis
+        self._nonlinear = not s.calibrated and (s.stiffening > 0.0 or s.hysteresis > 0.0)
+        self._thermal = not s.calibrated and s.temperature_std > 0.0
         self._N_taxel = np.ascontiguousarray(layout.rotations[:, :, 2])  # (n, 3) normals in {E}
         self._shear_gain = s.gain_normal if s.calibrated else s.gain_shear  # [counts/N]
         # constants of the share kernel (see _share_kernel)
@@ -279,6 +376,9 @@ class XelaSensor:
         self._rng.bit_generator.state = self._rng_state
         self._offset = self._offset0.copy()
         self._drift = np.zeros((self._n, 3))
+        self._play = np.zeros(self._n)  # hysteresis state p_k [N]: at rest
+        self._temperature = self._temperature0
+        self._temperature_tare = self._temperature0
         self._t_last_sample: float | None = None
         self._t_last_call = -math.inf
         self._next_sample = -math.inf
@@ -292,6 +392,18 @@ class XelaSensor:
         residual offset is drawn again from ``offset_std``."""
         self._offset = self.settings.offset_std * self._rng.standard_normal((self._n, 3))
         self._drift[:] = 0.0
+        self._temperature_tare = self._temperature
+
+    @property
+    def temperature(self) -> float:
+        """The temperature deviation dT from the reference temperature now [K] (0 for the
+        ideal sensor); bounded by +-3 ``temperature_std``."""
+        return self._temperature
+
+    @property
+    def hysteresis_state(self) -> FloatArray:
+        """(n,) play-operator state p_k of the taxels [N] (a copy; zeros at rest)."""
+        return self._play.copy()
 
     @property
     def latest(self) -> TactileFrame | None:
@@ -309,7 +421,9 @@ class XelaSensor:
         return 1.0 / self.settings.rate_hz
 
     def calibration_gains(self) -> FloatArray:
-        """(n, 3, 3) gain matrices G_k [counts/N] (a copy), for the estimator's ``gains``."""
+        """(n, 3, 3) gain matrices G_k [counts/N] (a copy), for the estimator's ``gains``: the
+        small-load slope of the uncalibrated sensor at the reference temperature (its
+        stiffening and hysteresis are not in them)."""
         return self.gain_matrices.copy()
 
     # -- model -------------------------------------------------------------------------
@@ -330,9 +444,16 @@ class XelaSensor:
     def ideal_counts(
         self, contacts: list[ContactPoint], p_tip: FloatArray, R_WE: FloatArray
     ) -> FloatArray:
-        """(n, 3) noiseless, unsaturated readings G_k R_Ek^T s_k [counts] (steps 1-2)."""
+        """(n, 3) noiseless, unsaturated readings G_k R_Ek^T s_k h_k [counts] (steps 1-2) of
+        the load applied from rest (the loading branch, p_k = (1 - eta) c_k) at the reference
+        temperature (dT = 0); the sensor's state is not changed."""
         p, R = self._pose_arrays(p_tip, R_WE)
         self._shares(contacts, p, R, check_pose=True, vibration=False)
+        if self._nonlinear:
+            _response_kernel(
+                self._share, self._N_taxel, self.stiffening, self._eta, np.zeros(self._n), False,
+                self._ideal,
+            )  # fmt: skip
         return self._ideal.copy()
 
     def measure(
@@ -347,7 +468,13 @@ class XelaSensor:
         s = self.settings
         # validation and the deterministic part first: a bad input raises before any draw
         vibration = self._shares(contacts, p, R, check_pose=True, vibration=True)
-        # the random numbers, in the order of the model: slip vibration, drift, noise
+        if self._nonlinear:  # stiffening and hysteresis: the taxels' state moves on
+            _response_kernel(
+                self._share, self._N_taxel, self.stiffening, self._eta, self._play, True,
+                self._ideal,
+            )  # fmt: skip
+        # the random numbers, in the order of the model: slip vibration, drift, noise, then
+        # the temperature
         rng = self._rng
         if vibration:
             rng.standard_normal(out=self._z_slip)
@@ -362,6 +489,17 @@ class XelaSensor:
         noise = s.noise_std > 0.0
         if noise:
             rng.standard_normal(out=self._z_noise)
+        gain_factor = 1.0
+        temperature_offset = 0.0
+        if self._thermal:
+            if last is not None:
+                decay = math.exp(-max(t - last, 0.0) / s.temperature_time_constant)
+                step = s.temperature_std * math.sqrt(1.0 - decay * decay)
+                bound = _TEMPERATURE_BOUND * s.temperature_std
+                value = self._temperature * decay + step * rng.standard_normal()
+                self._temperature = min(max(value, -bound), bound)
+            gain_factor = 1.0 + s.gain_tempco * self._temperature
+            temperature_offset = self._temperature - self._temperature_tare
         counts = np.empty((self._n, 3))
         _sample_kernel(
             self._ideal,
@@ -377,6 +515,10 @@ class XelaSensor:
             noise,
             s.noise_std,
             self._z_noise,
+            self._thermal,
+            gain_factor,
+            self._tempco,
+            temperature_offset,
             s.full_scale,
             s.quantisation,
             counts,
@@ -708,6 +850,10 @@ def _sample_kernel(
     noise_on: bool,
     noise_std: float,
     z_noise: FloatArray,
+    thermal: bool,
+    gain_factor: float,
+    tempco: FloatArray,
+    temperature_offset: float,
     full_scale: float,
     quantisation: float,
     counts: FloatArray,
@@ -719,6 +865,8 @@ def _sample_kernel(
 
     * x = ideal_kj + shear_gain std_k z_slip_kj on the shear axes j = 0, 1 (``vibration``;
       ``std`` [N], ``shear_gain`` [counts/N]);
+    * with ``thermal``: x = gain_factor x + tempco_kj temperature_offset (gain_factor =
+      1 + kappa dT [-], ``tempco`` d_kj [counts/K], temperature_offset = dT - dT_tare [K]);
     * the drift random walk advances in place: b_kj += drift_step z_drift_kj
       (``drift_on``; ``drift_step`` = drift_std sqrt(dt) [counts]);
     * x += o_kj + b_kj (``offset``, ``drift``), then x += noise_std z_noise_kj (``noise_on``);
@@ -738,6 +886,8 @@ def _sample_kernel(
                     x += (std[k] * shear_gain) * z_slip[k, j]
                 else:
                     x += 0.0
+            if thermal:
+                x = gain_factor * x + tempco[k, j] * temperature_offset
             x += offset[k, j]
             x += drift[k, j]
             if noise_on:
@@ -749,3 +899,43 @@ def _sample_kernel(
             if quantisation > 0.0:
                 x = np.rint(x / quantisation) * quantisation
             counts[k, j] = x
+
+
+@kernel
+def _response_kernel(
+    share: FloatArray,
+    N: FloatArray,
+    beta: FloatArray,
+    eta: float,
+    play: FloatArray,
+    update: bool,
+    ideal: FloatArray,
+) -> None:
+    """Stiffening and hysteresis of the silicone (step 2 of the model), in place on the
+    linear readings ``ideal`` (n, 3) [counts].
+
+    Per taxel k, with the share ``share[k]`` [N] and the normal ``N[k]`` in {E}:
+    c = max(N_k . s_k, 0) [N]; the play operator p = clip(play_k, (1 - eta) c, (1 + eta) c)
+    [N] (stored back into ``play[k]`` when ``update``); the factor
+    h = (p / c) / (1 + beta_k p) (1 when c = 0) multiplies ``ideal[k]``.
+    """
+    n = share.shape[0]
+    for k in range(n):
+        c = N[k, 0] * share[k, 0] + N[k, 1] * share[k, 1] + N[k, 2] * share[k, 2]
+        if not c > 0.0:
+            c = 0.0
+        p = play[k]
+        lo = (1.0 - eta) * c
+        hi = (1.0 + eta) * c
+        if p < lo:
+            p = lo
+        elif p > hi:
+            p = hi
+        if update:
+            play[k] = p
+        h = 1.0
+        if c > 0.0:
+            h = (p / c) / (1.0 + beta[k] * p)
+        ideal[k, 0] *= h
+        ideal[k, 1] *= h
+        ideal[k, 2] *= h
