@@ -42,6 +42,7 @@ from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import matrix_to_rpy
 from qpfinger.tactile.contact_estimator import ContactEstimator
 from qpfinger.tactile.taxel_layout import TaxelLayout
+from qpfinger.tactile.taxel_region import TaxelRegion
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
 from qpfinger.types import FINGERS, ContactEstimate, ContactPoint, FloatArray
 
@@ -126,42 +127,6 @@ def _angle_deg(a: FloatArray, b: FloatArray) -> float:
     return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
 
 
-class _Region:
-    """The taxelised part of a fingertip: convex hull of the taxels in the chart (r phi, s)."""
-
-    def __init__(self, layout: TaxelLayout) -> None:
-        from scipy.spatial import ConvexHull
-
-        if layout.surface is None:
-            raise ValueError("the evaluation needs a layout with its fingertip surface")
-        self.surface = layout.surface
-        phi, s = self.surface.to_chart(layout.positions)
-        pts = np.column_stack([phi * self.surface.radius, s])
-        self._eq = ConvexHull(pts).equations
-        self.lo = pts.min(axis=0)
-        self.hi = pts.max(axis=0)
-
-    def contains(self, chart_pt: FloatArray) -> bool:
-        return bool(np.all(self._eq[:, :2] @ chart_pt + self._eq[:, 2] <= 1e-12))
-
-    def contains_point(self, p_E: FloatArray) -> bool:
-        phi, s = self.surface.to_chart(p_E)
-        return self.contains(np.array([phi[0] * self.surface.radius, s[0]]))
-
-    def draw(self, rng: np.random.Generator) -> tuple[float, float]:
-        """(phi, s) uniform by AREA on the surface inside the hull."""
-        r = self.surface.radius
-        s0, _ = self.surface.s_cylinder
-        while True:
-            c = rng.uniform(self.lo, self.hi)
-            if not self.contains(c):
-                continue
-            # chart to area: the circumferential length element is r sin(theta) dphi on the dome
-            density = math.sin(c[1] / r) if c[1] < s0 else 1.0
-            if rng.uniform() <= density:
-                return float(c[0] / r), float(c[1])
-
-
 def _place(
     shape: str,
     p: FloatArray,
@@ -210,7 +175,7 @@ def collect_samples(
     desc = HandDescription.load()
     hand = HandModel(desc)
     layouts = {f: TaxelLayout.load(f, description=desc) for f in cfg.fingers}
-    regions = {f: _Region(layouts[f]) for f in cfg.fingers}
+    regions = {f: TaxelRegion(layouts[f]) for f in cfg.fingers}
     rng = np.random.default_rng(cfg.seed)
     dt = 0.001
     n_settle = round(cfg.settle_s / dt)

@@ -98,6 +98,9 @@ class ObjectSpec:
         friction: sliding friction coefficient of the contact [-].
         fixed: True: welded to the world; False: a free body of ``mass`` [kg].
         mass: mass of a free object [kg].
+        force_torque: a fixed object only: mount it on a 6-axis force/torque sensor (MuJoCo
+            ``force`` and ``torque`` sensors at a site at the object's origin), read by
+            :meth:`World.mount_wrench`.
     """
 
     name: str = "object"
@@ -108,6 +111,7 @@ class ObjectSpec:
     friction: float = 0.8
     fixed: bool = True
     mass: float = 0.1
+    force_torque: bool = False
 
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
@@ -125,6 +129,10 @@ class ObjectSpec:
             )
         if self.mass <= 0:
             raise ConfigError(f"object {self.name!r}: mass must be > 0 [kg]")
+        if self.force_torque and not self.fixed:
+            raise ConfigError(
+                f"object {self.name!r}: a force/torque sensor needs a fixed (mounted) object"
+            )
 
 
 _SIZE_DOC = {
@@ -286,6 +294,17 @@ class World:
             mass=o.mass if not o.fixed else 0.0,
             rgba=[0.35, 0.55, 0.8, 1.0],
         )
+        if o.force_torque:
+            body.add_site(name=f"{o.name}_mount", pos=[0.0, 0.0, 0.0])
+            for kind in ("force", "torque"):
+                sensor = scene.add_sensor(name=f"{o.name}_{kind}")
+                sensor.type = (
+                    mujoco.mjtSensor.mjSENS_FORCE
+                    if kind == "force"
+                    else mujoco.mjtSensor.mjSENS_TORQUE
+                )
+                sensor.objtype = mujoco.mjtObj.mjOBJ_SITE
+                sensor.objname = f"{o.name}_mount"
 
     def _index(self) -> None:
         m = self.model
@@ -307,6 +326,15 @@ class World:
         self._geom_finger = {g: f for f, g in self.tip_geom.items()}
         self.object_geom = {o.name: m.geom(o.name).id for o in self.objects}
         self.object_body = {o.name: m.body(o.name).id for o in self.objects}
+        self._mount = {
+            o.name: (
+                m.site(f"{o.name}_mount").id,
+                int(m.sensor_adr[m.sensor(f"{o.name}_force").id]),
+                int(m.sensor_adr[m.sensor(f"{o.name}_torque").id]),
+            )
+            for o in self.objects
+            if o.force_torque
+        }
         self.hand_bodies = np.array(
             [b for b in range(1, m.nbody) if m.body(b).name.startswith(HAND_PREFIX)]
         )
@@ -543,6 +571,42 @@ class World:
         if not (0.0 < friction <= 5.0):
             raise InputError(f"friction must be in (0, 5], got {friction}")
         self.model.geom_friction[self.object_geom[name], 0] = friction
+
+    def move_object(self, name: str, position: FloatArray, R: FloatArray) -> None:
+        """Place a FIXED object at ``position`` [m] with rotation ``R`` (columns: its axes in
+        {W}); takes effect at the next step or :meth:`forward` (a rig re-using one world).
+
+        Raises:
+            UnknownNameError: no such object. InputError: a free object, or a bad pose.
+        """
+        if name not in self.object_body:
+            raise UnknownNameError("object", name, self.object_body)
+        spec = next(o for o in self.objects if o.name == name)
+        if not spec.fixed:
+            raise InputError(f"object {name!r} is free: move it through its joint, not its mount")
+        pos = require_finite("position", position, (3,))
+        rot = require_finite("R", R, (3, 3))
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=float).reshape(-1))
+        b = self.object_body[name]
+        self.model.body_pos[b] = pos
+        self.model.body_quat[b] = quat
+
+    def mount_wrench(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """Force [N] and torque [N m] that the MOUNT of a fixed object with a force/torque
+        sensor applies to it, in {W}, the torque about the object's origin (MuJoCo's
+        ``force``/``torque`` sensors, noiseless, of the last step). With nothing else on it,
+        the force is minus the force of the fingertip on the object.
+
+        Raises:
+            UnknownNameError: no object of that name has a force/torque sensor.
+        """
+        if name not in self._mount:
+            raise UnknownNameError("object with a force/torque sensor", name, self._mount)
+        site, a_f, a_t = self._mount[name]
+        d = self.data
+        R = d.site_xmat[site].reshape(3, 3)
+        return R @ d.sensordata[a_f : a_f + 3], R @ d.sensordata[a_t : a_t + 3]
 
     def push_object(self, name: str, force: FloatArray) -> None:
         """Apply an external force [N] at a free object's centre (fault injection: a bump).

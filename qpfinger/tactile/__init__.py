@@ -11,6 +11,7 @@ demand: it pulls in matplotlib).
 """
 
 from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.tactile.taxel_force_map import TaxelForceMap
 from qpfinger.tactile.taxel_layout import (
     CSV_COLUMNS,
     N_TAXELS,
@@ -20,6 +21,7 @@ from qpfinger.tactile.taxel_layout import (
     read_layout_csv,
     render_layout_csv,
 )
+from qpfinger.tactile.taxel_region import TaxelRegion
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
 
 __all__ = [
@@ -28,7 +30,9 @@ __all__ = [
     "CapsuleSurface",
     "ContactEstimator",
     "TactileSensorSettings",
+    "TaxelForceMap",
     "TaxelLayout",
+    "TaxelRegion",
     "XelaSensor",
     "generate_layout",
     "read_layout_csv",

@@ -28,7 +28,11 @@ Where and why this implementation departs from it:
   (error of c)/r. The mean normal is kept (and used without a surface) when the two differ
   by more than 60 deg.
 * Calibration: with ``gains`` (the taxels' counts per Newton) the readings are converted first,
-  f_k = G_k^-1 counts_k, so that a calibrated sensor gives Newtons.
+  f_k = G_k^-1 counts_k, so that a calibrated sensor gives Newtons; with a ``force_map`` (a
+  fitted calibration, :class:`~qpfinger.tactile.taxel_force_map.TaxelForceMap`) each active
+  taxel's share is its polynomial f_k = W_k phi(counts_k / scale). A map that gives a
+  non-finite share for a frame makes the estimate invalid ("calibration gave a non-finite
+  force"), never NaN.
 * The pseudo-force sums the ACTIVE taxels only: the readings of the untouched ones are their
   offset, drift and noise (about 16 counts in all for 30 taxels at the default settings),
   which would tilt a light contact's force by several degrees; the kernel tails they drop are
@@ -51,6 +55,7 @@ import numpy as np
 
 from qpfinger.exceptions import InputError, UnknownNameError
 from qpfinger.jit import kernel
+from qpfinger.tactile.taxel_force_map import TaxelForceMap, monomials_into, n_features
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import XelaSensor
 from qpfinger.types import FINGERS, ContactEstimate, FloatArray, TactileFrame
@@ -74,9 +79,11 @@ class ContactEstimator:
             ``valid = False`` [counts]; None disables the check. Default 5000, the sensor's.
         project_to_surface: move c onto the fingertip capsule and take the capsule's normal
             there (needs ``layout.surface``); False gives the paper's centroid and mean normal.
+        force_map: a fitted calibration's per-taxel map to Newtons (instead of ``gains``).
 
     Raises:
-        InputError: bad gains or thresholds.
+        InputError: bad gains, thresholds, or a force map of another finger or taxel count;
+            both ``gains`` and ``force_map``.
     """
 
     def __init__(
@@ -88,6 +95,7 @@ class ContactEstimator:
         min_total_signal: float = 50.0,
         full_scale: float | None = 5000.0,
         project_to_surface: bool = True,
+        force_map: TaxelForceMap | None = None,
     ) -> None:
         self.layout = layout
         self.finger = layout.finger
@@ -124,8 +132,17 @@ class ContactEstimator:
         self._gain_code = _RAW
         self._scale = 1.0
         self._gain_mode = "raw"
+        self._map_w: FloatArray = np.zeros((0, 3, 1))
+        self._map_degree = 0
+        self._map_inv_scale = 1.0
+        self._phi = np.empty(1)
+        self.force_map = force_map
+        if gains is not None and force_map is not None:
+            raise InputError("give calibration gains or a force map, not both")
         if gains is not None:
             self._set_gains(gains)
+        if force_map is not None:
+            self._set_force_map(force_map)
         surf = layout.surface
         self._capsule = (
             (surf.radius, surf.half_length, surf.centre_z) if surf is not None else (1.0, 0.0, 0.0)
@@ -184,6 +201,30 @@ class ContactEstimator:
             raise InputError(
                 f"calibration gains must be a scalar, ({n}, 3) or ({n}, 3, 3), got {g.shape}"
             )
+
+    def _set_force_map(self, force_map: TaxelForceMap) -> None:
+        if not isinstance(force_map, TaxelForceMap):
+            raise InputError(f"force_map must be a TaxelForceMap, got {type(force_map).__name__}")
+        if force_map.finger != self.finger:
+            raise InputError(
+                f"force map of finger {force_map.finger!r} given to the estimator of "
+                f"{self.finger!r}"
+            )
+        if force_map.n_taxels != self.n_taxels:
+            raise InputError(
+                f"force map of {force_map.n_taxels} taxels given to an estimator of {self.n_taxels}"
+            )
+        self._map_w = force_map.weights
+        self._map_degree = force_map.degree
+        self._map_inv_scale = 1.0 / force_map.scale
+        self._phi = np.empty(n_features(force_map.degree))
+        self._gain_code = _MAP
+        self._gain_mode = "map"
+
+    @property
+    def in_newtons(self) -> bool:
+        """Whether the estimates are in Newtons (gains or a force map), not raw counts."""
+        return self._gain_mode != "raw"
 
     def check_frame(self, frame: TactileFrame) -> FloatArray:
         """Validate a frame for this fingertip and return its counts as a float array.
@@ -258,6 +299,10 @@ class ContactEstimator:
             radius,
             half_length,
             centre_z,
+            self._map_w,
+            self._map_degree,
+            self._map_inv_scale,
+            self._phi,
             self._out,
         )
         if status != _VALID:
@@ -297,13 +342,16 @@ class ContactEstimator:
 
 
 # gain modes of the kernel
-_RAW, _DIAG, _MATRIX = 0, 1, 2
+_RAW, _DIAG, _MATRIX, _MAP = 0, 1, 2, 3
 # kernel status codes; the invalid reasons of the codes that return an estimate
-_VALID, _NOT_FINITE, _BAD_ROTATION, _SATURATED, _LITTLE_SIGNAL, _NO_NORMAL = range(6)
+_VALID, _NOT_FINITE, _BAD_ROTATION, _SATURATED, _LITTLE_SIGNAL, _NO_NORMAL, _MAP_NOT_FINITE = range(
+    7
+)
 _REASONS = {
     _SATURATED: "saturated",
     _LITTLE_SIGNAL: "too little signal",
     _NO_NORMAL: "no mean normal",
+    _MAP_NOT_FINITE: "calibration gave a non-finite force",
 }
 # output buffer: c (3), R_EC row-major (9), force_C (3), force_W (3), normal_W (3)
 _OUT_SIZE = 21
@@ -350,6 +398,10 @@ def _estimate_kernel(
     radius: float,
     half_length: float,
     centre_z: float,
+    map_w: FloatArray,
+    map_degree: int,
+    map_inv_scale: float,
+    phi: FloatArray,
     out: FloatArray,
 ) -> tuple[int, int, float]:
     """The arithmetic of :meth:`ContactEstimator.estimate` on one frame.
@@ -360,7 +412,10 @@ def _estimate_kernel(
       position [m], normal z_k and x axis of the taxel in {E}, and the rotation R_Ek.
     * ``gain_code``: 0 raw counts (f_k = counts_k; a scalar gain is applied through
       ``scale`` only), 1 per-axis ``inv_gain[k, i]`` = 1/g_ki (f_ki = counts_ki / g_ki),
-      2 matrices ``inv_gain[k]`` = G_k^-1 row-major (f_k = G_k^-1 counts_k) [N/count].
+      2 matrices ``inv_gain[k]`` = G_k^-1 row-major (f_k = G_k^-1 counts_k) [N/count],
+      3 a force map: f_k = ``map_w[k]`` phi(counts_k ``map_inv_scale``), phi the monomials of
+      degree <= ``map_degree`` (:func:`~qpfinger.tactile.taxel_force_map.monomials_into`,
+      into the work buffer ``phi``), for the active taxels only.
     * ``scale``: factor of the force and total signal (1/g of a scalar gain, else 1).
     * ``R_WE`` (3, 3); ``thr2``: squared activity threshold [counts^2]; ``full_scale``
       [counts] (inf: no saturation check); ``min_active`` [-], ``min_total`` [counts];
@@ -383,13 +438,16 @@ def _estimate_kernel(
         holds c, R_EC (row-major), force_C, force_W, normal_W; 1: W not finite (NaN or Inf
         counts, or an overflow; total 0); 2: R_WE not finite; 3: a |count| >= full_scale;
         4: fewer than ``min_active`` active taxels or a raw total below ``min_total``;
-        5: the weighted normals cancel. ``out`` is left unchanged unless valid.
+        5: the weighted normals cancel; 6: the force map gave a non-finite share for an
+        active taxel (finite counts). ``out`` is left unchanged unless valid.
     """
     n = counts.shape[0]
     n_active = 0
     W = 0.0
     raw_total = 0.0
     peak = 0.0  # max |count|
+    map_bad = False
+    nf = map_w.shape[2]
     sx = sy = sz = nx = ny = nz = ox = oy = oz = 0.0
     fx = fy = fz = 0.0
     for k in range(n):
@@ -400,7 +458,24 @@ def _estimate_kernel(
             a = 1.0
             n_active += 1
         peak = max(peak, abs(c0), abs(c1), abs(c2))
-        if gain_code == 1:
+        if gain_code == 3:
+            if a == 0.0:  # not evaluated; NaN or Inf counts still make W NaN
+                f0, f1, f2 = 0.0 * c0, 0.0 * c1, 0.0 * c2
+            else:
+                monomials_into(
+                    c0 * map_inv_scale, c1 * map_inv_scale, c2 * map_inv_scale, map_degree, phi
+                )
+                f0 = f1 = f2 = 0.0
+                for j in range(nf):
+                    f0 += map_w[k, 0, j] * phi[j]
+                    f1 += map_w[k, 1, j] * phi[j]
+                    f2 += map_w[k, 2, j] * phi[j]
+                # a non-finite share, or one whose norm overflows (finite counts only: NaN
+                # or Inf counts are the frame's fault, reported below)
+                if not math.isfinite(f0 * f0 + f1 * f1 + f2 * f2) and math.isfinite(raw2):
+                    map_bad = True
+                    f0 = f1 = f2 = 0.0
+        elif gain_code == 1:
             f0 = c0 * inv_gain[k, 0]
             f1 = c1 * inv_gain[k, 1]
             f2 = c2 * inv_gain[k, 2]
@@ -436,6 +511,8 @@ def _estimate_kernel(
         r_sum += R_WE[i, 0] + R_WE[i, 1] + R_WE[i, 2]
     if not math.isfinite(r_sum):
         return 2, n_active, 0.0
+    if map_bad:
+        return 6, n_active, 0.0
     total = W * scale
     if peak >= full_scale:
         return 3, n_active, total
