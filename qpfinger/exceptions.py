@@ -64,6 +64,12 @@ class NoSolutionFound(SolverError):
         super().__init__(f"QP solver {solver!r} found no solution (status: {status})")
 
 
+class CalibrationError(QPFingerError, ValueError):
+    """A tactile calibration cannot be used or made: a calibration file of another format,
+    finger or taxel count, or a calibration data set too poor to fit (too few contacts,
+    degenerate force directions or magnitudes)."""
+
+
 class EpisodeError(QPFingerError):
     """An episode could not be run (bad scenario/controller pairing, simulator failure)."""
 
