@@ -80,6 +80,12 @@ def _register_stability(sub: argparse._SubParsersAction) -> None:
     register(sub)
 
 
+def _register_calibrate(sub: argparse._SubParsersAction) -> None:
+    from qpfinger.experiments.calibration_cli import register
+
+    register(sub)
+
+
 def _register_bench(sub: argparse._SubParsersAction) -> None:
     from qpfinger.experiments.benchmark import register
 
@@ -90,6 +96,7 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_experiments,
     _register_tactile,
     _register_stability,
+    _register_calibrate,
     _register_bench,
 ]
 

@@ -3,6 +3,7 @@ faults, seed), as validated TOML data. Consumed by ``simulation/`` (and by the s
 ``experiments/``); it depends on the core only."""
 
 from qpfinger.scenario.schema import (
+    CALIBRATION_MODES,
     ApproachConfig,
     ControlConfig,
     FaultsConfig,
@@ -19,6 +20,7 @@ from qpfinger.scenario.schema import (
 )
 
 __all__ = [
+    "CALIBRATION_MODES",
     "ApproachConfig",
     "ControlConfig",
     "FaultsConfig",

@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from qpfinger.exceptions import ConfigError
 
@@ -80,13 +87,74 @@ class TargetConfig(_Strict):
     normal_force: float = Field(0.5, gt=0.0, le=3.0)  # [N] desired normal force
 
 
+CALIBRATION_MODES: tuple[str, ...] = ("none", "ideal", "reference", "in_situ")
+"""The named values of ``[sensor] calibration`` (any other value is a calibration file)."""
+
+
 class SensorConfig(_Strict):
-    """The simulated Xela fingertip."""
+    """The simulated Xela fingertip and how its counts are read.
+
+    ``calibration``: ``"none"`` (raw counts, the paper's pseudo-force), ``"ideal"`` (an ideal
+    sensor: unit isotropic gains, linear, Newtons; the oracle), ``"reference"`` or
+    ``"in_situ"`` (the uncalibrated sensor read through a calibration fitted once for it, on
+    the calibration rig with a reference force/torque sensor or from the hand's own torques,
+    and cached), or the path of a calibration file (``qpfinger calibrate fit``). The old key
+    ``calibrated = true | false`` is still accepted for ``"ideal"`` | ``"none"``.
+    """
 
     rate_hz: float = Field(150.0, gt=0.0, le=1000.0)
     latency_s: float = Field(0.005, ge=0.0, le=0.2)
     noise_scale: float = Field(1.0, ge=0.0, le=20.0)  # x the default noise
-    calibrated: bool = False
+    calibration: str = "none"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _calibrated_alias(cls, data: Any) -> Any:
+        return _calibration_alias(data)
+
+    @field_validator("calibration")
+    @classmethod
+    def _known_mode_or_file(cls, v: str) -> str:
+        if v in CALIBRATION_MODES:
+            return v
+        if not v.strip():
+            raise ValueError(f"calibration must be one of {', '.join(CALIBRATION_MODES)} or a file")
+        if not Path(v).expanduser().is_file():
+            raise ValueError(
+                f"calibration {v!r} is neither one of {', '.join(CALIBRATION_MODES)} nor an "
+                "existing calibration file"
+            )
+        return v
+
+    @property
+    def calibrated(self) -> bool:
+        """True for the ideal sensor (``calibration = "ideal"``): the meaning of the old
+        ``calibrated`` key (the simulated sensor has unit gains)."""
+        return self.calibration == "ideal"
+
+    @property
+    def in_newtons(self) -> bool:
+        """Whether the estimator reads Newtons (any calibration but ``"none"``)."""
+        return self.calibration != "none"
+
+
+def _calibration_alias(data: Any) -> Any:
+    """A ``[sensor]`` table with the old key ``calibrated`` rewritten as ``calibration``
+    (true: "ideal", false: "none"); both keys in one table must agree."""
+    if not isinstance(data, dict) or "calibrated" not in data:
+        return data
+    out = dict(data)
+    old = out.pop("calibrated")
+    if not isinstance(old, bool):
+        raise ValueError(f"calibrated must be true or false, got {old!r}")
+    mode = "ideal" if old else "none"
+    if "calibration" in out and out["calibration"] != mode:
+        raise ValueError(
+            f"calibrated = {str(old).lower()} (the old key, meaning calibration = {mode!r}) "
+            f"contradicts calibration = {out['calibration']!r}: give calibration only"
+        )
+    out["calibration"] = mode
+    return out
 
 
 class MismatchConfig(_Strict):
@@ -202,6 +270,16 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _sensor_alias(table: Any, where: str) -> Any:
+    """``table`` with its ``sensor`` sub-table's old ``calibrated`` key rewritten."""
+    if not (isinstance(table, dict) and isinstance(table.get("sensor"), dict)):
+        return table
+    try:
+        return {**table, "sensor": _calibration_alias(table["sensor"])}
+    except ValueError as exc:
+        raise ConfigError(f"{where}: sensor: {exc}") from None
+
+
 def parse_suite(data: dict[str, Any], name: str = "suite", path: str = "") -> Suite:
     """Validate a suite from a TOML-like dict (``[defaults]`` + ``[[scenario]]``)."""
     unknown = set(data) - {"name", "description", "defaults", "scenario"}
@@ -213,14 +291,17 @@ def parse_suite(data: dict[str, Any], name: str = "suite", path: str = "") -> Su
     raw = data.get("scenario")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{path or name}: a suite needs at least one [[scenario]] table")
-    defaults = data.get("defaults", {})
+    defaults = _sensor_alias(data.get("defaults", {}), f"{path or name}, defaults")
     scenarios = []
     for i, s in enumerate(raw):
+        label = s.get("name", f"#{i + 1}") if isinstance(s, dict) else f"#{i + 1}"
+        # the old sensor key per table, before merging: a scenario's calibration overrides
+        # a default's calibrated and the other way round
+        s = _sensor_alias(s, f"{path or name}, scenario {label}")
         merged = _merge(defaults, s)
         try:
             scenarios.append(Scenario.model_validate(merged))
         except ValidationError as exc:
-            label = s.get("name", f"#{i + 1}") if isinstance(s, dict) else f"#{i + 1}"
             raise _explain(exc, f"{path or name}, scenario {label}") from None
     names = [s.name for s in scenarios]
     dup = sorted({n for n in names if names.count(n) > 1})

@@ -771,16 +771,31 @@ class ReplayedFrames:
 
 
 def replay_frames(
-    recording: RigRecording, sensor: TactileSensorSettings, layout: TaxelLayout | None = None
+    recording: RigRecording,
+    sensor: TactileSensorSettings | XelaSensor,
+    layout: TaxelLayout | None = None,
+    time_offset: float = 0.0,
 ) -> ReplayedFrames:
     """Feed a recording to a simulated uSkin in time order (every state of the sampling grid,
     as a live sensor sees them; tared at the recording's tare states, unloaded, before each
     spot) and keep the frames of the quasi-static samples, with their raw-count contact
-    estimates."""
-    lay = layout or TaxelLayout.load(recording.finger)
+    estimates.
+
+    Args:
+        recording: the rig's recording.
+        sensor: a sensor's settings (a new sensor), or a sensor to continue (its state,
+            temperature and drift run on: a calibration session, then the use).
+        layout: the fingertip's layout (default: the bundled one; with a sensor, its own).
+        time_offset: added to the recording's times [s] (after the sensor's last sample).
+    """
+    if isinstance(sensor, XelaSensor):
+        xs = sensor
+        lay = xs.layout
+    else:
+        lay = layout or TaxelLayout.load(recording.finger)
+        xs = XelaSensor(lay, sensor)
     if lay.finger != recording.finger:
-        raise ConfigError(f"layout of {lay.finger} given for a recording of {recording.finger}")
-    xs = XelaSensor(lay, sensor)
+        raise ConfigError(f"sensor of {lay.finger} given for a recording of {recording.finger}")
     est = ContactEstimator(lay, full_scale=xs.settings.full_scale)
     n = lay.n_taxels
     N = recording.n_samples
@@ -794,7 +809,10 @@ def replay_frames(
     tare[recording.tare_state] = True
     for i in range(len(recording.t)):
         frame = xs.measure(
-            float(recording.t[i]), recording.contacts(i), recording.p_tip[i], recording.R_WE[i]
+            time_offset + float(recording.t[i]),
+            recording.contacts(i),
+            recording.p_tip[i],
+            recording.R_WE[i],
         )
         if tare[i]:  # unloaded: zero the baseline, as the rig does before each press
             xs.tare()
@@ -810,16 +828,20 @@ def replay_frames(
 
 
 def replay(
-    recording: RigRecording, sensor: TactileSensorSettings, layout: TaxelLayout | None = None
+    recording: RigRecording,
+    sensor: TactileSensorSettings | XelaSensor,
+    layout: TaxelLayout | None = None,
 ) -> CalibrationDataset:
     """The calibration data set of one sensor from a rig recording: counts of the
     quasi-static samples, the F/T reading in {E} (the reference), q, tau and the raw-count
-    contact estimate (what an in-situ calibration uses)."""
+    contact estimate (what an in-situ calibration uses). ``sensor``: settings (a new
+    sensor) or a sensor (it runs on; see :func:`replay_frames`)."""
     fr = replay_frames(recording, sensor, layout)
     R = recording.R_WE[recording.sample_state]
     force_E = np.einsum("nji,nj->ni", R, recording.ft_force_W)
+    settings = sensor.settings if isinstance(sensor, XelaSensor) else sensor
     meta = {
-        "sensor": asdict(sensor),
+        "sensor": asdict(settings),
         "recording": recording.metadata,
     }
     return CalibrationDataset(
