@@ -27,7 +27,8 @@ from qpfinger.experiments.tsid_peer import (
 )
 
 REQUIRED_STAGES = (
-    "tactile_sensor", "contact_estimation", "stability", "qp_assembly", "qp_solve_fast",
+    "tactile_sensor", "contact_estimation", "contact_estimation_calibrated", "stability",
+    "qp_assembly", "qp_solve_fast",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline",
 )  # fmt: skip

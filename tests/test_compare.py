@@ -42,6 +42,7 @@ EPISODE_KEYS = {
     "finger",
     "feasible",
     "calibrated",
+    "calibration",
     "success",
     "theta_meas_final_rad",
     "theta_true_final_rad",

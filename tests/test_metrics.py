@@ -79,6 +79,23 @@ def test_calibrated_episode_also_needs_the_true_angle() -> None:
     assert not m.success and "calibrated" in m.failure_reason
 
 
+@pytest.mark.parametrize("mode", ["reference", "in_situ", "my_calibration.json"])
+def test_any_calibration_is_judged_on_the_true_angle(mode: str) -> None:
+    """A fitted (or file) calibration is judged on theta_true like the ideal sensor; the
+    metrics carry the mode and keep the boolean."""
+    meas = np.full(400, 0.01)
+    true = np.full(400, 0.2)
+    log = _log(theta_meas_ref=meas, theta_true_ref=true)
+    log.meta["scenario"]["sensor"] = {"calibration": mode}
+    m = episode_metrics(log)
+    assert not m.success and "theta_true_final" in m.failure_reason
+    assert m.calibrated and m.calibration == mode
+    assert m.to_json()["calibration"] == mode
+    log.meta["scenario"]["sensor"] = {"calibration": "none"}
+    m = episode_metrics(log)
+    assert m.success and not m.calibrated and m.calibration == "none"
+
+
 def test_reference_direction_is_the_cone_boundary_when_infeasible() -> None:
     n = np.array([0.0, 0.0, 1.0])
     inside = np.array([np.sin(0.3), 0.0, np.cos(0.3)])

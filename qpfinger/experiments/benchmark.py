@@ -12,6 +12,9 @@ Stages (``result["stages"]``):
   contact, 30 taxels): the cost at every tactile sample (150 Hz).
 * ``contact_estimation``: :meth:`ContactEstimator.estimate` of one frame (raw counts, the
   suite's default uncalibrated sensor).
+* ``contact_estimation_calibrated``: the same frame through a calibration (a per-taxel map of
+  the default degree 2, :class:`~qpfinger.tactile.TaxelForceMap`, its linear weights the
+  sensor's inverse gains: the cost does not depend on the weights' values), forces in N.
 * ``stability``: :meth:`StabilityClassifier.update` with a NEW frame (window, features,
   logistic regression).
 * ``qp_assembly``: :func:`~qpfinger.control.qp.assemble` of the ``qp_direction`` recipe
@@ -74,6 +77,9 @@ BASELINE_RECIPE = "paper_proportional.toml"
 
 TARGETS: dict[str, tuple[str, str, float]] = {
     "control_tick_qp median <= 100 us": ("stages.control_tick_qp.median_us", "<=", 100.0),
+    "contact_estimation_calibrated median <= 20 us": (
+        "stages.contact_estimation_calibrated.median_us", "<=", 20.0,
+    ),
     "control_tick_qp p99 <= 300 us": ("stages.control_tick_qp.p99_us", "<=", 300.0),
     "qp_fast_vs_qpsolvers_proxqp >= 5": ("ratios.qp_fast_vs_qpsolvers_proxqp", ">=", 5.0),
     "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
@@ -233,6 +239,19 @@ def bench_tactile(settings: BenchSettings, layout: Any = None) -> dict[str, dict
         raise QPFingerError("benchmark frame gave an invalid contact estimate")
     out["contact_estimation"] = summary(
         time_calls(lambda k: estimator.estimate(frame, R), settings.samples, settings.warmup)
+    )
+    from qpfinger.tactile.taxel_force_map import TaxelForceMap, n_features
+
+    degree, scale = 2, 1000.0
+    weights = np.zeros((layout.n_taxels, 3, n_features(degree)))
+    weights[:, :, 1:4] = np.linalg.inv(sensor.gain_matrices) * scale
+    calibrated = ContactEstimator(
+        layout, force_map=TaxelForceMap(layout.finger, weights, degree, scale)
+    )
+    if not calibrated.estimate(frame, R).valid:  # pragma: no cover - a broken force map
+        raise QPFingerError("benchmark frame gave an invalid calibrated contact estimate")
+    out["contact_estimation_calibrated"] = summary(
+        time_calls(lambda k: calibrated.estimate(frame, R), settings.samples, settings.warmup)
     )
     return out
 
@@ -858,7 +877,8 @@ def run_benchmarks(
     say("control ticks (replay)")
     tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
     stages.update(tick_stages)
-    order = ["tactile_sensor", "contact_estimation", "stability", "qp_assembly", "qp_solve_fast",
+    order = ["tactile_sensor", "contact_estimation", "contact_estimation_calibrated",
+             "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
              "control_tick_baseline"]  # fmt: skip
     result["stages"] = {k: stages[k] for k in order} | {

@@ -73,7 +73,8 @@ def run_job(
         "scenario": job.scenario.name,
         "formulation": job.formulation,
         "finger": job.scenario.finger,
-        "calibrated": job.scenario.sensor.calibrated,
+        "calibrated": job.scenario.sensor.in_newtons,
+        "calibration": job.scenario.sensor.calibration,
     }
     try:
         controller = build_controller(job.recipe)
@@ -190,6 +191,7 @@ EPISODE_KEYS = (
     "finger",
     "feasible",
     "calibrated",
+    "calibration",
     "success",
     "theta_meas_final_rad",
     "theta_true_final_rad",

@@ -3,7 +3,10 @@
 The direction phase starts when the controller first enters it (phase 1) and runs to the end.
 Final angles are means over the last 0.5 s (``FINAL_WINDOW``). Both angles are reported:
 from the pseudo-force (what the controller sees, what the paper plots) and from the true
-contact force MuJoCo knows.
+contact force MuJoCo knows. Wherever the sensor is calibrated in any way (``[sensor]
+calibration`` other than "none": the ideal sensor, a fitted or a file calibration), success
+also needs theta_true within the bound; ``calibrated`` is that boolean and ``calibration``
+the mode.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class EpisodeMetrics:
     tick_us_median: float
     tick_us_p99: float
     failure_reason: str = ""
+    calibration: str = "none"
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -55,6 +59,14 @@ class EpisodeMetrics:
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in asdict(self).items()
         }
+
+
+def sensor_calibration(sensor: dict[str, Any]) -> str:
+    """The calibration mode of a logged scenario's ``sensor`` table (logs written before the
+    ``calibration`` key have ``calibrated``: true is "ideal", false "none")."""
+    if "calibration" in sensor:
+        return str(sensor["calibration"])
+    return "ideal" if sensor.get("calibrated") else "none"
 
 
 def _count_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
@@ -126,7 +138,8 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     friction_ratio = float(np.max(ratio[sel])) if np.any(sel) else float("nan")
     counts = meta.get("counts", {})
     warnings = int(sum(meta.get("mujoco_warnings", {}).values()))
-    calibrated = bool(sc["sensor"]["calibrated"])
+    calibration = sensor_calibration(sc["sensor"])
+    calibrated = calibration != "none"
     reasons = []
     if not reached:
         reasons.append("never reached the direction phase")
@@ -137,7 +150,9 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     if not (theta_meas <= SUCCESS_ANGLE):
         reasons.append(f"theta_meas_final {theta_meas:.3f} rad > {SUCCESS_ANGLE}")
     if calibrated and not (theta_true <= SUCCESS_ANGLE):
-        reasons.append(f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated)")
+        reasons.append(
+            f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated: {calibration})"
+        )
     if warnings:
         reasons.append(f"MuJoCo warnings {meta.get('mujoco_warnings')}")
     if counts.get("nonfinite_commands", 0):
@@ -166,4 +181,5 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         tick_us_median=float(np.median(tick)) if tick.size else float("nan"),
         tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
         failure_reason="; ".join(reasons),
+        calibration=calibration,
     )

@@ -64,7 +64,7 @@ def episodes_table_md(episodes: Sequence[dict[str, Any]]) -> str:
         "formulation",
         "finger",
         "feasible",
-        "calibrated",
+        "calibration",
         "success",
         "theta_meas_final_rad",
         "theta_true_final_rad",
