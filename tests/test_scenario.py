@@ -142,3 +142,48 @@ def test_shipped_files_by_bare_name() -> None:
 
     assert load_suite("default").get("index_flat_pad").finger == "index"
     assert build_controller("qp_no_pivot").name == "qp_no_pivot"
+
+
+@pytest.mark.parametrize("mode", ["none", "ideal", "reference", "in_situ"])
+def test_sensor_calibration_modes(mode: str) -> None:
+    sc = parse_suite(_suite(sensor={"calibration": mode})).scenarios[0]
+    assert sc.sensor.calibration == mode
+    assert sc.sensor.calibrated == (mode == "ideal")  # the old meaning: the ideal sensor
+    assert sc.sensor.in_newtons == (mode != "none")
+    assert sc.model_dump()["sensor"]["calibration"] == mode
+    assert parse_suite(_suite()).scenarios[0].sensor.calibration == "none"
+
+
+def test_sensor_calibration_file_and_bad_values(tmp_path: Path) -> None:
+    f = tmp_path / "cal.json"
+    f.write_text("{}")
+    assert parse_suite(_suite(sensor={"calibration": str(f)})).scenarios[0].sensor.calibration == (
+        str(f)
+    )
+    with pytest.raises(ConfigError, match="none, ideal, reference, in_situ nor an existing"):
+        parse_suite(_suite(sensor={"calibration": "refrence"}))
+    with pytest.raises(ConfigError, match="contradicts calibration = 'reference'"):
+        parse_suite(_suite(sensor={"calibrated": True, "calibration": "reference"}))
+    with pytest.raises(ConfigError, match="true or false"):
+        parse_suite(_suite(sensor={"calibrated": "yes"}))
+
+
+def test_the_old_calibrated_key_is_an_alias_per_table() -> None:
+    """calibrated = true | false still reads as "ideal" | "none"; a scenario's key overrides
+    the defaults' whichever of the two each uses."""
+    assert parse_suite(_suite(sensor={"calibrated": True})).scenarios[0].sensor.calibration == (
+        "ideal"
+    )
+    over = parse_suite(
+        {"defaults": {"sensor": {"calibrated": False}}, **_suite(sensor={"calibration": "in_situ"})}
+    )
+    assert over.scenarios[0].sensor.calibration == "in_situ"
+    back = parse_suite(
+        {
+            "defaults": {"sensor": {"calibration": "reference"}},
+            **_suite(sensor={"calibrated": True}),
+        }
+    )
+    assert back.scenarios[0].sensor.calibration == "ideal"
+    shipped = load_suite("default.toml")
+    assert {s.sensor.calibration for s in shipped.scenarios} == {"none", "ideal"}

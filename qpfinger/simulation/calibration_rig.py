@@ -226,6 +226,7 @@ class RigRecording:
         spot: (N,) spot of each sample; branch: (N,) +1 loading, -1 unloading, 0 neither.
         slip: (N,) largest sliding speed of the fingertip's contacts [m/s].
         other_contacts: (N,) whether the object also touched another finger [bool].
+        object_name: (N,) the object pressed at each sample.
         metadata: settings that made it.
     """
 
@@ -249,6 +250,7 @@ class RigRecording:
     branch: np.ndarray
     slip: FloatArray
     other_contacts: np.ndarray
+    object_name: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
 
     _ARRAYS = (
@@ -271,6 +273,7 @@ class RigRecording:
         "branch",
         "slip",
         "other_contacts",
+        "object_name",
     )
 
     @property
@@ -355,6 +358,7 @@ class _Recorder:
                 "branch",
                 "slip",
                 "other_contacts",
+                "object_name",
             )
         }
 
@@ -400,6 +404,7 @@ class _Recorder:
             branch=np.array(s["branch"], dtype=np.int8),
             slip=np.array(s["slip"], dtype=np.float64),
             other_contacts=np.array(s["other_contacts"], dtype=bool),
+            object_name=np.array(s["object_name"], dtype=str),
             metadata=metadata,
         )
 
@@ -600,6 +605,7 @@ class _Press:
             branch=branch,
             slip=max((c.slip_speed for c in cs), default=0.0),
             other_contacts=others,
+            object_name=obj,
         )
 
 
