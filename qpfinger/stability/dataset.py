@@ -18,7 +18,8 @@ one joint direction that a point contact does not hold. The commanded force is
 f_cmd = f_n n + rho f_n t, n the ground-truth contact normal (into the object), t a tangent
 direction fixed per segment, f_n and the tangential ratio rho piecewise linear in time.
 
-Phases: approach (f_n = 0.2-0.4 N) until first contact; a stable hold at 0.3-2 N with one or
+Phases: approach (f_n = 0.2-0.4 N) until first contact; a stable hold at 0.2-3 N
+(``hold_force_range``: the normal forces a scenario may ask for) with one or
 two ramps of f_n and rho (|rho| <= 0.5 mu: inside the friction cone, away from the faster creep
 near its edge) for 0.3-0.8 s; then one event:
 
@@ -137,6 +138,8 @@ class GeneratorSettings:
         heldout_friction: friction band [lo, hi) whose episodes are held out of training [-].
         noise_levels: white-noise standard deviations of the sensor, uniform choice [counts];
             offset and drift scale with it (x1.5 and x0.5).
+        hold_force_range: normal force at the hold's key points, uniform [N]. 0.2-3 N: the
+            whole range of the scenario schema's ``target.normal_force``.
         event_weights: relative frequency of each event of :data:`EVENTS`.
         physics_timestep: [s].
         max_duration: longest episode [s].
@@ -158,6 +161,7 @@ class GeneratorSettings:
     heldout_shapes: tuple[str, ...] = ("capsule",)
     heldout_friction: tuple[float, float] = (0.6, 0.75)
     noise_levels: tuple[float, ...] = (1.0, 2.0, 4.0)
+    hold_force_range: tuple[float, float] = (0.2, 3.0)
     event_weights: tuple[float, ...] = (0.2, 0.3, 0.15, 0.2, 0.15)
     physics_timestep: float = 0.001
     max_duration: float = 2.0
@@ -188,6 +192,11 @@ class GeneratorSettings:
         ):
             raise ConfigError(
                 f"event_weights takes {len(EVENTS)} non-negative weights ({', '.join(EVENTS)})"
+            )
+        f_lo, f_hi = self.hold_force_range
+        if not (0.0 < f_lo <= f_hi <= 5.0):
+            raise ConfigError(
+                f"hold_force_range must satisfy 0 < lo <= hi <= 5 N, got {self.hold_force_range}"
             )
         if not self.noise_levels or min(self.noise_levels) < 0:
             raise ConfigError("noise_levels must be a non-empty list of values >= 0 [counts]")
@@ -302,7 +311,7 @@ def draw_episode(settings: GeneratorSettings, episode_id: int, seed: int) -> Epi
     w = np.asarray(settings.event_weights, dtype=float)
     event = str(rng.choice(list(EVENTS), p=w / w.sum()))
     n_keys = int(rng.integers(2, 4))
-    keys_fn = tuple(float(x) for x in rng.uniform(0.3, 2.0, n_keys))
+    keys_fn = tuple(float(x) for x in rng.uniform(*settings.hold_force_range, n_keys))
     keys_rho = tuple(float(x) for x in rng.uniform(0.0, 0.5, n_keys))
     if event in ("friction_drop", "unload"):  # a tangential load that the event can release
         keys_rho = (*keys_rho[:-1], float(rng.uniform(0.3, 0.5)))
