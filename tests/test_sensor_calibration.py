@@ -56,7 +56,7 @@ def test_reference_and_in_situ_are_fitted_once_and_cached(
     layout: TaxelLayout, hand_model: HandModel, tmp_path: Path
 ) -> None:
     """The first call fits (on the rig) and writes the cache; the next reads it; another seed
-    is another calibration; rate and latency do not change it. The cache is the session's
+    is another calibration; rate and latency do not change it. The cache is the test run's
     folder (QPFINGER_CACHE_DIR), not the package folder."""
     assert str(cache_dir()) == os.environ["QPFINGER_CACHE_DIR"]
     s = TactileSensorSettings(seed=7)

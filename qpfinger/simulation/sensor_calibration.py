@@ -20,7 +20,8 @@ the sensor) as npz recordings, in the user cache folder: ``$QPFINGER_CACHE_DIR``
 ``$XDG_CACHE_HOME/qpfinger``, else ``~/.cache/qpfinger`` (never the package folder, which may
 be read-only). A calibration's key hashes the finger, the sensor settings that shape its
 counts (all but ``rate_hz`` and ``latency_s``: a sensor is calibrated once and read at any
-rate), the rig and fit settings, the calibration source and the qpfinger version. The first
+rate), the rig and fit settings, the calibration source, the qpfinger version and the source
+of the modules that make it. The first
 calibration of a finger records the rig (about 4 s), each further one replays and fits (about
 1-2 s). Files are written atomically: parallel episodes may fit the same calibration at once.
 """
@@ -28,6 +29,7 @@ calibration of a finger records the rig (about 4 s), each further one replays an
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -70,7 +72,34 @@ def sensor_is_ideal(mode: str) -> bool:
 
 
 def _digest(payload: dict[str, object]) -> str:
+    payload = {**payload, "code": _code_digest()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
+
+
+@functools.cache
+def _code_digest() -> str:
+    """A hash of the source of the modules that make a calibration (sensor model, rig, map,
+    fit, in-situ estimate): a cache entry of another code version is never reused, even
+    between two releases."""
+    import qpfinger.calibration.fit
+    import qpfinger.calibration.in_situ
+    import qpfinger.simulation.calibration_rig
+    import qpfinger.tactile.taxel_force_map
+    import qpfinger.tactile.xela_sensor
+
+    h = hashlib.sha256()
+    for mod in (
+        qpfinger.tactile.xela_sensor,
+        qpfinger.tactile.taxel_force_map,
+        qpfinger.simulation.calibration_rig,
+        qpfinger.calibration.fit,
+        qpfinger.calibration.in_situ,
+    ):
+        path = getattr(mod, "__file__", None)
+        if path:
+            with contextlib.suppress(OSError):
+                h.update(Path(path).read_bytes())
+    return h.hexdigest()[:16]
 
 
 def rig_recording(
