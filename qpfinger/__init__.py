@@ -25,6 +25,7 @@ import importlib
 from typing import Any
 
 from qpfinger.exceptions import (
+    CalibrationError,
     ConfigError,
     DataFileError,
     EpisodeError,
@@ -52,6 +53,7 @@ _LAZY: dict[str, str] = {
 """Public name -> the module that defines it (imported on first access)."""
 
 __all__ = [
+    "CalibrationError",
     "ConfigError",
     "DataFileError",
     "EpisodeError",

@@ -82,7 +82,11 @@ def _register_stability(sub: argparse._SubParsersAction) -> None:
 
 
 def _register_sweep(sub: argparse._SubParsersAction) -> None:
-    from qpfinger.experiments.sweep_cli import register
+    pass
+
+
+def _register_calibrate(sub: argparse._SubParsersAction) -> None:
+    from qpfinger.experiments.calibration_cli import register
 
     register(sub)
 
@@ -98,6 +102,7 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_tactile,
     _register_stability,
     _register_sweep,
+    _register_calibrate,
     _register_bench,
 ]
 

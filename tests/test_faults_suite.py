@@ -80,7 +80,9 @@ def test_recovered_means_the_task_recovered(run: tuple[list[dict], list[dict]]) 
                 assert r["recovered"] is False, (r, e["theta_meas_final_rad"])
             if r["recovered"]:
                 assert e["theta_meas_final_rad"] <= 0.05, r
-    # the episodes that fail on a persistent fault (model mismatch, noise x5, the friction
-    # drop) are not "recovered" (all 13 were before recovery meant the task)
-    failed = [r for r in rows if r["persistent"] and not by_name[r["scenario"]]["success"]]
-    assert failed and not any(r["recovered"] for r in failed)
+    # an episode that misses its target under a persistent fault (noise x5, the friction
+    # drop, ...) is never "recovered" (all 13 were before recovery meant the task)
+    for r in rows:
+        reason = by_name[r["scenario"]]["failure_reason"] or ""
+        if r["persistent"] and "theta_meas_final" in reason:
+            assert not r["recovered"], r

@@ -139,7 +139,7 @@ def test_shipped_sweeps_expand(name: str) -> None:
         rate = [x.sensor.rate_hz for x in sc]
         assert min(rate) >= 100 and max(rate) <= 1000
         assert max(x.sensor.latency_s for x in sc) <= 0.02
-        assert {x.sensor.calibrated for x in sc} == {False, True}
+        assert {x.sensor.calibration for x in sc} == {"none", "ideal", "reference", "in_situ"}
 
 
 # -- bad input ---------------------------------------------------------------------------

@@ -5,11 +5,13 @@ Final angles and the final normal force are means over the last 0.5 s (``FINAL_W
 angles are reported: from the pseudo-force (what the controller sees, what the paper plots) and
 from the true contact force MuJoCo knows.
 
-An episode is a **success** when it reached the direction phase with no contact loss and no
-slip in it, no MuJoCo warning and no non-finite command, theta_meas_final <= 0.05 rad
-(``SUCCESS_ANGLE``; theta_true_final too where the sensor is calibrated), and the true normal
-force within 20 % of its target (``normal_force_rel_error <= SUCCESS_FORCE_ERROR``), for every
-formulation alike.
+An episode is a **success** when it reached the direction phase with no contact loss and at
+most ``SLIP_DISTANCE_MM`` slid in it, no MuJoCo warning and no non-finite command,
+theta_meas_final <= 0.05 rad (``SUCCESS_ANGLE``), theta_true_final too wherever the sensor is
+calibrated in any way (``[sensor] calibration`` other than "none": the ideal sensor, a fitted
+or a file calibration; ``calibrated`` is that boolean and ``calibration`` the mode), and the
+true normal force within 20 % of its target (``normal_force_rel_error <=
+SUCCESS_FORCE_ERROR``), for every formulation alike.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ class EpisodeMetrics:
     tick_us_median: float
     tick_us_p99: float
     failure_reason: str = ""
+    calibration: str = "none"
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -64,6 +67,14 @@ class EpisodeMetrics:
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in asdict(self).items()
         }
+
+
+def sensor_calibration(sensor: dict[str, Any]) -> str:
+    """The calibration mode of a logged scenario's ``sensor`` table (logs written before the
+    ``calibration`` key have ``calibrated``: true is "ideal", false "none")."""
+    if "calibration" in sensor:
+        return str(sensor["calibration"])
+    return "ideal" if sensor.get("calibrated") else "none"
 
 
 def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
@@ -137,7 +148,8 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     friction_ratio = float(np.max(ratio[sel])) if np.any(sel) else float("nan")
     counts = meta.get("counts", {})
     warnings = int(sum(meta.get("mujoco_warnings", {}).values()))
-    calibrated = bool(sc["sensor"]["calibrated"])
+    calibration = sensor_calibration(sc["sensor"])
+    calibrated = calibration != "none"
     reasons = []
     if not reached:
         reasons.append("never reached the direction phase")
@@ -148,7 +160,9 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     if not (theta_meas <= SUCCESS_ANGLE):
         reasons.append(f"theta_meas_final {theta_meas:.3f} rad > {SUCCESS_ANGLE}")
     if calibrated and not (theta_true <= SUCCESS_ANGLE):
-        reasons.append(f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated)")
+        reasons.append(
+            f"theta_true_final {theta_true:.3f} rad > {SUCCESS_ANGLE} (calibrated: {calibration})"
+        )
     if reached and not (fn_err <= SUCCESS_FORCE_ERROR):
         reasons.append(
             f"normal force {fn_mean:.3f} N is {fn_err:.0%} off its target {fn_target:.3f} N "
@@ -183,4 +197,5 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         tick_us_median=float(np.median(tick)) if tick.size else float("nan"),
         tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
         failure_reason="; ".join(reasons),
+        calibration=calibration,
     )

@@ -40,7 +40,7 @@ from qpfinger.scenario.target import desired_direction
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import EpisodeSetup, build_episode
-from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.simulation.sensor_calibration import calibrated_estimator, sensor_is_ideal
 from qpfinger.tactile.sensor_monitor import SensorMonitor
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
@@ -70,7 +70,7 @@ def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
         rate_hz=sc.rate_hz,
         latency_s=sc.latency_s,
         noise_std=base.noise_std * sc.noise_scale,
-        calibrated=sc.calibrated,
+        calibrated=sensor_is_ideal(sc.calibration),
         seed=scenario.seed,
     )
 
@@ -131,7 +131,9 @@ def _setup(
     fs = hand.description.finger_slice(finger)
     layout = TaxelLayout.load(finger, description=hand.description)
     sensor = XelaSensor(layout, sensor_settings(scenario))
-    estimator = ContactEstimator.from_sensor(sensor, calibrated=scenario.sensor.calibrated)
+    # the scenario's calibration mode: raw counts, the ideal sensor, a calibration fitted for
+    # this sensor on the calibration rig (cached), or a calibration file
+    estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
     faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
     s = sensor.settings
     perception = PerceptionChain(

@@ -80,6 +80,7 @@ def contact_geometry(
     """
     mu_eff = effective_friction(mu, margin)
     mu_in = mu_eff * cos_half
+    mu_cap = effective_friction(mu, 0.0)  # the friction estimate itself, no margin
     if not has_hint or abs(dot(hint, n)) > 0.99:
         hint = perpendicular(n)
     target, clamped = closest_in_cone(desired, n, mu_eff, hint)
@@ -100,7 +101,7 @@ def contact_geometry(
     if has_task:
         r0, r1, ratio_clamped, integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
             target, measured, has_measured, n, o, t, dt, kp, ki, max_correction, integral,
-            mu_in, mu_eff, cs,
+            mu_in, mu_eff, cs, mu_cap * cos_half, mu_cap,
         )  # fmt: skip
         ratio_out[0] = r0
         ratio_out[1] = r1

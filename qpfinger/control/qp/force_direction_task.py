@@ -32,7 +32,12 @@ from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
 from qpfinger.control.qp.chain import ContactLike
-from qpfinger.control.qp.friction_pyramid import FrictionPyramid, project_correction
+from qpfinger.control.qp.friction_pyramid import (
+    FrictionPyramid,
+    effective_friction,
+    project_correction,
+    project_ratio,
+)
 from qpfinger.geometry import Vec3, VecLike, axpy, dot, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
@@ -45,7 +50,7 @@ _MIN_NORMAL_COMPONENT = 0.2
 def direction_ratio(
     u: Vec3, m: Vec3, has_measured: bool, n: Vec3, o: Vec3, t: Vec3, dt: float, kp: float,
     ki: float, max_correction: float, integral: Vec3, mu_in: float, radius: float,
-    cs: FloatArray,
+    cs: FloatArray, cap_in: float, cap_radius: float,
 ) -> tuple[float, float, bool, Vec3, float, float, float, float, float, float]:  # fmt: skip
     """The target ratio s* of :meth:`ForceDirectionTask.update_target` (see the module
     docstring): u the feasible target, m the measurement, (n, o, t) the contact basis,
@@ -53,11 +58,16 @@ def direction_ratio(
 
     The integral's share g = ki int(e) estimates the disturbance between the ratio the QP
     asks of its model and the one the sensor measures (model errors: masses, joint friction,
-    torque offsets); it is kept within max_correction (anti-windup) but NOT projected onto the
-    pyramid: the pyramid constrains the force the contact will feel, the model's force less
-    that disturbance (:class:`~qpfinger.control.qp.FrictionPyramid` shifts its facets by g).
+    torque offsets); it is kept within max_correction and within the pyramid of radius
+    cap_radius + radius / 2 (anti-windup; beyond cap_radius + radius no force would satisfy
+    both pyramids) but NOT projected onto the pyramid: the pyramid constrains the force the
+    contact will feel, the model's force less that disturbance
+    (:class:`~qpfinger.control.qp.FrictionPyramid` shifts its facets by g).
     The proportional part is projected with the feed-forward onto the pyramid:
-    s* = g + P(s_d + kp e), P the projection onto the pyramid's section.
+    s* = C(g + P(s_d + kp e)), P the projection onto the pyramid's section (mu_in, radius: the
+    friction estimate less the margin), C the projection onto the pyramid of the friction
+    estimate itself (cap_in, cap_radius: no margin), which caps what the disturbance may ask of
+    the model's force (the pyramid's rows are capped alike).
 
     Returns:
         (s*_o, s*_t, was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t,
@@ -82,6 +92,13 @@ def direction_ratio(
         k = max_correction / size
         g0, g1 = g0 * k, g1 * k
         i0, i1 = i0 * k, i1 * k
+    # ... and within the pyramid of radius cap + radius / 2: the shifted pyramid then meets the
+    # capped one in a section at least half its own, so the constraints always leave feasible
+    # forces
+    h0, h1, moved = project_ratio(g0, g1, cap_in + 0.5 * mu_in, cap_radius + 0.5 * radius, cs)
+    if moved and ki != 0.0:
+        g0, g1 = h0, h1
+        i0, i1 = g0 / ki, g1 / ki
     # keep only the in-plane part, so the integral does not grow along n
     integral = (o[0] * i0 + t[0] * i1, o[1] * i0 + t[1] * i1, o[2] * i0 + t[2] * i1)
     p0, p1 = kp * e0, kp * e1
@@ -90,8 +107,8 @@ def direction_ratio(
         k = max_correction / size
         p0, p1 = p0 * k, p1 * k
     r0, r1, clamped = project_correction(s_d0, s_d1, p0, p1, mu_in, radius, cs)
-    r0, r1 = r0 + g0, r1 + g1
-    return r0, r1, clamped, integral, e0, e1, r0 - s_d0, r1 - s_d1, g0, g1
+    r0, r1, capped = project_ratio(r0 + g0, r1 + g1, cap_in, cap_radius, cs)
+    return r0, r1, clamped or capped, integral, e0, e1, r0 - s_d0, r1 - s_d1, g0, g1
 
 
 @kernel
@@ -191,6 +208,8 @@ class ForceDirectionTask(Task):
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
             self.integral, pyramid.inner_coefficient(c.friction),
             pyramid.effective_friction(c.friction), pyramid.facet_table,
+            effective_friction(c.friction, 0.0) * pyramid.cos_half,
+            effective_friction(c.friction, 0.0),
         )  # fmt: skip
         c.ratio[:] = (r0, r1)
         c.ratio_offset[:] = (g0, g1)

@@ -116,21 +116,26 @@ def pyramid_rows(
     right-hand side is 0); (c_k, s_k) = ``cs[k]`` the facet normals in (o, t), T = [o, t],
     mu_in = :func:`inner_coefficient` (mu, margin, cos_half), g = ``offset`` the ratio the
     model's force is shifted by (the estimated disturbance): the facets hold the ratio of the
-    force less g."""
+    force less g, and never more than the pyramid of mu itself (no margin) allows."""
     mu_in = inner_coefficient(mu, margin, cos_half)
+    cap = inner_coefficient(mu, 0.0, cos_half)
     g0, g1 = offset[0], offset[1]
     for f in range(cs.shape[0]):
         c, sn = cs[f, 0], cs[f, 1]
         mu_f = mu_in + c * g0 + sn * g1
+        if mu_f > cap:  # never beyond the friction estimate itself
+            mu_f = cap
         for k in range(3):
             J[f, k] = (c * T[k, 0] + sn * T[k, 1]) - mu_f * n[k]
 
 
 class FrictionPyramid(Constraint):
     """Friction pyramid of the contact force: ``facets`` rows ``(t_k - mu_k n)^T f <= 0``,
-    mu_k = mu_in + c_k . g with g the contact's ``ratio_offset`` (the estimated disturbance
-    between the model's force and the measured one, zero without feedback): the pyramid holds
-    the force the contact will feel, ``f`` less that disturbance.
+    mu_k = min(mu_in + c_k . g, mu cos(pi/N)) with g the contact's ``ratio_offset`` (the
+    estimated disturbance between the model's force and the measured one, zero without
+    feedback): the pyramid holds the force the contact will feel, ``f`` less that disturbance,
+    and the model's force never leaves the pyramid of the friction estimate itself (the margin
+    is what the disturbance may use).
 
     Also the reusable geometric object behind the target clamping
     (:meth:`closest_feasible_direction`) and the direction-ratio clamp (:meth:`clamp_ratio`).
