@@ -82,7 +82,9 @@ def _register_stability(sub: argparse._SubParsersAction) -> None:
 
 
 def _register_sweep(sub: argparse._SubParsersAction) -> None:
-    pass
+    from qpfinger.experiments.sweep_cli import register
+
+    register(sub)
 
 
 def _register_calibrate(sub: argparse._SubParsersAction) -> None:

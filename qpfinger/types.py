@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "thumb")
 """The four fingers, in the project's joint order (ff, mf, rf, th)."""
@@ -90,6 +91,10 @@ class ContactEstimate:
         total_signal: sum of the taxel magnitudes ||f_k||.
         in_newtons: the forces are in newtons (the estimator applied a calibration), not
             sensor counts: a controller may then close a force loop on them.
+        edge_share: share of the signal read by the taxels on the boundary of the array
+            (:meth:`~qpfinger.tactile.TaxelLayout.boundary`) [-]: near 0 for a contact inside
+            the array, towards 1 for one at or beyond its edge, whose load is then partly
+            beside the array (the magnitude reads low, the centroid is pulled inside).
     """
 
     valid: bool
@@ -101,6 +106,7 @@ class ContactEstimate:
     active_taxels: int = 0
     total_signal: float = 0.0
     in_newtons: bool = False
+    edge_share: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -369,3 +369,28 @@ def test_bad_frames(layout: TaxelLayout) -> None:
         est.estimate(frame_of(np.zeros((30, 3))), np.eye(2))
     with pytest.raises(InputError, match="R_WE"):
         est.estimate(frame_of(np.zeros((30, 3))), np.full((3, 3), np.nan))
+
+
+def test_edge_share_tells_a_contact_beside_the_array(layout: TaxelLayout) -> None:
+    """Along the pad's axis, from the centre past the proximal row: the edge share is 0 inside
+    the array and rises to 1 as the load moves beyond its last row, where the magnitude reads
+    ever lower (the load falls beside the taxels) - what the controller's force loop checks."""
+    assert layout.surface is not None
+    z_last = float(layout.positions[:, 2].min())
+    shares, ratios = [], []
+    for dz in (-0.012, -0.004, 0.0, 0.0015, 0.0025, 0.0035):  # past the last row: dz > 0
+        sensor = XelaSensor(layout, replace(QUIET, calibrated=True))
+        estimator = ContactEstimator.from_sensor(sensor)
+        pos, nrm = layout.surface.closest_point(np.array([[0.012, 0.0, z_last - dz]]))
+        force = -0.8 * nrm[0]
+        point = ContactPoint(position=pos[0], normal=nrm[0], force=force, slip_speed=0.0)
+        e = estimator.estimate(sensor.measure(0.0, [point], np.zeros(3), np.eye(3)), np.eye(3))
+        assert e.valid
+        shares.append(e.edge_share)
+        ratios.append(np.linalg.norm(e.force_W) / 0.8)
+    assert shares[0] == 0.0 and shares[1] < 0.5
+    assert np.all(np.diff(shares) >= -1e-9) and shares[-1] > 0.95
+    assert ratios[0] == pytest.approx(1.0, abs=0.05) and ratios[-1] < 0.6
+    # an invalid estimate says nothing about the edge
+    nothing = ContactEstimator(layout).estimate(frame_of(np.zeros((30, 3))), np.eye(3))
+    assert not nothing.valid and nothing.edge_share == 0.0

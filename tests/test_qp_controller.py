@@ -93,13 +93,18 @@ def test_approach_phase_is_pd_with_gravity_compensation(controller, finger) -> N
     kin = tick.kinematics
     cmd = controller.compute(observation(tick, y=0))
     assert cmd.info["phase"] == "approach"
+    # touching (a valid contact estimate): the inertia-scaled PD with gravity compensation
     expected = kin.M @ (400.0 * 0.2 * np.ones(4) - 40.0 * kin.v) + kin.g
     np.testing.assert_allclose(
         cmd.tau, np.clip(expected, -tick.limits.tau_max, tick.limits.tau_max)
     )
-    # a stable classification without a valid contact estimate does not start the QP
+    # a stable classification without a valid contact estimate does not start the QP; in free
+    # motion the stiffness floor acts on the error capped at floor_error_limit (0.2 rad here:
+    # 0.1) and the damping floor on the velocity
     cmd = controller.compute(observation(tick, y=1, valid=False))
     assert cmd.info["phase"] == "approach"
+    free = expected + 0.2 * 0.1 * np.ones(4) - 0.005 * kin.v
+    np.testing.assert_allclose(cmd.tau, np.clip(free, -tick.limits.tau_max, tick.limits.tau_max))
 
 
 def test_direction_phase_starts_on_stable_contact_and_records_anchor(controller, finger) -> None:
@@ -438,10 +443,12 @@ def test_kinematics_of_the_wrong_shape_or_type_fall_back_safely(controller, fing
 def test_normal_force_is_closed_on_the_measured_force_in_newtons(finger) -> None:
     """With an estimate in newtons and gains on the normal-force task, a measured normal force
     below the target raises what the QP asks of its model (P at once, I with every new
-    sample), within max_correction; raw counts (not newtons) leave the target as it is."""
+    sample), within max_fraction of the target; once the contact reads at the array's edge
+    (edge share above max_edge_share) the measurement is not used and the learnt correction is
+    held; raw counts (not newtons) leave the target as it is."""
     r = load_recipe("qp_direction.toml")
     r["contact"]["settle_speed"] = 0.0
-    r["tasks"]["normal_force"].update(kp=0.5, ki=4.0, max_correction=0.3)
+    r["tasks"]["normal_force"].update(kp=0.5, ki=4.0, max_fraction=0.375)  # 0.3 N of 0.8
     controller = QPController.from_recipe(r)
     tick = finger.tick(measured_tilt=0.1, desired_tilt=0.15, normal_force=0.8)
     commands = []
@@ -461,7 +468,25 @@ def test_normal_force_is_closed_on_the_measured_force_in_newtons(finger) -> None
         assert lam_of(controller) @ tick.normal == pytest.approx(commands[-1], rel=1e-3)
     assert commands[0] == pytest.approx(0.8 + 0.5 * 0.2, rel=1e-9)  # P only: no sample yet
     assert np.all(np.diff(commands) > 0.0) or commands[-1] == pytest.approx(0.8 + 0.3)
-    assert max(commands) <= 0.8 + 0.3 + 1e-12  # max_correction
+    assert max(commands) <= 0.8 + 0.3 + 1e-12  # max_fraction
+    # the contact moves to the edge of the array: the magnitude reads low, it is not trusted
+    held = controller.contact.normal_force - 0.8 - 0.5 * 0.2  # the integral's share
+    for k in range(12, 16):
+        obs = observation(tick, t=0.007 * k)
+        assert obs.contact is not None
+        force = 0.3 * tick.measured / float(tick.measured @ tick.normal)
+        edge = dataclasses.replace(obs.contact, force_W=force, in_newtons=True, edge_share=0.95)
+        cmd = controller.compute(dataclasses.replace(obs, contact=edge))
+        assert "normal_force_measured" not in cmd.info and "fallback" not in cmd.info
+        assert controller.contact.normal_force == pytest.approx(0.8 + held, rel=1e-9)
+    # ... but a reading at the edge ABOVE the target proves the force too high: it is used
+    obs = observation(tick, t=0.007 * 16)
+    assert obs.contact is not None
+    force = 1.0 * tick.measured / float(tick.measured @ tick.normal)
+    edge = dataclasses.replace(obs.contact, force_W=force, in_newtons=True, edge_share=0.95)
+    cmd = controller.compute(dataclasses.replace(obs, contact=edge))
+    assert cmd.info["normal_force_measured"] == pytest.approx(1.0)
+    assert controller.contact.normal_force < 0.8 + held
     # pseudo-force in counts: no force loop, the target is asked as it is
     plain = QPController.from_recipe(r)
     cmd = plain.compute(observation(tick))

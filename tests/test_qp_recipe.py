@@ -57,7 +57,10 @@ def test_defaults_are_filled_in() -> None:
         "constraints": {"dynamics": {}, "friction_pyramid": {}, "torque_bounds": {}},
     }
     r = validate_recipe(minimal)
-    assert r.name == "qp" and r.approach == {"kp": 100.0, "kd": 20.0}
+    assert r.name == "qp" and r.approach == {
+        "kp": 100.0, "kd": 20.0, "stiffness_floor": 0.0, "damping_floor": 0.0,
+        "floor_error_limit": 0.1,
+    }  # fmt: skip
     assert r.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1}
     QPController(r)  # and it builds, with the generic solver path
 

@@ -586,29 +586,41 @@ def test_force_direction_feedback_is_closed_on_the_measured_direction(
     side = math.cos(0.3) * n + math.sin(0.3) * (math.cos(0.2) * o - math.sin(0.2) * t)
     task.update_target(target, side, 0.01, pyramid)
     assert data.ratio[1] > 0.0
-    # anti-windup: a target on the cone boundary with a measurement that asks for more is
-    # clamped into the pyramid and the integral does not grow
+    # anti-windup: a target on the margin's boundary (a vertex of the pyramid) with a
+    # measurement that keeps asking for more: the integral's share g (the estimated
+    # disturbance) grows into the margin but saturates, within max_correction and within the
+    # pyramid of (friction + margin / 2); the ratio asked of the model's force never leaves
+    # the pyramid of the friction estimate itself
     task.reset()
     edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o
-    for _ in range(50):
+    cap_in = data.friction * pyramid.cos_half
+    offsets = []
+    for _ in range(200):
         assert task.update_target(edge, n, 0.01, pyramid)
-    assert pyramid.margin_to_boundary(n + data.tangents @ data.ratio, n,
-                                      data.tangents, data.friction) >= -1e-12  # fmt: skip
-    np.testing.assert_allclose(task.integral, 0.0, atol=1e-12)
+        offsets.append(data.ratio_offset.copy())
+        rows = pyramid.facet_normals(data.tangents) @ (n + data.tangents @ data.ratio)
+        assert rows.max() <= cap_in + 1e-9
+        g_rows = pyramid.facet_normals(data.tangents) @ (data.tangents @ data.ratio_offset)
+        assert np.linalg.norm(data.ratio_offset) <= task.max_correction + 1e-12
+        assert g_rows.max() <= cap_in + 0.5 * pyramid.inner_coefficient(data.friction) + 1e-9
+    assert np.linalg.norm(offsets[10]) > 0.0  # it does grow ...
+    np.testing.assert_allclose(offsets[-1], offsets[-2], atol=1e-12)  # ... and saturates
+    np.testing.assert_allclose(data.ratio, [data.friction, 0.0], atol=1e-9)  # mu's vertex
 
 
 def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFinger) -> None:
     """At a clamped target (a vertex of the pyramid) a measurement that is off sideways and
-    too tangential asks for a correction with a sideways part: the integral's share is
-    shortened into the pyramid, never frozen, so it keeps moving the ratio inward and
-    sideways with every new sample; when the error changes sign the ratio follows at once."""
+    too tangential asks for a correction with a sideways part: the integral's share is never
+    frozen, so it keeps moving the ratio inward and sideways with every new sample, inside
+    the pyramid of the friction estimate; when the error changes sign the ratio follows at
+    once."""
     chain, contact = owners()
     pyramid = FrictionPyramid(contact, 4, 0.1)
     task = ForceDirectionTask(contact, 1.0, kp=0.3, ki=3.0, max_correction=0.5)
     data = apply_tick(formulation_of([task, pyramid, TorqueBounds(chain)]),
                       finger.tick(desired_tilt=0.3))  # fmt: skip
     n, o, t = data.normal, data.tangents[:, 0], data.tangents[:, 1]
-    mu_in = pyramid.inner_coefficient(data.friction)
+    cap_in = data.friction * pyramid.cos_half  # the pyramid of the friction estimate
     edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o  # a vertex
     # measured: more tangential than the target and off along t
     s_m = np.array([0.9, 0.25])
@@ -619,7 +631,7 @@ def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFin
         task.update_target(edge, measured, 1.0 / 150.0, pyramid)
         ratios.append(data.ratio.copy())
         rows = pyramid.facet_normals(data.tangents) @ (n + data.tangents @ data.ratio)
-        assert rows.max() <= mu_in + 1e-9  # always inside the pyramid
+        assert rows.max() <= cap_in + 1e-9  # always inside the pyramid
     ratios = np.array(ratios)
     assert np.all(np.diff(ratios[:, 0]) < 0.0)  # ever less tangential along o ...
     assert np.all(np.diff(ratios[:, 1]) < 0.0)  # ... and turning away from the side error

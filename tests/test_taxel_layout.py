@@ -198,3 +198,22 @@ def test_layout_validation() -> None:
         TaxelLayout("index", np.full((4, 3), np.nan), np.tile(np.eye(3), (4, 1, 1)))
     with pytest.raises(UnknownNameError):
         TaxelLayout("pinky", np.zeros((4, 3)), np.tile(np.eye(3), (4, 1, 1)))
+
+
+@pytest.mark.parametrize("finger", FINGERS)
+def test_boundary_taxels_ring_the_array(layouts: dict[str, TaxelLayout], finger: str) -> None:
+    """The boundary taxels are the array's outer ring: the proximal row, the outer columns and
+    the tip; every interior taxel is surrounded (its largest angular gap is below 120 deg)."""
+    layout = layouts[finger]
+    boundary = layout.boundary()
+    p = layout.positions
+    assert boundary.dtype == bool and boundary.shape == (layout.n_taxels,)
+    assert 10 <= boundary.sum() <= 20 and (~boundary).sum() >= 10
+    assert boundary[np.argmin(p[:, 2])]  # the proximal row
+    assert boundary[np.argmax(p[:, 2])]  # the tip
+    assert boundary[np.argmax(np.abs(p[:, 1]))]  # an outer column
+    # the taxel nearest the pad centre is inside
+    centre, _ = layout.pad_centre()
+    assert not boundary[np.argmin(np.linalg.norm(p - centre, axis=1))]
+    # a narrower gap criterion never marks fewer taxels
+    assert np.all(layout.boundary(max_gap=np.radians(100.0)) >= boundary)

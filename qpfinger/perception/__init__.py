@@ -3,6 +3,7 @@ controller observes: sensor health, contact estimate, contact stability, the fin
 at the contact, model mismatch. The same chain serves the simulated hand and the real one."""
 
 from qpfinger.perception.chain import Percept, PerceptionChain
+from qpfinger.perception.force_filter import ForceFilter
 from qpfinger.perception.model_monitor import ModelResidualMonitor
 
-__all__ = ["ModelResidualMonitor", "Percept", "PerceptionChain"]
+__all__ = ["ForceFilter", "ModelResidualMonitor", "Percept", "PerceptionChain"]

@@ -7,8 +7,10 @@ updated to the joint state of the tick (:meth:`~qpfinger.hand.HandModel.update`)
 1. the :class:`~qpfinger.tactile.SensorMonitor` checks the stream (non-finite, saturated,
    stale, frozen frames block; late or noisy ones warn);
 2. on a NEW usable frame, the :class:`~qpfinger.tactile.ContactEstimator` estimates the
-   contact frame and the (pseudo-)force at the fingertip pose of the model, and the
-   :class:`~qpfinger.stability.StabilityClassifier` updates the contact state y;
+   contact frame and the (pseudo-)force at the fingertip pose of the model, the
+   :class:`~qpfinger.perception.ForceFilter` low-passes that force across frames, and the
+   :class:`~qpfinger.stability.StabilityClassifier` updates the contact state y (on the
+   frame itself);
 3. a blocking fault drops the estimate and forces y = 0 (and restarts the classifier's
    window on a new faulty frame), so that the controllers fall back to their approach;
 4. the finger's dynamics are taken at the estimated contact point (the pad centre without
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 
 from qpfinger.exceptions import InputError
 from qpfinger.hand import HandModel
+from qpfinger.perception.force_filter import ForceFilter
 from qpfinger.perception.model_monitor import ModelResidualMonitor
 from qpfinger.stability import StabilityClassifier
 from qpfinger.tactile import ContactEstimator
@@ -82,6 +85,7 @@ class PerceptionChain:
         model_monitor: the free-motion model residual monitor (None: not judged).
         pad_point_E: the point of the fingertip in {E} where the dynamics are taken without
             a valid contact estimate [m] (default: the estimator's pad centre).
+        force_filter: the low-pass of the estimated force (None: each frame's own).
     """
 
     def __init__(
@@ -93,6 +97,7 @@ class PerceptionChain:
         monitor: SensorMonitor,
         model_monitor: ModelResidualMonitor | None = None,
         pad_point_E: FloatArray | None = None,
+        force_filter: ForceFilter | None = None,
     ) -> None:
         self.finger = finger
         self.hand = hand
@@ -100,6 +105,7 @@ class PerceptionChain:
         self.classifier = classifier
         self.monitor = monitor
         self.model_monitor = model_monitor
+        self.force_filter = force_filter
         self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
         self.reset()
 
@@ -112,6 +118,8 @@ class PerceptionChain:
         self.classifier.reset()
         if self.model_monitor is not None:
             self.model_monitor.reset()
+        if self.force_filter is not None:
+            self.force_filter.reset()
 
     def _estimate(self, frame: TactileFrame) -> ContactEstimate | None:
         """The frame's estimate at the model's fingertip pose; a frame the estimator rejects
@@ -138,6 +146,8 @@ class PerceptionChain:
         health = self.monitor.check(frame, t)
         if not health.ok:
             self.contact = None
+            if self.force_filter is not None:
+                self.force_filter.reset()
             self.stability = Stability(0.0, 0, f"sensor fault: {health.fault}")
             if health.new_frame:
                 self.frame = frame
@@ -149,6 +159,8 @@ class PerceptionChain:
             self.frame = frame
             fresh = True
             self.contact = self._estimate(frame)
+            if self.force_filter is not None:
+                self.contact = self.force_filter.update(self.contact, float(frame.timestamp))
             y_before = self.stability.y
             self.stability = self.classifier.update(frame, t)
             if y_before == 1 and self.stability.y == 0:

@@ -34,7 +34,7 @@ from qpfinger.control.controller import Controller
 from qpfinger.control.safety import guard_torques
 from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
-from qpfinger.perception import ModelResidualMonitor, Percept, PerceptionChain
+from qpfinger.perception import ForceFilter, ModelResidualMonitor, Percept, PerceptionChain
 from qpfinger.scenario.schema import Scenario
 from qpfinger.scenario.target import desired_direction
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
@@ -139,6 +139,7 @@ def _setup(
     perception = PerceptionChain(
         finger, hand, estimator, stability, SensorMonitor(s.rate_hz, s.full_scale, s.noise_std),
         ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
+        ForceFilter(),
     )  # fmt: skip
     controller.reset()
     setup.world.reset(setup.q_start)

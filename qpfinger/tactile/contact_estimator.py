@@ -116,7 +116,9 @@ class ContactEstimator:
         self.min_total_signal = float(min_total_signal)
         self.full_scale = None if full_scale is None else float(full_scale)
         self.project_to_surface = bool(project_to_surface and layout.surface is not None)
-        # per taxel k: [p_k | n_k | x_k | R_Ek row-major], the kernel's one geometry table
+        # per taxel k: [p_k | n_k | x_k | R_Ek row-major | b_k], the kernel's one geometry
+        # table (b_k = 1 on the array's boundary)
+        self.boundary = layout.boundary()
         self._geom = np.ascontiguousarray(
             np.hstack(
                 [
@@ -124,6 +126,7 @@ class ContactEstimator:
                     layout.normals,
                     layout.rotations[:, :, 0],
                     layout.rotations.reshape(n, 9),
+                    self.boundary[:, None].astype(float),
                 ]
             ),
             dtype=np.float64,
@@ -325,6 +328,7 @@ class ContactEstimator:
             active_taxels=n_active,
             total_signal=total,
             in_newtons=self._gain_mode != "raw",
+            edge_share=float(out[21]),
         )
 
     def _invalid(
@@ -356,8 +360,9 @@ _REASONS = {
     _NO_NORMAL: "no mean normal",
     _MAP_NOT_FINITE: "calibration gave a non-finite force",
 }
-# output buffer: c (3), R_EC row-major (9), force_C (3), force_W (3), normal_W (3)
-_OUT_SIZE = 21
+# output buffer: c (3), R_EC row-major (9), force_C (3), force_W (3), normal_W (3),
+# edge_share (1)
+_OUT_SIZE = 22
 
 
 @kernel
@@ -399,8 +404,9 @@ def _estimate_kernel(
 
     Inputs, for the n taxels k:
 
-    * ``counts[k]``: reading in {k} [counts]; ``geom[k]`` = [p_k | n_k | x_k | R_Ek row-major]:
-      position [m], normal z_k and x axis of the taxel in {E}, and the rotation R_Ek.
+    * ``counts[k]``: reading in {k} [counts]; ``geom[k]`` = [p_k | n_k | x_k | R_Ek row-major |
+      b_k]: position [m], normal z_k and x axis of the taxel in {E}, the rotation R_Ek, and
+      b_k = 1 for a taxel on the array's boundary (0 inside).
     * ``gain_code``: 0 raw counts (f_k = counts_k; a scalar gain is applied through
       ``scale`` only), 1 per-axis ``inv_gain[k, i]`` = 1/g_ki (f_ki = counts_ki / g_ki),
       2 matrices ``inv_gain[k]`` = G_k^-1 row-major (f_k = G_k^-1 counts_k) [N/count],
@@ -415,7 +421,8 @@ def _estimate_kernel(
     The maths (a_k = 1 when ||counts_k||^2 > thr2, else 0):
 
     * weights w_k = a_k ||f_k|| (counts, or N with gains), W = sum_k w_k; raw total signal
-      sum_k a_k ||counts_k|| [counts] (W itself without per-taxel gains).
+      sum_k a_k ||counts_k|| [counts] (W itself without per-taxel gains); edge share
+      sum_k b_k w_k / W [-].
     * centroid c = sum_k w_k p_k / W [m]; mean normal n = sum_k w_k n_k / ||.|| [-];
       tangent hint h = sum_k w_k x_k (the weighted mean x axis, made orthogonal to n:
       R_EC = (o, t, n), o = (h - (h.n) n)/||.||, t = n x o).
@@ -426,9 +433,9 @@ def _estimate_kernel(
 
     Returns:
         (status, number of active taxels, total signal W scale). Status 0: valid, ``out``
-        holds c, R_EC (row-major), force_C, force_W, normal_W; 1: W not finite (NaN or Inf
-        counts, or an overflow; total 0); 2: R_WE not finite; 3: a |count| >= full_scale;
-        4: fewer than ``min_active`` active taxels or a raw total below ``min_total``;
+        holds c, R_EC (row-major), force_C, force_W, normal_W, edge share; 1: W not finite
+        (NaN or Inf counts, or an overflow; total 0); 2: R_WE not finite; 3: a |count| >=
+        full_scale; 4: fewer than ``min_active`` active taxels or a raw total below ``min_total``;
         5: the weighted normals cancel; 6: the force map gave a non-finite share for an
         active taxel (finite counts). ``out`` is left unchanged unless valid.
     """
@@ -441,6 +448,7 @@ def _estimate_kernel(
     nf = map_w.shape[2]
     sx = sy = sz = nx = ny = nz = ox = oy = oz = 0.0
     fx = fy = fz = 0.0
+    edge = 0.0
     for k in range(n):
         c0, c1, c2 = counts[k, 0], counts[k, 1], counts[k, 2]
         raw2 = c0 * c0 + c1 * c1 + c2 * c2
@@ -495,6 +503,7 @@ def _estimate_kernel(
         fx += p[9] * f0 + p[10] * f1 + p[11] * f2
         fy += p[12] * f0 + p[13] * f1 + p[14] * f2
         fz += p[15] * f0 + p[16] * f1 + p[17] * f2
+        edge += w * p[18]
     if not math.isfinite(W):
         return 1, n_active, 0.0
     r_sum = 0.0
@@ -536,4 +545,5 @@ def _estimate_kernel(
         r0, r1, r2 = R_WE[i, 0], R_WE[i, 1], R_WE[i, 2]
         out[15 + i] = r0 * fx + r1 * fy + r2 * fz
         out[18 + i] = r0 * out[5] + r1 * out[8] + r2 * out[11]
+    out[21] = edge * inv
     return 0, n_active, total

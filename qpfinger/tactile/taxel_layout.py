@@ -29,7 +29,7 @@ import numpy as np
 
 from qpfinger.exceptions import DataFileError, InputError, UnknownNameError, require_finite
 from qpfinger.geometry import matrix_to_rpy, rpy_to_matrix
-from qpfinger.types import FINGERS, FloatArray
+from qpfinger.types import FINGERS, BoolArray, FloatArray
 
 if TYPE_CHECKING:  # pragma: no cover - typing only (qpfinger.hand imports pinocchio)
     from qpfinger.hand.hand_description import HandDescription
@@ -267,6 +267,28 @@ class TaxelLayout:
             )
         np.fill_diagonal(d, np.inf)
         return np.asarray(d.min(axis=1))
+
+    def boundary(self, max_gap: float = 2.0 * math.pi / 3.0) -> BoolArray:
+        """(n,) True for the taxels on the boundary of the array: seen from taxel k, the
+        directions to its neighbours (the taxels within 1.6x the median nearest-neighbour
+        distance, projected onto its tangent plane (x_k, y_k)) leave an angular gap wider than
+        ``max_gap`` [rad] (default 120 deg: inside a hexagonal array the gaps are 60 deg, inside
+        a square one 90 deg, at a straight edge 180 deg). Beyond a boundary taxel the skin is
+        not sensed: a load there is read only through the tail of its spread."""
+        p, R = self.positions, self.rotations
+        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        reach = 1.6 * float(np.median(d.min(axis=1)))
+        out = np.zeros(self.n_taxels, dtype=bool)
+        for k in range(self.n_taxels):
+            v = p[d[k] < reach] - p[k]
+            if v.shape[0] < 2:
+                out[k] = True
+                continue
+            angles = np.sort(np.arctan2(v @ R[k][:, 1], v @ R[k][:, 0]))
+            gaps = np.diff(np.concatenate([angles, angles[:1] + 2.0 * math.pi]))
+            out[k] = bool(gaps.max() > max_gap + 1e-9)
+        return out
 
     def pad_centre(self) -> tuple[FloatArray, FloatArray]:
         """Centre of the taxel pad and its normal in {E}: the mean taxel position (projected

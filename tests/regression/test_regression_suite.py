@@ -60,12 +60,6 @@ def test_qp_holds_the_contact_without_slip(episodes: dict) -> None:
 
 
 @pytest.mark.regression
-@pytest.mark.xfail(
-    strict=True,
-    reason="since the contact sticks (no-slip solver, no creep), the QP ends 0.052 and "
-    "0.062 rad from the target on the flat pads (index, thumb) against the 0.05 bar: gains "
-    "to retune (CHANGELOG)",
-)
 def test_qp_meets_its_angle_bars(episodes: dict) -> None:
     for (scenario, form), e in episodes.items():
         if form != "qp_direction":

@@ -12,17 +12,24 @@ The target ratio is the feed-forward of the (feasible) desired direction u_d plu
 correction on the error between desired and MEASURED ratios:
 
     s_d = T^T u_d / (n^T u_d),      s_m = T^T u_m / (n^T u_m),      e = s_d - s_m,
-    s*  = P(s_d + Kp e + Ki integral(e dt)),   P the projection onto the pyramid,
+    g   = Ki integral(e dt)                 (the integral's share),
+    s*  = C(g + P(s_d + Kp e)),
 
-so that model errors (inertia, friction, sensor) are corrected by what the tactile sensor
-sees. At the pyramid's boundary the ratio is PROJECTED onto it (the closest feasible ratio):
-an outward correction at a clamped target (a vertex of the pyramid) keeps the vertex, a
-sideways one slides along a facet instead of being cancelled. The integral advances only
-when a NEW tactile sample arrives, is stored in {W} so that a change of tangent basis does
-not scramble it, and its own share of the correction (Ki integral) is projected the same way
-and kept within ``max_correction`` at every new sample (anti-windup): it never winds up
-beyond the boundary, and it is never frozen there either (an integral that stops whenever
-the correction is clamped stays stuck at a vertex when the error has a sideways part).
+P the projection onto the pyramid's section (the friction estimate less the margin), C the
+projection onto the pyramid of the friction estimate itself, so that model errors (inertia,
+joint friction, torque offsets, sensor) are corrected by what the tactile sensor sees.
+
+The integral's share g estimates the disturbance between the ratio the QP asks of its model
+and the ratio the sensor measures. It is NOT projected onto the margin's pyramid: the
+pyramid constrains the force the contact will feel, the model's force less g, so the
+:class:`~qpfinger.control.qp.FrictionPyramid` shifts its facets by g (the contact's
+``ratio_offset``) and a correction is no longer cut at the model's cone. Anti-windup: g is
+kept within ``max_correction`` and within the pyramid of the friction estimate plus half the
+section, at every new sample; it never winds up beyond, and it is never frozen there either.
+The proportional part is projected with the feed-forward (P): an outward correction at a
+clamped target (a vertex of the pyramid) keeps the vertex, a sideways one slides along a
+facet instead of being cancelled. The integral advances only when a NEW tactile sample
+arrives and is stored in {W}, so that a change of tangent basis does not scramble it.
 """
 
 from __future__ import annotations
@@ -127,7 +134,8 @@ class ForceDirectionTask(Task):
         weight: weight [cost]/[N]^2.
         kp: proportional gain on the measured ratio error [-].
         ki: integral gain on the measured ratio error [1/s].
-        max_correction: bound on the norm of the correction Kp e + Ki int(e) [-].
+        max_correction: bound on the norm of each part of the correction, Kp e and
+            Ki int(e) [-].
     """
 
     name: ClassVar[str] = "force_direction"

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Constraint, Kind, Scope, Task
 from qpfinger.control.qp.chain import ContactLike
+from qpfinger.exceptions import ConfigError
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
@@ -13,33 +15,42 @@ from qpfinger.types import FloatArray
 @kernel
 def normal_force_command(
     target: float, measured: float, has_measured: bool, dt: float, kp: float, ki: float,
-    max_correction: float, integral: float,
+    max_fraction: float, integral: float,
 ) -> tuple[float, float]:  # fmt: skip
     """The normal force the QP asks of its model, closed on the MEASURED normal force [N]:
 
         e = f_n* - f_n,meas,   command = max(f_n* + c, 0),   c = clip(kp e + ki I, +-c_max),
 
-    with I the integral of e over the new samples (``dt`` > 0), kept so that |ki I| <= c_max
-    (anti-windup). Without a measurement (or gains) the command is the target.
+    c_max = max_fraction f_n*, I the integral of e over the new samples (``dt`` > 0), kept so
+    that |ki I| <= c_max (anti-windup). Without a measurement (none, or one the controller
+    does not trust) the integral's share is held: c = clip(ki I, +-c_max), the correction the
+    loop had learnt (model errors persist while the sensor cannot see them).
 
     Returns:
         (command [N], new integral [N s]).
     """
-    if not has_measured or (kp == 0.0 and ki == 0.0):
+    if kp == 0.0 and ki == 0.0:
         return target, integral
-    e = target - measured
-    if dt > 0.0 and ki != 0.0:
-        integral += e * dt
-        bound = max_correction / ki
-        if integral > bound:
-            integral = bound
-        elif integral < -bound:
-            integral = -bound
-    c = kp * e + ki * integral
-    if c > max_correction:
-        c = max_correction
-    elif c < -max_correction:
-        c = -max_correction
+    c_max = max_fraction * target
+    bound = c_max / ki if ki != 0.0 else 0.0
+    if integral > bound:  # a lower target shrinks the bound
+        integral = bound
+    elif integral < -bound:
+        integral = -bound
+    c = ki * integral
+    if has_measured:
+        e = target - measured
+        if dt > 0.0 and ki != 0.0:
+            integral += e * dt
+            if integral > bound:
+                integral = bound
+            elif integral < -bound:
+                integral = -bound
+        c = kp * e + ki * integral
+    if c > c_max:
+        c = c_max
+    elif c < -c_max:
+        c = -c_max
     return max(target + c, 0.0), integral
 
 
@@ -84,12 +95,21 @@ class NormalForceTask(Task):
     tick), so that model errors (masses, joint friction, torque offsets) do not leave the real
     force off the target. The normal-force bounds follow the same command.
 
+    The measurement is trusted only while the contact lies on the taxel array: when more
+    than ``max_edge_share`` of the signal is read by the array's boundary taxels
+    (:attr:`~qpfinger.types.ContactEstimate.edge_share`) part of the load falls beside the
+    array and the magnitude reads low (at an edge share of 0.95 about 20 % low, beyond the
+    edge far more): the reading is then only a lower bound of the force, used when it
+    exceeds the target (the force is surely too high); otherwise the PI holds its integral
+    instead of pushing harder.
+
     Args:
         contact: the contact.
         weight: weight [cost]/[N]^2.
         kp: proportional gain on the measured normal-force error [-].
         ki: integral gain on it [1/s].
-        max_correction: bound on |kp e + ki int(e)| [N].
+        max_fraction: bound on |kp e + ki int(e)| as a fraction of the target [-].
+        max_edge_share: the largest edge share at which the measurement is used [-].
     """
 
     name: ClassVar[str] = "normal_force"
@@ -101,13 +121,22 @@ class NormalForceTask(Task):
         weight: float,
         kp: float = 0.0,
         ki: float = 0.0,
-        max_correction: float = 0.5,
+        max_fraction: float = 0.5,
+        max_edge_share: float = 0.9,
     ) -> None:
         super().__init__(1, weight)
+        for name, value in (("kp", kp), ("ki", ki), ("max_fraction", max_fraction)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"normal_force.{name} must be finite and >= 0, got {value!r}")
+        if not 0.0 <= max_edge_share <= 1.0:
+            raise ConfigError(
+                f"normal_force.max_edge_share must be in [0, 1], got {max_edge_share!r}"
+            )
         self.contact = contact
         self.kp = float(kp)
         self.ki = float(ki)
-        self.max_correction = float(max_correction)
+        self.max_fraction = float(max_fraction)
+        self.max_edge_share = float(max_edge_share)
         self.integral = 0.0
 
     @property
@@ -115,11 +144,16 @@ class NormalForceTask(Task):
         """True when the task has gains on the measured normal force."""
         return self.kp != 0.0 or self.ki != 0.0
 
+    def trusts(self, edge_share: float) -> bool:
+        """Whether a measurement with this edge share may close the loop."""
+        return edge_share <= self.max_edge_share
+
     def command(self, target: float, measured: float | None, dt: float) -> float:
-        """The normal force to ask of the model this tick [N] (advances the integral)."""
+        """The normal force to ask of the model this tick [N] (advances the integral; None:
+        no trusted measurement, the integral's share is held)."""
         value, self.integral = normal_force_command(
             float(target), 0.0 if measured is None else float(measured), measured is not None,
-            float(dt), self.kp, self.ki, self.max_correction, self.integral,
+            float(dt), self.kp, self.ki, self.max_fraction, self.integral,
         )  # fmt: skip
         return value
 
@@ -130,7 +164,8 @@ class NormalForceTask(Task):
     def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
         return {"name": self.name, "weight": self.weight, "kp": self.kp, "ki": self.ki,
-                "max_correction": self.max_correction}  # fmt: skip
+                "max_fraction": self.max_fraction,
+                "max_edge_share": self.max_edge_share}  # fmt: skip
 
     def variables(self) -> tuple[str, ...]:
         """The contact's force."""

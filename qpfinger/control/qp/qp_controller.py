@@ -4,12 +4,19 @@ Phases:
 
 1. **approach** (until the contact is stable, ``stability.y == 1`` with a valid contact
    estimate, AND settled): the paper's PD with gravity compensation toward ``obs.q_target``,
-   ``tau = M (Kp (q_target - q) - Kd v) + g``. Settled: the material point at the estimated
-   contact slides slower than ``contact.settle_speed`` (its velocity ``J_c v`` from the joint
-   encoders, less the normal part), or the contact was first classified stable at least
-   ``contact.settle_timeout`` ago. The classifier sees the taxels through a window and a
-   latency and may call a contact stable while it still slides after the impact; starting
-   the QP then counts that slide against the direction phase.
+   ``tau = M (Kp e - Kd v) + K0 clip(e, +-e0) - D0 v + g - b``, e = q_target - q, b the
+   model residual's torque bias when there is one. K0 = ``approach.stiffness_floor`` and D0
+   = ``approach.damping_floor`` give every joint a stiffness the inertia-scaled PD cannot:
+   the Allegro's distal joint has M_33 ~ 6e-5 kg m^2, so M Kp is 0.025 N m/rad at Kp = 400,
+   and a joint friction of 0.01 N m would leave it 0.4 rad short of its target (the contact
+   then lands beside the taxel array); e0 = ``approach.floor_error_limit`` caps that extra
+   torque at K0 e0. The floor acts in free motion only (no valid contact estimate): once the
+   fingertip touches, the press is the PD's alone, as without friction. Settled: the
+   material point at the estimated contact slides slower than ``contact.settle_speed`` (its
+   velocity ``J_c v`` from the joint encoders, less the normal part), or the contact was
+   first classified stable at least ``contact.settle_timeout`` ago. The classifier sees the
+   taxels through a window and a latency and may call a contact stable while it still slides
+   after the impact; starting the QP then counts that slide against the direction phase.
 2. **direction**: each tick, the QP of the recipe (dynamics, pivot about the contact,
    rotation, normal force, force direction closed on the measured tactile direction,
    friction pyramid, torque and joint limits) gives tau. When the phase starts the controller
@@ -49,6 +56,7 @@ import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
 from qpfinger.control.qp.formulation import Formulation
+from qpfinger.control.qp.normal_force_task import NormalForceTask
 from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
 from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver
@@ -151,6 +159,9 @@ class QPController(Controller):
         self.solver: QPSolver = self.formulation.make_solver(recipe.backend, recipe.solver_options)
         self.kp_approach = float(recipe.approach["kp"])
         self.kd_approach = float(recipe.approach["kd"])
+        self.stiffness_floor = float(recipe.approach["stiffness_floor"])
+        self.damping_floor = float(recipe.approach["damping_floor"])
+        self.floor_error_limit = float(recipe.approach["floor_error_limit"])
         self.lost_ticks = int(recipe.contact["lost_ticks"])
         self.settle_speed = float(recipe.contact.get("settle_speed", 0.0))
         self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
@@ -316,7 +327,10 @@ class QPController(Controller):
         return n, _unit_of(c.force_W)
 
     def _measured_normal_force(self, obs: Observation, n: Vec3) -> float | None:
-        """The measured normal force [N] when the estimate is in newtons, else None."""
+        """The measured normal force [N] the normal-force loop may use, else None: the
+        estimate must be in newtons; at the array's edge (the task does not trust the edge
+        share) the reading is only a LOWER bound of the force (part of the load falls beside
+        the taxels), used when it exceeds the target, which then proves the force too high."""
         c = obs.contact
         if c is None or not c.valid or not c.in_newtons:
             return None
@@ -325,7 +339,16 @@ class QPController(Controller):
         except (TypeError, ValueError):
             return None
         value = f0 * n[0] + f1 * n[1] + f2 * n[2]
-        return value if math.isfinite(value) and abs(value) <= _MAX_FORCE_TARGET else None
+        if not (math.isfinite(value) and abs(value) <= _MAX_FORCE_TARGET):
+            return None
+        task = self.contact.blocks.get("normal_force")
+        share = getattr(c, "edge_share", 0.0)
+        trusted = not isinstance(task, NormalForceTask) or (
+            isinstance(share, float) and task.trusts(share)
+        )
+        if trusted or value > float(obs.normal_force_target):
+            return value
+        return None
 
     def _tick(
         self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
@@ -381,8 +404,13 @@ class QPController(Controller):
         q_target = np.asarray(obs.q_target, dtype=float)
         if q_target.shape != kin.q.shape or not np.isfinite(q_target).all():
             return self._fallback(kin, limits, "non-finite approach target", info)
-        acc = self.kp_approach * (q_target - kin.q) - self.kd_approach * kin.v
+        error = q_target - kin.q
+        acc = self.kp_approach * error - self.kd_approach * kin.v
         tau = kin.M @ acc + kin.g
+        contact = obs.contact
+        if contact is None or not contact.valid:  # free motion: the floor overcomes friction
+            e0 = self.floor_error_limit
+            tau = tau + self.stiffness_floor * np.clip(error, -e0, e0) - self.damping_floor * kin.v
         bias = obs.torque_bias
         if bias is not None:
             b = np.asarray(bias, dtype=float)

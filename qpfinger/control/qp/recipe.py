@@ -111,7 +111,13 @@ REQUIRED_CONSTRAINTS = ("dynamics", "friction_pyramid", "torque_bounds")
 unbounded torques)."""
 
 SECTIONS: dict[str, dict[str, Any]] = {
-    "approach": {"kp": 100.0, "kd": 20.0},
+    "approach": {
+        "kp": 100.0,
+        "kd": 20.0,
+        "stiffness_floor": 0.0,
+        "damping_floor": 0.0,
+        "floor_error_limit": 0.1,
+    },
     "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1},
     "fallback": {"normal_push": 0.3},
 }
@@ -177,7 +183,8 @@ class QPRecipe:
         description: one sentence.
         backend: solver backend name (see :func:`~qpfinger.control.qp.solvers.valid_backends`).
         solver_options: options forwarded to the backend.
-        approach: ``{"kp": [1/s^2], "kd": [1/s]}`` of the approach PD.
+        approach: ``{"kp": [1/s^2], "kd": [1/s], "stiffness_floor": [N m/rad],
+            "damping_floor": [N m s/rad], "floor_error_limit": [rad]}`` of the approach PD.
         contact: ``{"lost_ticks": int, "settle_speed": [m/s], "settle_timeout": [s]}``.
         fallback: ``{"normal_push": [N]}``.
         tasks: task name -> parameters (defaults filled in), in QP order.
@@ -326,6 +333,9 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     sections = {key: _section(key, recipe.get(key, {})) for key in SECTIONS}
     if sections["contact"]["lost_ticks"] < 1:
         raise ConfigError("contact.lost_ticks must be >= 1")
+    for key, value in sections["approach"].items():
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ConfigError(f"approach.{key} must be finite and >= 0, got {value!r}")
     tasks = _blocks("tasks", _table("tasks", recipe.get("tasks", {})))
     if not tasks:
         raise ConfigError(
