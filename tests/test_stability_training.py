@@ -205,21 +205,13 @@ def test_bundled_model_figures_on_the_committed_evaluation_set(bundled) -> None:
     # floors just under the figures of the model before the silicone's non-linearity and the
     # 0.2-3 N holds (accuracy 0.976, balanced 0.973, held-out objects 0.982, AUC 0.997,
     # unstable recall 0.961, stable recall 0.985, latency 9 ms): a retrained model must not be
-    # worse. The three accuracy floors are missed now: see the next test.
+    # worse.
     assert ev["roc_auc"] >= 0.995
     assert ev["unstable_recall"] >= 0.95  # missed slip or loss: <= 5 % of the unstable frames
     assert ev["stable_recall"] >= 0.975  # false "unstable" during stable pressing: <= 2.5 %
     assert ev["latency_ms_median"] <= 20.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the sensor with stiffening, hysteresis and temperature drift and the holds widened "
-    "to 0.2-3 N cost accuracy: the retrained model scores 96.9 % / balanced 96.6 % / held-out "
-    "objects 96.6 % on the new evaluation set (the previous model on it: 97.2 / 97.0 / 97.0; "
-    "on the previous set 97.6 / 97.3 / 98.2); 1000 training episodes or class weights do not "
-    "recover it; see qpfinger/stability/models/README.md",
-)
 def test_bundled_model_keeps_the_accuracy_floors(bundled) -> None:
     _, ev = bundled
     assert ev["accuracy"] >= 0.975
@@ -227,17 +219,10 @@ def test_bundled_model_keeps_the_accuracy_floors(bundled) -> None:
     assert ev["heldout_object_accuracy"] >= 0.975
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="accuracy 96.9 % and balanced accuracy 96.6 % on the committed evaluation set "
-    "(targets 98 % and 97 %; held-out objects 96.6 % and latency 11 ms are met): slow, "
-    "lightly loaded slides near the 1 mm/s label threshold vibrate near the noise, and the "
-    "first frames after a label change are not yet in the window; see 'Limits' in "
-    "qpfinger.stability.training",
-)
 def test_bundled_model_meets_the_targets(bundled) -> None:
-    """On the evaluation set simulated with the sticking contact (no creep near the 1 mm/s
-    label threshold): accuracy 98.0 %, balanced 97.7 %, held-out objects 98.8 %, 9.5 ms."""
+    """On the evaluation set of the non-linear sensor with the sticking contact (no creep near
+    the 1 mm/s label threshold) and 0.2-3 N holds: accuracy 98.3 %, balanced 97.9 %,
+    held-out objects 98.6 %, 8 ms."""
     _, ev = bundled
     assert check_targets(ev) == [], TARGETS
 

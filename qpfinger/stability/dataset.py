@@ -38,10 +38,10 @@ With F_n = sum_i f_i . n_i the normal force of the fingertip on the object over 
 contact points and v_s the normal-force weighted mean sliding speed at those points:
 
 * in contact: F_n >= ``contact_force_threshold`` (0.05 N);
-* stable (label 1): in contact and v_s < ``slip_speed_threshold`` (1 mm/s). MuJoCo's soft
-  contact creeps at about 0.2 mm/s under a tangential load inside the friction cone
-  (elliptic cone, impratio 10), and up to about 0.9 mm/s right at the cone's edge: the
-  threshold sits above that creep, so that creeping inside the cone is stable;
+* stable (label 1): in contact and v_s < ``slip_speed_threshold`` (1 mm/s). Inside the
+  friction cone the contact sticks (MuJoCo's no-slip solver; without it the soft contact
+  creeps at about 0.2 mm/s, up to 0.9 mm/s at the cone's edge, which the threshold sat
+  above);
 * unstable (label 0): sliding (v_s >= threshold) or not in contact, AFTER the first contact
   of the episode;
 * unlabelled (label -1): frames before the first contact, which are neither stable nor

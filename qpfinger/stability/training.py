@@ -32,18 +32,19 @@ location on the pad to the taxel readings, plus a stick-slip vibration on the sh
 
 * slow slides near the 1 mm/s label threshold with a light tangential load (after a friction
   drop, the friction force left is small): the vibration is a fraction of a small load, near
-  the noise, and the footprint on the pad does not move; likewise stable frames that creep
-  at 0.5-1 mm/s at the edge of the friction cone, whose rim already vibrates a little. The
-  sensor's response is continuous in the sliding speed while the label jumps at 1 mm/s;
+  the noise, and the footprint on the pad does not move. The sensor's response is continuous
+  in the sliding speed while the label jumps at 1 mm/s. (With MuJoCo's no-slip solver a
+  contact inside the friction cone no longer creeps at 0.5-1 mm/s, so stable frames no
+  longer sit at the threshold; the slides past the cone still start from 0.)
 * the first frames after a change of the label (slip starting or ending, re-contact), which
   the window has not seen yet.
 
 Errors cluster by episode (a slide that is missed is missed for its whole duration), so the
 figures of a small evaluation set move by about a point from one set of episodes to another.
-With the bundled model, of the 241 errors on the evaluation set's 10 141 full-window frames of
-test episodes: 92 within 10 ms of a label change; 79 of the 213 frames sliding at 1-2 mm/s
-(called stable); 23 of the 790 stable frames creeping at 0.5-1 mm/s; one friction-drop slide
-at 1.6 mm/s under about 0.13 N of tangential load carries 56 of them.
+The bundled model misclassifies 0.8 % of the 10 141 full-window frames of its test episodes
+and 1.7 % of ``eval_small``'s (``qpfinger/stability/models/README.md``); before the no-slip
+solver, of 241 errors on the test frames, 92 were within 10 ms of a label change, 79 slides
+at 1-2 mm/s called stable and 23 stable frames creeping at 0.5-1 mm/s.
 
 The training episodes are driven by a smooth force law. In the closed loop a controller's own
 force fluctuations shake the shear of the loaded taxels too, and can read as stick-slip (the

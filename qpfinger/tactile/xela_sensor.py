@@ -144,10 +144,11 @@ class TactileSensorSettings:
             come at v / delta ~ 10^2 Hz, about once per 150 Hz sample or faster, and the
             sampled shear fluctuates by their full size. Below that the contact sticks.
         slip_speed_stick: sliding speed below which the contact is taken to stick [m/s].
-            0.0005: MuJoCo's soft contact creeps at about 0.2 mm/s under a tangential load
-            inside the friction cone (a regularisation artefact, not sliding: a sticking real
-            pad only deforms); from about 0.5 mm/s the load is at the cone's edge, where the
-            rim of a soft pad slips first (partial slip), and the vibration starts.
+            0.0005: a sticking pad only deforms (without MuJoCo's no-slip solver its soft
+            contact creeps at about 0.2 mm/s inside the friction cone, a regularisation
+            artefact; the scenes run the no-slip solver); from about 0.5 mm/s the load is at
+            the cone's edge, where the rim of a soft pad slips first (partial slip), and the
+            vibration starts.
         slip_speed_ref: sliding speed at which the vibration is full [m/s]. 0.002 (2 mm/s:
             gross slip, stick-slip events at about the sampling rate or faster, see above).
         stiffening: nominal stiffening beta of the silicone under compression [1/N]. 0.2:
