@@ -183,7 +183,9 @@ def test_command_table_json_resume_and_report(spec_file: Path, tmp_path: Path) -
     for e in doc["episodes"]:
         assert set(EPISODE_KEYS) <= set(e) and {"finger", "target.angle"} <= set(e)
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["spec_hash"] and manifest["formulations"] == ["qp_direction"]
+    assert manifest["command"] == "sweep" and manifest["inputs"]["spec_hash"]
+    assert manifest["inputs"]["formulations"] == ["qp_direction"]
+    assert str(spec_file.resolve()) in manifest["files"]  # hashed, like a comparison's inputs
     assert (out / "report.md").is_file() and (out / "success_by_axis.png").is_file()
     from qpfinger.scenario import load_suite
 
@@ -214,7 +216,7 @@ def test_command_table_json_resume_and_report(spec_file: Path, tmp_path: Path) -
     spec_file2 = tmp_path / "tiny2.toml"
     spec_file2.write_text(SPEC)
     m = json.loads((changed / "manifest.json").read_text())
-    m["spec_hash"] = "0" * 64
+    m["inputs"]["spec_hash"] = "0" * 64
     (changed / "manifest.json").write_text(json.dumps(m))
     r = _sweep("--resume", str(changed))
     assert r.returncode == 2 and "changed since" in r.stderr

@@ -109,16 +109,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep, or redraw a sweep's report."""
     from rich.console import Console
 
+    from qpfinger.experiments.run_manifest import write_manifest
     from qpfinger.experiments.sweep_backends import make_backend
     from qpfinger.experiments.sweep_report import write_sweep_report
     from qpfinger.experiments.sweep_runner import make_sweep_jobs, run_sweep
     from qpfinger.experiments.sweep_table import (
         ResultTable,
-        compare_manifest,
-        new_manifest,
-        read_manifest,
+        read_sweep_manifest,
         read_table,
-        write_manifest,
+        sweep_differences,
+        sweep_files,
+        sweep_inputs,
     )
     from qpfinger.resources import output_file, write_atomic
     from qpfinger.scenario.sweep import load_sweep, suite_toml
@@ -134,7 +135,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     old: dict[str, Any] | None = None
     if args.resume:
-        old = read_manifest(Path(args.resume))
+        recorded = read_sweep_manifest(Path(args.resume))
+        old = recorded.inputs
         spec = load_sweep(args.spec or str(old.get("spec")))
         if spec.path != old.get("spec"):
             raise ConfigError(
@@ -154,9 +156,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
     points = spec.expand(seed)
     recipes = _recipes(forms)
-    manifest = new_manifest(spec, recipes, seed, args.backend, len(points) * len(recipes))
+    inputs = sweep_inputs(spec, recipes, seed, args.backend, len(points) * len(recipes))
     if old is not None:
-        diff = compare_manifest(old, manifest)
+        diff = sweep_differences(recorded, inputs)
         if diff:
             raise ConfigError(f"--resume {args.resume}: " + "; ".join(diff))
         out = Path(args.resume)
@@ -178,7 +180,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             output_file(args.json, "--json file")
         table = ResultTable(out, spec.swept_fields, [str(r["name"]) for r in recipes])
         if old is None:
-            write_manifest(out, manifest)
+            argv = list(getattr(args, "argv", ["qpfinger"]))[1:]
+            line = getattr(args, "command_line", "") or _command_line()
+            write_manifest(out, "sweep", inputs, sweep_files(spec, recipes), argv, line)
             write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
         console.print(
             f"sweep {spec.name}: {len(points)} scenarios x {len(recipes)} formulations = "

@@ -2,8 +2,10 @@
 
 Folder of a sweep::
 
-    manifest.json      what was run: argv, qpfinger version, spec path and hash, recipes and
-                       their hashes, seed, backend (written first; ``--resume`` checks it)
+    manifest.json      what was run (:mod:`qpfinger.experiments.run_manifest`, command
+                       "sweep"): argv, qpfinger version, spec path and hash, recipes and
+                       their hashes, seed, backend, the input files' SHA-256 (written
+                       first; ``--resume`` checks it)
     parts/*.json       the rows of each finished batch (one file per batch, written
                        atomically): what ``--resume`` reads to skip finished episodes
     results.parquet    the table (pyarrow), rewritten atomically as rows arrive and at the end
@@ -25,21 +27,23 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
 from collections.abc import Sequence
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.experiments.run_manifest import (
+    MANIFEST_FILE,
+    RunManifest,
+    manifest_differences,
+    read_manifest,
+)
 from qpfinger.resources import output_dir, write_atomic
 
-MANIFEST = "manifest.json"
 TABLE = "results.parquet"
 TABLE_CSV = "results.csv"
 PARTS = "parts"
-MANIFEST_FORMAT = "qpfinger-sweep"
-MANIFEST_VERSION = 1
 
 ID_COLUMNS = ("episode", "grid_point", "sample", "scenario", "formulation")
 
@@ -65,27 +69,13 @@ def recipe_hash(recipe: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(recipe, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def new_manifest(
-    spec: Any,
-    recipes: Sequence[dict[str, Any]],
-    seed: int | None,
-    backend: str,
-    episodes: int,
-    argv: Sequence[str] | None = None,
+def sweep_inputs(
+    spec: Any, recipes: Sequence[dict[str, Any]], seed: int | None, backend: str, episodes: int
 ) -> dict[str, Any]:
-    """The manifest of a new sweep (argv, version, spec hash, recipes, seed)."""
-    from importlib import metadata
-
-    try:
-        version = metadata.version("qpfinger")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
+    """The inputs a sweep's manifest records (:mod:`qpfinger.experiments.run_manifest`): the
+    spec (path, and the hash of its text and of the suite its base came from), the recipes
+    and their hashes, the seed, the backend, the number of episodes and the swept fields."""
     return {
-        "format": MANIFEST_FORMAT,
-        "format_version": MANIFEST_VERSION,
-        "qpfinger_version": version,
-        "argv": list(sys.argv if argv is None else argv),
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "sweep": spec.name,
         "spec": spec.path,
         "spec_hash": spec.text_hash,
@@ -98,44 +88,48 @@ def new_manifest(
     }
 
 
-def write_manifest(folder: Path, manifest: dict[str, Any]) -> Path:
-    """Write ``manifest.json`` into a sweep folder (atomically)."""
-    return write_atomic(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+def sweep_files(spec: Any, recipes: Sequence[dict[str, Any]]) -> list[str]:
+    """The files a sweep reads its inputs from: the spec and every recipe file (with the ones
+    it extends), for the manifest's hashes."""
+    files = [spec.path] if spec.path and Path(spec.path).is_file() else []
+    for r in recipes:
+        files += [str(f) for f in r.get("_sources", [r.get("_path")]) if f]
+    return list(dict.fromkeys(files))
 
 
-def read_manifest(folder: Path) -> dict[str, Any]:
+def read_sweep_manifest(folder: Path) -> RunManifest:
     """The manifest of a sweep folder.
 
     Raises:
-        ConfigError: no sweep there, or not a sweep manifest.
+        ConfigError: no such folder, no manifest there, or the manifest of another command.
     """
-    p = Path(folder) / MANIFEST
     if not Path(folder).is_dir():
         raise ConfigError(f"--resume {folder}: no such folder")
-    if not p.is_file():
-        raise ConfigError(f"--resume {folder}: no {MANIFEST} there (not a sweep folder)")
     try:
-        data = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{p} is not valid JSON: {exc}") from None
-    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-        raise ConfigError(f"{p} is not a qpfinger sweep manifest")
-    return data
+        manifest = read_manifest(folder)
+    except DataFileError as exc:
+        if not (Path(folder) / MANIFEST_FILE).is_file():
+            raise ConfigError(
+                f"--resume {folder}: no {MANIFEST_FILE} there (not a sweep folder)"
+            ) from None
+        raise ConfigError(f"--resume {folder}: {exc}") from None
+    if manifest.command != "sweep":
+        raise ConfigError(f"--resume {folder}: written by {manifest.command!r}, not a sweep folder")
+    return manifest
 
 
-def compare_manifest(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """What differs between a sweep's manifest and the one a resume would write."""
+def sweep_differences(manifest: RunManifest, inputs: dict[str, Any]) -> list[str]:
+    """What differs between a sweep's manifest and the inputs a resume would run: the spec's
+    and the recipes' hashes, the formulations, the seed, and every recorded file's hash."""
+    old = manifest.inputs
     out = []
-    if old.get("spec_hash") != new.get("spec_hash"):
+    if old.get("spec_hash") != inputs.get("spec_hash"):
         out.append(f"the sweep spec {old.get('spec')} (or its base suite) changed since")
-    if old.get("formulations") != new.get("formulations"):
-        out.append(f"formulations {old.get('formulations')} -> {new.get('formulations')}")
     for name, h in (old.get("recipe_hashes") or {}).items():
-        if new.get("recipe_hashes", {}).get(name, h) != h:
+        if inputs.get("recipe_hashes", {}).get(name, h) != h:
             out.append(f"the recipe {name} changed since")
-    if old.get("seed") != new.get("seed"):
-        out.append(f"--seed {old.get('seed')} -> {new.get('seed')}")
-    return out
+    given = {k: inputs[k] for k in ("formulations", "seed")}
+    return out + manifest_differences(manifest, "sweep", given)
 
 
 class ResultTable:
