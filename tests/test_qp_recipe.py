@@ -29,7 +29,7 @@ def test_shipped_recipes_build(recipe: dict[str, Any]) -> None:
     assert full.name == "qp_direction" and full.backend == "proxsuite_warm"
     assert list(full.tasks) == list(TASKS)
     assert list(full.constraints) == list(CONSTRAINTS)
-    assert full.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1}
+    assert full.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1, "headroom": 0.3}
     ablation = validate_recipe(load_recipe("qp_no_pivot.toml"))
     assert "pivot" not in ablation.tasks
     # the ablation changes only the pivot task: same gains, weights and constraints
@@ -61,7 +61,7 @@ def test_defaults_are_filled_in() -> None:
         "kp": 100.0, "kd": 20.0, "stiffness_floor": 0.0, "damping_floor": 0.0,
         "floor_error_limit": 0.1,
     }  # fmt: skip
-    assert r.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1}
+    assert r.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1, "headroom": 0.0}
     QPController(r)  # and it builds, with the generic solver path
 
 
@@ -103,7 +103,8 @@ def _bad(recipe: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
         ("tasks.pivot", 3.0, ConfigError, r"\[tasks.pivot\] must be a table"),
         ("constraints.friction_pyramid.facets", 2, ConfigError, "facets must be an integer >= 3"),
         ("constraints.friction_pyramid.facets", 4.5, ConfigError, "must be an integer"),
-        ("constraints.friction_pyramid.edges", 4, ConfigError, "valid: facets, margin"),
+        ("constraints.friction_pyramid.edges", 4, ConfigError, "valid: facets, margin, headroom"),
+        ("constraints.friction_pyramid.headroom", -0.1, ConfigError, "headroom must be >= 0"),
         ("constraints.dynamics", ..., ConfigError, "needs the constraints \\['dynamics'\\]"),
         ("constraints.torque_bounds.fraction", 1.5, ConfigError, r"in \(0, 1\]"),
         ("constraints.joint_limits.horizon", 0.0, ConfigError, "horizon must be > 0"),

@@ -484,6 +484,9 @@ def test_pyramid_rejects_bad_parameters() -> None:
         FrictionPyramid(None, 2)
     with pytest.raises(ConfigError, match="margin"):
         FrictionPyramid(None, 4, -0.1)
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="headroom"):
+            FrictionPyramid(None, 4, 0.1, headroom=bad)
 
 
 # -- joint limits and torque bounds ---------------------------------------------------------
@@ -606,6 +609,39 @@ def test_force_direction_feedback_is_closed_on_the_measured_direction(
     assert np.linalg.norm(offsets[10]) > 0.0  # it does grow ...
     np.testing.assert_allclose(offsets[-1], offsets[-2], atol=1e-12)  # ... and saturates
     np.testing.assert_allclose(data.ratio, [data.friction, 0.0], atol=1e-9)  # mu's vertex
+
+
+@pytest.mark.parametrize("headroom", [0.0, 0.3])
+def test_headroom_bounds_how_far_the_model_force_follows_the_disturbance(
+    finger: SyntheticFinger, headroom: float
+) -> None:
+    """A measurement that keeps asking for more tangential force at a target on the margin's
+    boundary: the disturbance g saturates, the ratio asked of the MODEL's force goes beyond the
+    friction estimate by at most the headroom (exactly the estimate without one), and that
+    ratio always satisfies the pyramid the QP gets (the shifted facets, capped alike), so the
+    task never asks for a force the constraint forbids."""
+    chain, contact = owners()
+    pyramid = FrictionPyramid(contact, 4, 0.1, headroom=headroom)
+    task = ForceDirectionTask(contact, 1.0, kp=0.3, ki=3.0, max_correction=0.5)
+    data = apply_tick(formulation_of([task, pyramid, TorqueBounds(chain)]),
+                      finger.tick(desired_tilt=0.3))  # fmt: skip
+    n, o = data.normal, data.tangents[:, 0]
+    edge = math.cos(math.atan(0.7)) * n + math.sin(math.atan(0.7)) * o
+    cap_in = (data.friction + headroom) * pyramid.cos_half
+    for _ in range(300):
+        task.update_target(edge, n, 0.01, pyramid)
+        lam = n + data.tangents @ data.ratio
+        rows = pyramid.facet_normals(data.tangents) @ lam
+        assert rows.max() <= cap_in + 1e-9  # the model's force within mu + headroom
+        A, b = pyramid.evaluate(V)
+        x = np.zeros(V.size)
+        x[LAM] = lam
+        assert (A @ x - b).max() <= 1e-9  # ... and feasible for the QP's pyramid
+    if headroom == 0.0:
+        np.testing.assert_allclose(data.ratio, [data.friction, 0.0], atol=1e-9)
+    else:  # it used the headroom, and no more
+        assert data.friction + 0.5 * headroom < data.ratio[0] <= data.friction + headroom + 1e-9
+    assert pyramid.describe()["headroom"] == headroom
 
 
 def test_force_direction_integral_is_not_frozen_at_a_vertex(finger: SyntheticFinger) -> None:

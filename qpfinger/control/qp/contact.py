@@ -53,10 +53,10 @@ _MAX_SAMPLE_DT = 0.1
 @kernel
 def contact_geometry(
     desired: Vec3, n: Vec3, hint: Vec3, has_hint: bool, measured: Vec3, has_measured: bool,
-    mu: float, margin: float, cos_half: float, cs: FloatArray, has_task: bool, dt: float, kp: float,
-    ki: float, max_correction: float, integral: Vec3, normal_out: FloatArray,
-    tangents_out: FloatArray, axis_out: FloatArray, ratio_out: FloatArray,
-    offset_out: FloatArray,
+    mu: float, margin: float, headroom: float, cos_half: float, cs: FloatArray, has_task: bool,
+    dt: float, kp: float, ki: float, max_correction: float, integral: Vec3,
+    normal_out: FloatArray, tangents_out: FloatArray, axis_out: FloatArray,
+    ratio_out: FloatArray, offset_out: FloatArray,
 ) -> tuple[Vec3, bool, float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
     """The contact's data of one tick, in one compiled call (``offset_out`` gets the
     force-direction PI's integral share, the estimated disturbance the pyramid follows).
@@ -72,7 +72,7 @@ def contact_geometry(
        against the desired direction when the target was clamped;
     4. with a force-direction task, its target ratio s* (the PI closed on the measured
        direction, :func:`~qpfinger.control.qp.force_direction_task.direction_ratio`) into
-       ``ratio_out``.
+       ``ratio_out``, capped at the pyramid of mu + headroom (the pyramid's own cap).
 
     Returns:
         (o, target_clamped, theta, theta_desired, ratio_clamped, integral, e_o, e_t,
@@ -80,7 +80,7 @@ def contact_geometry(
     """
     mu_eff = effective_friction(mu, margin)
     mu_in = mu_eff * cos_half
-    mu_cap = effective_friction(mu, 0.0)  # the friction estimate itself, no margin
+    mu_cap = effective_friction(mu + headroom, 0.0)  # the estimate plus the headroom, no margin
     if not has_hint or abs(dot(hint, n)) > 0.99:
         hint = perpendicular(n)
     target, clamped = closest_in_cone(desired, n, mu_eff, hint)
@@ -316,7 +316,7 @@ class FingertipContact:
             contact_geometry(
                 desired, normal, hint if hint is not None else _NO_VECTOR, hint is not None,
                 measured if measured is not None else _NO_VECTOR, measured is not None,
-                friction, pyr.margin, pyr._cos_half, pyr._csT, task is not None,
+                friction, pyr.margin, pyr.headroom, pyr._cos_half, pyr._csT, task is not None,
                 sample_dt, kp, ki, max_correction,
                 integral, self.normal, self.tangents, self.axis, self.ratio, self.ratio_offset,
             )

@@ -16,8 +16,9 @@ correction on the error between desired and MEASURED ratios:
     s*  = C(g + P(s_d + Kp e)),
 
 P the projection onto the pyramid's section (the friction estimate less the margin), C the
-projection onto the pyramid of the friction estimate itself, so that model errors (inertia,
-joint friction, torque offsets, sensor) are corrected by what the tactile sensor sees.
+projection onto the pyramid of the friction estimate plus the pyramid's ``headroom`` (no
+margin), so that model errors (inertia, joint friction, torque offsets, sensor) are corrected
+by what the tactile sensor sees.
 
 The integral's share g estimates the disturbance between the ratio the QP asks of its model
 and the ratio the sensor measures. It is NOT projected onto the margin's pyramid: the
@@ -73,8 +74,8 @@ def direction_ratio(
     The proportional part is projected with the feed-forward onto the pyramid:
     s* = C(g + P(s_d + kp e)), P the projection onto the pyramid's section (mu_in, radius: the
     friction estimate less the margin), C the projection onto the pyramid of the friction
-    estimate itself (cap_in, cap_radius: no margin), which caps what the disturbance may ask of
-    the model's force (the pyramid's rows are capped alike).
+    estimate plus the headroom (cap_in, cap_radius: no margin), which caps what the
+    disturbance may ask of the model's force (the pyramid's rows are capped alike).
 
     Returns:
         (s*_o, s*_t, was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t,
@@ -216,8 +217,8 @@ class ForceDirectionTask(Task):
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
             self.integral, pyramid.inner_coefficient(c.friction),
             pyramid.effective_friction(c.friction), pyramid.facet_table,
-            effective_friction(c.friction, 0.0) * pyramid.cos_half,
-            effective_friction(c.friction, 0.0),
+            effective_friction(c.friction + pyramid.headroom, 0.0) * pyramid.cos_half,
+            effective_friction(c.friction + pyramid.headroom, 0.0),
         )  # fmt: skip
         c.ratio[:] = (r0, r1)
         c.ratio_offset[:] = (g0, g1)

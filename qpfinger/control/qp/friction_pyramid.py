@@ -109,21 +109,22 @@ def inner_coefficient(mu: float, margin: float, cos_half: float) -> float:
 
 @kernel
 def pyramid_rows(
-    n: FloatArray, T: FloatArray, mu: float, margin: float, cos_half: float, cs: FloatArray,
-    offset: FloatArray, J: FloatArray,
+    n: FloatArray, T: FloatArray, mu: float, margin: float, headroom: float, cos_half: float,
+    cs: FloatArray, offset: FloatArray, J: FloatArray,
 ) -> None:  # fmt: skip
-    """Rows c_k o^T + s_k t^T - (mu_in + (c_k, s_k) . g) n^T (N, 3) on the contact force (the
-    right-hand side is 0); (c_k, s_k) = ``cs[k]`` the facet normals in (o, t), T = [o, t],
-    mu_in = :func:`inner_coefficient` (mu, margin, cos_half), g = ``offset`` the ratio the
-    model's force is shifted by (the estimated disturbance): the facets hold the ratio of the
-    force less g, and never more than the pyramid of mu itself (no margin) allows."""
+    """Rows c_k o^T + s_k t^T - mu_k n^T (N, 3) on the contact force (the right-hand side is
+    0), mu_k = min(mu_in + (c_k, s_k) . g, (mu + headroom) cos_half); (c_k, s_k) = ``cs[k]``
+    the facet normals in (o, t), T = [o, t], mu_in = :func:`inner_coefficient` (mu, margin,
+    cos_half), g = ``offset`` the ratio the model's force is shifted by (the estimated
+    disturbance): the facets hold the ratio of the force less g, and the MODEL's force never
+    beyond the pyramid of mu + headroom (no margin)."""
     mu_in = inner_coefficient(mu, margin, cos_half)
-    cap = inner_coefficient(mu, 0.0, cos_half)
+    cap = inner_coefficient(mu + headroom, 0.0, cos_half)
     g0, g1 = offset[0], offset[1]
     for f in range(cs.shape[0]):
         c, sn = cs[f, 0], cs[f, 1]
         mu_f = mu_in + c * g0 + sn * g1
-        if mu_f > cap:  # never beyond the friction estimate itself
+        if mu_f > cap:  # the model's force never beyond the estimate plus the headroom
             mu_f = cap
         for k in range(3):
             J[f, k] = (c * T[k, 0] + sn * T[k, 1]) - mu_f * n[k]
@@ -131,11 +132,19 @@ def pyramid_rows(
 
 class FrictionPyramid(Constraint):
     """Friction pyramid of the contact force: ``facets`` rows ``(t_k - mu_k n)^T f <= 0``,
-    mu_k = min(mu_in + c_k . g, mu cos(pi/N)) with g the contact's ``ratio_offset`` (the
-    estimated disturbance between the model's force and the measured one, zero without
-    feedback): the pyramid holds the force the contact will feel, ``f`` less that disturbance,
-    and the model's force never leaves the pyramid of the friction estimate itself (the margin
-    is what the disturbance may use).
+    mu_k = min(mu_in + c_k . g, (mu + headroom) cos(pi/N)) with g the contact's
+    ``ratio_offset`` (the estimated disturbance between the model's force and the measured one,
+    zero without feedback): the pyramid holds the force the contact will feel, ``f`` less that
+    disturbance, and the model's force never leaves the pyramid of the friction estimate plus
+    the headroom (what the disturbance may use beyond the margin).
+
+    The headroom is the authority the tactile feedback has over the model: with link masses,
+    joint friction and torque offsets off by what the scenario schema allows, the force the
+    model must be asked for to get a measured ratio inside the cone lies outside the model's
+    cone by up to ~0.3 (sweep ``random``: with no headroom 14 of 200 episodes ended with the
+    direction PI stuck at that cap). It is bounded, not infinite, because the disturbance
+    estimate also carries the errors of the estimated contact normal (a few degrees on flat
+    faces), which the shifted facets cannot see.
 
     Also the reusable geometric object behind the target clamping
     (:meth:`closest_feasible_direction`) and the direction-ratio clamp (:meth:`clamp_ratio`).
@@ -145,17 +154,27 @@ class FrictionPyramid(Constraint):
         facets: number N of facets (>= 3) [-].
         margin: subtracted from the friction coefficient the controller is told:
             mu' = max(mu - margin, 0) [-].
+        headroom: how far beyond the friction estimate the MODEL's force may go to follow
+            the measured disturbance g (its ratio, >= 0) [-]; 0: never beyond the estimate.
     """
 
     name: ClassVar[str] = "friction_pyramid"
     kind: ClassVar[Kind] = "inequality"
     scope: ClassVar[Scope] = "contact"
 
-    def __init__(self, contact: ContactLike | None, facets: int = 4, margin: float = 0.1) -> None:
+    def __init__(
+        self, contact: ContactLike | None, facets: int = 4, margin: float = 0.1,
+        headroom: float = 0.0,
+    ) -> None:  # fmt: skip
         if int(facets) != facets or facets < 3:
             raise ConfigError(f"friction_pyramid.facets must be an integer >= 3, got {facets!r}")
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ConfigError(f"friction_pyramid.margin must be finite and >= 0, got {margin!r}")
+        if not (math.isfinite(headroom) and headroom >= 0.0):
+            raise ConfigError(
+                f"friction_pyramid.headroom must be finite and >= 0, got {headroom!r}"
+            )
+        self.headroom = float(headroom)
         super().__init__(int(facets))
         self.contact = contact
         self.facets = int(facets)
@@ -197,8 +216,8 @@ class FrictionPyramid(Constraint):
         """Write ``t_k^T - mu_in n^T``; the right-hand side stays 0."""
         c = self.contact
         assert c is not None
-        pyramid_rows(c.normal, c.tangents, c.friction, self.margin, self._cos_half, self._csT,
-                     c.ratio_offset, self.out[0])  # fmt: skip
+        pyramid_rows(c.normal, c.tangents, c.friction, self.margin, self.headroom,
+                     self._cos_half, self._csT, c.ratio_offset, self.out[0])  # fmt: skip
 
     def margin_to_boundary(
         self, lam: FloatArray, normal: FloatArray, tangents: FloatArray, mu: float
@@ -324,4 +343,5 @@ class FrictionPyramid(Constraint):
 
     def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
-        return {"name": self.name, "kind": self.kind, "facets": self.facets, "margin": self.margin}
+        return {"name": self.name, "kind": self.kind, "facets": self.facets, "margin": self.margin,
+                "headroom": self.headroom}  # fmt: skip
