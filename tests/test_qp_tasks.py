@@ -297,6 +297,10 @@ def test_normal_force_bounds_rows() -> None:
     bounds = NormalForceBounds(owners()[1], 0.5, 2.0, 0.05)
     assert bounds.bounds(1.0) == (0.5, 2.0)
     assert bounds.bounds(0.01) == (0.05, 0.05)  # the floor wins, f_max >= f_min
+    # the bounds bracket the target and the PI's command: a command above the target raises
+    # f_max only, one below lowers f_min only
+    assert bounds.bounds(1.0, 1.8) == (0.5, 3.6)
+    assert bounds.bounds(1.0, 0.4) == (0.2, 2.0)
 
 
 # -- friction pyramid -----------------------------------------------------------------------

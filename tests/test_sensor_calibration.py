@@ -17,7 +17,7 @@ from qpfinger.control.factory import build_controller, default_formulations
 from qpfinger.exceptions import CalibrationError, ConfigError, DataFileError
 from qpfinger.experiments.metrics import episode_metrics
 from qpfinger.hand import HandModel
-from qpfinger.scenario import load_suite
+from qpfinger.scenario import load_suite, parse_suite
 from qpfinger.simulation.sensor_calibration import (
     cache_dir,
     calibrated_estimator,
@@ -122,3 +122,27 @@ def test_the_true_force_follows_the_measured_one_with_a_fitted_calibration() -> 
     assert abs(ref.theta_true_final_rad - ref.theta_meas_final_rad) < 0.015
     assert ref.theta_true_final_rad < 0.05 and ref.calibration == "reference"
     assert ref.success and ref.contact_losses == 0 and ref.slip_fraction == 0.0
+
+
+def test_a_press_beyond_the_thumbs_torques_keeps_the_qp_solvable() -> None:
+    """The thumb on a 28.5 mm sphere asked for 2.67 N with the ideal sensor: at its torque
+    limits the hand makes about 2.2 N, the measured force reads low and the normal-force PI
+    raises its command. Bounds that followed the command (f_min = 0.5 f_n,cmd) made the QP
+    infeasible for 245 ticks and the fallback's 0.3 N push ran the phase (0.30 N on average);
+    bounds that bracket the target and the command keep it solvable at every tick."""
+    suite = parse_suite({"scenario": [{
+        "name": "thumb_hard_press", "finger": "thumb", "seed": 25232,
+        "object": {"shape": "sphere", "size": [0.0285], "friction": 0.97},
+        "approach": {"q_contact": [1.0, 0.3, 0.4, 0.4]},
+        "target": {"frame": "normal", "angle": 0.184, "normal_force": 2.67},
+        "sensor": {"rate_hz": 896.0, "latency_s": 0.0092, "noise_scale": 2.78,
+                   "calibration": "ideal"},
+        "mismatch": {"link_mass_scale": 1.0, "joint_friction": 0.003, "torque_offset": -0.0034},
+        "control": {"friction_estimate": 0.795},
+    }]})  # fmt: skip
+    recipe = {p.stem: p for p in default_formulations()}["qp_direction"]
+    m = episode_metrics(runner.run_episode(suite.get("thumb_hard_press"), build_controller(recipe)))
+    assert m.solver_failures == 0
+    assert m.max_torque_ratio == pytest.approx(1.0, abs=1e-6)  # it does press at its limits
+    assert m.normal_force_mean > 1.8  # about 2.2 N, the most the thumb's torques make here
+    assert m.theta_meas_final_rad < 0.05 and m.contact_losses == 0

@@ -284,7 +284,8 @@ class PeerParameters:
         """(f_min, f_max) [N] for the target f_n [N] (our NormalForceBounds' formula)."""
         from qpfinger.control.qp.normal_force_task import force_bounds
 
-        return force_bounds(float(f_n), self.min_fraction, self.max_fraction, self.min_force)
+        f = float(f_n)
+        return force_bounds(f, f, self.min_fraction, self.max_fraction, self.min_force)
 
 
 def tsid_tangents(n_tsid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

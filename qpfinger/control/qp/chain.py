@@ -31,6 +31,7 @@ class ContactLike(Protocol):
     orientation: FloatArray
     friction: float
     normal_force: float
+    normal_force_target: float
 
     @property
     def force(self) -> str:

@@ -63,21 +63,33 @@ def normal_force_row(n: FloatArray, f_n: float, J: FloatArray, r: FloatArray) ->
 
 
 @kernel
-def force_bounds(f_n: float, min_fraction: float, max_fraction: float,
+def force_bounds(target: float, command: float, min_fraction: float, max_fraction: float,
                  min_force: float) -> tuple[float, float]:  # fmt: skip
-    """(f_min, f_max) [N]: f_min = max(min_fraction f_n*, min_force),
-    f_max = max(max_fraction f_n*, f_min)."""
-    f_min = max(min_fraction * f_n, min_force)
-    return f_min, max(max_fraction * f_n, f_min)
+    """(f_min, f_max) [N] about the target f_n* and the command f_n,cmd the normal-force PI
+    makes of it:
+
+        f_min = max(min_fraction min(f_n*, f_n,cmd), min_force),
+        f_max = max(max_fraction max(f_n*, f_n,cmd), f_min).
+
+    The bounds bracket both, so the PI's command is never cut by them, and a PI that pushes
+    the command above the target (the measured force reads low: the hand cannot press as hard
+    as its model thinks, e.g. at its torque limits) never raises f_min with it. (Raising it
+    with the command made the QP infeasible for whole episodes: on the thumb at 2.3-2.9 N,
+    6 of 200 episodes of a random sweep spent 250-1100 ticks in the fallback.)"""
+    low = min(target, command)
+    high = max(target, command)
+    f_min = max(min_fraction * low, min_force)
+    return f_min, max(max_fraction * high, f_min)
 
 
 @kernel
 def normal_force_bound_rows(
-    n: FloatArray, f_n: float, min_fraction: float, max_fraction: float, min_force: float,
-    J: FloatArray, r: FloatArray,
+    n: FloatArray, target: float, command: float, min_fraction: float, max_fraction: float,
+    min_force: float, J: FloatArray, r: FloatArray,
 ) -> None:  # fmt: skip
-    """Rows [n^T] <= f_max and [-n^T] <= -f_min on the contact force [N]."""
-    f_min, f_max = force_bounds(f_n, min_fraction, max_fraction, min_force)
+    """Rows [n^T] <= f_max and [-n^T] <= -f_min on the contact force [N]
+    (:func:`force_bounds`)."""
+    f_min, f_max = force_bounds(target, command, min_fraction, max_fraction, min_force)
     for k in range(3):
         J[0, k] = n[k]
         J[1, k] = -n[k]
@@ -93,7 +105,8 @@ class NormalForceTask(Task):
     sensor measures the force in newtons and the task has gains, the target corrected by a PI
     on the MEASURED normal force (:func:`normal_force_command`, run by the contact once per
     tick), so that model errors (masses, joint friction, torque offsets) do not leave the real
-    force off the target. The normal-force bounds follow the same command.
+    force off the target. The normal-force bounds bracket the target and the command
+    (:func:`force_bounds`).
 
     The measurement is trusted only while the contact lies on the taxel array: when more
     than ``max_edge_share`` of the signal is read by the array's boundary taxels
@@ -214,17 +227,20 @@ class NormalForceBounds(Constraint):
         """The contact's force."""
         return (self.contact.force,)
 
-    def bounds(self, normal_force: float) -> tuple[float, float]:
-        """(f_min, f_max) [N] for the target ``normal_force`` [N]."""
-        return force_bounds(float(normal_force), self.min_fraction, self.max_fraction,
-                            self.min_force)  # fmt: skip
+    def bounds(self, target: float, command: float | None = None) -> tuple[float, float]:
+        """(f_min, f_max) [N] for the target f_n* and the command f_n,cmd [N] (the target
+        when None) (:func:`force_bounds`)."""
+        t = float(target)
+        return force_bounds(t, t if command is None else float(command), self.min_fraction,
+                            self.max_fraction, self.min_force)  # fmt: skip
 
     def compute(self) -> None:
         """Write the two rows ``+-n^T`` and ``f_max``, ``-f_min``."""
         c = self.contact
         J, r = self.out
-        normal_force_bound_rows(c.normal, c.normal_force, self.min_fraction, self.max_fraction,
-                                self.min_force, J, r)  # fmt: skip
+        normal_force_bound_rows(c.normal, c.normal_force_target, c.normal_force,
+                                self.min_fraction, self.max_fraction, self.min_force, J,
+                                r)  # fmt: skip
 
     def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
