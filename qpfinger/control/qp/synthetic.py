@@ -202,7 +202,7 @@ def apply_tick(
     c.tangents[:, 0] = o
     c.tangents[:, 1] = t
     c.friction = tick.friction
-    c.normal_force = tick.normal_force
+    c.normal_force = c.normal_force_target = tick.normal_force  # no PI: the command is f_n*
     c.ratio[:] = (c.tangents.T @ target) / (n @ target)
     w = np.cross(tick.measured, target)
     s = float(np.linalg.norm(w))
@@ -219,7 +219,8 @@ def apply_tick(
 @dataclass(frozen=True)
 class ContactData:
     """A copy of a contact's tick data (normal, tangents, ratio, theta, axis, anchor,
-    orientation, friction, normal_force), to set it again later (:meth:`restore`)."""
+    orientation, friction, normal_force and its target), to set it again later
+    (:meth:`restore`)."""
 
     normal: FloatArray
     tangents: FloatArray
@@ -230,13 +231,14 @@ class ContactData:
     orientation: FloatArray
     friction: float
     normal_force: float
+    normal_force_target: float
 
     @classmethod
     def capture(cls, c: FingertipContact) -> ContactData:
         """The contact's data now (copies)."""
         return cls(c.normal.copy(), c.tangents.copy(), c.ratio.copy(), float(c.theta),
                    c.axis.copy(), c.anchor.copy(), c.orientation.copy(), float(c.friction),
-                   float(c.normal_force))  # fmt: skip
+                   float(c.normal_force), float(c.normal_force_target))  # fmt: skip
 
     def restore(self, c: FingertipContact) -> None:
         """Set the contact's data to this copy (in place: the blocks' views stay valid)."""
@@ -249,3 +251,4 @@ class ContactData:
         c.orientation[:] = self.orientation
         c.friction = self.friction
         c.normal_force = self.normal_force
+        c.normal_force_target = self.normal_force_target
