@@ -74,15 +74,6 @@ def norm(a: Vec3) -> float:
 
 
 @kernel
-def normalized(a: Vec3, eps: float) -> tuple[Vec3, bool]:
-    """(a/|a|, True) for a finite vector longer than ``eps``, else (a, False)."""
-    n = norm(a)
-    if not (math.isfinite(n) and n > eps):
-        return a, False
-    return (a[0] / n, a[1] / n, a[2] / n), True
-
-
-@kernel
 def reject(a: Vec3, n: Vec3) -> Vec3:
     """a - (a . n) n: the part of ``a`` perpendicular to the unit vector ``n``."""
     return axpy(-dot(a, n), n, a)
@@ -170,13 +161,6 @@ def closest_in_cone(u: Vec3, n: Vec3, mu: float, fallback: Vec3) -> tuple[Vec3, 
     alpha_max = math.atan(mu)
     tangent = (w[0] / s, w[1] / s, w[2] / s) if s > 1e-9 else fallback
     return axpy(math.sin(alpha_max), tangent, scale(math.cos(alpha_max), n)), True
-
-
-def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a x b for 3-vectors (``np.cross`` costs about 10 us on arrays this small)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
 
 
 def norm3(a: FloatArray) -> float:

@@ -198,3 +198,21 @@ def output_file(path: str | Path, what: str = "output file") -> Path:
     if p.exists() and not os.access(p, os.W_OK):
         raise OutputPathError(f"{what} {p} is not writable")
     return p
+
+
+def package_version(name: str) -> str:
+    """Installed version of a distribution; for qpfinger run from a source checkout, the
+    version in its ``pyproject.toml``; else ``"unknown"``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        pass
+    if name == "qpfinger":
+        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+        try:
+            return str(tomllib.loads(pyproject.read_text())["project"]["version"])
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            pass
+    return "unknown"

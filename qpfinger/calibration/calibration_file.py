@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import CalibrationError, DataFileError, InputError
-from qpfinger.resources import write_atomic
+from qpfinger.resources import package_version, write_atomic
 from qpfinger.tactile.contact_estimator import ContactEstimator
 from qpfinger.tactile.taxel_force_map import MAX_DEGREE, TaxelForceMap, monomial_exponents
 from qpfinger.tactile.taxel_layout import TaxelLayout
@@ -56,16 +56,6 @@ def feature_names(degree: int) -> list[str]:
         parts = [f"x{i}" + (f"^{e}" if e > 1 else "") for i, e in enumerate(exps) if e]
         out.append("*".join(parts) or "1")
     return out
-
-
-def qpfinger_version() -> str:
-    """The installed qpfinger version ("unknown" when it is not installed)."""
-    from importlib import metadata
-
-    try:
-        return metadata.version("qpfinger")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 @dataclass(frozen=True)
@@ -87,7 +77,7 @@ class TactileCalibration:
     activity_threshold: float = 15.0
     sensor: dict[str, Any] = field(default_factory=dict)
     fit: dict[str, Any] = field(default_factory=dict)
-    qpfinger_version: str = field(default_factory=qpfinger_version)
+    qpfinger_version: str = field(default_factory=lambda: package_version("qpfinger"))
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:

@@ -269,10 +269,16 @@ def _solve(
         if it == settings.robust_iterations or not settings.robust:
             break
         res = np.linalg.norm((y - X @ w).reshape(m, 3), axis=1) * np.sqrt(sample_w)
-        sigma = 1.4826 * float(np.median(res)) + 1e-12
-        k = settings.huber_k * sigma
-        robust_w = np.where(res <= k, 1.0, k / np.maximum(res, 1e-12))
+        robust_w = huber_weights(res, settings.huber_k)
     return w
+
+
+def huber_weights(residuals: FloatArray, huber_k: float) -> FloatArray:
+    """Huber weights of an iteratively reweighted least-squares step: 1 where the residual
+    is at most k = huber_k sigma, k / r beyond, sigma = 1.4826 median(r) (the residuals'
+    robust scale, [their unit])."""
+    k = huber_k * (1.4826 * float(np.median(residuals)) + 1e-12)
+    return np.where(residuals <= k, 1.0, k / np.maximum(residuals, 1e-12))
 
 
 def fit_force_map(

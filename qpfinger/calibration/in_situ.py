@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpfinger.calibration.dataset import CalibrationDataset
+from qpfinger.calibration.fit import huber_weights
 from qpfinger.exceptions import CalibrationError, ConfigError
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.types import FloatArray
@@ -127,9 +128,7 @@ def in_situ_forces(
         res = np.linalg.norm(np.einsum("iab,ib->ia", proj, rhs - bias), axis=1)
         if it == cfg.robust_iterations:
             break
-        sigma = 1.4826 * float(np.median(res)) + 1e-12
-        k = cfg.huber_k * sigma
-        w = np.where(res <= k, 1.0, k / np.maximum(res, 1e-15))
+        w = huber_weights(res, cfg.huber_k)
     force_W = np.einsum("iab,ib->ia", pinv, rhs - bias)
     force_E = np.einsum("iba,ib->ia", R, force_W)
     return InSituEstimate(force_E=force_E, force_W=force_W, bias=bias, residual=res, weight=w)

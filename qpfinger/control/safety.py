@@ -26,6 +26,8 @@ def guard_torques(
         (torques, verdict): ``"ok"``, ``"clipped"`` or ``"nonfinite"``.
     """
     safe, modified = safe_torque(tau, limits)  # type: ignore[arg-type]
+    if not modified:  # safe_torque modifies every non-finite entry and every bad shape
+        return safe, "ok"
     try:
         finite = bool(np.all(np.isfinite(np.asarray(tau, dtype=float))))
     except (TypeError, ValueError):

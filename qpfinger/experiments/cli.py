@@ -37,7 +37,8 @@ def _json_target(target: str | None) -> Path | None:
     return output_file(target, "--json")
 
 
-def _emit_json(data: Any, target: str | None) -> None:
+def emit_json(data: Any, target: str | None) -> None:
+    """Write ``data`` as JSON to ``target`` (``-``: standard output; None: nowhere)."""
     if target is None:
         return
     text = json.dumps(data, indent=1)
@@ -219,7 +220,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if faults:
         result["faults"] = faults
     write_report(out, result, command_line)
-    _emit_json(result, args.json)
+    emit_json(result, args.json)
     if not args.quiet:
         table = Table(title=f"compare-controllers: {result['suite']}")
         for col in (

@@ -58,14 +58,9 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def run_job(
-    job: EpisodeJob, out_dir: Path | None, figures: bool = True, video: bool = False
-) -> dict[str, Any]:
-    """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash)."""
-    from qpfinger.experiments.metrics import episode_metrics
-    from qpfinger.simulation.runner import run_episode
-
-    base = {
+def episode_identity(job: EpisodeJob) -> dict[str, Any]:
+    """The fields that name an episode in every results row (compare and sweep)."""
+    return {
         "suite": job.suite,
         "scenario": job.scenario.name,
         "formulation": job.formulation,
@@ -73,6 +68,16 @@ def run_job(
         "calibrated": job.scenario.sensor.in_newtons,
         "calibration": job.scenario.sensor.calibration,
     }
+
+
+def run_job(
+    job: EpisodeJob, out_dir: Path | None, figures: bool = True, video: bool = False
+) -> dict[str, Any]:
+    """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash)."""
+    from qpfinger.experiments.metrics import episode_metrics
+    from qpfinger.simulation.runner import run_episode
+
+    base = episode_identity(job)
     try:
         controller = build_controller(job.recipe)
         log = run_episode(job.scenario, controller)

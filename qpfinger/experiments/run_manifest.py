@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError, DataFileError
-from qpfinger.resources import write_atomic
+from qpfinger.resources import package_version, write_atomic
 
 MANIFEST_FILE = "manifest.json"
 FORMAT = "qpfinger-run-manifest"
@@ -105,15 +105,6 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def _version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("qpfinger")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
-
-
 def write_manifest(
     run_dir: str | Path,
     command: str,
@@ -146,7 +137,7 @@ def write_manifest(
         files={str(Path(f).resolve()): file_sha256(f) for f in files},
         argv=list(argv),
         command_line=command_line,
-        qpfinger_version=_version(),
+        qpfinger_version=package_version("qpfinger"),
         created=datetime.now(UTC).isoformat(timespec="seconds"),
     )
     try:

@@ -12,13 +12,13 @@ Ray address, before anything is written): one line, exit 2.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
+from qpfinger.experiments.cli import emit_json
 
 
 def _speed_column() -> Any:
@@ -86,18 +86,6 @@ def json_result(spec_name: str, rows: list[dict[str, Any]], swept: list[str]) ->
     )
 
 
-def _emit_json(data: Any, target: str | None) -> None:
-    if target is None:
-        return
-    text = json.dumps(data, indent=1, allow_nan=False)
-    if target == "-":
-        print(text)
-    else:
-        from qpfinger.resources import write_atomic
-
-        write_atomic(target, text + "\n")
-
-
 def _recipes(names: list[str] | None) -> list[dict[str, Any]]:
     from qpfinger.control.factory import default_formulations
     from qpfinger.experiments.compare import load_recipes
@@ -130,7 +118,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise ConfigError("--report DIR redraws an existing sweep's report: give no SPEC")
         frame, swept = read_table(Path(args.report))
         folder = Path(args.report) if Path(args.report).is_dir() else Path(args.report).parent
-        report = write_sweep_report(folder, frame, swept, command_line=_command_line())
+        report = write_sweep_report(folder, frame, swept, command_line=_command_line(args))
         console.print(f"report: {report}")
         return 0
     old: dict[str, Any] | None = None
@@ -181,7 +169,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         table = ResultTable(out, spec.swept_fields, [str(r["name"]) for r in recipes])
         if old is None:
             argv = list(getattr(args, "argv", ["qpfinger"]))[1:]
-            line = getattr(args, "command_line", "") or _command_line()
+            line = _command_line(args)
             write_manifest(out, "sweep", inputs, sweep_files(spec, recipes), argv, line)
             write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
         console.print(
@@ -203,9 +191,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         backend.stop()
     rows = [table.rows[j.key] for j in jobs if j.key in table.rows]
     frame, swept = read_table(out)
-    report = write_sweep_report(out, frame, swept, command_line=_command_line())
+    report = write_sweep_report(out, frame, swept, command_line=_command_line(args))
     result = json_result(spec.name, rows, list(spec.swept_fields))
-    _emit_json(result, args.json)
+    emit_json(result, args.json)
     if not args.quiet:
         from rich.table import Table
 
@@ -231,10 +219,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _command_line() -> str:
+def _command_line(args: argparse.Namespace) -> str:
+    """The command line as the user typed it (``qpfinger.cli.main`` sets it; ``sys.argv``
+    when the command is called otherwise): the manifest and the report record the same."""
     import shlex
 
-    return shlex.join(["qpfinger", *sys.argv[1:]]) if sys.argv else ""
+    line = getattr(args, "command_line", "")
+    return line or (shlex.join(["qpfinger", *sys.argv[1:]]) if sys.argv else "")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from qpfinger.experiments.compare import EpisodeJob
+from qpfinger.experiments.compare import EpisodeJob, episode_identity
 from qpfinger.experiments.sweep_backends import Backend, WorkerLost
 from qpfinger.experiments.sweep_table import ResultTable, episode_key
 from qpfinger.scenario.sweep import DERIVED_AXES, SweepPoint, flatten_scenario
@@ -85,13 +85,8 @@ def table_row(sj: SweepJob, metrics: dict[str, Any]) -> dict[str, Any]:
 
 
 def _error_metrics(sj: SweepJob, reason: str) -> dict[str, Any]:
-    sc = sj.point.scenario
     return {
-        "suite": sj.job.suite,
-        "scenario": sc.name,
-        "formulation": sj.job.formulation,
-        "finger": sc.finger,
-        "calibrated": sc.sensor.calibrated,
+        **episode_identity(sj.job),
         "success": False,
         "error": reason,
         "wall_s": None,

@@ -38,7 +38,6 @@ object, which is moved), so that the sensor's temperature and drift run on as in
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -139,11 +138,6 @@ class RigSettings:
         """The settings as plain JSON values."""
         d = asdict(self)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
-
-    def key(self) -> str:
-        """A short hash of the settings (cache key)."""
-        text = json.dumps(self.to_json(), sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -867,22 +861,10 @@ def replay(
     )
 
 
-def collect(
-    finger: str,
-    sensor: TactileSensorSettings | None = None,
-    settings: RigSettings | None = None,
-    hand: HandModel | None = None,
-) -> CalibrationDataset:
-    """Record the protocol on one fingertip and replay it through one sensor."""
-    rec = record_presses(finger, settings, hand)
-    return replay(rec, sensor or TactileSensorSettings())
-
-
 __all__ = [
     "HeldoutSettings",
     "RigRecording",
     "RigSettings",
-    "collect",
     "record_heldout",
     "record_presses",
     "replay",

@@ -40,7 +40,7 @@ from qpfinger.scenario.target import desired_direction
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import EpisodeSetup, build_episode
-from qpfinger.simulation.sensor_calibration import calibrated_estimator, sensor_is_ideal
+from qpfinger.simulation.sensor_calibration import calibrated_estimator
 from qpfinger.tactile.sensor_monitor import SensorMonitor
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
@@ -70,7 +70,7 @@ def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
         rate_hz=sc.rate_hz,
         latency_s=sc.latency_s,
         noise_std=base.noise_std * sc.noise_scale,
-        calibrated=sensor_is_ideal(sc.calibration),
+        calibrated=sc.calibrated,  # the ideal sensor's unit gains
         seed=scenario.seed,
     )
 

@@ -6,7 +6,7 @@ the ready :class:`~qpfinger.tactile.ContactEstimator` and whether its forces are
 
 * ``"none"``: raw counts (the paper's pseudo-force);
 * ``"ideal"``: the ideal sensor's unit gains (the sensor must be built with
-  ``calibrated = True``: :func:`sensor_is_ideal`);
+  ``calibrated = True``: ``SensorConfig.calibrated``);
 * ``"reference"`` / ``"in_situ"``: a calibration fitted for THIS sensor (finger, seed and
   transduction settings) on the calibration rig (:mod:`qpfinger.simulation.calibration_rig`:
   a sphere indenter on a simulated Nano17, a grid of spots, loading and unloading), with the
@@ -37,9 +37,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 from qpfinger.calibration import FitSettings, InSituSettings, TactileCalibration, fit_calibration
-from qpfinger.calibration.calibration_file import qpfinger_version
 from qpfinger.exceptions import ConfigError, DataFileError
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.resources import package_version
 from qpfinger.scenario import CALIBRATION_MODES
 from qpfinger.simulation.calibration_rig import (
     RECORDING_FORMAT_VERSION,
@@ -64,11 +64,6 @@ def cache_dir() -> Path:
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base / "qpfinger"
-
-
-def sensor_is_ideal(mode: str) -> bool:
-    """Whether a calibration mode uses the ideal sensor (``TactileSensorSettings.calibrated``)."""
-    return mode == "ideal"
 
 
 def _digest(payload: dict[str, object]) -> str:
@@ -115,7 +110,7 @@ def rig_recording(
             "finger": finger,
             "rig": cfg.to_json(),
             "format": RECORDING_FORMAT_VERSION,
-            "qpfinger": qpfinger_version(),
+            "qpfinger": package_version("qpfinger"),
         }
     )
     path = cache_dir() / "calibration" / f"rig_{finger}_{key}.npz"
@@ -165,7 +160,7 @@ def sensor_calibration(
             "fit": fit.to_json(),
             "in_situ": asdict(in_situ or InSituSettings()) if source == "in_situ" else None,
             "source": source,
-            "qpfinger": qpfinger_version(),
+            "qpfinger": package_version("qpfinger"),
         }
     )
     path = cache_dir() / "calibration" / f"{source}_{finger}_seed{settings.seed}_{key}.json"

@@ -100,7 +100,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
-from qpfinger.resources import output_file, write_atomic
+from qpfinger.resources import output_file, package_version, write_atomic
 from qpfinger.types import FINGERS, FloatArray
 
 DATASET_FORMAT = "qpfinger-stability-dataset"
@@ -266,26 +266,6 @@ class EpisodeData:
     onset_kind: np.ndarray
     first_contact: float
     duration: float
-
-
-def package_version(name: str) -> str:
-    """Installed version of a distribution; for qpfinger run from a source checkout, the
-    version in its ``pyproject.toml``; else ``"unknown"``."""
-    from importlib import metadata
-
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        pass
-    if name == "qpfinger":
-        import tomllib
-
-        pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
-        try:
-            return str(tomllib.loads(pyproject.read_text())["project"]["version"])
-        except (OSError, KeyError, tomllib.TOMLDecodeError):
-            pass
-    return "unknown"
 
 
 def _is_heldout(settings: GeneratorSettings, shape: str, friction: float) -> bool:

@@ -62,8 +62,9 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError
+from qpfinger.resources import package_version
 from qpfinger.stability.classifier import StabilityClassifier, StabilityModel
-from qpfinger.stability.dataset import StabilityDataset, package_version
+from qpfinger.stability.dataset import StabilityDataset
 from qpfinger.stability.features import N_FEATURES, FeatureExtractor, FeatureSettings
 from qpfinger.types import FloatArray
 

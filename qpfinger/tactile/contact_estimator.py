@@ -327,7 +327,7 @@ class ContactEstimator:
             normal_W=out[18:21],
             active_taxels=n_active,
             total_signal=total,
-            in_newtons=self._gain_mode != "raw",
+            in_newtons=self.in_newtons,
             edge_share=float(out[21]),
         )
 
@@ -344,7 +344,7 @@ class ContactEstimator:
             normal_W=R_WE @ self._pad_n,
             active_taxels=n_active,
             total_signal=total,
-            in_newtons=self._gain_mode != "raw",
+            in_newtons=self.in_newtons,
         )
 
 

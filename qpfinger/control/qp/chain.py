@@ -147,9 +147,3 @@ class Chain:
             f"a chain of {n} joints (float64 arrays: M ({n}, {n}), J_v and J_w (3, {n}), q, v, "
             f"h and the limits ({n},), dJv_v, dJw_v and p_point (3,), R_WE (3, 3))"
         )
-
-    def arrays(self) -> tuple[FloatArray, ...]:
-        """(M, h, J_v, J_w, dJv_v, dJw_v, q, v, p_point, R_WE) of the last update."""
-        k = self.kinematics
-        assert k is not None, "Chain.update() first"
-        return (k.M, k.h, k.J_v, k.J_w, k.dJv_v, k.dJw_v, k.q, k.v, k.p_point, k.R_WE)

@@ -294,9 +294,7 @@ class FingertipContact:
                 and bounds ask the model for the target corrected by a PI on it
                 (:meth:`~qpfinger.control.qp.NormalForceTask.command`).
         """
-        kinematics = self.chain.kinematics
-        if kinematics is None:
-            raise ConfigError(f"contact {self.name!r}: update its chain first (Chain.update)")
+        kinematics = self.kinematics
         self.friction = friction
         self.normal_force_target = normal_force
         nf = self._normal_task
@@ -308,7 +306,7 @@ class FingertipContact:
         task = self._direction
         hint = self._tangent
         if task is not None:
-            kp, ki, max_correction, integral = task.kp, task.ki, task.max_correction, task.integral
+            kp, ki, max_correction, integral = task.pi_state()
         else:
             kp = ki = max_correction = 0.0
             integral = _NO_VECTOR
@@ -316,17 +314,15 @@ class FingertipContact:
             contact_geometry(
                 desired, normal, hint if hint is not None else _NO_VECTOR, hint is not None,
                 measured if measured is not None else _NO_VECTOR, measured is not None,
-                friction, pyr.margin, pyr.headroom, pyr._cos_half, pyr._csT, task is not None,
+                friction, pyr.margin, pyr.headroom, pyr.cos_half, pyr.facet_table, task is not None,
                 sample_dt, kp, ki, max_correction,
                 integral, self.normal, self.tangents, self.axis, self.ratio, self.ratio_offset,
             )
         )  # fmt: skip
         self._tangent = o
-        self.theta = theta if measured is not None else 0.0
+        self.theta = theta  # 0 without a measurement
         if task is not None:
-            task.integral = integral
-            task.last_error = (e0, e1)
-            task.last_correction = (c0, c1)
+            task.advance(integral, (e0, e1), (c0, c1))
         # the pivot anchor rolls with the contact, so that p_c - p_c0 is the slip (only used,
         # hence only kept up to date, when the pivot has a position gain)
         anchor_reset = False

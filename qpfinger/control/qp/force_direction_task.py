@@ -182,14 +182,6 @@ class ForceDirectionTask(Task):
         self.last_error = (0.0, 0.0)
         self.last_correction = (0.0, 0.0)
 
-    @staticmethod
-    def ratio(direction: VecLike, normal: VecLike, o: VecLike,
-              t: VecLike) -> tuple[float, float]:  # fmt: skip
-        """Tangential-to-normal ratio ``(o^T u, t^T u) / (n^T u)`` of a direction (n^T u > 0)."""
-        u = vec(direction)
-        c = dot(u, vec(normal))
-        return dot(u, vec(o)) / c, dot(u, vec(t)) / c
-
     def update_target(
         self, target: VecLike, measured: VecLike | None, dt: float, pyramid: FrictionPyramid
     ) -> bool:

@@ -232,10 +232,6 @@ class Formulation:
         task_cost(self.J_cost, self.r_cost, self._sqrt_2w, self.P, self.q)
         return self._problem
 
-    def problem(self) -> Problem:
-        """The ``qpsolvers.Problem`` over the formulation's arrays (as last assembled)."""
-        return self._problem
-
     def finite_and_bounded(self, bound: float) -> bool:
         """True when every entry of P, q, A, b, G, h is finite and below ``bound`` in
         magnitude, and no bound is NaN (one compiled reduction over the shared store).
