@@ -20,12 +20,14 @@ def test_finger_blocks_match_full_model(hand_model: HandModel) -> None:
     for f in FINGERS:
         s = hand_model.description.finger_slice(f)
         kin = hand_model.finger_kinematics(f)
-        np.testing.assert_allclose(kin.M, M[s, s], atol=1e-15)
-        np.testing.assert_allclose(kin.h, hand_model.nonlinear_torques()[s], atol=1e-15)
-        np.testing.assert_allclose(kin.g, hand_model.gravity_torques()[s], atol=1e-15)
+        np.testing.assert_allclose(kin.M, M[s, s], rtol=1e-12, atol=1e-12 * np.abs(M).max())
+        h = hand_model.nonlinear_torques()
+        np.testing.assert_allclose(kin.h, h[s], rtol=1e-12, atol=1e-12 * np.abs(h).max())
+        g = hand_model.gravity_torques()
+        np.testing.assert_allclose(kin.g, g[s], rtol=1e-12, atol=1e-12 * np.abs(g).max())
         # fingers are independent chains on a fixed palm: M is block diagonal
         other = np.delete(np.arange(16), np.arange(16)[s])
-        assert np.abs(M[np.ix_(np.arange(16)[s], other)]).max() < 1e-15
+        assert np.abs(M[np.ix_(np.arange(16)[s], other)]).max() < 1e-12 * np.abs(M).max()
         assert np.all(np.linalg.eigvalsh(kin.M) > 0)
 
 

@@ -143,10 +143,11 @@ def test_contacts_match_mujoco_directly(hand_model: HandModel, fixed: bool) -> N
         got = world.contacts(finger)
         assert len(got) == len(ref)
         for c, (pos, n, f, slip, other) in zip(got, ref, strict=True):
-            np.testing.assert_allclose(c.position, pos, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(c.normal, n, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(c.force, f, rtol=1e-12, atol=1e-15)
-            assert c.slip_speed == pytest.approx(slip, rel=1e-9, abs=1e-15)
+            # 1e-12 of each quantity's scale: any CPU's rounding, never a wrong contact
+            np.testing.assert_allclose(c.position, pos, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(c.normal, n, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(c.force, f, rtol=1e-12, atol=1e-12 * np.abs(f).max())
+            assert c.slip_speed == pytest.approx(slip, rel=1e-9, abs=1e-12)
             assert c.other == other == "block"
     got = world.contacts("index")
     assert all(c.force @ c.normal > 0 for c in got)

@@ -414,7 +414,7 @@ def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -
     beta = s.stiffening * np.exp(s.stiffening_spread * rng.standard_normal(n))
     tempco = s.offset_tempco * rng.standard_normal((n, 3))
     temp0 = float(np.clip(s.temperature_std * rng.standard_normal(), -4.5, 4.5))
-    np.testing.assert_allclose(sensor.stiffening, beta, rtol=1e-15)
+    np.testing.assert_allclose(sensor.stiffening, beta, rtol=1e-12)  # exp: a few ulp on any libm
     assert sensor.temperature == temp0
     play = np.zeros(n)
     t_prev, temp, drift = 1.0, temp0, np.zeros((n, 3))
@@ -435,7 +435,10 @@ def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -
         want += offset + drift + noise
         got = sensor.measure(t, loads, p, R).counts
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
-        np.testing.assert_allclose(sensor.hysteresis_state, play, rtol=1e-15)
+        # the play state is a running sum of the loads: compared at 1e-12 of its own scale (a
+        # CPU's fused multiply-adds move its last bits, not its digits)
+        play_scale = max(float(np.abs(play).max()), 1e-300)
+        np.testing.assert_allclose(sensor.hysteresis_state, play, rtol=1e-12, atol=1e-12 * play_scale)
         t_prev = t
     assert sensor.temperature == temp
 
