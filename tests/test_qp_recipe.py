@@ -27,8 +27,9 @@ def recipe() -> dict[str, Any]:
 def test_shipped_recipes_build(recipe: dict[str, Any]) -> None:
     full = validate_recipe(recipe)
     assert full.name == "qp_direction" and full.backend == "proxsuite_warm"
-    assert list(full.tasks) == list(TASKS)
-    assert list(full.constraints) == list(CONSTRAINTS)
+    # every shipped block of one finger (the held object's belong to grasp recipes)
+    assert list(full.tasks) == [n for n, c in TASKS.items() if c.scope != "object"]
+    assert list(full.constraints) == [n for n, c in CONSTRAINTS.items() if c.scope != "object"]
     assert full.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1, "headroom": 0.3}
     ablation = validate_recipe(load_recipe("qp_no_pivot.toml"))
     assert "pivot" not in ablation.tasks

@@ -97,8 +97,11 @@ def test_layout() -> None:
 
 def test_registry_matches_classes() -> None:
     tasks, constraints = all_blocks()
-    assert [t.name for t in tasks] == list(TASKS)
-    assert [c.name for c in constraints] == list(CONSTRAINTS)
+    # the blocks of one finger (a held object's: tests/test_grasp_formulation.py)
+    assert [t.name for t in tasks] == [n for n, c in TASKS.items() if c.scope != "object"]
+    assert [c.name for c in constraints] == [
+        n for n, c in CONSTRAINTS.items() if c.scope != "object"
+    ]
 
 
 # expected non-zero columns of every block

@@ -25,9 +25,10 @@ in the order of :meth:`Block.variables`, then the (dim,) right-hand side; for bo
 
 Scope: a block belongs to a contact (``"contact"``: built with its
 :class:`~qpfinger.control.qp.FingertipContact`), to a chain of joints (``"chain"``: built
-with its :class:`~qpfinger.control.qp.Chain`) or to the whole formulation
+with its :class:`~qpfinger.control.qp.Chain`), to a held object (``"object"``: built with
+its :class:`~qpfinger.control.qp.GraspObject`, for a grasp) or to the whole formulation
 (``"formulation"``: built with its :class:`~qpfinger.control.qp.Variables`). A recipe's block
-is instantiated once per contact, per chain, or once.
+is instantiated once per contact, per chain, per object, or once.
 
 Refresh: ``"tick"`` blocks compute at every tick, ``"limits"`` blocks only when a chain's
 limits change, ``"never"`` blocks only once (their :meth:`Block.initialize` writes all).
@@ -44,7 +45,7 @@ from qpfinger.control.qp.variables import Variables
 from qpfinger.types import FloatArray
 
 Kind = Literal["task", "equality", "inequality", "bounds"]
-Scope = Literal["contact", "chain", "formulation"]
+Scope = Literal["contact", "chain", "object", "formulation"]
 Refresh = Literal["tick", "limits", "never"]
 
 

@@ -1,7 +1,8 @@
 """A QP formulation: the decision vector, its blocks, their places, and the assembled QP.
 
 The :class:`Formulation` owns the decision vector (:class:`~qpfinger.control.qp.Variables`:
-the controlled chains' qdd, one force per contact, tau). Each block names the variables its
+the controlled chains' qdd, one force per contact, tau and, for a grasp, each held
+object's 6-D acceleration). Each block names the variables its
 rows touch; the formulation allocates every array of the QP once, hands each block views of
 its rows restricted to its variables' columns, and at every tick (:meth:`Formulation.assemble`)
 lets the blocks write and forms the cost:
@@ -16,7 +17,7 @@ workspace (or another backend) for its dimensions.
 
 :meth:`QPRecipe.build <qpfinger.control.qp.QPRecipe.build>` builds the formulation of a
 validated recipe for any chains and contacts: every block of the recipe is instantiated once
-per contact, per chain or once, as its scope says, in the recipe's order.
+per contact, per chain, per object or once, as its scope says, in the recipe's order.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from qpsolvers import Problem
 from qpfinger.control.qp.base import Block, Task
 from qpfinger.control.qp.chain import Chain
 from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.grasp_object import GraspObject
 from qpfinger.control.qp.solution import copy_problem
 from qpfinger.control.qp.solvers import QPSolver, make_solver
 from qpfinger.control.qp.variables import Variables
@@ -85,9 +87,11 @@ class Formulation:
         chains: the controlled chains, in the order of their variables.
         contacts: the contacts, in the order of their force variables (each on one of the
             chains).
-        blocks: tasks and constraints, each built with its contact, chain or the
+        blocks: tasks and constraints, each built with its contact, chain, object or the
             formulation's :class:`Variables` (:meth:`variables_of`); tasks in cost-row order,
             constraints in row order. Two bounds may not bound the same variable.
+        objects: the held objects of a grasp (each over some of the contacts), in the order
+            of their acceleration variables.
 
     Attributes:
         variables: the decision vector.
@@ -102,13 +106,21 @@ class Formulation:
         chains: Sequence[Chain],
         contacts: Sequence[FingertipContact],
         blocks: Sequence[Block],
+        objects: Sequence[GraspObject] = (),
     ) -> None:
         self.chains = tuple(chains)
         self.contacts = tuple(contacts)
+        self.objects = tuple(objects)
         for c in self.contacts:
             if c.chain not in self.chains:
                 raise ConfigError(f"contact {c.name!r} is on a chain the formulation lacks")
-        self.variables = self.variables_of(self.chains, self.contacts)
+        for o in self.objects:
+            for c in o.contacts:
+                if c not in self.contacts:
+                    raise ConfigError(
+                        f"object {o.name!r} is held by a contact the formulation lacks"
+                    )
+        self.variables = self.variables_of(self.chains, self.contacts, self.objects)
         V = self.variables
         nx = V.size
         self.tasks: tuple[Task, ...] = tuple(b for b in blocks if b.kind == "task")  # type: ignore[misc]
@@ -119,6 +131,9 @@ class Formulation:
                 if contact not in self.contacts:
                     raise ConfigError(f"block {b.name!r} acts on a contact of another formulation")
                 contact.attach(b)
+            held = getattr(b, "object", None) if b.scope == "object" else None
+            if held is not None and held not in self.objects:
+                raise ConfigError(f"block {b.name!r} acts on an object of another formulation")
         m = sum(t.dim for t in self.tasks)
         eqs = [c for c in self.constraints if c.kind == "equality"]
         ins = [c for c in self.constraints if c.kind == "inequality"]
@@ -182,9 +197,16 @@ class Formulation:
 
     # -- construction --------------------------------------------------------------------
     @staticmethod
-    def variables_of(chains: Sequence[Chain], contacts: Sequence[FingertipContact]) -> Variables:
-        """The decision vector of these chains and contacts."""
-        return Variables([(c.name, c.nv) for c in chains], [k.name for k in contacts])
+    def variables_of(
+        chains: Sequence[Chain],
+        contacts: Sequence[FingertipContact],
+        objects: Sequence[GraspObject] = (),
+    ) -> Variables:
+        """The decision vector of these chains, contacts and held objects."""
+        return Variables(
+            [(c.name, c.nv) for c in chains], [k.name for k in contacts],
+            [o.name for o in objects],
+        )  # fmt: skip
 
     def make_solver(self, backend: str, options: Mapping[str, Any] | None = None) -> QPSolver:
         """The backend ``backend`` (see :func:`~qpfinger.control.qp.make_solver`) for this
@@ -208,6 +230,13 @@ class Formulation:
             if c.name == name:
                 return c
         raise UnknownNameError("contact", name, [c.name for c in self.contacts])
+
+    def object(self, name: str) -> GraspObject:
+        """The held object called ``name``."""
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise UnknownNameError("object", name, [o.name for o in self.objects])
 
     def blocks(self, name: str) -> list[Block]:
         """Every block called ``name`` (one per contact or chain for those scopes)."""
@@ -245,10 +274,13 @@ class Formulation:
 
     def describe(self) -> dict[str, Any]:
         """Variables and every block's parameters, for reports."""
-        return {
+        out: dict[str, Any] = {
             "variables": self.variables.size,
             "chains": [c.name for c in self.chains],
             "contacts": [c.name for c in self.contacts],
             "tasks": [t.describe() for t in self.tasks],
             "constraints": [c.describe() for c in self.constraints],
         }
+        if self.objects:
+            out["objects"] = [o.name for o in self.objects]
+        return out

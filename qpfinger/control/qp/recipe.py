@@ -50,6 +50,7 @@ from qpfinger.control.qp.base import Block
 from qpfinger.control.qp.chain import Chain
 from qpfinger.control.qp.contact import FingertipContact
 from qpfinger.control.qp.formulation import Formulation
+from qpfinger.control.qp.grasp_object import GraspObject
 from qpfinger.control.qp.solvers import check_options, valid_backends
 from qpfinger.control.recipe import META_KEYS
 from qpfinger.exceptions import ConfigError, UnknownNameError
@@ -58,8 +59,9 @@ REQUIRED = inspect.Parameter.empty
 """Marker of a parameter without default."""
 
 ORDER = (
-    "pivot", "rotation", "normal_force", "force_direction", "regularization",
+    "pivot", "rotation", "normal_force", "force_direction", "regularization", "object_pose",
     "dynamics", "friction_pyramid", "normal_force_bounds", "torque_bounds", "joint_limits",
+    "object_dynamics", "contact_hold",
 )  # fmt: skip
 """The order in which the shipped blocks are listed (errors, docs); other blocks follow."""
 _EXTRA: dict[str, type[Block]] = {}
@@ -109,6 +111,10 @@ def __getattr__(name: str) -> Any:
 REQUIRED_CONSTRAINTS = ("dynamics", "friction_pyramid", "torque_bounds")
 """Without these the QP is not a controller of a finger in contact (no physics, no cone,
 unbounded torques)."""
+
+GRASP_CONSTRAINTS = ("object_dynamics", "contact_hold")
+"""Without these a grasp QP does not hold an object (no object physics, contacts that may
+slide over it)."""
 
 SECTIONS: dict[str, dict[str, Any]] = {
     "approach": {
@@ -205,19 +211,25 @@ class QPRecipe:
         self,
         chains: Sequence[tuple[str, int]] = (("finger", 4),),
         contacts: Sequence[tuple[str, str]] | None = None,
+        objects: Sequence[tuple[str, Sequence[str]]] = (),
     ) -> Formulation:
-        """The recipe's formulation for some chains and contacts: every block is built once
-        per contact, per chain, or once (its ``scope``), in the recipe's order (tasks, then
-        constraints).
+        """The recipe's formulation for some chains, contacts and held objects: every block is
+        built once per contact, per chain, per object, or once (its ``scope``), in the
+        recipe's order (tasks, then constraints).
 
         Args:
             chains: (name, number of joints) of each chain.
             contacts: (contact name, chain name) of each contact; default: one contact per
                 chain, named after it.
+            objects: (object name, names of the contacts that hold it) of each held object
+                of a grasp (its estimated inertia is set on the
+                :class:`~qpfinger.control.qp.GraspObject` afterwards:
+                :meth:`~qpfinger.control.qp.GraspObject.set_inertia`).
 
         Raises:
-            ConfigError, UnknownNameError: a contact on an unknown chain, or a block's
-                parameters out of range (its constructor says which).
+            ConfigError, UnknownNameError: a contact on an unknown chain, an object held by an
+                unknown contact, an object block without an object, or a block's parameters
+                out of range (its constructor says which).
         """
         registry = block_registry()
         chain_objs = {name: Chain(name, nv) for name, nv in chains}
@@ -227,7 +239,14 @@ class QPRecipe:
             if chain not in chain_objs:
                 raise UnknownNameError("chain", chain, chain_objs)
             contact_objs.append(FingertipContact(name, chain_objs[chain]))
-        variables = Formulation.variables_of(list(chain_objs.values()), contact_objs)
+        by_name = {c.name: c for c in contact_objs}
+        held: list[GraspObject] = []
+        for name, names in objects:
+            for c in names:
+                if c not in by_name:
+                    raise UnknownNameError("contact", c, by_name)
+            held.append(GraspObject(name, [by_name[c] for c in names]))
+        variables = Formulation.variables_of(list(chain_objs.values()), contact_objs, held)
         blocks: list[Block] = []
         for section in (self.tasks, self.constraints):
             for name, params in section.items():
@@ -236,9 +255,25 @@ class QPRecipe:
                     blocks += [make(c, **params) for c in contact_objs]
                 elif make.scope == "chain":
                     blocks += [make(c, **params) for c in chain_objs.values()]
+                elif make.scope == "object":
+                    if not held:
+                        raise ConfigError(
+                            f"block {name!r} acts on a held object: build the formulation "
+                            "with objects (a grasp)"
+                        )
+                    blocks += [make(o, **params) for o in held]
                 else:
                     blocks.append(make(variables, **params))
-        return Formulation(list(chain_objs.values()), contact_objs, blocks)
+        return Formulation(list(chain_objs.values()), contact_objs, blocks, held)
+
+    @property
+    def is_grasp(self) -> bool:
+        """True when the recipe has blocks of a held object (it builds with objects only)."""
+        registry = block_registry()
+        return any(
+            registry[n].scope == "object" for section in (self.tasks, self.constraints)
+            for n in section
+        )  # fmt: skip
 
 
 def _number(where: str, key: str, value: Any, integer: bool) -> float | int:
@@ -295,10 +330,16 @@ def _section(key: str, value: Any) -> dict[str, Any]:
     return _params(key, _table(key, value), schema)
 
 
-def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRecipe:
+def validate_recipe(
+    recipe: Mapping[str, Any], default_name: str = "qp", family: str = "qp"
+) -> QPRecipe:
     """Check a recipe dict (as :func:`~qpfinger.control.recipe.load_recipe` gives it) and
     fill in the defaults; the blocks are built once on a probe formulation, so that their
     constructors check the remaining ranges.
+
+    ``family`` is the controller family the recipe must name: ``"qp"`` (one finger) or
+    ``"qp_grasp"`` (several fingers holding an object: it needs the object's blocks
+    ``object_dynamics`` and ``contact_hold``, and is probed on a two-finger pinch).
 
     Raises:
         ConfigError: wrong controller, missing or unknown key, bad value.
@@ -310,8 +351,8 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     if unknown:
         raise ConfigError(f"unknown top-level key(s) {unknown}; valid: {', '.join(TOP_LEVEL)}")
     controller = recipe.get("controller")
-    if controller != "qp":
-        raise ConfigError(f'controller must be "qp" for a QP recipe, got {controller!r}')
+    if controller != family:
+        raise ConfigError(f'controller must be "{family}" for a QP recipe, got {controller!r}')
     name = recipe.get("name", default_name)
     description = recipe.get("description", "")
     if not isinstance(name, str) or not name:
@@ -356,5 +397,19 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
         tasks=tasks,
         constraints=constraints,
     )
-    checked.build()  # the constructors check the remaining ranges
+    if family == "qp_grasp":
+        lacking = [c for c in GRASP_CONSTRAINTS if c not in constraints]
+        if lacking:
+            raise ConfigError(
+                f"a grasp recipe needs the constraints {lacking} (give them, even empty)"
+            )
+    elif checked.is_grasp:
+        raise ConfigError(
+            'a recipe with blocks of a held object is a grasp recipe: controller = "qp_grasp"'
+        )
+    # the constructors check the remaining ranges (a grasp recipe: on a two-finger pinch)
+    if checked.is_grasp:
+        checked.build(chains=[("thumb", 4), ("index", 4)], objects=[("object", ["thumb", "index"])])
+    else:
+        checked.build()
     return checked

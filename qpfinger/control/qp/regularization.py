@@ -14,8 +14,9 @@ from qpfinger.types import FloatArray
 
 
 class Regularization(Task):
-    """``w_qdd ||qdd||^2 + w_f sum_k ||f_k||^2 + w_tau ||tau||^2`` (one residual row per
-    variable: identity rows, zero targets; constant, written once).
+    """``w_qdd ||qdd||^2 + w_f sum_k ||f_k||^2 + w_tau ||tau||^2 + w_a sum_o ||a_o||^2`` (one
+    residual row per variable: identity rows, zero targets; constant, written once; the last
+    term only for a grasp, over each held object's acceleration).
 
     With every weight > 0 the Hessian is positive definite and the solution unique, which is
     what lets different solvers agree on it.
@@ -25,6 +26,8 @@ class Regularization(Task):
         qdd: weight on joint accelerations [cost]/[rad/s^2]^2.
         lam: weight on the contact forces [cost]/[N]^2.
         tau: weight on the torques [cost]/[N m]^2.
+        accel: weight on the held objects' accelerations [cost]/[m/s^2]^2 (and
+            [cost]/[rad/s^2]^2).
     """
 
     name: ClassVar[str] = "regularization"
@@ -32,9 +35,10 @@ class Regularization(Task):
     refresh: ClassVar[Refresh] = "never"
 
     def __init__(
-        self, variables: Variables, qdd: float = 1e-3, lam: float = 1e-4, tau: float = 1e-3
-    ) -> None:
-        for key, value in (("qdd", qdd), ("lam", lam), ("tau", tau)):
+        self, variables: Variables, qdd: float = 1e-3, lam: float = 1e-4, tau: float = 1e-3,
+        accel: float = 1e-6,
+    ) -> None:  # fmt: skip
+        for key, value in (("qdd", qdd), ("lam", lam), ("tau", tau), ("accel", accel)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"regularization.{key} must be finite and >= 0, got {value!r}")
         super().__init__(variables.size, 1.0)
@@ -42,16 +46,21 @@ class Regularization(Task):
         self.w_qdd = float(qdd)
         self.w_lam = float(lam)
         self.w_tau = float(tau)
+        self.w_accel = float(accel)
 
     def variables(self) -> tuple[str, ...]:
-        """qdd, every contact force, tau: all of x, in order."""
-        return ("qdd", *(f"force:{c}" for c in self.vars.contacts), "tau")
+        """qdd, every contact force, tau, every object's acceleration: all of x, in order."""
+        V = self.vars
+        return ("qdd", *(f"force:{c}" for c in V.contacts), "tau",
+                *(f"accel:{o}" for o in V.objects))  # fmt: skip
 
     def row_weights(self) -> FloatArray:
         """Per-variable weights."""
         w = np.full(self.vars.size, self.w_lam)
         w[self.vars.slice("qdd")] = self.w_qdd
         w[self.vars.slice("tau")] = self.w_tau
+        for o in self.vars.objects:
+            w[self.vars.slice(f"accel:{o}")] = self.w_accel
         return w
 
     def initialize(self) -> None:
@@ -67,4 +76,5 @@ class Regularization(Task):
 
     def describe(self) -> dict[str, Any]:
         """Parameters for reports."""
-        return {"name": self.name, "qdd": self.w_qdd, "lam": self.w_lam, "tau": self.w_tau}
+        return {"name": self.name, "qdd": self.w_qdd, "lam": self.w_lam, "tau": self.w_tau,
+                "accel": self.w_accel}  # fmt: skip
