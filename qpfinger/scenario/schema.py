@@ -302,12 +302,16 @@ def _sensor_alias(table: Any, where: str) -> Any:
 
 def parse_suite(data: dict[str, Any], name: str = "suite", path: str = "") -> Suite:
     """Validate a suite from a TOML-like dict (``[defaults]`` + ``[[scenario]]``)."""
-    unknown = set(data) - {"name", "description", "defaults", "scenario"}
+    unknown = set(data) - {"kind", "name", "description", "defaults", "scenario"}
     if unknown:
         raise ConfigError(
-            f"{path or name}: unknown top-level keys {sorted(unknown)}; valid: name, "
+            f"{path or name}: unknown top-level keys {sorted(unknown)}; valid: kind, name, "
             "description, defaults, scenario"
         )
+    kind = data.get("kind", "finger")
+    if kind != "finger":
+        hint = " (a grasp suite: qpfinger.scenario.load_grasp_suite)" if kind == "grasp" else ""
+        raise ConfigError(f'{path or name}: kind must be "finger" here, got {kind!r}{hint}')
     raw = data.get("scenario")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{path or name}: a suite needs at least one [[scenario]] table")

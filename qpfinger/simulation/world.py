@@ -360,6 +360,7 @@ class World:
         self._body_moves = (m.body_weldid != 0).tolist()
         self._jacp = np.zeros((3, m.nv))
         self._f6 = np.zeros(6)
+        self._vel6 = np.zeros(6)
         self._f3 = self._f6[:3]  # a view: the force part of what mj_contactForce writes
         self._qpos_idx = _as_slice(self.qpos_adr)
         self._dof_idx = _as_slice(self.dof_adr)
@@ -672,6 +673,35 @@ class World:
         d = self.data
         R = d.site_xmat[site].reshape(3, 3)
         return R @ d.sensordata[a_f : a_f + 3], R @ d.sensordata[a_t : a_t + 3]
+
+    def object_pose(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """Position of an object's centre of mass [m] and its rotation R_WO (columns: its axes
+        in {W}), now (ground truth; a fixed object's too).
+
+        Raises:
+            UnknownNameError: no such object.
+        """
+        b = self._object_body(name)
+        d = self.data
+        return d.xipos[b].copy(), d.xmat[b].reshape(3, 3).copy()
+
+    def object_twist(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """Velocity of an object's centre of mass [m/s] and its angular velocity [rad/s], both
+        in {W}, now (ground truth; zero for a fixed object).
+
+        Raises:
+            UnknownNameError: no such object.
+        """
+        b = self._object_body(name)
+        vel = self._vel6
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, b, vel, 0)
+        return vel[3:].copy(), vel[:3].copy()
+
+    def _object_body(self, name: str) -> int:
+        b = self.object_body.get(name)
+        if b is None:
+            raise UnknownNameError("object", name, self.object_body)
+        return b
 
     def push_object(self, name: str, force: FloatArray) -> None:
         """Apply an external force [N] at a free object's centre (fault injection: a bump).
