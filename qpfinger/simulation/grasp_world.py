@@ -133,8 +133,9 @@ def _solve(
 ) -> tuple[FloatArray, FloatArray]:
     """(q (16,), object centre): every finger whose pre-grasp is not given, and the centre
     when ``object.position`` is not given, such that each fingertip point sits ``squeeze``
-    inside the surface nearest to it, its normal against the surface's (least squares, a weak pull toward :data:`PRESHAPE` and
-    the pads' centroid)."""
+    inside the surface nearest to it, its normal against the surface's and its line through
+    the centre, and the contact normals balancing each other (least squares, a weak pull toward :data:`PRESHAPE` and the
+    pads' centroid)."""
     from scipy.optimize import least_squares
 
     o = scenario.object
@@ -168,16 +169,24 @@ def _solve(
         q, c = unpack(x)
         hand.update(q, np.zeros(16))
         out = []
+        balance = np.zeros(3)
         for f in scenario.fingers:
             pt_E, n_E = points[f]
             kin = hand.finger_kinematics(f, pt_E)
             n = kin.R_WE @ n_E
+            balance += n
             # the surface point nearest the fingertip (seen from just outside it): the point
             # sits squeeze deep, on the face (no tangential offset), its normal against it
             surf, m = surface_point(o.shape, o.size, c, R_O, kin.p_point - 0.01 * n)
             d = kin.p_point - surf
             depth = float(d @ m)
-            out += [np.array([10.0 * (depth + o.squeeze)]), d - depth * m, _NORMAL_WEIGHT * (n + m)]
+            # the normal's line through the centre: a normal force has no moment about it
+            lever = np.cross(kin.p_point - c, n)
+            out += [np.array([10.0 * (depth + o.squeeze)]), d - depth * m,
+                    _NORMAL_WEIGHT * (n + m), 0.3 * lever]  # fmt: skip
+        # equal normal forces balance each other: the grasp squeezes without pushing the
+        # object away (opposed pads in a pinch)
+        out.append(0.5 * _NORMAL_WEIGHT * balance)
         out.append(0.01 * (x[: 4 * len(slices)] - x0[: 4 * len(slices)]) * _NORMAL_WEIGHT)
         if not fixed_centre:
             out.append(0.01 * (x[4 * len(slices) :] - c0))
