@@ -172,6 +172,23 @@ class FingerLimits:
 
 
 @dataclass(frozen=True)
+class ObjectState:
+    """Pose and twist of a held object, in {W} (a simulator's ground truth, or an estimate).
+
+    Attributes:
+        position: (3,) its centre of mass [m].
+        rotation: (3, 3) R_WO, its axes in {W}.
+        velocity: (3,) velocity of its centre of mass [m/s].
+        angular_velocity: (3,) [rad/s].
+    """
+
+    position: FloatArray
+    rotation: FloatArray
+    velocity: FloatArray
+    angular_velocity: FloatArray
+
+
+@dataclass(frozen=True)
 class Observation:
     """Everything a controller is given at one tick (identical for simulation and hardware).
 
