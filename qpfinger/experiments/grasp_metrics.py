@@ -6,8 +6,11 @@ Per episode (:class:`GraspMetrics`): ``object_dropped`` (the object fell more th
 rotation drift from its start at the end [mm, rad], and per contact
 (:class:`ContactMetrics`): the distance it slid [mm], theta_meas_final and theta_true_final
 (the measured and the TRUE force direction against the contact's feasible target, medians of
-the last :data:`FINAL_WINDOW` s [rad]), whether its target was feasible, its normal-force
-error (true normal force less its target, same window [N]).
+the last :data:`FINAL_WINDOW` s [rad]), whether its target was feasible (inside the friction
+cone) and balanceable (the hand QP's planned force, the closest the object's balance allows,
+ends within :data:`BALANCE_TOL` of it; a target that is not is judged against that planned
+direction, as an infeasible one is against the closest direction on the cone), its
+normal-force error (true normal force less its target, same window [N]).
 
 Success: not dropped, drift <= :data:`MAX_DRIFT_MM` mm and <= :data:`MAX_DRIFT_RAD` rad, no
 contact slid beyond :data:`MAX_SLIP_MM` mm, and every feasible contact target within
@@ -23,7 +26,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from qpfinger.geometry import matrix_to_axis_angle
+from qpfinger.geometry import angle_between, matrix_to_axis_angle
 from qpfinger.simulation.grasp_runner import GraspEpisodeLog
 
 DROP_DISTANCE = 0.02
@@ -35,6 +38,9 @@ THETA_TOL = 0.05
 """[rad] a feasible contact target is reached within this angle."""
 FINAL_WINDOW = 0.3
 """[s] the final values are medians over the last part of the episode."""
+BALANCE_TOL = 0.05
+"""[rad] a contact's target is not balanceable when the hand QP's planned force stays
+farther than this from it (the object's balance does not allow it)."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,7 @@ class ContactMetrics:
     theta_meas_final: float
     theta_true_final: float
     feasible: bool | None
+    balanceable: bool | None
     normal_force_error: float
     target_reached: bool
 
@@ -67,6 +74,15 @@ class GraspMetrics:
     def as_dict(self) -> dict[str, object]:
         """Plain data (reports, JSON)."""
         return asdict(self)
+
+
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise angle between (T, 3) vectors [rad] (NaN where either is zero or NaN)."""
+    na = np.linalg.norm(a, axis=1)
+    nb = np.linalg.norm(b, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.einsum("ij,ij->i", a, b) / (na * nb)
+    return np.arccos(np.clip(c, -1.0, 1.0))
 
 
 def _final(x: np.ndarray, t: np.ndarray) -> float:
@@ -98,12 +114,23 @@ def grasp_metrics(log: GraspEpisodeLog) -> GraspMetrics:
         feasible = meta["feasible"].get(f)
         meas = _final(s[f"theta_meas:{f}"], t)
         true = _final(s[f"theta_true:{f}"], t)
+        balanceable: bool | None = None
+        planned = s.get(f"force_qp:{f}")
+        if planned is not None and feasible is not None:
+            last = t >= t[-1] - FINAL_WINDOW
+            plan = np.nanmean(planned[last], axis=0)
+            ref = np.nanmean(s[f"reference:{f}"][last], axis=0)
+            if np.all(np.isfinite(plan)) and np.all(np.isfinite(ref)):
+                balanceable = angle_between(plan, ref) <= BALANCE_TOL
+                if not balanceable:  # judged against the balanced direction
+                    meas = _final(_angles(s[f"f_meas:{f}"], planned), t)
+                    true = _final(_angles(s[f"f_true:{f}"], planned), t)
         slip_mm = 1e3 * float(np.nanmax(s[f"slip_distance:{f}"]))
         fn_err = _final(s[f"normal_force_true:{f}"], t) - float(meta["normal_force_target"][f])
-        reached = feasible is not True or (
-            meas <= THETA_TOL and (not calibrated or true <= THETA_TOL)
+        reached = feasible is None or (meas <= THETA_TOL and (not calibrated or true <= THETA_TOL))
+        contacts.append(
+            ContactMetrics(f, slip_mm, meas, true, feasible, balanceable, fn_err, bool(reached))
         )
-        contacts.append(ContactMetrics(f, slip_mm, meas, true, feasible, fn_err, bool(reached)))
     counts = meta["counts"]
     ctrl = meta["controller"]
     name = ctrl.get("name") if isinstance(ctrl, dict) and "name" in ctrl else "per_finger"

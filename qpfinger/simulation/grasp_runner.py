@@ -70,7 +70,9 @@ class GraspEpisodeLog:
             ``tau`` (T, 16) [N m], ``nonfinite`` (T,), ``fallback`` (T,), ``tick_us`` (T,),
             and per contact ``<name>:<finger>`` for the names of :data:`PER_CONTACT_SERIES`
             (angles [rad] to the contact's feasible target; forces [N], the measured one in
-            newtons only when the sensor is calibrated; distance slid [m]).
+            newtons only when the sensor is calibrated; distance slid [m]), and per contact
+            the (T, 3) vectors ``f_meas``, ``f_true``, ``force_qp`` (the force the hand QP
+            planned; NaN for other controllers) and ``reference`` (the feasible target).
         meta: scenario, controller, fingers, targets and their feasibility, counts, faults.
     """
 
@@ -268,6 +270,12 @@ def run_grasp_episode(
             if feasible[f] is False and f_d[f] is not None and cs:
                 ref = closest_direction_in_cone(f_d[f], n_true, mu_ref)[0]
             slid = world.slide_distance(f, cs)
+            f_qp = info.get(f"force_qp:{f}")
+            put(f"force_qp:{f}", np.asarray(f_qp, dtype=float) if f_qp is not None
+                else np.full(3, math.nan))  # fmt: skip
+            put(f"f_meas:{f}", np.asarray(f_meas, dtype=float))
+            put(f"f_true:{f}", f_true)
+            put(f"reference:{f}", ref if ref is not None else np.full(3, math.nan))
             put(f"theta_meas:{f}", angle_between(f_meas, ref) if ref is not None else math.nan)
             put(f"theta_true:{f}", angle_between(f_true, ref) if ref is not None else math.nan)
             put(f"normal_force_true:{f}", float(f_true @ n_true) if cs else 0.0)

@@ -266,6 +266,7 @@ def build_grasp_episode(scenario: GraspScenario, hand: HandModel) -> GraspSetup:
         friction=o.friction,
         fixed=False,
         mass=o.mass,
+        condim=4,  # a fingertip's pad resists spinning about its normal
     )
     mm = scenario.mismatch
     world = World(

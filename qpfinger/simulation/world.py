@@ -104,6 +104,10 @@ class ObjectSpec:
         force_torque: a fixed object only: mount it on a 6-axis force/torque sensor (MuJoCo
             ``force`` and ``torque`` sensors at a site at the object's origin), read by
             :meth:`World.mount_wrench`.
+        condim: MuJoCo's contact dimensionality of the object's contacts: 3 (point contacts
+            with friction) or 4 (soft fingers: also torsional friction, 0.005 m times the
+            sliding coefficient, about the normal: a held object does not spin freely about
+            the line of a pinch).
     """
 
     name: str = "object"
@@ -115,6 +119,7 @@ class ObjectSpec:
     fixed: bool = True
     mass: float = 0.1
     force_torque: bool = False
+    condim: int = 3
 
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
@@ -132,6 +137,8 @@ class ObjectSpec:
             )
         if self.mass <= 0:
             raise ConfigError(f"object {self.name!r}: mass must be > 0 [kg]")
+        if self.condim not in (3, 4):
+            raise ConfigError(f"object {self.name!r}: condim must be 3 or 4, got {self.condim}")
         if self.force_torque and not self.fixed:
             raise ConfigError(
                 f"object {self.name!r}: a force/torque sensor needs a fixed (mounted) object"
@@ -290,6 +297,7 @@ class World:
             type=_MJ_SHAPE[o.shape],
             size=size,
             friction=[o.friction, 0.005, 0.0001],
+            condim=o.condim,
             contype=2,
             conaffinity=3,
             solref=list(TIP_SOLREF),

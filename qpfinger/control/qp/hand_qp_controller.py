@@ -23,8 +23,9 @@ tau (4 per finger) | a_o (6)]. Each tick (:meth:`HandQPController.compute`):
 
 A target the object's weight does not let every contact keep is not an error either: the
 QP's tasks are soft, the object's equation and the pyramids hard, so the forces it returns are
-the closest feasible ones in the tasks' weighted sense; ``info["normal_force_qp"]`` and the
-per-contact ``theta`` report how far each contact stays from its target.
+the closest feasible ones in the tasks' weighted sense (``info["force_qp:<finger>"]``): the
+grasp's runner reports such a target as not balanceable and measures the contact against
+the QP's force direction instead (:mod:`qpfinger.experiments.grasp_metrics`).
 """
 
 from __future__ import annotations
@@ -142,7 +143,9 @@ class HandQPController:
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         """Torques of every controlled finger for this tick (finite and within each finger's
         limits), and the tick's info (``fallback``, ``qp_time_us``, per contact
-        ``theta:<finger>``, ``target_clamped:<finger>``, ``normal_force_qp:<finger>``)."""
+        ``theta:<finger>``, ``target_clamped:<finger>``, ``normal_force_qp:<finger>`` and
+        ``force_qp:<finger>``: the force the QP plans, the closest to the contact's targets that
+        the object's balance allows)."""
         info: dict[str, Any] = {"controller": self.name, "phase": "grasp"}
         try:
             taus = self._tick(observations, obj, info)
@@ -201,7 +204,9 @@ class HandQPController:
         out = {}
         for f in self.fingers:
             c = self.formulation.contact(f)
-            info[f"normal_force_qp:{f}"] = float(c.normal @ x[self._force[f]])
+            f_k = x[self._force[f]]
+            info[f"normal_force_qp:{f}"] = float(c.normal @ f_k)
+            info[f"force_qp:{f}"] = f_k.copy()
             out[f] = x[self._tau[f]]
         return out
 
