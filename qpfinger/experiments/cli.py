@@ -157,6 +157,60 @@ def _count_and_rate(count: int, rate: float | None) -> str:
     return f"{count} ({rate:.0%})" if rate is not None else str(count)
 
 
+def _grasp_suites(names: list[str]) -> bool:
+    """True when the ``--suite`` files are grasp suites (``kind = "grasp"``); a mix of grasp
+    and one-finger suites is an error."""
+    from qpfinger.resources import read_toml, resolve_user_path
+    from qpfinger.scenario import is_grasp_suite
+
+    kinds = [is_grasp_suite(read_toml(resolve_user_path(n, "sim", "suites"), "suite"))
+             for n in names]  # fmt: skip
+    if any(kinds) and not all(kinds):
+        raise ConfigError(
+            "--suite mixes grasp suites (kind = \"grasp\") and one-finger suites: compare "
+            "them in separate runs"
+        )
+    return bool(kinds) and all(kinds)
+
+
+def cmd_compare_grasp(args: argparse.Namespace) -> int:
+    """compare-controllers on grasp suites (:mod:`qpfinger.experiments.grasp_compare`)."""
+    from rich.console import Console
+
+    from qpfinger.control.factory import default_formulations
+    from qpfinger.control.recipe import load_recipe
+    from qpfinger.experiments.grasp_compare import run_grasp_comparison, write_grasp_comparison
+    from qpfinger.scenario import load_grasp_suite
+
+    if args.resume:
+        raise ConfigError("--resume is not supported for grasp suites yet; start a new run")
+    suites = [load_grasp_suite(s) for s in args.suite]
+    formulations = (
+        [load_recipe(f)["_path"] for f in args.formulation]
+        if args.formulation
+        else [str(p) for p in default_formulations(grasp=True)]
+    )
+    out = output_dir(Path(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}"), "--out")
+    console = Console(stderr=True, quiet=args.quiet)
+
+    def tick(row: dict[str, Any]) -> None:
+        console.print(f"{row['scenario']} {row['formulation']}: "
+                      f"{'ok' if row.get('success') else 'fail'}")  # fmt: skip
+
+    rows = run_grasp_comparison(suites, formulations, tick)
+    summary = write_grasp_comparison(out, rows)
+    for name, s in summary.items():
+        console.print(f"{name}: {s['success']}/{s['episodes']} succeeded, {s['dropped']} dropped")
+    if args.json:
+        emit = json.dumps({"summary": summary, "episodes": rows}, default=str)
+        if args.json == "-":
+            print(emit)
+        else:
+            Path(args.json).write_text(emit)
+    console.print(f"report: {out / 'report.md'}")
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """Every formulation on every scenario of the suites; report in --out (or the --resume
     folder)."""
@@ -172,6 +226,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.jobs == 0 or args.jobs < -1:
         raise ConfigError(f"--jobs must be >= 1 or -1 (all cores), got {args.jobs}")
+    if _grasp_suites(args.suite or []):
+        return cmd_compare_grasp(args)
     inputs, out = compare_inputs(args)
     suites = [_with_seed(load_suite(s), inputs["seed"]) for s in inputs["suites"]]
     jobs = make_jobs(suites, inputs["formulations"])
