@@ -101,16 +101,16 @@ def run_grasp_episode(
     hand: HandModel | None = None,
     stability: Any | None = None,
 ) -> GraspEpisodeLog:
-    """Run one grasp episode (see the module docstring).
+    """Run one grasp episode (see the module docstring); ``stability``: a classifier whose
+    model every fingertip's own classifier uses (default: the bundled model).
 
     Raises:
         ConfigError: a pre-grasp that does not touch, an object the torques cannot hold.
     """
-    hand = hand or HandModel()
-    if stability is None:
-        from qpfinger.stability import StabilityClassifier
+    from qpfinger.stability import StabilityClassifier
 
-        stability = StabilityClassifier.default()
+    hand = hand or HandModel()
+    model = stability.model if stability is not None else None
     fingers = list(scenario.fingers)
     setup = build_grasp_episode(scenario, hand)
     check_torques(scenario, hand, setup)
@@ -124,8 +124,11 @@ def run_grasp_episode(
         s = sensor.settings
         fs = hand.description.finger_slice(f)
         sensors[f] = sensor
+        # one classifier per fingertip (each keeps its own window of frames)
+        classifier = (StabilityClassifier.default(f) if model is None
+                      else StabilityClassifier(model, f))  # fmt: skip
         chains[f] = PerceptionChain(
-            f, hand, estimator, stability, SensorMonitor(s.rate_hz, s.full_scale, s.noise_std),
+            f, hand, estimator, classifier, SensorMonitor(s.rate_hz, s.full_scale, s.noise_std),
             ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_points_E[f],
             ForceFilter(),
         )  # fmt: skip

@@ -40,8 +40,13 @@ MIN_DEPTH = 0.0001
 """Least depth [m] of a pre-grasp's fingertip point inside the object's surface (a touch)."""
 MAX_EXTRA_DEPTH = 0.0015
 """Largest depth [m] beyond ``object.squeeze`` (deeper: the fingertip is in the object)."""
-NORMAL_TOLERANCE = 0.35
+NORMAL_TOLERANCE = 0.5
 """Largest angle [rad] between the fingertip's normal and the surface's inward normal."""
+MAX_STATIC_ACCELERATION = 0.2
+"""[m/s^2] the static grasp QP may leave the object at most this acceleration (else the
+contacts cannot balance its weight)."""
+LIMIT_MARGIN = 0.08
+"""[rad] a solved pre-grasp keeps every joint this far inside its limits."""
 _NORMAL_WEIGHT = 0.03
 """[m/rad]: the normal residual's weight against the position's in the pre-grasp search."""
 
@@ -155,9 +160,14 @@ def _solve(
     if fixed_centre:
         c0 = np.array(o.position, dtype=float)
     slices = [hand.description.finger_slice(f) for f in free]
-    lo = np.concatenate([hand.q_min[s] for s in slices] + ([] if fixed_centre else [c0 - 0.1]))
-    hi = np.concatenate([hand.q_max[s] for s in slices] + ([] if fixed_centre else [c0 + 0.1]))
-    x0 = np.concatenate([q0[s] for s in slices] + ([] if fixed_centre else [c0]))
+    # joints kept LIMIT_MARGIN inside their limits: a held object that moves must not push a
+    # finger into a limit (its acceleration bound and the contact held to the object would
+    # then leave the grasp QP no solution)
+    q_lo, q_hi = hand.q_min + LIMIT_MARGIN, hand.q_max - LIMIT_MARGIN
+    lo = np.concatenate([q_lo[s] for s in slices] + ([] if fixed_centre else [c0 - 0.1]))
+    hi = np.concatenate([q_hi[s] for s in slices] + ([] if fixed_centre else [c0 + 0.1]))
+    x0 = np.concatenate([np.clip(q0[s], q_lo[s], q_hi[s]) for s in slices]
+                        + ([] if fixed_centre else [c0]))  # fmt: skip
 
     def unpack(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         q = q0.copy()
@@ -183,7 +193,7 @@ def _solve(
             # the normal's line through the centre: a normal force has no moment about it
             lever = np.cross(kin.p_point - c, n)
             out += [np.array([10.0 * (depth + o.squeeze)]), d - depth * m,
-                    _NORMAL_WEIGHT * (n + m), 0.3 * lever]  # fmt: skip
+                    _NORMAL_WEIGHT * (n + m), 3.0 * lever]  # fmt: skip
         # equal normal forces balance each other: the grasp squeezes without pushing the
         # object away (opposed pads in a pinch)
         out.append(0.5 * _NORMAL_WEIGHT * balance)
@@ -295,7 +305,9 @@ def static_grasp_torques(
 
     Raises:
         ConfigError: no contact forces inside the friction pyramids and normal-force bounds
-            balance the object's weight (names the friction and the forces).
+            balance the object's weight (the QP has no solution, or only one in which the
+            object accelerates by more than :data:`MAX_STATIC_ACCELERATION`; names the
+            friction and the forces).
     """
     from qpfinger.control.qp import load_recipe, validate_recipe
     from qpfinger.exceptions import NoSolutionFound, SolverError
@@ -321,15 +333,21 @@ def static_grasp_torques(
         c.start()
         inward = tuple(float(x) for x in -setup.surface_normals[n])
         c.update(inward, inward, inward, mu, scenario.contacts[n].target.normal_force, 0.0, 0.0)  # type: ignore[arg-type]
+    forces = ", ".join(f"{n} {scenario.contacts[n].target.normal_force} N" for n in fingers)
     try:
         x = f.make_solver("daqp").solve(f.assemble()).x
     except (NoSolutionFound, SolverError):
-        forces = ", ".join(f"{n} {scenario.contacts[n].target.normal_force} N" for n in fingers)
+        x = None
+    # the object's equation is hard and its pose a task: a QP that can only let the object
+    # accelerate has no static grasp either
+    a_c = None if x is None else x[f.variables.slice("accel:object")][:3]
+    if a_c is None or float(np.linalg.norm(a_c)) > MAX_STATIC_ACCELERATION:
         raise ConfigError(
             f"scenario {scenario.name}: the {o.mass} kg {o.shape} cannot be held at friction "
             f"{mu} with normal forces {forces} (each at most twice its target): raise the "
             "normal forces or the friction, or lighten the object"
-        ) from None
+        )
+    assert x is not None
     return {n: x[f.variables.slice(f"tau:{n}")] for n in fingers}
 
 
