@@ -52,6 +52,10 @@ Stages (``result["stages"]``):
 the world built inside the timed call, the hand model and classifier given; the same episode
 runs once untimed before (the compiled kernels loaded, the caches warm).
 
+``control_tick_hand_qp_1`` ... ``control_tick_hand_qp_4`` and ``qp_hand_4``: the whole-hand
+grasp QP with 1-4 contacts and the object (:mod:`qpfinger.experiments.hand_benchmark`); the
+ratio ``control_tick_hand_qp_4_vs_1`` of the same run.
+
 ``--scaling`` adds ``result["scaling"]``: the tick with 1, 2 and 4 fingers controlled at once
 (one 11-variable QP per finger vs one stacked block-diagonal QP for all; the project uses one
 QP per finger) and 30 vs 120 taxels per fingertip for sensor + estimation. ``--tsid`` adds
@@ -90,6 +94,10 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "control_tick_qp p99 <= 300 us": ("stages.control_tick_qp.p99_us", "<=", 300.0),
     "qp_fast_vs_qpsolvers_proxqp >= 5": ("ratios.qp_fast_vs_qpsolvers_proxqp", ">=", 5.0),
     "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
+    "qp_hand_4 median <= 300 us": ("stages.qp_hand_4.median_us", "<=", 300.0),
+    "control_tick_hand_qp_4 <= 3x control_tick_hand_qp_1": (
+        "ratios.control_tick_hand_qp_4_vs_1", "<=", 3.0,
+    ),
     "4 fingers at once <= 300 us median": (
         "scaling.fingers.per_finger_qp.4.median_us", "<=", 300.0,
     ),
@@ -837,6 +845,10 @@ def run_benchmarks(
     tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
     stages.update(tick_stages)
     stages.update(in_loop_ticks(replay))
+    say("whole-hand grasp QP (1-4 contacts)")
+    from qpfinger.experiments.hand_benchmark import bench_hand_qp
+
+    stages.update(bench_hand_qp(settings.qp_ticks, hand, settings.seed))
     order = ["tactile_sensor", "contact_estimation", "contact_estimation_calibrated",
              "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
@@ -859,6 +871,8 @@ def run_benchmarks(
         "control_tick_in_loop_vs_control_tick_qp": round(
             stages["control_tick_in_loop"]["median_us"]
             / stages["control_tick_qp"]["median_us"], 2),
+        "control_tick_hand_qp_4_vs_1": round(stages["control_tick_hand_qp_4"]["median_us"]
+                                             / stages["control_tick_hand_qp_1"]["median_us"], 2),
     }  # fmt: skip
     result["closed_loop_rtf"] = round(replay.rtf, 2)
     result["qp_problem"] = qp_extra
