@@ -73,7 +73,9 @@ def test_the_grasp_suite_covers_the_grasp_space() -> None:
     assert {s.object.shape for s in suite.scenarios} == {"box", "cylinder", "sphere", "capsule"}
     masses = [s.object.mass for s in suite.scenarios]
     frictions = [s.object.friction for s in suite.scenarios]
-    assert min(masses) >= 0.02 and max(masses) <= 0.3 and max(masses) >= 0.2
+    # 20-120 g: heavier objects need more than the thumb's medial joint gives (0.225 N m) in
+    # these pre-grasps, and are refused before running (test below)
+    assert min(masses) == 0.02 and max(masses) >= 0.1
     assert min(frictions) >= 0.4 and max(frictions) <= 1.2
     calibrations = {s.sensor.calibration for s in suite.scenarios}
     assert {"none", "ideal", "reference"} <= calibrations
@@ -84,7 +86,7 @@ def test_the_grasp_suite_covers_the_grasp_space() -> None:
 
 
 @pytest.mark.parametrize("name", ["pinch_thumb_index_box", "tripod_capsule",
-                                  "four_finger_sphere_heavy"])  # fmt: skip
+                                  "four_finger_sphere_120g"])  # fmt: skip
 def test_every_fingertip_touches_the_free_object_at_the_pregrasp(
     hand: HandModel, name: str
 ) -> None:
