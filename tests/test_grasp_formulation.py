@@ -115,11 +115,12 @@ def test_object_dynamics_is_the_rate_of_change_of_the_momentum() -> None:
                                    atol=1e-12 * mass * 10.0)  # fmt: skip
         moment = sum(np.cross(p - c, f) for p, f in zip(points, forces, strict=True))
 
-        def momentum(t: float) -> np.ndarray:
-            w_t = w + t * alpha
+        def momentum(
+            t: float, w: np.ndarray = w, alpha: np.ndarray = alpha, R: np.ndarray = R,
+            I_O: np.ndarray = obj.inertia_O,
+        ) -> np.ndarray:  # fmt: skip
             R_t = expm_so3(t * w) @ R  # exact to O(t^2), which the central difference cancels
-            I_t = R_t @ obj.inertia_O @ R_t.T
-            return I_t @ w_t
+            return R_t @ I_O @ R_t.T @ (w + t * alpha)
 
         h = 1e-5
         dL = (momentum(h) - momentum(-h)) / (2.0 * h)
@@ -208,18 +209,22 @@ def test_contact_hold_rows_are_the_relative_acceleration_of_the_two_material_poi
         a_o = rng.normal(0.0, 5.0, 6)
         r_O = R.T @ (kin.p_point - c)  # the object's material point, in {O}
 
-        def finger_point(t: float) -> np.ndarray:
+        def finger_point(
+            t: float, q: np.ndarray = q, v: np.ndarray = v, qdd: np.ndarray = qdd,
+            point_E: np.ndarray = point_E,
+        ) -> np.ndarray:  # fmt: skip
             hand.update(q + v * t + 0.5 * qdd * t * t, v + qdd * t)
             return hand.finger_kinematics(finger, point_E).p_point
 
-        def object_point(t: float) -> np.ndarray:
+        def object_point(
+            t: float, w: np.ndarray = w, a_o: np.ndarray = a_o, R: np.ndarray = R,
+            c: np.ndarray = c, v_c: np.ndarray = v_c, r_O: np.ndarray = r_O,
+        ) -> np.ndarray:  # fmt: skip
             R_t = expm_so3(w * t + 0.5 * a_o[3:] * t * t) @ R
             return c + v_c * t + 0.5 * a_o[:3] * t * t + R_t @ r_O
 
         h = 1e-4
-        fd = [
-            (g(h) - 2.0 * g(0.0) + g(-h)) / (h * h) for g in (finger_point, object_point)
-        ]
+        fd = [(g(h) - 2.0 * g(0.0) + g(-h)) / (h * h) for g in (finger_point, object_point)]
         V = Variables([(finger, 4)], [finger], ["object"])
         x = np.zeros(V.size)
         x[V.slice(f"qdd:{finger}")] = qdd[sl]
@@ -230,8 +235,8 @@ def test_contact_hold_rows_are_the_relative_acceleration_of_the_two_material_poi
             np.testing.assert_allclose(J @ x - r, fd[0] - fd[1], rtol=0.0, atol=2e-5 * scale)
         # a relative velocity enters with kd
         obj.update(c, R, v_c + np.array([0.01, -0.02, 0.005]), w)
-        J0, r0 = ContactHold(obj, 0.0).evaluate(V)
-        J1, r1 = ContactHold(obj, 25.0).evaluate(V)
+        _, r0 = ContactHold(obj, 0.0).evaluate(V)
+        _, r1 = ContactHold(obj, 25.0).evaluate(V)
         np.testing.assert_allclose(r1 - r0, 25.0 * np.array([0.01, -0.02, 0.005]), rtol=1e-9,
                                    atol=1e-12)  # fmt: skip
 

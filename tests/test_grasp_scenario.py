@@ -58,7 +58,7 @@ def test_bad_grasp_scenarios_are_refused_with_the_key_named(over: dict, message:
 
 
 def test_grasp_and_finger_suites_are_told_apart(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match='kind must be "finger" here.*load_grasp_suite'):
+    with pytest.raises(ConfigError, match=r'kind must be "finger" here.*load_grasp_suite'):
         load_suite("grasp")
     with pytest.raises(ConfigError, match='a grasp suite says kind = "grasp"'):
         parse_grasp_suite({"scenario": [PINCH]})
@@ -136,7 +136,7 @@ def test_an_object_too_heavy_for_the_torques_is_refused_before_running(hand: Han
                                           r"limit is \d\.\d{3} N m\)"):  # fmt: skip
         check_torques(heavy, hand, setup)
     slippery = grasp(object={"shape": "sphere", "size": [0.02], "mass": 0.3, "friction": 0.15})
-    with pytest.raises(ConfigError, match="cannot be held at friction 0.15"):
+    with pytest.raises(ConfigError, match=r"cannot be held at friction 0\.15"):
         check_torques(slippery, hand, build_grasp_episode(slippery, hand))
 
 
@@ -144,7 +144,7 @@ def test_a_bad_grasp_suite_exits_2_at_the_cli(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(
         'kind = "grasp"\n[[scenario]]\nname = "x"\nfingers = ["thumb", "thumb"]\n'
-        '[scenario.contacts.thumb]\ntarget = { angle = 0.0 }\n'
+        "[scenario.contacts.thumb]\ntarget = { angle = 0.0 }\n"
     )
     out = subprocess.run(
         [sys.executable, "-m", "qpfinger.cli", "compare", "--suite", str(bad),

@@ -92,7 +92,5 @@ def build_grasp_controller(recipe: Mapping[str, Any] | str | Path, fingers: Any)
 
         return HandQPController.from_recipe(strip_meta(r), list(fingers))
     if family not in CONTROLLER_FAMILIES:
-        raise UnknownNameError(
-            "controller family", family, [*CONTROLLER_FAMILIES, *GRASP_FAMILIES]
-        )
+        raise UnknownNameError("controller family", family, [*CONTROLLER_FAMILIES, *GRASP_FAMILIES])
     return {f: CONTROLLER_FAMILIES[str(family)](strip_meta(r)) for f in fingers}

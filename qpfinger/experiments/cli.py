@@ -167,7 +167,7 @@ def _grasp_suites(names: list[str]) -> bool:
              for n in names]  # fmt: skip
     if any(kinds) and not all(kinds):
         raise ConfigError(
-            "--suite mixes grasp suites (kind = \"grasp\") and one-finger suites: compare "
+            '--suite mixes grasp suites (kind = "grasp") and one-finger suites: compare '
             "them in separate runs"
         )
     return bool(kinds) and all(kinds)

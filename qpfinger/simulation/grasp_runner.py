@@ -111,7 +111,7 @@ def run_grasp_episode(
 
     hand = hand or HandModel()
     model = stability.model if stability is not None else None
-    fingers = list(scenario.fingers)
+    fingers: list[str] = [str(f) for f in scenario.fingers]
     setup = build_grasp_episode(scenario, hand)
     check_torques(scenario, hand, setup)
     world = setup.world
@@ -145,8 +145,8 @@ def run_grasp_episode(
         margin = float(controller.describe()["friction_margin"])
         described = controller.describe()
     else:
-        for c in controller.values():
-            c.reset()
+        for finger_controller in controller.values():
+            finger_controller.reset()
         margin = 0.0
         described = {f: c.describe() for f, c in controller.items()}
     world.reset(setup.q_start)
@@ -214,11 +214,11 @@ def run_grasp_episode(
             if f_d[f] is None and c is not None and c.valid and p.stability.y == 1:
                 tgt = scenario.contacts[f].target
                 if tgt.frame == "world" or np.linalg.norm(c.force_W) > 0:
-                    f_d[f] = desired_direction(cast(Any, _target(scenario, f)), c,
-                                               p.kinematics.R_WE)  # fmt: skip
+                    d = desired_direction(cast(Any, _target(scenario, f)), c, p.kinematics.R_WE)
                     n_true = (np.mean([x.normal for x in cs], axis=0) if cs
                               else c.normal_W)  # fmt: skip
-                    f_ref[f], feasible[f] = closest_direction_in_cone(f_d[f], n_true, mu_ref)
+                    f_d[f] = d
+                    f_ref[f], feasible[f] = closest_direction_in_cone(d, n_true, mu_ref)
             observations[f] = Observation(
                 t=t, finger=f, kinematics=p.kinematics, limits=limits[f], tactile=p.frame,
                 contact=p.contact, stability=p.stability, q_target=q_target[f],
@@ -234,8 +234,8 @@ def run_grasp_episode(
             faults.after_compute(controller, t)
         else:
             taus, info = {}, {}
-            for f, c in controller.items():
-                cmd = c.compute(observations[f])
+            for f, finger_controller in controller.items():
+                cmd = finger_controller.compute(observations[f])
                 taus[f] = cmd.tau
                 info.update({f"{key}:{f}": v for key, v in cmd.info.items()})
         if info.get("solver_failure"):
@@ -266,12 +266,13 @@ def run_grasp_episode(
             cs = cs_all.get(f, [])
             f_true = np.sum([x.force for x in cs], axis=0) if cs else np.zeros(3)
             n_true = np.mean([x.normal for x in cs], axis=0) if cs else np.full(3, math.nan)
-            c = percepts[f].contact
-            valid = c is not None and c.valid
-            f_meas = c.force_W if valid else np.zeros(3)  # type: ignore[union-attr]
+            est = percepts[f].contact
+            valid = est is not None and est.valid
+            f_meas = est.force_W if est is not None and valid else np.zeros(3)
             ref = f_ref[f]
-            if feasible[f] is False and f_d[f] is not None and cs:
-                ref = closest_direction_in_cone(f_d[f], n_true, mu_ref)[0]
+            wanted = f_d[f]
+            if feasible[f] is False and wanted is not None and cs:
+                ref = closest_direction_in_cone(wanted, n_true, mu_ref)[0]
             slid = world.slide_distance(f, cs)
             f_qp = info.get(f"force_qp:{f}")
             put(f"force_qp:{f}", np.asarray(f_qp, dtype=float) if f_qp is not None
@@ -282,8 +283,9 @@ def run_grasp_episode(
             put(f"theta_meas:{f}", angle_between(f_meas, ref) if ref is not None else math.nan)
             put(f"theta_true:{f}", angle_between(f_true, ref) if ref is not None else math.nan)
             put(f"normal_force_true:{f}", float(f_true @ n_true) if cs else 0.0)
+            in_newtons = est is not None and valid and est.in_newtons
             put(f"normal_force_meas:{f}",
-                float(f_meas @ c.normal_W) if valid and c.in_newtons else math.nan)  # type: ignore[union-attr]  # fmt: skip
+                float(f_meas @ est.normal_W) if est is not None and in_newtons else math.nan)  # fmt: skip
             put(f"slip_distance:{f}", slid - slid0[f])
             put(f"in_contact:{f}", float(bool(cs)))
             put(f"contact_valid:{f}", float(valid))

@@ -7,9 +7,10 @@ for each finger, the pre-grasp is the configuration that puts its fingertip poin
 (``contacts.<finger>.location``) on the object's surface, ``squeeze`` deep, with the
 fingertip's outward normal against the surface's outward normal: one bounded least-squares
 problem over the free fingers' joints (and the object's centre when it is not given), each
-fingertip point held to the part of the surface nearest to it (:func:`surface_point`). A pre-grasp whose
-fingertip point is not between :data:`MIN_DEPTH` and ``squeeze`` + :data:`MAX_EXTRA_DEPTH`
-inside the surface, or whose normals disagree by more than :data:`NORMAL_TOLERANCE`, is refused before running (``ConfigError``), as is an
+fingertip point held to the part of the surface nearest to it (:func:`surface_point`). A
+pre-grasp whose fingertip point is not between :data:`MIN_DEPTH` and ``squeeze`` +
+:data:`MAX_EXTRA_DEPTH` inside the surface, or whose normals disagree by more than
+:data:`NORMAL_TOLERANCE`, is refused before running (``ConfigError``), as is an
 object the hand's torques cannot hold (:func:`check_torques`).
 """
 
@@ -125,7 +126,7 @@ def _parked(hand: HandModel) -> FloatArray:
 def _tip_points(
     scenario: GraspScenario, hand: HandModel
 ) -> dict[str, tuple[FloatArray, FloatArray]]:
-    out = {}
+    out: dict[str, tuple[FloatArray, FloatArray]] = {}
     for f in scenario.fingers:
         fd = hand.description.finger(f)
         out[f] = contact_point_on_tip(scenario.contacts[f].location, fd.tip_radius,
@@ -139,7 +140,8 @@ def _solve(
     """(q (16,), object centre): every finger whose pre-grasp is not given, and the centre
     when ``object.position`` is not given, such that each fingertip point sits ``squeeze``
     inside the surface nearest to it, its normal against the surface's and its line through
-    the centre, and the contact normals balancing each other (least squares, a weak pull toward :data:`PRESHAPE` and the
+    the centre, and the contact normals balancing each other (least squares, a weak pull
+    toward :data:`PRESHAPE` and the
     pads' centroid)."""
     from scipy.optimize import least_squares
 
@@ -244,7 +246,8 @@ def pregrasp(
         angle = math.acos(float(np.clip(-(kin.R_WE @ n_E) @ n, -1.0, 1.0)))
         if not (MIN_DEPTH <= depth <= o.squeeze + MAX_EXTRA_DEPTH) or angle > NORMAL_TOLERANCE:
             where = scenario.contacts[f].location
-            side = f"{1e3 * -depth:.1f} mm outside" if depth < 0.0 else f"{1e3 * depth:.1f} mm deep in"
+            side = (f"{1e3 * -depth:.1f} mm outside" if depth < 0.0
+                    else f"{1e3 * depth:.1f} mm deep in")  # fmt: skip
             raise ConfigError(
                 f"scenario {scenario.name}: the pre-grasp does not touch: finger {f}'s "
                 f"fingertip ({where}) ends {side} the {o.shape}, its normal {angle:.2f} rad off "

@@ -3,8 +3,9 @@
 A :class:`Formulation` owns the decision vector x = [qdd | one force per contact | tau |
 each held object's acceleration] (:class:`Variables`) over chains of joints (:class:`Chain`),
 contacts (:class:`FingertipContact`) and, for a grasp, held objects (:class:`GraspObject`:
-:class:`ObjectDynamics`, :class:`ContactHold`, :class:`ObjectPoseTask`); its blocks (one task or constraint per module, each computing
-its rows over its own variables, its compiled kernel beside it) are placed by the
+:class:`ObjectDynamics`, :class:`ContactHold`, :class:`ObjectPoseTask`); its blocks (one
+task or constraint per module, each computing its rows over its own variables, its compiled
+kernel beside it) are placed by the
 formulation into one ``qpsolvers.Problem``; :func:`make_solver` picks the persistent
 warm-started proxsuite path or any qpsolvers backend; :class:`QPController` runs the whole
 tick of one finger from a formulation recipe (``formulations/qp_*.toml``).

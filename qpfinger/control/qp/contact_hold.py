@@ -70,7 +70,7 @@ class ContactHold(Constraint):
     kind: ClassVar[Kind] = "equality"
     scope: ClassVar[Scope] = "object"
 
-    def __init__(self, object: GraspObject, kd: float = 40.0) -> None:  # noqa: A002
+    def __init__(self, object: GraspObject, kd: float = 40.0) -> None:
         if not (math.isfinite(kd) and kd >= 0.0):
             raise ConfigError(f"contact_hold.kd must be finite and >= 0, got {kd!r}")
         super().__init__(3 * len(object.contacts))

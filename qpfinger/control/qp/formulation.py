@@ -115,8 +115,8 @@ class Formulation:
             if c.chain not in self.chains:
                 raise ConfigError(f"contact {c.name!r} is on a chain the formulation lacks")
         for o in self.objects:
-            for c in o.contacts:
-                if c not in self.contacts:
+            for held in o.contacts:
+                if held not in self.contacts:
                     raise ConfigError(
                         f"object {o.name!r} is held by a contact the formulation lacks"
                     )
@@ -131,8 +131,8 @@ class Formulation:
                 if contact not in self.contacts:
                     raise ConfigError(f"block {b.name!r} acts on a contact of another formulation")
                 contact.attach(b)
-            held = getattr(b, "object", None) if b.scope == "object" else None
-            if held is not None and held not in self.objects:
+            owner = getattr(b, "object", None) if b.scope == "object" else None
+            if owner is not None and owner not in self.objects:
                 raise ConfigError(f"block {b.name!r} acts on an object of another formulation")
         m = sum(t.dim for t in self.tasks)
         eqs = [c for c in self.constraints if c.kind == "equality"]

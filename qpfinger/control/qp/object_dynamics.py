@@ -66,7 +66,7 @@ class ObjectDynamics(Constraint):
     kind: ClassVar[Kind] = "equality"
     scope: ClassVar[Scope] = "object"
 
-    def __init__(self, object: GraspObject) -> None:  # noqa: A002 - the block's owner
+    def __init__(self, object: GraspObject) -> None:
         super().__init__(6)
         self.object = object
 

@@ -81,7 +81,7 @@ class ObjectPoseTask(Task):
     scope: ClassVar[Scope] = "object"
 
     def __init__(
-        self, object: GraspObject, weight: float, kp: float = 100.0, kd: float = 20.0,  # noqa: A002
+        self, object: GraspObject, weight: float, kp: float = 100.0, kd: float = 20.0,
         kp_rot: float = 100.0, kd_rot: float = 20.0,
     ) -> None:  # fmt: skip
         for key, value in (("kp", kp), ("kd", kd), ("kp_rot", kp_rot), ("kd_rot", kd_rot)):

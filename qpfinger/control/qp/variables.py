@@ -16,8 +16,8 @@ last. One finger with one contact is the 11 variables x = [qdd (4), f (3), tau (
   acceleration of its centre of mass [m/s^2], then its angular acceleration [rad/s^2].
 
 Every block names the variables its rows touch (``"qdd:<chain>"``, ``"tau:<chain>"``,
-``"force:<contact>"``, ``"accel:<object>"``, or the whole ``"qdd"`` and ``"tau"``); the formulation places its rows
-into those columns.
+``"force:<contact>"``, ``"accel:<object>"``, or the whole ``"qdd"`` and ``"tau"``); the
+formulation places its rows into those columns.
 """
 
 from __future__ import annotations
