@@ -31,6 +31,8 @@ REQUIRED_STAGES = (
     "qp_assembly", "qp_solve_fast",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
+    "control_tick_hand_qp_1", "control_tick_hand_qp_2", "control_tick_hand_qp_3",
+    "control_tick_hand_qp_4", "qp_hand_4",
 )  # fmt: skip
 
 TINY = replace(BenchSettings.quick(), samples=30, warmup=5, qp_ticks=15, replay_rounds=1,
@@ -85,6 +87,8 @@ def test_cli_quick_json_has_the_schema(capsys: pytest.CaptureFixture[str],
         assert s["median_us"] > 0.0 and s["p99_us"] >= s["median_us"] and s["n"] > 0
     assert result["ratios"]["qp_fast_vs_qpsolvers_proxqp"] > 0.0
     assert result["ratios"]["control_tick_in_loop_vs_control_tick_qp"] > 0.0
+    assert result["ratios"]["control_tick_hand_qp_4_vs_1"] > 0.0
+    assert "qp_hand_4 median <= 300 us" in result["targets"]
     # the in-loop tick is the runner's own tick_us: its direction-phase ticks, some with a frame
     loop = result["stages"]
     assert 0 < loop["control_tick_in_loop"]["n"] < loop["control_tick_in_loop_any"]["n"]
