@@ -116,10 +116,13 @@ def grasp_metrics(log: GraspEpisodeLog) -> GraspMetrics:
         true = _final(s[f"theta_true:{f}"], t)
         balanceable: bool | None = None
         planned = s.get(f"force_qp:{f}")
-        if planned is not None and feasible is not None:
-            last = t >= t[-1] - FINAL_WINDOW
+        last = t >= t[-1] - FINAL_WINDOW
+        refs = s[f"reference:{f}"][last]
+        if (planned is not None and feasible is not None
+                and np.isfinite(planned[last]).all(axis=1).any()
+                and np.isfinite(refs).all(axis=1).any()):  # fmt: skip
             plan = np.nanmean(planned[last], axis=0)
-            ref = np.nanmean(s[f"reference:{f}"][last], axis=0)
+            ref = np.nanmean(refs, axis=0)
             if np.all(np.isfinite(plan)) and np.all(np.isfinite(ref)):
                 balanceable = angle_between(plan, ref) <= BALANCE_TOL
                 if not balanceable:  # judged against the balanced direction
