@@ -1,29 +1,28 @@
-"""The record of one episode: time series at the control rate plus JSON metadata.
+"""The record of one simulated episode: the controller log plus the simulation's ground truth.
 
-Saved as one ``.npz`` file (arrays, and the metadata as a JSON string under ``meta_json``),
-written atomically (temporary file, then rename; mode 0666 less the umask), so an interrupted
-run never leaves a half-written log. Loading a truncated or corrupted file raises
-:class:`~qpfinger.exceptions.DataFileError` naming the file.
+Two records side by side, at the control rate (n ticks):
 
-Series (n = number of control ticks; finger joints only):
-    t [s], q, v [rad, rad/s] (n, nv), tau [N m] (n, nv) (nv: the finger's joints, 4 on the
-    Allegro hand), f_meas_W (n, 3) measured pseudo-force in
-    {W}, f_true_W [N] (n, 3) true total contact force of the tip on the object, normal_true_W
-    (n, 3), theta_meas, theta_true [rad] angle to the desired direction f_d,
-    theta_meas_ref, theta_true_ref [rad] angle to the reference direction (f_d when feasible,
-    else the closest direction on the friction cone about the current true normal), p, y
-    (stability), in_contact (true contact), slip_speed [m/s] (max over contact points),
-    slip_distance [m] (distance the fingertip has slid over the object since the start,
-    :meth:`World.slide_distance`), contact_valid (estimator),
-    phase (0 approach, 1 direction, 2 fallback), nonfinite (controller returned a non-finite
-    or out-of-limit torque that was sanitised), solver_failure, fault_active, tick_us
-    (compute time of the control tick [us]).
+* the CONTROLLER LOG (:class:`~qpfinger.loop.ControllerLog`, what any world records; see
+  :mod:`qpfinger.loop.controller_log`): t, q, v, tau, f_meas_W, theta_meas, p, y,
+  contact_valid, phase, nonfinite, solver_failure, tick_us;
+* the GROUND TRUTH only a simulator knows (:data:`GROUND_TRUTH_SERIES`): f_true_W [N] (n, 3)
+  true total contact force of the tip on the object, normal_true_W (n, 3) mean true normal,
+  theta_true [rad] angle of f_true_W to the desired direction f_d, theta_meas_ref,
+  theta_true_ref [rad] angles to the reference direction (f_d when feasible, else the closest
+  direction on the friction cone about the current TRUE normal), in_contact (true contact),
+  slip_speed [m/s] (max over contact points), slip_distance [m] (distance the fingertip has
+  slid over the object since the start, :meth:`World.slide_distance`), fault_active (an
+  injected fault's window is open).
+
+Saved as one ``.npz`` file (:func:`~qpfinger.loop.controller_log.write_log`: both records,
+named as such, and the metadata as JSON), written atomically. Logs of the first releases
+(format 1, one flat record) load as they are; a log without ground truth (a real hand's
+controller log) loads too (:attr:`EpisodeLog.has_ground_truth` is False). Loading a truncated
+or corrupted file raises :class:`~qpfinger.exceptions.DataFileError` naming the file.
 """
 
 from __future__ import annotations
 
-import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,39 +30,37 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import DataFileError
-from qpfinger.resources import write_atomic
+from qpfinger.loop.controller_log import (
+    CONTROLLER_SERIES,
+    PHASES,
+    ControllerLog,
+    read_log,
+    write_log,
+)
+from qpfinger.loop.series_builder import SeriesBuilder
 
-SERIES_SHAPES: dict[str, tuple[int, ...]] = {
-    "t": (),
-    "q": (4,),
-    "v": (4,),
-    "tau": (4,),
-    "f_meas_W": (3,),
+GROUND_TRUTH_SERIES: dict[str, tuple[int, ...]] = {
     "f_true_W": (3,),
     "normal_true_W": (3,),
-    "theta_meas": (),
     "theta_true": (),
     "theta_meas_ref": (),
     "theta_true_ref": (),
-    "p": (),
-    "y": (),
     "in_contact": (),
     "slip_speed": (),
     "slip_distance": (),
-    "contact_valid": (),
-    "phase": (),
-    "nonfinite": (),
-    "solver_failure": (),
     "fault_active": (),
-    "tick_us": (),
 }
+"""The series of the simulation's ground-truth record."""
 
-PHASES = {"approach": 0, "direction": 1, "fallback": 2}
+SERIES_SHAPES: dict[str, tuple[int, ...]] = {**CONTROLLER_SERIES, **GROUND_TRUTH_SERIES}
+"""Every series of a one-finger simulated episode (``(4,)``: the finger's joint count)."""
+
+__all__ = ["GROUND_TRUTH_SERIES", "PHASES", "SERIES_SHAPES", "EpisodeLog", "LogBuilder"]
 
 
 @dataclass
 class EpisodeLog:
-    """Arrays of one episode (see the module docstring) and its metadata dict."""
+    """Arrays of one episode (both records, see the module docstring) and its metadata."""
 
     series: dict[str, np.ndarray]
     meta: dict[str, Any] = field(default_factory=dict)
@@ -76,6 +73,25 @@ class EpisodeLog:
         """Number of control ticks."""
         return int(self.series["t"].shape[0])
 
+    @property
+    def has_ground_truth(self) -> bool:
+        """The log holds the simulation's ground-truth record (a real hand's does not)."""
+        return all(k in self.series for k in GROUND_TRUTH_SERIES)
+
+    @property
+    def controller(self) -> ControllerLog:
+        """The controller log alone (the series any world records)."""
+        return ControllerLog(
+            {k: v for k, v in self.series.items() if k not in GROUND_TRUTH_SERIES}, self.meta
+        )
+
+    @classmethod
+    def of(cls, controller: ControllerLog, truth: dict[str, np.ndarray] | None = None,
+           meta: dict[str, Any] | None = None) -> EpisodeLog:  # fmt: skip
+        """An episode of a controller log and (optionally) a ground-truth record and its
+        metadata (merged over the controller's)."""
+        return cls({**controller.series, **(truth or {})}, {**controller.meta, **(meta or {})})
+
     def save(self, path: str | Path) -> Path:
         """Write the log atomically to ``path`` (``.npz``, mode 0666 less the umask); return
         the path.
@@ -83,33 +99,28 @@ class EpisodeLog:
         Raises:
             OutputPathError: ``path`` is a folder or cannot be written.
         """
-        arrays: dict[str, Any] = {"meta_json": np.array(json.dumps(self.meta)), **self.series}
-        return write_atomic(path, lambda tmp: np.savez_compressed(tmp, **arrays))
+        return write_log(path, self.series, self.meta, tuple(GROUND_TRUTH_SERIES))
 
     @classmethod
     def load(cls, path: str | Path) -> EpisodeLog:
-        """Read a log written by :meth:`save`.
+        """Read a log written by :meth:`save` (or a controller log, or a format-1 log).
 
         Raises:
-            DataFileError: missing, truncated or corrupted file, or missing series.
+            DataFileError: missing, truncated or corrupted file, a newer format, or missing
+                controller series (or only part of the ground truth).
         """
-        path = Path(path)
-        if not path.is_file():
-            raise DataFileError(f"episode log {path} does not exist")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta_json"]))
-                series = {k: z[k] for k in z.files if k != "meta_json"}
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-            raise DataFileError(f"episode log {path} is truncated or corrupted: {exc}") from None
-        missing = [k for k in SERIES_SHAPES if k not in series]
+        series, meta, _ = read_log(path, "episode log")
+        missing = [k for k in CONTROLLER_SERIES if k not in series]
+        truth = [k for k in GROUND_TRUTH_SERIES if k in series]
+        if truth and len(truth) < len(GROUND_TRUTH_SERIES):
+            missing += [k for k in GROUND_TRUTH_SERIES if k not in series]
         if missing:
             raise DataFileError(f"episode log {path} lacks the series {missing}")
         return cls(series, meta)
 
 
-class LogBuilder:
-    """Preallocated arrays filled one control tick at a time.
+class LogBuilder(SeriesBuilder):
+    """Preallocated arrays of both records filled one control tick at a time.
 
     Args:
         capacity: ticks allocated at first (the arrays grow when needed).
@@ -117,23 +128,9 @@ class LogBuilder:
     """
 
     def __init__(self, capacity: int, nv: int = 4) -> None:
-        shapes = {k: ((nv,) if s == (4,) else s) for k, s in SERIES_SHAPES.items()}
-        self._data = {k: np.full((capacity, *shape), np.nan) for k, shape in shapes.items()}
-        self._capacity = capacity
-        self._i = 0
-
-    def append(self, **values: Any) -> None:
-        """Record one tick; keys are series names."""
-        i = self._i
-        data = self._data
-        if i >= self._capacity:
-            for k, arr in data.items():
-                data[k] = np.concatenate([arr, np.full_like(arr, np.nan)])
-            self._capacity = next(iter(data.values())).shape[0]
-        for k, val in values.items():
-            data[k][i] = val
-        self._i = i + 1
+        super().__init__({k: ((nv,) if s == (4,) else s) for k, s in SERIES_SHAPES.items()},
+                         capacity)  # fmt: skip
 
     def build(self, meta: dict[str, Any]) -> EpisodeLog:
         """The finished log (arrays trimmed to the ticks recorded)."""
-        return EpisodeLog({k: v[: self._i].copy() for k, v in self._data.items()}, meta)
+        return EpisodeLog(self.arrays(), meta)

@@ -1,64 +1,46 @@
-"""The closed loop: ``run_episode(scenario, controller) -> EpisodeLog``.
+"""The MuJoCo world around the control loop: ``run_episode(scenario, controller) -> EpisodeLog``.
 
 Per physics step (1 kHz by default) the simulated sensor is offered the ground truth and
-samples when due (150 Hz, with latency); per control tick (333 Hz) the loop:
+samples when due (150 Hz, with latency); per control tick (333 Hz) the world:
 
-1. reads the joint state and updates the controller's hand model once;
-2. passes the latest tactile frame that has ARRIVED (through the fault injector, the world's
-   edge) to the :class:`~qpfinger.perception.PerceptionChain`: sensor health, contact
-   estimate, stability, the finger's dynamics at the contact, model residual;
-3. fixes the desired direction the first time the contact is stable (relative targets,
-   :func:`~qpfinger.scenario.target.desired_direction`);
-4. builds the :class:`~qpfinger.types.Observation` and calls ``controller.compute``;
-5. guards the command (:func:`~qpfinger.control.safety.guard_torques`: finite, within the
-   limits; else replaced and counted) and holds it until the next tick. The fingers the
-   scenario does not use are held by a joint PD plus gravity.
+1. reads the joint state and the latest tactile frame that has ARRIVED, passed through the
+   fault injector (the world's edge);
+2. hands both to the :class:`~qpfinger.loop.ControlLoop` (perception, target, controller,
+   safety guard, the other fingers held, the controller log: the tick every world shares)
+   and applies the 16 torques it returns until the next tick;
+3. records the ground truth beside it (true contact force and normal, angles to the target,
+   slip speed and distance, fault windows): the simulation's own record.
 
-The ground truth (true contact force, slip) is logged beside what the controller saw. The loop
-is small functions over one :class:`_Episode`: the world's side (:func:`_sample`,
-:func:`_ground_truth`), the tick (:func:`_tick`: perception, target, controller, safety), the
-log (:func:`_log_tick`) and the metadata (:func:`_meta`); a real hand would replace the world's
-side and keep the rest.
+The episode's :class:`~qpfinger.simulation.episode_log.EpisodeLog` holds both records.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from qpfinger.control.controller import Controller
-from qpfinger.control.safety import guard_torques
 from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
-from qpfinger.perception import ForceFilter, ModelResidualMonitor, Percept, PerceptionChain
+from qpfinger.loop import ControlLoop, FingerLoop, TargetSpec
+from qpfinger.loop.series_builder import SeriesBuilder
+from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
 from qpfinger.scenario.schema import Scenario
-from qpfinger.scenario.target import desired_direction
-from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
+from qpfinger.simulation.episode_log import GROUND_TRUTH_SERIES, EpisodeLog
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.scenario_world import EpisodeSetup, build_episode
 from qpfinger.simulation.sensor_calibration import calibrated_estimator
-from qpfinger.tactile.sensor_monitor import SensorMonitor
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
-from qpfinger.types import (
-    Command,
-    ContactPoint,
-    FingerLimits,
-    FloatArray,
-    Observation,
-    TactileFrame,
-)
+from qpfinger.types import ContactPoint, FloatArray, TactileFrame
 
 SLIP_THRESHOLD = 1e-3
 """Ground-truth sliding speed [m/s] above which a contact slips (the classifier's labels use
 it; the episodes' success counts the distance slid, ``slip_distance``)."""
 
-HOLD_KP = 2.0  # [N m / rad] PD of the fingers not in use
-HOLD_KD = 0.05  # [N m s / rad]
 _NAN3 = np.full(3, np.nan)
 
 
@@ -75,53 +57,34 @@ def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
     )
 
 
+def target_spec(scenario: Scenario) -> TargetSpec:
+    """The scenario's ``[target]`` as the loop's target specification."""
+    tg = scenario.target
+    axis = tg.axis if isinstance(tg.axis, str) else tuple(float(x) for x in tg.axis)
+    direction = None if tg.direction is None else tuple(float(x) for x in tg.direction)
+    return TargetSpec(tg.frame, float(tg.angle), axis, direction, float(tg.normal_force))  # type: ignore[arg-type]
+
+
 @dataclass
 class _Episode:
-    """Everything one episode's loop holds: world side, perception, controller, state."""
+    """One episode: the world's side (world, sensor, faults), the loop, the ground truth."""
 
     scenario: Scenario
-    controller: Controller
-    hand: HandModel
+    loop: ControlLoop
     setup: EpisodeSetup
     sensor: XelaSensor
     faults: FaultInjector
-    perception: PerceptionChain
-    limits: FingerLimits
-    mu_est: float
     mu_ref: float
-    log: LogBuilder
-    record_frames: bool
-    fs: slice = field(init=False)
-    tau_held: FloatArray | None = None
-    f_d: FloatArray | None = None
+    truth: SeriesBuilder
     f_ref: FloatArray | None = None
     feasible: bool | None = None
-    t_direction: float | None = None
-    last_info: dict[str, Any] = field(default_factory=dict)
-    counts: dict[str, int] = field(
-        default_factory=lambda: {
-            "nonfinite_commands": 0,
-            "solver_failures": 0,
-            "clipped_commands": 0,
-        }
-    )
-    events: list[dict[str, Any]] = field(default_factory=list)
-    frames: list[tuple[float, list[list[float]]]] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        self.fs = self.hand.description.finger_slice(self.scenario.finger)
-
-    def event(self, t: float, what: str, repeat: bool = False) -> None:
-        """Record an event (a repeat of the last one only with ``repeat``)."""
-        if repeat or not self.events or self.events[-1]["what"] != what:
-            self.events.append({"t": t, "what": what})
 
 
 def _setup(
     scenario: Scenario, controller: Controller, hand: HandModel, stability: Any,
     record_frames: bool,
 ) -> _Episode:  # fmt: skip
-    """World, sensor, faults and perception of a scenario; the controller reset."""
+    """World, sensor, faults and the control loop of a scenario (reset for the episode)."""
     if stability is None:
         from qpfinger.stability import StabilityClassifier
 
@@ -135,24 +98,21 @@ def _setup(
     # this sensor on the calibration rig (cached), or a calibration file
     estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
     faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
-    s = sensor.settings
     perception = PerceptionChain(
-        finger, hand, estimator, stability, SensorMonitor(s.rate_hz, s.full_scale, s.noise_std),
+        finger, hand, estimator, stability, sensor.spec.monitor(),
         ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
         ForceFilter(),
     )  # fmt: skip
-    controller.reset()
-    setup.world.reset(setup.q_start)
-    mu_est = scenario.friction_estimate
-    # the cone a controller may use: the estimate less the controller's own safety margin
-    mu_ref = max(1e-3, mu_est - float(controller.describe().get("friction_margin", 0.0)))
+    spec = FingerLoop(finger, controller, perception, target_spec(scenario), setup.q_target,
+                      scenario.friction_estimate, hand.limits(finger))  # fmt: skip
     dt = setup.world.timestep
     control_every = max(1, round(1.0 / (scenario.control.control_hz * dt)))
     n_ticks = round(scenario.duration / dt) // control_every + 2
-    return _Episode(
-        scenario, controller, hand, setup, sensor, faults, perception, hand.limits(finger),
-        mu_est, mu_ref, LogBuilder(n_ticks, nv=fs.stop - fs.start), record_frames,
-    )  # fmt: skip
+    loop = ControlLoop(hand, [spec], setup.q_hold, compute_hook=faults,
+                       record_frames=record_frames, capacity=n_ticks)  # fmt: skip
+    setup.world.reset(setup.q_start)
+    return _Episode(scenario, loop, setup, sensor, faults, spec.reference_friction,
+                    SeriesBuilder(GROUND_TRUTH_SERIES, n_ticks))  # fmt: skip
 
 
 def _ground_truth(cs: list[ContactPoint]) -> tuple[FloatArray, FloatArray, float]:
@@ -170,144 +130,54 @@ def _ground_truth(cs: list[ContactPoint]) -> tuple[FloatArray, FloatArray, float
     return f_true, n_sum / len(cs), slip
 
 
-def _resolve_target(ep: _Episode, t: float, p: Percept, cs: list[ContactPoint],
-                    n_true: FloatArray) -> None:  # fmt: skip
-    """Fix f_d (and its feasible reference) at the first stable contact."""
-    c = p.contact
-    if ep.f_d is not None or c is None or not c.valid or p.stability.y != 1:
-        return
-    if ep.scenario.target.frame != "world" and not np.linalg.norm(c.force_W) > 0:
-        return
-    ep.f_d = desired_direction(ep.scenario, c, p.kinematics.R_WE)
-    ep.f_ref, ep.feasible = closest_direction_in_cone(
-        ep.f_d, n_true if cs else c.normal_W, ep.mu_ref
-    )
-    ep.t_direction = t
-
-
-def _command(ep: _Episode, obs: Observation, t: float) -> tuple[FloatArray, Command, bool]:
-    """The controller's command, guarded: (torques sent, command, was non-finite)."""
-    ep.faults.before_compute(ep.controller, t)
-    try:
-        cmd = ep.controller.compute(obs)
-    except Exception as exc:  # a controller bug must not reach the hand
-        cmd = Command(
-            np.full(4, np.nan), {"phase": "fallback", "fallback": f"controller raised {exc!r}"}
-        )
-    ep.faults.after_compute(ep.controller, t)
-    tau, verdict = guard_torques(cmd.tau, obs.limits, obs.kinematics.g)
-    if verdict == "nonfinite":
-        ep.counts["nonfinite_commands"] += 1
-    elif verdict == "clipped":
-        ep.counts["clipped_commands"] += 1
-    if cmd.info.get("solver_failure"):
-        ep.counts["solver_failures"] += 1
-    return tau, cmd, verdict == "nonfinite"
-
-
 def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactPoint]) -> None:
-    """One control tick: perception, target, controller, safety, torques, log."""
-    world, hand, sc = ep.setup.world, ep.hand, ep.scenario
-    f_true, n_true, slip = _ground_truth(cs)  # outside the tick's timing
-    slid = world.slide_distance(sc.finger, cs)
-    t0 = time.perf_counter()
-    st = world.joint_state()
-    hand.update(st.q, st.v)
-    p = ep.perception.update(ep.faults.filter_frame(latest, t), t, ep.tau_held)
-    for what in p.events:
-        if what == "contact_unstable":
-            if ep.f_d is not None:
-                ep.event(t, what, repeat=True)
-        else:
-            ep.event(t, what, repeat=what == "model_mismatch")
-    if p.new_frame and ep.record_frames and p.frame is not None:
-        ep.frames.append((p.frame.timestamp, p.frame.counts.tolist()))
-    _resolve_target(ep, t, p, cs, n_true)
-    obs = Observation(
-        t=t, finger=sc.finger, kinematics=p.kinematics, limits=ep.limits, tactile=p.frame,
-        contact=p.contact, stability=p.stability, q_target=ep.setup.q_target,
-        desired_direction_W=ep.f_d, normal_force_target=sc.target.normal_force,
-        friction_estimate=ep.mu_est, sensor_fault=p.fault, torque_bias=p.torque_bias,
-    )  # fmt: skip
-    tau_f, cmd, bad = _command(ep, obs, t)
-    # hold the other fingers
-    tau16 = hand.gravity_torques() + HOLD_KP * (ep.setup.q_hold - st.q) - HOLD_KD * st.v
-    tau16[ep.fs] = tau_f
-    world.set_torques(np.clip(tau16, -hand.tau_max, hand.tau_max))
-    ep.tau_held = tau_f
-    tick_us = (time.perf_counter() - t0) * 1e6
-    truth = (f_true, n_true, slip, slid, bool(cs))
-    _log_tick(ep, t, st.q, st.v, tau_f, p, cmd, bad, truth, tick_us)
-    ep.last_info = cmd.info
-    what = (
-        "nonfinite_command" if bad else ("solver_failure" if cmd.info.get("solver_failure") else "")
-    )
-    if what:
-        ep.event(t, what)
-
-
-def _log_tick(
-    ep: _Episode, t: float, q: FloatArray, v: FloatArray, tau: FloatArray, p: Percept,
-    cmd: Command, bad: bool, truth: tuple[FloatArray, FloatArray, float, float, bool],
-    tick_us: float,
-) -> None:  # fmt: skip
-    """One row of the episode log: what the controller saw beside the ground truth (total
-    force, mean normal, slip speed, distance slid since the start, in contact)."""
-    f_true, n_true, slip, slid, touching = truth
-    c = p.contact
-    valid = c is not None and c.valid
-    f_meas = c.force_W if valid else np.zeros(3)  # type: ignore[union-attr]
-    f_d = ep.f_d
+    """One control tick: the loop's torques applied, the ground truth recorded."""
+    world, sc, loop = ep.setup.world, ep.scenario, ep.loop
+    finger = sc.finger
+    f_true, n_true, slip = _ground_truth(cs)
+    slid = world.slide_distance(finger, cs)
+    tau16 = loop.tick(t, world.joint_state(), {finger: ep.faults.filter_frame(latest, t)})
+    world.set_torques(tau16)
+    f_d = loop.target(finger)
+    if f_d is not None and ep.feasible is None:  # fixed at this tick: its feasible reference
+        obs = loop.observation
+        assert obs is not None
+        c = obs[finger].contact
+        assert c is not None
+        ep.f_ref, ep.feasible = closest_direction_in_cone(
+            f_d, n_true if cs else c.normal_W, ep.mu_ref
+        )
+    touching = bool(cs)
     # an infeasible target's reference: the cone boundary about the CURRENT true normal (it
     # turns when the contact creeps over a curved object)
     f_ref = ep.f_ref
     if ep.feasible is False and f_d is not None and touching:
         f_ref = closest_direction_in_cone(f_d, n_true, ep.mu_ref)[0]
+    f_meas = loop.measured_force(finger)
     nan = math.nan
-    ep.log.append(
-        t=t, q=q[ep.fs], v=v[ep.fs], tau=tau, f_meas_W=f_meas, f_true_W=f_true,
-        normal_true_W=n_true,
-        theta_meas=angle_between(f_meas, f_d) if f_d is not None else nan,
+    ep.truth.append(
+        f_true_W=f_true, normal_true_W=n_true,
         theta_true=angle_between(f_true, f_d) if f_d is not None else nan,
         theta_meas_ref=angle_between(f_meas, f_ref) if f_ref is not None else nan,
         theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else nan,
-        p=p.stability.p, y=p.stability.y,
         in_contact=float(touching and f_true @ n_true > 1e-3), slip_speed=slip,
-        slip_distance=slid,
-        contact_valid=float(valid), phase=PHASES.get(str(cmd.info.get("phase", "approach")), 0),
-        nonfinite=float(bad), solver_failure=float(bool(cmd.info.get("solver_failure"))),
-        fault_active=float(ep.faults.active(t)), tick_us=tick_us,
+        slip_distance=slid, fault_active=float(ep.faults.active(t)),
     )  # fmt: skip
 
 
 def _meta(ep: _Episode) -> dict[str, Any]:
-    """The episode's metadata: scenario, controller, targets, counts, faults, events."""
+    """The ground truth's metadata: scenario, reference direction, slip threshold, MuJoCo
+    warnings, fault windows, object."""
     sc, world, obj = ep.scenario, ep.setup.world, ep.setup.obj
-    meta: dict[str, Any] = {
+    return {
         "scenario": sc.model_dump(mode="json"),
-        "controller": ep.controller.describe(),
-        "finger": sc.finger,
-        "desired_direction_W": None if ep.f_d is None else ep.f_d.tolist(),
         "reference_direction_W": None if ep.f_ref is None else ep.f_ref.tolist(),
         "feasible": ep.feasible,
-        "t_direction": ep.t_direction,
-        "friction_estimate": ep.mu_est,
-        "reference_friction": ep.mu_ref,
-        "normal_force_target": sc.target.normal_force,
         "slip_threshold": SLIP_THRESHOLD,
         "mujoco_warnings": world.warnings(),
-        "limits_tau_max": ep.limits.tau_max.tolist(),
-        "counts": ep.counts,
         "faults": ep.faults.summary(),
-        "fault_events": ep.events,
-        "last_info": {
-            k: v for k, v in ep.last_info.items() if isinstance(v, (int, float, str, bool))
-        },
         "object": {"shape": obj.shape, "position": list(obj.position), "friction": obj.friction},
     }
-    if ep.record_frames:
-        meta["frames"] = ep.frames
-    return meta
 
 
 def run_episode(
@@ -354,4 +224,5 @@ def run_episode(
             if is_tick:
                 _tick(ep, t, latest, cs)
         world.step_physics()
-    return ep.log.build(_meta(ep))
+    truth = ep.truth.arrays()
+    return EpisodeLog.of(ep.loop.log(), truth, _meta(ep))

@@ -11,6 +11,7 @@ demand: it pulls in matplotlib).
 """
 
 from qpfinger.tactile.contact_estimator import ContactEstimator
+from qpfinger.tactile.sensor_spec import SensorSpec
 from qpfinger.tactile.taxel_force_map import TaxelForceMap
 from qpfinger.tactile.taxel_layout import (
     CSV_COLUMNS,
@@ -29,6 +30,7 @@ __all__ = [
     "N_TAXELS",
     "CapsuleSurface",
     "ContactEstimator",
+    "SensorSpec",
     "TactileSensorSettings",
     "TaxelForceMap",
     "TaxelLayout",

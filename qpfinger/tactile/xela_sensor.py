@@ -82,6 +82,7 @@ import numpy as np
 
 from qpfinger.exceptions import ConfigError, InputError, require_finite
 from qpfinger.jit import kernel
+from qpfinger.tactile.sensor_spec import SensorSpec
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.types import ContactPoint, FloatArray, TactileFrame
 
@@ -420,6 +421,16 @@ class XelaSensor:
     def period(self) -> float:
         """Sampling period [s]."""
         return 1.0 / self.settings.rate_hz
+
+    @property
+    def spec(self) -> SensorSpec:
+        """What a controller knows of this sensor (rate, taxels, saturation, noise, latency):
+        the same data a real Xela stream provides."""
+        s = self.settings
+        return SensorSpec(
+            float(s.rate_hz), int(self.layout.n_taxels), float(s.full_scale),
+            float(s.noise_std), float(s.latency_s),
+        )  # fmt: skip
 
     def calibration_gains(self) -> FloatArray:
         """(n, 3, 3) gain matrices G_k [counts/N] (a copy), for the estimator's ``gains``: the
