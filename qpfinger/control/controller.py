@@ -28,6 +28,10 @@ class Controller(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Forget per-episode state. Called by the runner before each episode."""
 
+    def configure(self, finger: str, nv: int) -> None:  # noqa: B027 - optional hook
+        """Told once by the control loop which finger it drives and its joint count (the
+        model's); a controller whose arrays depend on it resizes them here."""
+
     @abstractmethod
     def compute(self, obs: Observation) -> Command:
         """Return the joint torques of ``obs.finger`` for this tick.

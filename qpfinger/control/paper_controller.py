@@ -114,8 +114,9 @@ class PaperController(Controller):
         try:
             return self._compute(obs)
         except Exception as exc:  # garbage in: a safe command out, and the reason
-            g = np.asarray(getattr(obs.kinematics, "g", np.zeros(4)), dtype=float)
-            tau, _ = safe_torque(g if g.shape == (4,) else np.zeros(4), obs.limits)
+            nv = np.asarray(obs.limits.tau_max).reshape(-1).shape[0]  # the finger's joints
+            g = np.asarray(getattr(obs.kinematics, "g", np.zeros(nv)), dtype=float)
+            tau, _ = safe_torque(g if g.shape == (nv,) else np.zeros(nv), obs.limits)
             return Command(
                 tau,
                 {
@@ -137,7 +138,7 @@ class PaperController(Controller):
             and np.all(np.isfinite(kin.g))
         )
         if not finite_state:
-            tau, _ = safe_torque(np.zeros(4), obs.limits)
+            tau, _ = safe_torque(np.zeros(kin.q.shape[0]), obs.limits)
             return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
         contact = obs.contact
         valid = (

@@ -8,6 +8,7 @@ world read this one description, so that they cannot drift apart.
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,12 @@ from qpfinger.resources import data_path
 from qpfinger.types import FINGERS
 
 DEFAULT_HAND = "allegro_right_xela.toml"
+
+
+@functools.lru_cache(maxsize=1)
+def finger_joints() -> int:
+    """Joints of one finger of the bundled hand (every finger of the Allegro has the same)."""
+    return len(HandDescription.load().fingers[FINGERS[0]].joints)
 
 
 @dataclass(frozen=True)

@@ -143,6 +143,7 @@ class ControlLoop:
                     f"q_target of {f.finger} has shape {f.q_target.shape}; the finger has "
                     f"{nv} joints"
                 )
+            f.controller.configure(f.finger, nv)
             self._states[f.finger] = _FingerState(
                 f, f.limits if f.limits is not None else hand.limits(f.finger), fs, i == 0,
                 {k: finger_series_name(f.finger, k, i == 0) for k in

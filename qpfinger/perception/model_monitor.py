@@ -40,7 +40,8 @@ class ModelResidualMonitor:
     """Free-motion torque residual of one finger (see the module docstring).
 
     Args:
-        damping: (4,) joint damping of the model [N m s/rad].
+        damping: (nv,) joint damping of the model [N m s/rad]; its length is the finger's
+            joint count (the model's, never a constant).
         threshold: residual that counts as a mismatch [N m] (0.004: 5 times the residual of a
             matching model; 1-2 % of the torque caps).
         persistence: consecutive judged residuals above the threshold before flagging.
@@ -66,6 +67,11 @@ class ModelResidualMonitor:
                 "bias_time > 0 [s], bias_samples >= 1"
             )
         self.damping = np.asarray(damping, dtype=float)
+        if self.damping.ndim != 1 or not np.all(np.isfinite(self.damping)):
+            raise InputError(
+                f"ModelResidualMonitor needs damping as a finite vector of the finger's joints "
+                f"[N m s/rad], got shape {self.damping.shape}"
+            )
         self.threshold = float(threshold)
         self.persistence = int(persistence)
         self.guard = float(guard)
@@ -76,14 +82,15 @@ class ModelResidualMonitor:
     def reset(self) -> None:
         """Forget the episode."""
         self._v_prev: FloatArray | None = None
-        self._M_prev = np.zeros((4, 4))
-        self._h_prev = np.zeros(4)
+        nv = self.damping.shape[0]
+        self._M_prev = np.zeros((nv, nv))
+        self._h_prev = np.zeros(nv)
         self._t_prev = 0.0
         self._pending: deque[tuple[float, bool, FloatArray, float]] = deque()
         self._run = 0
         self.flagged = False
-        self.last_residual = np.zeros(4)
-        self._bias = np.zeros(4)
+        self.last_residual = np.zeros(nv)
+        self._bias = np.zeros(nv)
         self._bias_n = 0
 
     def update(

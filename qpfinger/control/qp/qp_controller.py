@@ -23,8 +23,8 @@ Phases:
    records the pivot anchor p_c0 (the contact point; it then rolls with the contact, see
    :class:`~qpfinger.control.qp.pivot_task.PivotTask`), the fingertip orientation (the
    reference of the rotation task's orientation servo) and the first stable measured
-   direction (the target when the scenario gives none). After ``lost_ticks`` ticks without a
-   valid contact it approaches again.
+   direction (the target when the scenario gives none). Once the contact estimate has been
+   invalid for ``contact.lost_time`` seconds of the controller's clock it approaches again.
 
 The QP is the recipe's :class:`~qpfinger.control.qp.Formulation` with one chain (the
 finger's joints) and one :class:`~qpfinger.control.qp.FingertipContact`; each tick the
@@ -62,6 +62,7 @@ from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver
 from qpfinger.exceptions import InputError, NoSolutionFound, SolverError
 from qpfinger.geometry import Vec3
+from qpfinger.hand.hand_description import finger_joints
 from qpfinger.types import Command, FingerKinematics, FingerLimits, FloatArray, Observation
 
 _FLOAT64 = np.dtype(np.float64)
@@ -78,6 +79,9 @@ _MAX_TORQUE_LIMIT = 1.0e3
 _MAX_PROBLEM_ENTRY = 1.0e12
 """Largest magnitude of any entry of the assembled QP (P, q, A, b, G, h) that is not garbage.
 Nominal ticks stay below about 1e7 (the pivot's weight 1e5 times accelerations)."""
+_CLOCK_RESOLUTION = 1e-9
+"""Durations on the controller's clock are compared to this [s] (a tick's time is a sum of
+float steps: 5 periods of 3 ms may come out 1e-17 s short)."""
 CHAIN = "finger"
 """Name of the controller's chain of joints and of its contact (the formulation's variables
 are ``qdd:finger``, ``force:finger`` and ``tau:finger``)."""
@@ -132,7 +136,9 @@ class QPController(Controller):
     Args:
         recipe: a validated recipe (see :func:`~qpfinger.control.qp.recipe.validate_recipe`;
             use :meth:`from_recipe` for a raw dict).
-        nv: number of joints of the finger.
+        nv: number of joints of the finger (default: the bundled hand's,
+            :func:`~qpfinger.hand.finger_joints`; the control loop sets the model's with
+            :meth:`configure`).
 
     Attributes:
         phase: "approach" or "direction".
@@ -147,9 +153,24 @@ class QPController(Controller):
             of those names (None when the recipe has none); solver: the backend.
     """
 
-    def __init__(self, recipe: QPRecipe, nv: int = 4) -> None:
+    def __init__(self, recipe: QPRecipe, nv: int | None = None) -> None:
         self.recipe = recipe
         self.name = recipe.name
+        self.kp_approach = float(recipe.approach["kp"])
+        self.kd_approach = float(recipe.approach["kd"])
+        self.stiffness_floor = float(recipe.approach["stiffness_floor"])
+        self.damping_floor = float(recipe.approach["damping_floor"])
+        self.floor_error_limit = float(recipe.approach["floor_error_limit"])
+        self.lost_time = float(recipe.contact["lost_time"])
+        self.settle_speed = float(recipe.contact.get("settle_speed", 0.0))
+        self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
+        self.inject_solver_failure = False
+        self.normal_push = float(recipe.fallback["normal_push"])
+        self._build(finger_joints() if nv is None else int(nv))
+
+    def _build(self, nv: int) -> None:
+        """The recipe's formulation for one chain of ``nv`` joints, and its solver."""
+        recipe = self.recipe
         self.formulation: Formulation = recipe.build(chains=[(CHAIN, nv)])
         self.chain = self.formulation.chain(CHAIN)
         self.contact = self.formulation.contact(CHAIN)
@@ -157,16 +178,6 @@ class QPController(Controller):
         self.pivot = self.contact.pivot
         self.direction_task = self.contact.direction
         self.solver: QPSolver = self.formulation.make_solver(recipe.backend, recipe.solver_options)
-        self.kp_approach = float(recipe.approach["kp"])
-        self.kd_approach = float(recipe.approach["kd"])
-        self.stiffness_floor = float(recipe.approach["stiffness_floor"])
-        self.damping_floor = float(recipe.approach["damping_floor"])
-        self.floor_error_limit = float(recipe.approach["floor_error_limit"])
-        self.lost_ticks = int(recipe.contact["lost_ticks"])
-        self.settle_speed = float(recipe.contact.get("settle_speed", 0.0))
-        self.settle_timeout = float(recipe.contact.get("settle_timeout", 0.1))
-        self.inject_solver_failure = False
-        self.normal_push = float(recipe.fallback["normal_push"])
         variables = self.formulation.variables
         self._nv = int(nv)
         self._tau_slice = variables.slice(self.chain.tau)
@@ -175,6 +186,14 @@ class QPController(Controller):
         self.solver_failures = 0
         self.last_solution: QPSolution | None = None
         self.reset()
+
+    def configure(self, finger: str, nv: int) -> None:
+        """Fit the QP to the finger's joint count (the loop calls this with the model's);
+        rebuilds the formulation and solver when it differs."""
+        del finger
+        if int(nv) != self._nv:
+            self._build(int(nv))
+            self.reset()
 
     @property
     def force_slice(self) -> slice:
@@ -212,7 +231,7 @@ class QPController(Controller):
         self._last_sample_t: float | None = None
         self._stable_since: float | None = None
         self._starting = False
-        self._invalid_ticks = 0
+        self._invalid_since: float | None = None
         self._limits_seen: FingerLimits | None = None
         self._limits_safe: FingerLimits | None = None
         self.fallback_count = 0
@@ -362,14 +381,17 @@ class QPController(Controller):
             else:
                 return self._approach(obs, kin, limits, info)
         if normal is None:
-            self._invalid_ticks += 1
-            if self._invalid_ticks > self.lost_ticks:
+            t = float(obs.t)
+            if self._invalid_since is None or not math.isfinite(self._invalid_since):
+                self._invalid_since = t
+            # lost once invalid for lost_time on the controller's clock (to its nanosecond)
+            if t - self._invalid_since > self.lost_time - _CLOCK_RESOLUTION:
                 self.phase = "approach"
                 self._stable_since = None
                 info["phase_change"] = "approach"
                 return self._approach(obs, kin, limits, info)
         else:
-            self._invalid_ticks = 0
+            self._invalid_since = None
             self._normal = normal
         info["stable"] = bool(stable)
         return self._direction(obs, kin, limits, measured, info)
@@ -423,7 +445,7 @@ class QPController(Controller):
     ) -> None:
         self.phase = "direction"
         self._normal = normal
-        self._invalid_ticks = 0
+        self._invalid_since = None
         if self._first_direction is None:
             self._first_direction = measured if measured is not None else normal
         self._starting = True  # the contact starts once the chain has this tick's kinematics

@@ -16,7 +16,7 @@ A QP recipe is a TOML table (see ``formulations/qp_direction.toml``; read by
     kd = 40.0                        # [1/s]
 
     [contact]
-    lost_ticks = 5                   # ticks without a valid contact before re-approaching
+    lost_time = 0.015                # [s] without a valid contact before re-approaching
     settle_speed = 8e-4              # [m/s] start only once the contact point has stopped sliding
     settle_timeout = 0.3             # [s] ... or this long after the first stable classification
 
@@ -118,7 +118,7 @@ SECTIONS: dict[str, dict[str, Any]] = {
         "damping_floor": 0.0,
         "floor_error_limit": 0.1,
     },
-    "contact": {"lost_ticks": 5, "settle_speed": 0.0, "settle_timeout": 0.1},
+    "contact": {"lost_time": 0.015, "settle_speed": 0.0, "settle_timeout": 0.1},
     "fallback": {"normal_push": 0.3},
 }
 """The controller's own settings and their defaults (the one place they are set)."""
@@ -126,7 +126,7 @@ TOP_LEVEL = (
     "controller", "name", "description", "solver", "approach", "contact", "fallback", "tasks",
     "constraints",
 )  # fmt: skip
-INTEGER_KEYS = {"lost_ticks", "max_iter", "max_iter_in", "reinit_after"}
+INTEGER_KEYS = {"max_iter", "max_iter_in", "reinit_after"}
 """Integer settings of the sections and solver options (a block's are its ``int``
 parameters)."""
 
@@ -185,7 +185,7 @@ class QPRecipe:
         solver_options: options forwarded to the backend.
         approach: ``{"kp": [1/s^2], "kd": [1/s], "stiffness_floor": [N m/rad],
             "damping_floor": [N m s/rad], "floor_error_limit": [rad]}`` of the approach PD.
-        contact: ``{"lost_ticks": int, "settle_speed": [m/s], "settle_timeout": [s]}``.
+        contact: ``{"lost_time": [s], "settle_speed": [m/s], "settle_timeout": [s]}``.
         fallback: ``{"normal_push": [N]}``.
         tasks: task name -> parameters (defaults filled in), in QP order.
         constraints: constraint name -> parameters, in QP order.
@@ -330,9 +330,16 @@ def validate_recipe(recipe: Mapping[str, Any], default_name: str = "qp") -> QPRe
     if backend not in valid_backends():
         raise UnknownNameError("solver backend", backend, valid_backends())
     check_options(str(backend), options)
+    contact = recipe.get("contact", {})
+    if isinstance(contact, Mapping) and "lost_ticks" in contact:
+        raise ConfigError(
+            "contact.lost_ticks is now contact.lost_time [s], a duration on the controller's "
+            "clock (lost_ticks x the control period: 5 ticks at 333 Hz = 0.015)"
+        )
     sections = {key: _section(key, recipe.get(key, {})) for key in SECTIONS}
-    if sections["contact"]["lost_ticks"] < 1:
-        raise ConfigError("contact.lost_ticks must be >= 1")
+    lost = sections["contact"]["lost_time"]
+    if not (math.isfinite(lost) and lost > 0.0):
+        raise ConfigError(f"contact.lost_time must be finite and > 0 [s], got {lost!r}")
     for key, value in sections["approach"].items():
         if not (math.isfinite(value) and value >= 0.0):
             raise ConfigError(f"approach.{key} must be finite and >= 0, got {value!r}")
