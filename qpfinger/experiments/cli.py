@@ -260,8 +260,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_log_export(args: argparse.Namespace) -> int:
+    """``qpfinger log export LOG.npz --mcap OUT.mcap``: a log as MCAP (Foxglove, ROS 2)."""
+    from qpfinger.simulation.episode_log import EpisodeLog
+
+    out = EpisodeLog.load(args.log).export_mcap(args.mcap)
+    print(f"wrote {out}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``run`` and ``compare`` to the ``qpfinger`` parser."""
+    """Add ``run``, ``compare`` and ``log`` to the ``qpfinger`` parser."""
     p = sub.add_parser("run", help="run one episode of a suite with one formulation")
     p.add_argument("suite", help="suite TOML (path, or name in sim/suites/)")
     p.add_argument("--scenario", required=True, help="scenario name in the suite")
@@ -276,6 +285,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("compare", help="every formulation on every scenario (compare-controllers)")
     add_compare_arguments(c)
     c.set_defaults(handler=cmd_compare)
+
+    lg = sub.add_parser("log", help="episode and controller logs")
+    lsub = lg.add_subparsers(dest="log_command", required=True, metavar="ACTION")
+    e = lsub.add_parser("export", help="export a log (.npz) to MCAP for Foxglove and ROS 2 tools")
+    e.add_argument("log", help="the log (.npz: an episode's or a controller log)")
+    e.add_argument("--mcap", required=True, metavar="OUT", help="the MCAP file to write")
+    e.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+    e.set_defaults(handler=cmd_log_export)
 
 
 def add_compare_arguments(c: argparse.ArgumentParser) -> None:

@@ -12,6 +12,12 @@ calibrated in any way (``[sensor] calibration`` other than "none": the ideal sen
 or a file calibration; ``calibrated`` is that boolean and ``calibration`` the mode), and the
 true normal force within 20 % of its target (``normal_force_rel_error <=
 SUCCESS_FORCE_ERROR``), for every formulation alike.
+
+A log without the simulation's ground truth (a controller log, the real hand's) gives what the
+controller itself recorded: the direction phase, theta_meas_final (to the desired direction,
+the reference needs the true normal), the torque ratio, solver failures, non-finite commands,
+the tick's time; the metrics of :data:`GROUND_TRUTH_METRICS` are None and ``ground_truth``
+says "needs ground truth", as does the failure reason (success needs the true force).
 """
 
 from __future__ import annotations
@@ -30,6 +36,14 @@ SUCCESS_FORCE_ERROR = 0.2  # [-] |final mean normal force - target| / target
 SETTLE_ANGLE = 0.1  # [rad]
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
 SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in the direction phase
+NEEDS_GROUND_TRUTH = "needs ground truth"
+GROUND_TRUTH_METRICS: tuple[str, ...] = (
+    "feasible", "theta_true_final_rad", "settle_time_s", "contact_losses", "slip_fraction",
+    "slip_distance_mm", "normal_force_mean", "normal_force_rel_error", "friction_ratio_max",
+    "mujoco_warnings",
+)  # fmt: skip
+"""The metrics only a simulator's ground truth gives (None in a controller log's metrics, and
+``ground_truth`` says why)."""
 
 
 @dataclass(frozen=True)
@@ -46,7 +60,7 @@ class EpisodeMetrics:
     theta_meas_final_rad: float
     theta_true_final_rad: float
     settle_time_s: float
-    contact_losses: int
+    contact_losses: int | None
     slip_fraction: float
     slip_distance_mm: float
     normal_force_mean: float
@@ -55,11 +69,14 @@ class EpisodeMetrics:
     friction_ratio_max: float
     solver_failures: int
     nonfinite_commands: int
-    mujoco_warnings: int
+    mujoco_warnings: int | None
     tick_us_median: float
     tick_us_p99: float
     failure_reason: str = ""
     calibration: str = "none"
+    ground_truth: str = ""
+    """"" when the log holds the ground truth, else :data:`NEEDS_GROUND_TRUTH` (the metrics
+    of :data:`GROUND_TRUTH_METRICS` are then None, ``success`` False)."""
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -100,7 +117,83 @@ def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
 
 
 def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
-    """Compute :class:`EpisodeMetrics` of one episode."""
+    """Compute :class:`EpisodeMetrics` of one episode; a log without ground truth (a
+    controller log, e.g. of the real hand) gives the controller's metrics and says
+    :data:`NEEDS_GROUND_TRUTH` for the others."""
+    if not log.has_ground_truth:
+        return _controller_metrics(log, formulation)
+    return _episode_metrics(log, formulation)
+
+
+def _direction_start(phase: np.ndarray) -> tuple[bool, int]:
+    """(reached the direction phase, its first tick)."""
+    dir_idx = np.flatnonzero(phase == 1)
+    reached = dir_idx.size > 0
+    return reached, int(dir_idx[0]) if reached else len(phase)
+
+
+def _final_mean(values: np.ndarray, window: np.ndarray) -> float:
+    """Mean of the finite values in the window (NaN when there are none)."""
+    vals = values[window]
+    vals = vals[np.isfinite(vals)]
+    return float(np.mean(vals)) if vals.size else float("nan")
+
+
+def _tick_stats(tick_us: np.ndarray) -> tuple[float, float]:
+    """(median, p99) of the tick's compute time [us]."""
+    tick = tick_us[np.isfinite(tick_us)]
+    if not tick.size:
+        return float("nan"), float("nan")
+    return float(np.median(tick)), float(np.percentile(tick, 99))
+
+
+def _controller_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
+    """The metrics of a controller log alone (no ground truth)."""
+    s = log.series
+    meta = log.meta
+    t = s["t"]
+    sc = meta.get("scenario", {})
+    reached, start = _direction_start(s["phase"])
+    window = (t >= t[-1] - FINAL_WINDOW) & (np.arange(len(t)) >= start) if len(t) else t > 0
+    theta_meas = _final_mean(s["theta_meas"], window)
+    tau_max = np.asarray(meta["limits_tau_max"])
+    max_ratio = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
+    counts = meta.get("counts", {})
+    calibration = sensor_calibration(sc.get("sensor", {})) if sc else str(
+        meta.get("calibration", "none"))  # fmt: skip
+    median, p99 = _tick_stats(s["tick_us"])
+    nan = float("nan")
+    return EpisodeMetrics(
+        scenario=str(sc.get("name", meta.get("name", ""))),
+        formulation=formulation or str(meta.get("controller", {}).get("name", "")),
+        finger=str(meta.get("finger", "")),
+        feasible=None,
+        calibrated=calibration != "none",
+        success=False,
+        reached_direction_phase=reached,
+        theta_meas_final_rad=theta_meas,
+        theta_true_final_rad=nan,
+        settle_time_s=nan,
+        contact_losses=None,
+        slip_fraction=nan,
+        slip_distance_mm=nan,
+        normal_force_mean=nan,
+        normal_force_rel_error=nan,
+        max_torque_ratio=max_ratio,
+        friction_ratio_max=nan,
+        solver_failures=int(counts.get("solver_failures", 0)),
+        nonfinite_commands=int(counts.get("nonfinite_commands", 0)),
+        mujoco_warnings=None,
+        tick_us_median=median,
+        tick_us_p99=p99,
+        failure_reason=f"success {NEEDS_GROUND_TRUTH}",
+        calibration=calibration,
+        ground_truth=NEEDS_GROUND_TRUTH,
+    )
+
+
+def _episode_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
+    """The metrics of a simulated episode (controller log and ground truth)."""
     s = log.series
     meta = log.meta
     t = s["t"]

@@ -101,6 +101,13 @@ class EpisodeLog:
         """
         return write_log(path, self.series, self.meta, tuple(GROUND_TRUTH_SERIES))
 
+    def export_mcap(self, path: str | Path) -> Path:
+        """Write both records as MCAP (:func:`~qpfinger.loop.mcap_export.export_mcap`; the
+        ground truth's channels say so in their metadata)."""
+        from qpfinger.loop.mcap_export import export_mcap
+
+        return export_mcap(self.series, self.meta, path, tuple(GROUND_TRUTH_SERIES))
+
     @classmethod
     def load(cls, path: str | Path) -> EpisodeLog:
         """Read a log written by :meth:`save` (or a controller log, or a format-1 log).
