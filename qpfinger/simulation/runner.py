@@ -17,6 +17,7 @@ The episode's :class:`~qpfinger.simulation.episode_log.EpisodeLog` holds both re
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,13 +36,18 @@ from qpfinger.simulation.scenario_world import EpisodeSetup, build_episode
 from qpfinger.simulation.sensor_calibration import calibrated_estimator
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
-from qpfinger.types import ContactPoint, FloatArray, TactileFrame
+from qpfinger.types import ContactPoint, FloatArray, JointState, TactileFrame
 
 SLIP_THRESHOLD = 1e-3
 """Ground-truth sliding speed [m/s] above which a contact slips (the classifier's labels use
 it; the episodes' success counts the distance slid, ``slip_distance``)."""
 
 _NAN3 = np.full(3, np.nan)
+
+TickTap = Callable[
+    [ControlLoop, float, JointState, Mapping[str, "TactileFrame | None"], FloatArray], None
+]
+"""Observer of one tick at the world's edge: (loop, t, joint state, frames, torques sent)."""
 
 
 def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
@@ -76,6 +82,7 @@ class _Episode:
     faults: FaultInjector
     mu_ref: float
     truth: SeriesBuilder
+    tap: TickTap | None = None
     f_ref: FloatArray | None = None
     feasible: bool | None = None
 
@@ -136,8 +143,12 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     finger = sc.finger
     f_true, n_true, slip = _ground_truth(cs)
     slid = world.slide_distance(finger, cs)
-    tau16 = loop.tick(t, world.joint_state(), {finger: ep.faults.filter_frame(latest, t)})
+    state = world.joint_state()
+    frames: dict[str, TactileFrame | None] = {finger: ep.faults.filter_frame(latest, t)}
+    tau16 = loop.tick(t, state, frames)
     world.set_torques(tau16)
+    if ep.tap is not None:
+        ep.tap(loop, t, state, frames, tau16)
     f_d = loop.target(finger)
     if f_d is not None and ep.feasible is None:  # fixed at this tick: its feasible reference
         obs = loop.observation
@@ -186,6 +197,7 @@ def run_episode(
     hand: HandModel | None = None,
     stability: Any | None = None,
     record_frames: bool = False,
+    tap: TickTap | None = None,
 ) -> EpisodeLog:
     """Run one episode of ``scenario`` with ``controller`` and return its log.
 
@@ -196,8 +208,11 @@ def run_episode(
         stability: the contact-stability classifier (default: the bundled model).
         record_frames: also keep every tactile frame (meta gets no arrays; see
             ``EpisodeLog.meta["frames"]`` -> list of (t, counts)).
+        tap: called after every tick with what crossed the world's edge: ``tap(loop, t,
+            joint_state, frames, torques)`` (e.g. to record a run for replay).
     """
     ep = _setup(scenario, controller, hand or HandModel(), stability, record_frames)
+    ep.tap = tap
     world, sensor, finger = ep.setup.world, ep.sensor, scenario.finger
     dt = world.timestep
     n_steps = round(scenario.duration / dt)

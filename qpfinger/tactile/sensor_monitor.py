@@ -91,6 +91,7 @@ class SensorMonitor:
             )
         self.rate_hz = rate_hz
         self.full_scale = full_scale
+        self.noise_std = noise_std
         self.stale_s = stale_periods / rate_hz
         self.frozen_frames = frozen_frames
         self.max_age_s = max_age_s
