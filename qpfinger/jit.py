@@ -8,7 +8,7 @@ compiled code is cached next to the module (or in numba's user-wide cache when t
 folder is read-only), so only the first run of a new install pays the compilation.
 
 Cache freshness. Numba stamps a cached kernel with the source of *its own* file only, so a
-kernel that calls a kernel of another module (``contact_geometry`` calls ``direction_ratio``)
+kernel that calls a kernel of another module (``contact_geometry`` calls ``closest_in_cone``)
 would keep the old callee's machine code after the callee's file changes. Our kernels are
 therefore stamped with the digest of every file of their top-level package that defines
 kernels (:func:`kernel_sources_digest`): editing any of them recompiles all of them, which

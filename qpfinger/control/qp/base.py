@@ -31,6 +31,13 @@ is instantiated once per contact, per chain, or once.
 
 Refresh: ``"tick"`` blocks compute at every tick, ``"limits"`` blocks only when a chain's
 limits change, ``"never"`` blocks only once (their :meth:`Block.initialize` writes all).
+
+State: a block that keeps state across ticks (an integrator, a trust rule, an anchor) owns it
+and exposes three hooks its contact calls through this one protocol, never by the block's
+name: :meth:`Block.reset` (a new episode), :meth:`Block.start` (the direction phase starts:
+the chain has this tick's kinematics) and :meth:`Block.advance` (once per tick, after the
+contact has its geometry; it may write the contact's data its rows read, e.g. the target
+ratio or the normal-force command, and returns what it reports, or None).
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from qpfinger.control.qp.contact_tick import ContactTick
 from qpfinger.control.qp.variables import Variables
 from qpfinger.types import FloatArray
 
@@ -76,6 +84,26 @@ class Block(ABC):
 
     def initialize(self) -> None:  # noqa: B027 - optional hook
         """Write the entries that never change into the zeroed views (bounds: +-inf)."""
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Forget the episode's state (a stateless block has none)."""
+
+    def start(self) -> None:
+        """The direction phase starts (the chain has this tick's kinematics): start the
+        state afresh (default: :meth:`reset`)."""
+        self.reset()
+
+    def advance(self, tick: ContactTick) -> dict[str, Any] | None:
+        """Advance the block's state by one tick (see the module docstring); return what it
+        reports this tick (e.g. ``{"ratio_clamped": True}``, merged into the controller's
+        ``Command.info``), or None. Default: stateless."""
+        del tick
+        return None
+
+    @classmethod
+    def is_stateful(cls) -> bool:
+        """True when the class overrides :meth:`advance` (its contact then calls it)."""
+        return cls.advance is not Block.advance
 
     @abstractmethod
     def compute(self) -> None:

@@ -3,12 +3,17 @@ contact on it offers its blocks (:class:`ContactLike`)."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from qpfinger.exceptions import InputError
 from qpfinger.types import FingerKinematics, FingerLimits, FloatArray
+
+if TYPE_CHECKING:
+    from qpfinger.control.qp.base import Block
+    from qpfinger.control.qp.friction_pyramid import FrictionPyramid
+    from qpfinger.geometry import Vec3
 
 _F64 = np.dtype(np.float64)
 _VEC3 = (3,)
@@ -27,11 +32,22 @@ class ContactLike(Protocol):
     ratio_offset: FloatArray
     theta: float
     axis: FloatArray
-    anchor: FloatArray
     orientation: FloatArray
     friction: float
     normal_force: float
     normal_force_target: float
+    target: Vec3
+    basis: tuple[Vec3, Vec3, Vec3]
+
+    @property
+    def anchor(self) -> FloatArray:
+        """(3,) the pivot anchor p_c0 in {W} [m] (writable in place)."""
+        ...
+
+    @property
+    def pyramid(self) -> FrictionPyramid:
+        """The contact's friction pyramid."""
+        ...
 
     @property
     def force(self) -> str:
@@ -45,6 +61,24 @@ class ContactLike(Protocol):
 
     def write_dynamics_term(self, out: FloatArray) -> None:
         """Write J_c^T into the contact's columns of its chain's dynamics rows."""
+        ...
+
+
+class FormulationContact(Protocol):
+    """What a :class:`~qpfinger.control.qp.Formulation` needs of a contact (implemented by
+    :class:`~qpfinger.control.qp.FingertipContact`): its name, its chain, its force
+    variable, and where its blocks register (:meth:`attach`)."""
+
+    name: str
+    chain: Chain
+
+    @property
+    def force(self) -> str:
+        """Name of the contact's force variable."""
+        ...
+
+    def attach(self, block: Block) -> None:
+        """Register one of the contact's blocks."""
         ...
 
 

@@ -8,29 +8,29 @@ the rotation task about the contact, the normal-force task and bounds, the force
 task with its PI, the friction pyramid -- and its term J_c^T of its chain's dynamics. One
 finger pressing is one contact; a pinch is two.
 
-Once per tick :meth:`FingertipContact.update` turns the estimated contact and the desired
-direction into the contact's data, in ONE compiled call (:func:`contact_geometry`): the
-target clamped into the friction cone (the pyramid's :func:`~qpfinger.geometry.closest_in_cone`),
-the tangent basis with o along the target's tangential part (a vertex of the pyramid there),
-the rotation that takes the measured direction onto the target, and the force-direction PI.
-Each of these formulas lives with its class (:mod:`qpfinger.geometry`,
-:mod:`~qpfinger.control.qp.friction_pyramid`, :mod:`~qpfinger.control.qp.force_direction_task`);
-the kernel here only composes them.
+Once per tick :meth:`FingertipContact.update` computes the tick's GEOMETRY from the estimated
+contact and the desired direction, in ONE compiled call (:func:`contact_geometry`): the target
+clamped into the friction cone (:func:`~qpfinger.geometry.closest_in_cone`), the tangent basis
+with o along the target's tangential part (a vertex of the pyramid there) and the rotation
+that takes the measured direction onto the target. Then it advances its STATEFUL blocks
+through the one protocol of :class:`~qpfinger.control.qp.Block` (``start``/``advance``/
+``reset``, with a :class:`~qpfinger.control.qp.contact_tick.ContactTick`): each owns its
+state -- the force-direction PI its integral, the normal-force task its PI and trust rule,
+the pivot its anchor -- and the contact names none of them. A new stateful task is one
+module.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, cast
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from qpfinger.control.qp.base import Block
 from qpfinger.control.qp.chain import Chain
-from qpfinger.control.qp.force_direction_task import ForceDirectionTask, direction_ratio
+from qpfinger.control.qp.contact_tick import ContactTick
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid, effective_friction
-from qpfinger.control.qp.normal_force_task import NormalForceTask
-from qpfinger.control.qp.pivot_task import PivotTask
 from qpfinger.exceptions import ConfigError
 from qpfinger.geometry import (
     Vec3,
@@ -53,34 +53,25 @@ _MAX_SAMPLE_DT = 0.1
 @kernel
 def contact_geometry(
     desired: Vec3, n: Vec3, hint: Vec3, has_hint: bool, measured: Vec3, has_measured: bool,
-    mu: float, margin: float, headroom: float, cos_half: float, cs: FloatArray, has_task: bool,
-    dt: float, kp: float, ki: float, max_correction: float, integral: Vec3,
-    normal_out: FloatArray, tangents_out: FloatArray, axis_out: FloatArray,
-    ratio_out: FloatArray, offset_out: FloatArray,
-) -> tuple[Vec3, bool, float, float, bool, Vec3, float, float, float, float]:  # fmt: skip
-    """The contact's data of one tick, in one compiled call (``offset_out`` gets the
-    force-direction PI's integral share, the estimated disturbance the pyramid follows).
+    mu: float, margin: float, normal_out: FloatArray, tangents_out: FloatArray,
+    axis_out: FloatArray,
+) -> tuple[Vec3, Vec3, Vec3, bool, float, float]:  # fmt: skip
+    """The contact's geometry of one tick, in one compiled call.
 
     1. target: ``desired`` if it lies in the cone of half-angle atan(mu') about n, else the
        closest direction on its boundary (:func:`~qpfinger.geometry.closest_in_cone`);
-       mu' = max(mu - margin, 0), the pyramid's apothem mu_in = mu' cos_half (cos(pi/N));
+       mu' = max(mu - margin, 0);
     2. tangent basis (o, t, n) (:func:`~qpfinger.geometry.tangent_basis`), o along the
        target's tangential part (else the previous tick's ``hint``), written to
        ``normal_out``/``tangents_out``;
     3. rotation (theta, r) taking the measured direction onto the target
        (:func:`~qpfinger.geometry.angle_axis_between`; ``axis_out`` gets r), and theta
-       against the desired direction when the target was clamped;
-    4. with a force-direction task, its target ratio s* (the PI closed on the measured
-       direction, :func:`~qpfinger.control.qp.force_direction_task.direction_ratio`) into
-       ``ratio_out``, capped at the pyramid of mu + headroom (the pyramid's own cap).
+       against the desired direction when the target was clamped.
 
     Returns:
-        (o, target_clamped, theta, theta_desired, ratio_clamped, integral, e_o, e_t,
-        correction_o, correction_t).
+        (o, t, target, target_clamped, theta, theta_desired).
     """
     mu_eff = effective_friction(mu, margin)
-    mu_in = mu_eff * cos_half
-    mu_cap = effective_friction(mu + headroom, 0.0)  # the estimate plus the headroom, no margin
     if not has_hint or abs(dot(hint, n)) > 0.99:
         hint = perpendicular(n)
     target, clamped = closest_in_cone(desired, n, mu_eff, hint)
@@ -96,18 +87,7 @@ def contact_geometry(
         for i in range(3):
             axis_out[i] = axis[i]
         theta_desired = angle_axis_between(measured, desired, 1e-12)[1] if clamped else theta
-    ratio_clamped = False
-    e0 = e1 = c0 = c1 = 0.0
-    if has_task:
-        r0, r1, ratio_clamped, integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
-            target, measured, has_measured, n, o, t, dt, kp, ki, max_correction, integral,
-            mu_in, mu_eff, cs, mu_cap * cos_half, mu_cap,
-        )  # fmt: skip
-        ratio_out[0] = r0
-        ratio_out[1] = r1
-        offset_out[0] = g0
-        offset_out[1] = g1
-    return o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1
+    return o, t, target, clamped, theta, theta_desired
 
 
 @kernel
@@ -127,15 +107,26 @@ class ContactStep(NamedTuple):
         theta: angle of the rotation from the measured direction onto the target [rad]
             (0 without a measurement).
         theta_desired: the same onto the desired direction [rad].
-        ratio_clamped: the force-direction PI's ratio was projected onto the pyramid.
-        anchor_reset: the pivot anchor jumped onto the contact point (a slip).
+        report: what the stateful blocks reported this tick (:meth:`Block.advance`), e.g.
+            ``ratio_clamped`` (the force-direction PI's ratio was projected onto the
+            pyramid), ``anchor_reset`` (the pivot anchor jumped onto the contact point: a
+            slip), ``normal_force_measured`` and ``normal_force_command`` [N].
     """
 
     target_clamped: bool
     theta: float
     theta_desired: float
-    ratio_clamped: bool
-    anchor_reset: bool
+    report: dict[str, Any]
+
+    @property
+    def ratio_clamped(self) -> bool:
+        """The force-direction PI's ratio was projected onto the pyramid."""
+        return bool(self.report.get("ratio_clamped", False))
+
+    @property
+    def anchor_reset(self) -> bool:
+        """The pivot anchor jumped onto the contact point (a slip)."""
+        return bool(self.report.get("anchor_reset", False))
 
 
 class FingertipContact:
@@ -159,8 +150,10 @@ class FingertipContact:
             the friction pyramid constrains s* less it, the force the contact will feel.
         theta, axis: rotation (angle [rad], unit axis in {W}) from the MEASURED force
             direction onto the (feasible) target.
-        anchor: (3,) pivot anchor p_c0 in {W} [m] (see
-            :class:`~qpfinger.control.qp.PivotTask`).
+        anchor: (3,) pivot anchor p_c0 in {W} [m], the pivot task's own (see
+            :class:`~qpfinger.control.qp.PivotTask`; a contact without one keeps a zero).
+        target: the feasible target direction of this tick (unit, {W}); basis: (n, o, t) of
+            this tick (tuples, for the stateful blocks' kernels).
         orientation: (3, 3) reference orientation of the fingertip frame {E} in {W}: the
             orientation at the start of the direction phase.
         friction: friction coefficient the controller is told [-] (the pyramid subtracts its
@@ -186,16 +179,16 @@ class FingertipContact:
         self.ratio_offset = np.zeros(2)
         self.theta = 0.0
         self.axis = np.array([0.0, 0.0, 1.0])
-        self.anchor = np.zeros(3)
         self.orientation = np.eye(3)
         self.friction = 0.8
         self.normal_force = 0.5
         self.normal_force_target = 0.5
+        self.target: Vec3 = (0.0, 0.0, 1.0)
+        self.basis: tuple[Vec3, Vec3, Vec3] = ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
         self.blocks: dict[str, Block] = {}
+        self._anchor = np.zeros(3)
         self._pyramid: FrictionPyramid | None = None
-        self._direction: ForceDirectionTask | None = None
-        self._pivot: PivotTask | None = None
-        self._normal_task: NormalForceTask | None = None
+        self._stateful: tuple[Block, ...] = ()
         self._tangent: Vec3 | None = None
         self._last_tick_t: float | None = None
 
@@ -212,6 +205,16 @@ class FingertipContact:
             raise ConfigError(f"contact {self.name!r}: update its chain first (Chain.update)")
         return k
 
+    @property
+    def anchor(self) -> FloatArray:
+        """(3,) the pivot anchor p_c0 in {W} [m]: a block's that owns one (``anchor``
+        attribute: the pivot task), else a zero the contact keeps (writable in place)."""
+        for b in self._stateful:
+            a = getattr(b, "anchor", None)
+            if isinstance(a, np.ndarray):
+                return a
+        return self._anchor
+
     def block(self, name: str) -> Block | None:
         """The contact's block called ``name`` (None when the formulation has none)."""
         return self.blocks.get(name)
@@ -219,13 +222,10 @@ class FingertipContact:
     def attach(self, block: Block) -> None:
         """Register one of the contact's blocks (the formulation does, once, when built)."""
         self.blocks[block.name] = block
-        # the blocks the contact's update drives, found once by name
-        pyramid = self.blocks.get("friction_pyramid")
-        self._pyramid = pyramid if isinstance(pyramid, FrictionPyramid) else None
-        self._direction = cast("ForceDirectionTask | None", self.blocks.get("force_direction"))
-        self._pivot = cast("PivotTask | None", self.blocks.get("pivot"))
-        normal = self.blocks.get("normal_force")
-        self._normal_task = normal if isinstance(normal, NormalForceTask) else None
+        if isinstance(block, FrictionPyramid):
+            self._pyramid = block
+        # the blocks with state, advanced at every tick in the recipe's order
+        self._stateful = tuple(b for b in self.blocks.values() if b.is_stateful())
 
     @property
     def pyramid(self) -> FrictionPyramid:
@@ -234,37 +234,23 @@ class FingertipContact:
             raise ConfigError(f"contact {self.name!r} has no friction_pyramid constraint")
         return self._pyramid
 
-    @property
-    def direction(self) -> ForceDirectionTask | None:
-        """The contact's force-direction task, if the formulation has one."""
-        return self._direction
-
-    @property
-    def pivot(self) -> PivotTask | None:
-        """The contact's pivot task, if the formulation has one."""
-        return self._pivot
-
     def reset(self) -> None:
         """Forget the episode: tangent hint, tick time, the blocks' own state."""
         self._tangent = None
         self._last_tick_t = None
         for b in self.blocks.values():
-            reset = getattr(b, "reset", None)
-            if reset is not None:
-                reset()
+            b.reset()
 
     def start(self) -> None:
-        """The direction phase starts: the pivot anchor is the contact point now, the
-        orientation reference the fingertip's orientation now (the chain's kinematics: update
-        the chain first); the PI and the anchor's history start afresh."""
+        """The direction phase starts: the orientation reference is the fingertip's
+        orientation now (the chain's kinematics: update the chain first), and every block
+        starts its state afresh (:meth:`Block.start`: the pivot's anchor is the contact point
+        now, the PIs' integrals zero)."""
         kinematics = self.kinematics
-        self.anchor[:] = kinematics.p_point
         self.orientation[:] = kinematics.R_WE
         self._last_tick_t = None
-        for name in ("pivot", "force_direction", "normal_force"):
-            b = self.blocks.get(name)
-            if b is not None:
-                b.reset()  # type: ignore[attr-defined]
+        for b in self.blocks.values():
+            b.start()
 
     def update(
         self,
@@ -276,66 +262,52 @@ class FingertipContact:
         sample_dt: float,
         t: float,
         measured_normal_force: float | None = None,
+        edge_share: float = 0.0,
     ) -> ContactStep:
         """This tick's contact data from the estimated contact and the desired direction (the
-        chain must have this tick's kinematics, at the estimated contact point).
+        chain must have this tick's kinematics, at the estimated contact point): the geometry
+        (:func:`contact_geometry`), then every stateful block advanced
+        (:meth:`Block.advance`).
 
         Args:
             normal: unit estimated contact normal in {W}.
             measured: unit measured force direction in {W} (None without a measurement).
             desired: unit desired force direction in {W}.
             friction: friction coefficient the controller is told [-].
-            normal_force: normal-force target [N].
+            normal_force: normal-force target [N] (the command too, unless a block closes a
+                loop on it).
             sample_dt: time since the previous NEW tactile sample [s], 0 when none arrived
-                (the direction integral advances on new samples only).
+                (the integrals advance on new samples only).
             t: controller time [s] (the pivot anchor rolls with the contact between ticks).
             measured_normal_force: the normal force the sensor measures [N] (None when the
-                sensor does not measure newtons): with gains on it, the normal-force task
-                and bounds ask the model for the target corrected by a PI on it
-                (:meth:`~qpfinger.control.qp.NormalForceTask.command`).
+                sensor does not measure newtons); its trust rule is the normal-force task's.
+            edge_share: share of the signal on the array's boundary taxels [-].
         """
-        kinematics = self.kinematics
         self.friction = friction
         self.normal_force_target = normal_force
-        nf = self._normal_task
-        if nf is not None and nf.closed_loop:
-            self.normal_force = nf.command(normal_force, measured_normal_force, sample_dt)
-        else:
-            self.normal_force = normal_force
+        self.normal_force = normal_force
         pyr = self.pyramid
-        task = self._direction
         hint = self._tangent
-        if task is not None:
-            kp, ki, max_correction, integral = task.pi_state()
-        else:
-            kp = ki = max_correction = 0.0
-            integral = _NO_VECTOR
-        o, clamped, theta, theta_desired, ratio_clamped, integral, e0, e1, c0, c1 = (
-            contact_geometry(
-                desired, normal, hint if hint is not None else _NO_VECTOR, hint is not None,
-                measured if measured is not None else _NO_VECTOR, measured is not None,
-                friction, pyr.margin, pyr.headroom, pyr.cos_half, pyr.facet_table, task is not None,
-                sample_dt, kp, ki, max_correction,
-                integral, self.normal, self.tangents, self.axis, self.ratio, self.ratio_offset,
-            )
+        o, tt, target, clamped, theta, theta_desired = contact_geometry(
+            desired, normal, hint if hint is not None else _NO_VECTOR, hint is not None,
+            measured if measured is not None else _NO_VECTOR, measured is not None,
+            friction, pyr.margin, self.normal, self.tangents, self.axis,
         )  # fmt: skip
         self._tangent = o
+        self.target = target
+        self.basis = (normal, o, tt)
         self.theta = theta  # 0 without a measurement
-        if task is not None:
-            task.advance(integral, (e0, e1), (c0, c1))
-        # the pivot anchor rolls with the contact, so that p_c - p_c0 is the slip (only used,
-        # hence only kept up to date, when the pivot has a position gain)
-        anchor_reset = False
-        pivot = self._pivot
-        if pivot is not None and pivot.kp != 0.0:
-            last = self._last_tick_t
-            tick_dt = t - last if last is not None and math.isfinite(t) else 0.0
-            self._last_tick_t = t if math.isfinite(t) else last
-            anchor_reset = pivot.update_anchor(
-                self.anchor, kinematics.p_point, kinematics.J_v @ kinematics.v,
-                min(max(tick_dt, 0.0), _MAX_SAMPLE_DT),
-            )  # fmt: skip
-        return ContactStep(bool(clamped), theta, theta_desired, bool(ratio_clamped), anchor_reset)
+        last = self._last_tick_t
+        tick_dt = t - last if last is not None and math.isfinite(t) else 0.0
+        self._last_tick_t = t if math.isfinite(t) else last
+        tick = ContactTick(measured, measured_normal_force, edge_share, sample_dt,
+                           min(max(tick_dt, 0.0), _MAX_SAMPLE_DT), t)  # fmt: skip
+        report: dict[str, Any] = {}
+        for b in self._stateful:
+            r = b.advance(tick)
+            if r:
+                report.update(r)
+        return ContactStep(bool(clamped), theta, theta_desired, report)
 
     def write_dynamics_term(self, out: FloatArray) -> None:
         """Write J_c^T (nv, 3) into ``out``: the contact's columns of its chain's dynamics."""

@@ -40,6 +40,7 @@ from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
 from qpfinger.control.qp.chain import ContactLike
+from qpfinger.control.qp.contact_tick import ContactTick
 from qpfinger.control.qp.friction_pyramid import (
     FrictionPyramid,
     effective_friction,
@@ -50,6 +51,8 @@ from qpfinger.geometry import Vec3, VecLike, axpy, dot, vec
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
 
+_NO_VECTOR: Vec3 = (0.0, 0.0, 0.0)
+_CLAMPED = {"ratio_clamped": True}
 _MIN_NORMAL_COMPONENT = 0.2
 """A measured direction with n^T u_m below this (beyond ~78 deg from n) gives no usable ratio."""
 
@@ -120,6 +123,34 @@ def direction_ratio(
 
 
 @kernel
+def direction_step(
+    u: Vec3, m: Vec3, has_measured: bool, n: Vec3, o: Vec3, t: Vec3, dt: float, kp: float,
+    ki: float, max_correction: float, integral: Vec3, mu: float, margin: float,
+    headroom: float, cos_half: float, cs: FloatArray, ratio_out: FloatArray,
+    offset_out: FloatArray,
+) -> tuple[bool, Vec3, float, float, float, float]:  # fmt: skip
+    """One tick of the PI (:func:`direction_ratio`) on the pyramid of friction ``mu``: its
+    section mu' = max(mu - margin, 0) (apothem mu' cos_half, cos_half = cos(pi/N)) and its
+    cap, the pyramid of mu + headroom without margin. Writes s* into ``ratio_out`` and the
+    integral's share g into ``offset_out``.
+
+    Returns:
+        (was_clamped, new integral in {W}, e_o, e_t, correction_o, correction_t).
+    """
+    mu_eff = effective_friction(mu, margin)
+    mu_cap = effective_friction(mu + headroom, 0.0)  # the estimate plus the headroom, no margin
+    r0, r1, clamped, integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
+        u, m, has_measured, n, o, t, dt, kp, ki, max_correction, integral, mu_eff * cos_half,
+        mu_eff, cs, mu_cap * cos_half, mu_cap,
+    )  # fmt: skip
+    ratio_out[0] = r0
+    ratio_out[1] = r1
+    offset_out[0] = g0
+    offset_out[1] = g1
+    return clamped, integral, e0, e1, c0, c1
+
+
+@kernel
 def direction_rows(n: FloatArray, T: FloatArray, s: FloatArray, J: FloatArray) -> None:
     """J = T^T - s* n^T (2, 3) on the contact force (the right-hand side stays 0)."""
     for i in range(2):
@@ -164,17 +195,22 @@ class ForceDirectionTask(Task):
         """The contact's force."""
         return (self.contact.force,)
 
-    def pi_state(self) -> tuple[float, float, float, Vec3]:
-        """(kp, ki, max_correction, integral in {W}): what the compiled PI reads."""
-        return self.kp, self.ki, self.max_correction, self.integral
-
-    def advance(
-        self, integral: Vec3, error: tuple[float, float], correction: tuple[float, float]
-    ) -> None:
-        """Keep the compiled PI's new state (integral in {W}, the tick's error and correction)."""
-        self.integral = integral
-        self.last_error = error
-        self.last_correction = correction
+    def advance(self, tick: ContactTick) -> dict[str, Any] | None:
+        """The PI's tick: the contact's ``ratio`` s* (and ``ratio_offset``) from its feasible
+        target, basis and pyramid and the tick's measurement; the integral advances on new
+        samples only (``tick.sample_dt`` > 0)."""
+        c = self.contact
+        pyr = c.pyramid
+        m = tick.measured
+        n, o, t = c.basis
+        clamped, self.integral, e0, e1, c0, c1 = direction_step(
+            c.target, m if m is not None else _NO_VECTOR, m is not None, n, o, t,
+            tick.sample_dt, self.kp, self.ki, self.max_correction, self.integral, c.friction,
+            pyr.margin, pyr.headroom, pyr.cos_half, pyr.facet_table, c.ratio, c.ratio_offset,
+        )  # fmt: skip
+        self.last_error = (e0, e1)
+        self.last_correction = (c0, c1)
+        return _CLAMPED if clamped else None
 
     def reset(self) -> None:
         """Forget the integral (new episode or new contact)."""
@@ -187,9 +223,9 @@ class ForceDirectionTask(Task):
     ) -> bool:
         """Compute the contact's ``ratio`` s* from the feasible target and the measurement.
 
-        The contact's ``normal``, ``tangents`` and ``friction`` must be set (the contact's
-        :meth:`~qpfinger.control.qp.FingertipContact.update` does all of it in one compiled
-        call; this method is the same PI on its own, for tests and inspection).
+        The contact's ``normal``, ``tangents`` and ``friction`` must be set (at every tick
+        the contact's update runs the same PI through :meth:`advance`; this method takes the
+        target given, for tests and inspection).
 
         Args:
             target: unit feasible target direction in {W} (inside the cone).
@@ -204,16 +240,12 @@ class ForceDirectionTask(Task):
         c = self.contact
         T = c.tangents
         n, o, t = vec(c.normal), vec(T[:, 0]), vec(T[:, 1])
-        r0, r1, clamped, self.integral, e0, e1, c0, c1, g0, g1 = direction_ratio(
-            vec(target), vec(measured) if measured is not None else (0.0, 0.0, 0.0),
+        clamped, self.integral, e0, e1, c0, c1 = direction_step(
+            vec(target), vec(measured) if measured is not None else _NO_VECTOR,
             measured is not None, n, o, t, float(dt), self.kp, self.ki, self.max_correction,
-            self.integral, pyramid.inner_coefficient(c.friction),
-            pyramid.effective_friction(c.friction), pyramid.facet_table,
-            effective_friction(c.friction + pyramid.headroom, 0.0) * pyramid.cos_half,
-            effective_friction(c.friction + pyramid.headroom, 0.0),
+            self.integral, float(c.friction), pyramid.margin, pyramid.headroom,
+            pyramid.cos_half, pyramid.facet_table, c.ratio, c.ratio_offset,
         )  # fmt: skip
-        c.ratio[:] = (r0, r1)
-        c.ratio_offset[:] = (g0, g1)
         self.last_error = (e0, e1)
         self.last_correction = (c0, c1)
         return bool(clamped)

@@ -29,8 +29,7 @@ import numpy as np
 from qpsolvers import Problem
 
 from qpfinger.control.qp.base import Block, Task
-from qpfinger.control.qp.chain import Chain
-from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.chain import Chain, FormulationContact
 from qpfinger.control.qp.solution import copy_problem
 from qpfinger.control.qp.solvers import QPSolver, make_solver
 from qpfinger.control.qp.variables import Variables
@@ -100,7 +99,7 @@ class Formulation:
     def __init__(
         self,
         chains: Sequence[Chain],
-        contacts: Sequence[FingertipContact],
+        contacts: Sequence[FormulationContact],
         blocks: Sequence[Block],
     ) -> None:
         self.chains = tuple(chains)
@@ -182,7 +181,7 @@ class Formulation:
 
     # -- construction --------------------------------------------------------------------
     @staticmethod
-    def variables_of(chains: Sequence[Chain], contacts: Sequence[FingertipContact]) -> Variables:
+    def variables_of(chains: Sequence[Chain], contacts: Sequence[FormulationContact]) -> Variables:
         """The decision vector of these chains and contacts."""
         return Variables([(c.name, c.nv) for c in chains], [k.name for k in contacts])
 
@@ -202,7 +201,7 @@ class Formulation:
                 return c
         raise UnknownNameError("chain", name, [c.name for c in self.chains])
 
-    def contact(self, name: str) -> FingertipContact:
+    def contact(self, name: str) -> FormulationContact:
         """The contact called ``name``."""
         for c in self.contacts:
             if c.name == name:

@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 
 from qpfinger.control.qp.base import Constraint, Kind, Scope, Task
 from qpfinger.control.qp.chain import ContactLike
+from qpfinger.control.qp.contact_tick import ContactTick
 from qpfinger.exceptions import ConfigError
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
@@ -103,7 +104,7 @@ class NormalForceTask(Task):
     ``n`` is the contact's outward normal; ``f`` the force on the object, so pressing is
     positive. ``f_n,cmd`` is the contact's ``normal_force``: the target f_n*, or, when the
     sensor measures the force in newtons and the task has gains, the target corrected by a PI
-    on the MEASURED normal force (:func:`normal_force_command`, run by the contact once per
+    on the MEASURED normal force (:func:`normal_force_command`, the task's :meth:`advance` once per
     tick), so that model errors (masses, joint friction, torque offsets) do not leave the real
     force off the target. The normal-force bounds bracket the target and the command
     (:func:`force_bounds`).
@@ -169,6 +170,31 @@ class NormalForceTask(Task):
             float(dt), self.kp, self.ki, self.max_fraction, self.integral,
         )  # fmt: skip
         return value
+
+    def measurement(self, measured: float | None, edge_share: float, target: float) -> float | None:
+        """The trust rule: the measured normal force [N] the PI may use, else None. Trusted
+        while the edge share is at most ``max_edge_share``; beyond, the reading is only a
+        LOWER bound of the force and is used when it exceeds the target (the force is then
+        surely too high). A non-finite edge share is not trusted."""
+        if measured is None:
+            return None
+        if self.trusts(edge_share) or measured > target:
+            return measured
+        return None
+
+    def advance(self, tick: ContactTick) -> dict[str, Any] | None:
+        """The PI's tick: the contact's ``normal_force`` (what the QP asks of its model)
+        from its target and the trusted measurement (:meth:`measurement`); the integral
+        advances on new samples only. Without gains the command is the target."""
+        if not self.closed_loop:
+            return None
+        c = self.contact
+        target = c.normal_force_target
+        used = self.measurement(tick.measured_normal_force, tick.edge_share, target)
+        c.normal_force = self.command(target, used, tick.sample_dt)
+        if used is None:
+            return None
+        return {"normal_force_measured": used, "normal_force_command": c.normal_force}
 
     def reset(self) -> None:
         """Forget the integral (new episode or new contact)."""

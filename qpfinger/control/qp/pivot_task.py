@@ -4,10 +4,15 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import numpy as np
+
 from qpfinger.control.qp.base import Scope, Task
 from qpfinger.control.qp.chain import ContactLike
+from qpfinger.control.qp.contact_tick import ContactTick
 from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+_RESET = {"anchor_reset": True}
 
 
 @kernel
@@ -37,7 +42,7 @@ class PivotTask(Task):
 
     with J_c the linear Jacobian of the contact point (the contact's ``kinematics.J_v``, at
     the ESTIMATED contact), ``p_c`` its position ``kinematics.p_point`` and ``p_c0`` the
-    contact's ``anchor``.
+    task's ``anchor`` (its state: the contact point when the direction phase starts).
 
     A round fingertip cannot pivot about a material point of its skin without sinking into
     (or lifting off) the object: turning it about the contact is ROLLING, which moves the
@@ -84,6 +89,8 @@ class PivotTask(Task):
         self.kp = float(kp)
         self.kd = float(kd)
         self.anchor_reset = float(anchor_reset)
+        self.anchor = np.zeros(3)
+        """The anchor p_c0 in {W} [m] (the task's state; :meth:`start`, :meth:`advance`)."""
         self._last_point: list[float] | None = None
 
     def variables(self) -> tuple[str, ...]:
@@ -94,12 +101,27 @@ class PivotTask(Task):
         """Forget the previous contact point (new episode or new contact)."""
         self._last_point = None
 
+    def start(self) -> None:
+        """The direction phase starts: the anchor is the contact point now."""
+        self.anchor[:] = self.contact.kinematics.p_point
+        self._last_point = None
+
+    def advance(self, tick: ContactTick) -> dict[str, Any] | None:
+        """Roll the anchor with the contact over the tick (:meth:`update_anchor`; only with
+        a position gain, the only use of the anchor)."""
+        if self.kp == 0.0:
+            return None
+        k = self.contact.kinematics
+        if self.update_anchor(self.anchor, k.p_point, k.J_v @ k.v, tick.tick_dt):
+            return _RESET
+        return None
+
     def compute(self) -> None:
         """Write ``J_c`` and ``-Kp (p_c - p_c0) - Kd J_c v - dJ_c v``."""
         k = self.contact.chain.kinematics
         assert k is not None, "Chain.update() first"
         J, r = self.out
-        pivot_rows(k.J_v, k.v, k.dJv_v, k.p_point, self.contact.anchor, self.kp, self.kd, J, r)
+        pivot_rows(k.J_v, k.v, k.dJv_v, k.p_point, self.anchor, self.kp, self.kd, J, r)
 
     def update_anchor(
         self,

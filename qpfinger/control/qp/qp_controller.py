@@ -50,13 +50,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
+from qpfinger.control.qp.contact import FingertipContact
 from qpfinger.control.qp.formulation import Formulation
-from qpfinger.control.qp.normal_force_task import NormalForceTask
 from qpfinger.control.qp.recipe import QPRecipe, validate_recipe
 from qpfinger.control.qp.solution import QPSolution
 from qpfinger.control.qp.solvers import QPSolver
@@ -173,10 +173,10 @@ class QPController(Controller):
         recipe = self.recipe
         self.formulation: Formulation = recipe.build(chains=[(CHAIN, nv)])
         self.chain = self.formulation.chain(CHAIN)
-        self.contact = self.formulation.contact(CHAIN)
+        self.contact = cast("FingertipContact", self.formulation.contact(CHAIN))
         self.pyramid = self.contact.pyramid
-        self.pivot = self.contact.pivot
-        self.direction_task = self.contact.direction
+        self.pivot = self.contact.block("pivot")
+        self.direction_task = self.contact.block("force_direction")
         self.solver: QPSolver = self.formulation.make_solver(recipe.backend, recipe.solver_options)
         variables = self.formulation.variables
         self._nv = int(nv)
@@ -345,29 +345,22 @@ class QPController(Controller):
             return None, None
         return n, _unit_of(c.force_W)
 
-    def _measured_normal_force(self, obs: Observation, n: Vec3) -> float | None:
-        """The measured normal force [N] the normal-force loop may use, else None: the
-        estimate must be in newtons; at the array's edge (the task does not trust the edge
-        share) the reading is only a LOWER bound of the force (part of the load falls beside
-        the taxels), used when it exceeds the target, which then proves the force too high."""
+    def _measured_normal_force(self, obs: Observation, n: Vec3) -> tuple[float | None, float]:
+        """(the measured normal force [N] of an estimate in newtons, else None; the edge
+        share of the estimate [-], NaN when it is not a float). Whether the reading is
+        trusted is the normal-force task's rule (its :meth:`advance`), not the controller's."""
         c = obs.contact
         if c is None or not c.valid or not c.in_newtons:
-            return None
+            return None, 0.0
         try:
             f0, f1, f2 = (float(x) for x in c.force_W)
         except (TypeError, ValueError):
-            return None
+            return None, 0.0
         value = f0 * n[0] + f1 * n[1] + f2 * n[2]
         if not (math.isfinite(value) and abs(value) <= _MAX_FORCE_TARGET):
-            return None
-        task = self.contact.blocks.get("normal_force")
+            return None, 0.0
         share = getattr(c, "edge_share", 0.0)
-        trusted = not isinstance(task, NormalForceTask) or (
-            isinstance(share, float) and task.trusts(share)
-        )
-        if trusted or value > float(obs.normal_force_target):
-            return value
-        return None
+        return value, share if isinstance(share, float) else math.nan
 
     def _tick(
         self, obs: Observation, kin: FingerKinematics, limits: FingerLimits, info: dict[str, Any]
@@ -494,19 +487,14 @@ class QPController(Controller):
                     dt = min(stamp - last, _MAX_SAMPLE_DT)
                 self._last_sample_t = stamp
         # target, tangent basis, rotation error and the direction PI: one compiled call
-        f_meas = self._measured_normal_force(obs, n) if measured is not None else None
-        step = self.contact.update(n, measured, desired, mu, f_n, dt, float(obs.t), f_meas)
+        f_meas, share = self._measured_normal_force(obs, n) if measured is not None else (None, 0.0)
+        step = self.contact.update(n, measured, desired, mu, f_n, dt, float(obs.t), f_meas, share)
         info["target_clamped"] = step.target_clamped
         if measured is not None:
             info["theta"] = step.theta
             info["theta_desired"] = step.theta_desired
-        if step.ratio_clamped:
-            info["ratio_clamped"] = True
-        if step.anchor_reset:
-            info["anchor_reset"] = True
-        if f_meas is not None:
-            info["normal_force_measured"] = f_meas
-            info["normal_force_command"] = self.contact.normal_force
+        if step.report:  # what the stateful blocks report (ratio_clamped, anchor_reset, ...)
+            info.update(step.report)
 
         t0 = time.perf_counter()
         problem = self.formulation.assemble()

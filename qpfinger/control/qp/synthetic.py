@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -186,7 +187,10 @@ def apply_tick(
             chain must have them before the formulation is assembled).
     """
     rng = rng or np.random.default_rng(0)
-    c = formulation.contacts[0] if contact is None else formulation.contact(contact)
+    c = cast(
+        "FingertipContact",
+        formulation.contacts[0] if contact is None else formulation.contact(contact),
+    )
     kin = tick.kinematics
     if update_chain:
         c.chain.update(kin, tick.limits)
