@@ -48,6 +48,8 @@ class ContactPoint:
         slip_speed: tangential sliding speed of the fingertip surface relative to the object
             at the contact [m/s].
         other: name of the other geom (the object).
+        body: the world's index of the body the other geom belongs to (-1: not given; unnamed
+            geoms share the name "", their bodies do not).
     """
 
     position: FloatArray
@@ -55,6 +57,7 @@ class ContactPoint:
     force: FloatArray
     slip_speed: float
     other: str = ""
+    body: int = -1
 
 
 @dataclass(frozen=True)
@@ -62,12 +65,15 @@ class TactileFrame:
     """One sample of one sensorised fingertip.
 
     Attributes:
-        timestamp: time at which the sample was TAKEN (simulation time) [s].
+        timestamp: time at which the sample was TAKEN, on the controller's clock [s] (the
+            world stamps it: the simulation's time, or a real stream's stamp mapped onto the
+            clock the world ticks the control loop with).
         finger: one of :data:`FINGERS`.
         counts: (n_taxels, 3) raw readings in each taxel's frame {k}: x, y shear and z normal,
             in sensor counts (uncalibrated "pseudo-force"), offset already removed by the
             sensor's tare unless the sensor model says otherwise.
-        received: time at which the sample reaches the controller (timestamp + latency) [s].
+        received: time at which the sample reaches the controller (timestamp + latency), on
+            the same clock [s].
     """
 
     timestamp: float

@@ -199,7 +199,7 @@ def test_logs_export_to_mcap_and_read_back(hand_model: HandModel, tmp_path: Path
     for k in range(5):
         loop.tick(0.003 * k, _state(hand_model, 0.003 * k), {})
     log = loop.log()
-    out = log.export_mcap(tmp_path / "run.mcap")
+    out = export_mcap(log.series, log.meta, tmp_path / "run.mcap")
     with open(out, "rb") as f:
         reader = make_reader(f)
         msgs: dict[str, list[dict]] = {}

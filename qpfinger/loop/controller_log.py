@@ -154,12 +154,6 @@ class ControllerLog:
         """
         return write_log(path, self.series, self.meta)
 
-    def export_mcap(self, path: str | Path) -> Path:
-        """Write the log as MCAP (:func:`~qpfinger.loop.mcap_export.export_mcap`)."""
-        from qpfinger.loop.mcap_export import export_mcap
-
-        return export_mcap(self.series, self.meta, path)
-
     @classmethod
     def load(cls, path: str | Path) -> ControllerLog:
         """Read the controller's part of a log (a controller log or a simulation episode).

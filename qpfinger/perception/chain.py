@@ -36,6 +36,7 @@ from qpfinger.perception.model_monitor import ModelResidualMonitor
 from qpfinger.stability import StabilityClassifier
 from qpfinger.tactile import ContactEstimator
 from qpfinger.tactile.sensor_monitor import SensorMonitor
+from qpfinger.tactile.sensor_spec import SensorSpec
 from qpfinger.types import ContactEstimate, FingerKinematics, FloatArray, Stability, TactileFrame
 
 NO_FRAME = Stability(0.0, 0, "no frame yet")
@@ -108,6 +109,27 @@ class PerceptionChain:
         self.force_filter = force_filter
         self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
         self.reset()
+
+    @classmethod
+    def for_sensor(
+        cls,
+        finger: str,
+        hand: HandModel,
+        estimator: ContactEstimator,
+        classifier: StabilityClassifier,
+        sensor: SensorSpec,
+        pad_point_E: FloatArray | None = None,
+        force_filter: ForceFilter | None = None,
+    ) -> PerceptionChain:
+        """The chain of a fingertip whose stream is described by ``sensor`` (the monitor is
+        :meth:`SensorSpec.monitor`), with the free-motion model monitor on the hand model's
+        joint damping of the finger and the default force filter (``force_filter`` None)."""
+        fs = hand.description.finger_slice(finger)
+        return cls(
+            finger, hand, estimator, classifier, sensor.monitor(),
+            ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), pad_point_E,
+            force_filter if force_filter is not None else ForceFilter(),
+        )  # fmt: skip
 
     def reset(self) -> None:
         """Forget the episode (stream, estimate, classifier window, model residuals)."""

@@ -28,7 +28,7 @@ from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.loop import ControlLoop, FingerLoop, TargetSpec
 from qpfinger.loop.series_builder import SeriesBuilder
-from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
+from qpfinger.perception import PerceptionChain
 from qpfinger.scenario.schema import Scenario
 from qpfinger.simulation.episode_log import GROUND_TRUTH_SERIES, EpisodeLog
 from qpfinger.simulation.faults import FaultInjector
@@ -98,18 +98,16 @@ def _setup(
         stability = StabilityClassifier.default()
     setup = build_episode(scenario, hand)
     finger = scenario.finger
-    fs = hand.description.finger_slice(finger)
     layout = TaxelLayout.load(finger, description=hand.description)
     sensor = XelaSensor(layout, sensor_settings(scenario))
     # the scenario's calibration mode: raw counts, the ideal sensor, a calibration fitted for
     # this sensor on the calibration rig (cached), or a calibration file
     estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
     faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
-    perception = PerceptionChain(
-        finger, hand, estimator, stability, sensor.spec.monitor(),
-        ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
-        ForceFilter(),
-    )  # fmt: skip
+    # what a real stream would describe the same way: rate, taxels, saturation, noise
+    perception = PerceptionChain.for_sensor(
+        finger, hand, estimator, stability, sensor.spec, setup.contact_point_E
+    )
     spec = FingerLoop(finger, controller, perception, target_spec(scenario), setup.q_target,
                       scenario.friction_estimate, hand.limits(finger))  # fmt: skip
     dt = setup.world.timestep

@@ -567,6 +567,7 @@ class World:
                     # dispatch overhead
                     slip_speed=math.sqrt(float(dv_t.dot(dv_t))),
                     other=self._geom_name[other],
+                    body=int(b_other),
                 )
             )
         return out
@@ -602,8 +603,9 @@ class World:
             return self._slide[finger]
         fn = [max(float(c.force.dot(c.normal)), 0.0) for c in cs]
         main = int(np.argmax(fn))
-        b_other = self._body_of_geom_name.get(cs[main].other, 0)
-        sel = [i for i, c in enumerate(cs) if self._body_of_geom_name.get(c.other, 0) == b_other]
+        bodies = [self._body_of(c) for c in cs]
+        b_other = bodies[main]
+        sel = [i for i, b in enumerate(bodies) if b == b_other]
         w = np.array([fn[i] for i in sel]) + 1e-12
         centre = np.einsum("i,ij->j", w / w.sum(), np.array([cs[i].position for i in sel]))
         normal = np.einsum("i,ij->j", w, np.array([cs[i].normal for i in sel]))
@@ -623,6 +625,11 @@ class World:
             (centre - d.xpos[b_other]) @ d.xmat[b_other].reshape(3, 3),
         )
         return self._slide[finger]
+
+    def _body_of(self, c: ContactPoint) -> int:
+        """The body of a contact's other geom: the one it carries, else found by the geom's
+        name (a contact made elsewhere)."""
+        return c.body if c.body >= 0 else self._body_of_geom_name.get(c.other, 0)
 
     def total_contact_force(self, finger: str) -> FloatArray:
         """Sum of the fingertip's contact forces on the world [N] (zeros without contact)."""

@@ -42,6 +42,7 @@ ratio or the normal-force command, and returns what it reports, or None).
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Literal
 
@@ -134,8 +135,19 @@ class Block(ABC):
             self.out = kept
 
     def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "kind": self.kind}
+        """Parameters for reports, derived from the constructor (the recipe's parameters:
+        every argument after the owner, read back from the attribute of the same name):
+        ``name``, the ``kind`` of a constraint, then the parameters in their order."""
+        out: dict[str, Any] = {"name": self.name}
+        if self.kind != "task":
+            out["kind"] = self.kind
+        for p in list(inspect.signature(type(self).__init__).parameters.values())[2:]:
+            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                continue
+            value = getattr(self, p.name, None)
+            if isinstance(value, (bool, int, float, str)) or value is None:
+                out[p.name] = value
+        return out
 
 
 class Task(Block):
@@ -160,10 +172,6 @@ class Task(Block):
         J, r = self.evaluate(variables)
         WJ = self.row_weights()[:, None] * J
         return 2.0 * J.T @ WJ, -2.0 * WJ.T @ r
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "weight": self.weight}
 
 
 class Constraint(Block):

@@ -12,8 +12,33 @@ from qpfinger.types import FingerKinematics, FingerLimits, FloatArray
 
 if TYPE_CHECKING:
     from qpfinger.control.qp.base import Block
-    from qpfinger.control.qp.friction_pyramid import FrictionPyramid
     from qpfinger.geometry import Vec3
+
+
+class PyramidLike(Protocol):
+    """What a contact's blocks read of its friction pyramid (implemented by
+    :class:`~qpfinger.control.qp.FrictionPyramid`)."""
+
+    @property
+    def margin(self) -> float:
+        """Safety margin subtracted from the friction estimate [-]."""
+        ...
+
+    @property
+    def headroom(self) -> float:
+        """Ratio by which the model's force may leave the estimated cone [-]."""
+        ...
+
+    @property
+    def cos_half(self) -> float:
+        """cos(pi/N) [-]."""
+        ...
+
+    @property
+    def facet_table(self) -> FloatArray:
+        """The facets' (cos, sin) table the kernels read."""
+        ...
+
 
 _F64 = np.dtype(np.float64)
 _VEC3 = (3,)
@@ -45,7 +70,7 @@ class ContactLike(Protocol):
         ...
 
     @property
-    def pyramid(self) -> FrictionPyramid:
+    def pyramid(self) -> PyramidLike:
         """The contact's friction pyramid."""
         ...
 

@@ -46,6 +46,12 @@ from qpfinger.jit import kernel
 from qpfinger.types import FingerKinematics, FloatArray
 
 _NO_VECTOR: Vec3 = (0.0, 0.0, 0.0)
+TICK_DATA: tuple[str, ...] = (
+    "normal", "tangents", "ratio", "ratio_offset", "theta", "axis", "anchor", "orientation",
+    "friction", "normal_force", "normal_force_target",
+)  # fmt: skip
+"""The contact's tick data its blocks read (the one list: see the attributes of
+:class:`FingertipContact`; :class:`~qpfinger.control.qp.synthetic.ContactData` copies it)."""
 _MAX_SAMPLE_DT = 0.1
 """Longest tick interval the pivot anchor integrates [s]."""
 

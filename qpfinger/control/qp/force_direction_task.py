@@ -254,13 +254,3 @@ class ForceDirectionTask(Task):
         """Write ``T^T - s* n^T``; the right-hand side stays 0."""
         c = self.contact
         direction_rows(c.normal, c.tangents, c.ratio, self.out[0])
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {
-            "name": self.name,
-            "weight": self.weight,
-            "kp": self.kp,
-            "ki": self.ki,
-            "max_correction": self.max_correction,
-        }

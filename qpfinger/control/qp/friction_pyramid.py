@@ -17,7 +17,7 @@ pyramid stays inside the circular cone of mu': the linearisation is always conse
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -340,8 +340,3 @@ class FrictionPyramid(Constraint):
         return closest_in_cone(
             vec(direction), vec(normal), self.effective_friction(mu), vec(fallback)
         )
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "kind": self.kind, "facets": self.facets, "margin": self.margin,
-                "headroom": self.headroom}  # fmt: skip

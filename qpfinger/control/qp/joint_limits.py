@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -109,12 +109,3 @@ class JointLimits(Constraint):
         lo, hi = self.out
         joint_acceleration_bounds(k.q, k.v, lim.q_min, lim.q_max, lim.v_max, self.horizon,
                                   self.max_acceleration, lo, hi)  # fmt: skip
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {
-            "name": self.name,
-            "kind": self.kind,
-            "horizon": self.horizon,
-            "max_acceleration": self.max_acceleration,
-        }

@@ -200,12 +200,6 @@ class NormalForceTask(Task):
         """Forget the integral (new episode or new contact)."""
         self.integral = 0.0
 
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "weight": self.weight, "kp": self.kp, "ki": self.ki,
-                "max_fraction": self.max_fraction,
-                "max_edge_share": self.max_edge_share}  # fmt: skip
-
     def variables(self) -> tuple[str, ...]:
         """The contact's force."""
         return (self.contact.force,)
@@ -267,13 +261,3 @@ class NormalForceBounds(Constraint):
         normal_force_bound_rows(c.normal, c.normal_force_target, c.normal_force,
                                 self.min_fraction, self.max_fraction, self.min_force, J,
                                 r)  # fmt: skip
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {
-            "name": self.name,
-            "kind": self.kind,
-            "min_fraction": self.min_fraction,
-            "max_fraction": self.max_fraction,
-            "min_force": self.min_force,
-        }

@@ -155,13 +155,3 @@ class PivotTask(Task):
             anchor[:] = p
             return True
         return False
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {
-            "name": self.name,
-            "weight": self.weight,
-            "kp": self.kp,
-            "kd": self.kd,
-            "anchor_reset": self.anchor_reset,
-        }

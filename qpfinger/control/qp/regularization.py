@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -39,9 +39,9 @@ class Regularization(Task):
                 raise ConfigError(f"regularization.{key} must be finite and >= 0, got {value!r}")
         super().__init__(variables.size, 1.0)
         self.vars = variables
-        self.w_qdd = float(qdd)
-        self.w_lam = float(lam)
-        self.w_tau = float(tau)
+        self.qdd = float(qdd)
+        self.lam = float(lam)
+        self.tau = float(tau)
 
     def variables(self) -> tuple[str, ...]:
         """qdd, every contact force, tau: all of x, in order."""
@@ -49,9 +49,9 @@ class Regularization(Task):
 
     def row_weights(self) -> FloatArray:
         """Per-variable weights."""
-        w = np.full(self.vars.size, self.w_lam)
-        w[self.vars.slice("qdd")] = self.w_qdd
-        w[self.vars.slice("tau")] = self.w_tau
+        w = np.full(self.vars.size, self.lam)
+        w[self.vars.slice("qdd")] = self.qdd
+        w[self.vars.slice("tau")] = self.tau
         return w
 
     def initialize(self) -> None:
@@ -64,7 +64,3 @@ class Regularization(Task):
 
     def compute(self) -> None:
         """Nothing changes from tick to tick (see :meth:`initialize`)."""
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "qdd": self.w_qdd, "lam": self.w_lam, "tau": self.w_tau}

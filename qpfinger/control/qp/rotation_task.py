@@ -17,7 +17,7 @@ noise included. The second term gives that free direction a posture, so it does 
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from qpfinger.control.qp.base import Scope, Task
 from qpfinger.control.qp.chain import ContactLike
@@ -121,13 +121,3 @@ class RotationTask(Task):
         J, r = self.out
         rotation_rows(k.J_w, k.v, k.dJw_v, k.R_WE, c.orientation, c.theta, c.axis,
                       self.k_theta, self.k_omega, self.k_orientation, J, r)  # fmt: skip
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {
-            "name": self.name,
-            "weight": self.weight,
-            "k_theta": self.k_theta,
-            "k_omega": self.k_omega,
-            "k_orientation": self.k_orientation,
-        }

@@ -13,9 +13,9 @@ from typing import cast
 
 import numpy as np
 
-from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.contact import TICK_DATA, FingertipContact
 from qpfinger.control.qp.formulation import Formulation
-from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal, tangent_basis, vec
+from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal, vec
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
 
@@ -169,14 +169,14 @@ def apply_tick(
     update_chain: bool = True,
 ) -> FingertipContact:
     """Load a synthetic tick into a formulation's contact and its chain, as the controller
-    would without feedback; return the contact.
+    would; return the contact.
 
-    The target is the desired direction clamped into the contact pyramid's cone, the tangent
-    basis has ``o`` along its tangential part, the ratio is the target's, theta and the axis
-    are the rotation from the measured direction onto the target, the anchor is the contact
-    point moved by up to ``anchor_offset`` [m], and the orientation reference (the
-    fingertip's orientation at the start of the direction phase) is the tip's orientation
-    turned by ``orientation_offset`` [rad] about a random axis.
+    The contact's own update (:meth:`~qpfinger.control.qp.FingertipContact.update`, the one
+    the controller calls: target clamped into the cone, tangent basis, rotation error, every
+    stateful block advanced) with no new tactile sample (the integrals hold) at t = 0; then
+    the anchor is the contact point moved by up to ``anchor_offset`` [m] and the orientation
+    reference (the fingertip's orientation at the start of the direction phase) is the tip's
+    orientation turned by ``orientation_offset`` [rad] about a random axis.
 
     Args:
         formulation: the formulation.
@@ -184,7 +184,8 @@ def apply_tick(
         contact: the contact's name (default: the formulation's first contact).
         update_chain: also give the contact's chain the tick's kinematics and limits
             (:meth:`~qpfinger.control.qp.Chain.update`); False leaves that to the caller (the
-            chain must have them before the formulation is assembled).
+            chain must have them before the formulation is assembled, and before this call
+            when a block reads them in its update, e.g. a pivot with a position gain).
     """
     rng = rng or np.random.default_rng(0)
     c = cast(
@@ -194,24 +195,8 @@ def apply_tick(
     kin = tick.kinematics
     if update_chain:
         c.chain.update(kin, tick.limits)
-    n = tick.normal
-    fallback = tilted(n, math.pi / 2, 0.0)
-    clamped_target, _ = c.pyramid.closest_feasible_direction(
-        tick.desired, n, tick.friction, fallback
-    )
-    target = np.asarray(clamped_target)
-    along = target if np.linalg.norm(target - (target @ n) * n) > 1e-9 else fallback
-    o, t = tangent_basis(vec(n), vec(along))
-    c.normal[:] = n
-    c.tangents[:, 0] = o
-    c.tangents[:, 1] = t
-    c.friction = tick.friction
-    c.normal_force = c.normal_force_target = tick.normal_force  # no PI: the command is f_n*
-    c.ratio[:] = (c.tangents.T @ target) / (n @ target)
-    w = np.cross(tick.measured, target)
-    s = float(np.linalg.norm(w))
-    c.theta = math.atan2(s, float(tick.measured @ target))
-    c.axis[:] = w / s if s > 1e-12 else fallback
+    c.update(vec(tick.normal), vec(tick.measured), vec(tick.desired), float(tick.friction),
+             float(tick.normal_force), 0.0, 0.0)  # fmt: skip
     c.anchor[:] = kin.p_point + rng.uniform(-anchor_offset, anchor_offset, 3)
     axis = rng.normal(size=3)
     c.orientation[:] = (
@@ -220,39 +205,33 @@ def apply_tick(
     return c
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ContactData:
-    """A copy of a contact's tick data (normal, tangents, ratio, theta, axis, anchor,
-    orientation, friction, normal_force and its target), to set it again later
+    """A copy of a contact's tick data (every field of
+    :data:`~qpfinger.control.qp.contact.TICK_DATA`), to set it again later
     (:meth:`restore`)."""
 
-    normal: FloatArray
-    tangents: FloatArray
-    ratio: FloatArray
-    theta: float
-    axis: FloatArray
-    anchor: FloatArray
-    orientation: FloatArray
-    friction: float
-    normal_force: float
-    normal_force_target: float
+    values: dict[str, FloatArray | float]
+
+    def __getattr__(self, name: str) -> FloatArray | float:
+        try:
+            return self.__dict__["values"][name]
+        except KeyError:
+            raise AttributeError(name) from None
 
     @classmethod
     def capture(cls, c: FingertipContact) -> ContactData:
         """The contact's data now (copies)."""
-        return cls(c.normal.copy(), c.tangents.copy(), c.ratio.copy(), float(c.theta),
-                   c.axis.copy(), c.anchor.copy(), c.orientation.copy(), float(c.friction),
-                   float(c.normal_force), float(c.normal_force_target))  # fmt: skip
+        out: dict[str, FloatArray | float] = {}
+        for name in TICK_DATA:
+            v = getattr(c, name)
+            out[name] = v.copy() if isinstance(v, np.ndarray) else float(v)
+        return cls(out)
 
     def restore(self, c: FingertipContact) -> None:
         """Set the contact's data to this copy (in place: the blocks' views stay valid)."""
-        c.normal[:] = self.normal
-        c.tangents[:] = self.tangents
-        c.ratio[:] = self.ratio
-        c.theta = self.theta
-        c.axis[:] = self.axis
-        c.anchor[:] = self.anchor
-        c.orientation[:] = self.orientation
-        c.friction = self.friction
-        c.normal_force = self.normal_force
-        c.normal_force_target = self.normal_force_target
+        for name, v in self.values.items():
+            if isinstance(v, np.ndarray):
+                getattr(c, name)[:] = v
+            else:
+                setattr(c, name, v)

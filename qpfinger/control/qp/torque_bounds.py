@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from qpfinger.control.qp.base import Constraint, Kind, Refresh, Scope
 from qpfinger.control.qp.chain import Chain
@@ -51,7 +51,3 @@ class TorqueBounds(Constraint):
         assert limits is not None
         lo, hi = self.out
         torque_bounds(limits.tau_max, self.fraction, lo, hi)
-
-    def describe(self) -> dict[str, Any]:
-        """Parameters for reports."""
-        return {"name": self.name, "kind": self.kind, "fraction": self.fraction}
