@@ -39,13 +39,15 @@ Stages (``result["stages"]``):
   ticks of every phase (its cost hardly depends on the phase, and with the QP episode's
   states its own classifier-gated phase is mostly "approach").
 * ``hand_model_update``: ``HandModel.update`` + ``finger_kinematics`` alone.
-* ``control_tick_in_loop``: the closed loop's own ``tick_us`` (what ``qpfinger run`` and
-  ``compare-controllers`` report) in the timed reference episode, on the same ticks as
+* ``control_tick_in_loop``: the world's whole tick in the closed loop (``world_tick_us``:
+  reading the joint state, the control loop's tick, ``set_torques``) in the timed reference
+  episode, on the same ticks as
   ``control_tick_qp`` (direction phase, a new frame); ``control_tick_in_loop_any``: every
   direction-phase tick. It adds the runner's own per-tick work (monitors, fault hooks,
   torque check, the hold PD of the other fingers, ``set_torques``), the garbage collector and
   the MuJoCo steps between ticks; the ratio ``control_tick_in_loop_vs_control_tick_qp`` is
-  the in-loop cost of one replayed tick.
+  the in-loop cost of one replayed tick. ``control_tick_loop_only``: the control loop's own
+  ``tick_us`` on the same ticks (what ``qpfinger run`` and ``compare-controllers`` report).
 
 ``closed_loop_rtf``: simulated seconds per wall second of one episode of the default suite
 (``index_flat_pad``, MuJoCo 1 kHz, control 333 Hz, tactile 150 Hz) with the QP controller,
@@ -528,8 +530,8 @@ def _replay_ticks(
 
 
 def in_loop_ticks(replay: EpisodeReplay) -> dict[str, dict[str, float]]:
-    """``control_tick_in_loop``: the runner's own ``tick_us`` of the timed reference episode
-    (what ``qpfinger run`` reports), on the ticks ``control_tick_qp`` replays: the direction
+    """``control_tick_in_loop``: the world's whole tick (``world_tick_us``) of the timed
+    reference episode, on the ticks ``control_tick_qp`` replays: the direction
     phase, a new tactile frame arrived; ``control_tick_in_loop_any``: every direction-phase
     tick. The runner's tick also holds the sensor and model monitors, the fault hooks, the
     torque check, the hold PD of the other fingers and ``set_torques``, and it runs between
@@ -544,10 +546,13 @@ def in_loop_ticks(replay: EpisodeReplay) -> dict[str, dict[str, float]]:
     arrived = np.searchsorted(received, t + 1e-9, side="right")
     new = np.diff(np.concatenate([[0], arrived])) > 0
     direction = np.asarray(log["phase"]) == PHASES["direction"]
-    tick = np.asarray(log["tick_us"])
+    # the world's whole tick (joint state, the loop's tick, set_torques): the span of before
+    tick = np.asarray(log["world_tick_us"] if "world_tick_us" in log.series else log["tick_us"])
+    loop_only = np.asarray(log["tick_us"])
     return {
         "control_tick_in_loop": summary(tick[direction & new]),
         "control_tick_in_loop_any": summary(tick[direction]),
+        "control_tick_loop_only": summary(loop_only[direction & new]),
     }
 
 

@@ -12,7 +12,9 @@ Two records side by side, at the control rate (n ticks):
   direction on the friction cone about the current TRUE normal), in_contact (true contact),
   slip_speed [m/s] (max over contact points), slip_distance [m] (distance the fingertip has
   slid over the object since the start, :meth:`World.slide_distance`), fault_active (an
-  injected fault's window is open).
+  injected fault's window is open), world_tick_us (the world's whole tick: reading the joint
+  state, the loop's tick, ``set_torques`` [us]; the controller log's ``tick_us`` is the
+  loop's alone).
 
 Saved as one ``.npz`` file (:func:`~qpfinger.loop.controller_log.write_log`: both records,
 named as such, and the metadata as JSON), written atomically. Logs of the first releases
@@ -49,8 +51,10 @@ GROUND_TRUTH_SERIES: dict[str, tuple[int, ...]] = {
     "slip_speed": (),
     "slip_distance": (),
     "fault_active": (),
+    "world_tick_us": (),
 }
-"""The series of the simulation's ground-truth record."""
+"""The series of the simulation's own record (what only the simulated world knows: the ground
+truth, the injected faults' windows, the world's whole tick [us])."""
 
 SERIES_SHAPES: dict[str, tuple[int, ...]] = {**CONTROLLER_SERIES, **GROUND_TRUTH_SERIES}
 """Every series of a one-finger simulated episode (``(4,)``: the finger's joint count)."""
@@ -120,6 +124,9 @@ class EpisodeLog:
         missing = [k for k in CONTROLLER_SERIES if k not in series]
         truth = [k for k in GROUND_TRUTH_SERIES if k in series]
         if truth and len(truth) < len(GROUND_TRUTH_SERIES):
+            # format 1 had no world_tick_us: its ticks' tick_us are the world's
+            if "world_tick_us" not in series and "tick_us" in series:
+                series["world_tick_us"] = series["tick_us"]
             missing += [k for k in GROUND_TRUTH_SERIES if k not in series]
         if missing:
             raise DataFileError(f"episode log {path} lacks the series {missing}")

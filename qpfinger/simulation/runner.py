@@ -17,6 +17,7 @@ The episode's :class:`~qpfinger.simulation.episode_log.EpisodeLog` holds both re
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -141,10 +142,12 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     finger = sc.finger
     f_true, n_true, slip = _ground_truth(cs)
     slid = world.slide_distance(finger, cs)
+    t0 = time.perf_counter()
     state = world.joint_state()
     frames: dict[str, TactileFrame | None] = {finger: ep.faults.filter_frame(latest, t)}
     tau16 = loop.tick(t, state, frames)
     world.set_torques(tau16)
+    world_tick_us = (time.perf_counter() - t0) * 1e6
     if ep.tap is not None:
         ep.tap(loop, t, state, frames, tau16)
     f_d = loop.target(finger)
@@ -171,6 +174,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
         theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else nan,
         in_contact=float(touching and f_true @ n_true > 1e-3), slip_speed=slip,
         slip_distance=slid, fault_active=float(ep.faults.active(t)),
+        world_tick_us=world_tick_us,
     )  # fmt: skip
 
 
