@@ -17,6 +17,7 @@ from qpfinger.exceptions import InputError
 from qpfinger.experiments.metrics import GROUND_TRUTH_METRICS, NEEDS_GROUND_TRUTH, episode_metrics
 from qpfinger.hand import HandModel
 from qpfinger.loop import ControllerLog, ControlLoop, FingerLoop, HoldController, TargetSpec
+from qpfinger.loop.mcap_export import export_mcap
 from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
 from qpfinger.scenario import parse_suite
 from qpfinger.simulation.episode_log import EpisodeLog
@@ -229,3 +230,27 @@ def test_target_and_sensor_specs_reject_bad_values() -> None:
     spec = TargetSpec(frame="world", direction=(0.0, 0.0, 2.0))
     np.testing.assert_array_equal(spec.desired_direction(None, np.eye(3)), [0.0, 0.0, 1.0])  # type: ignore[arg-type]
     assert replace(spec, normal_force=1.0).normal_force == 1.0
+
+
+def test_log_export_at_the_command_line(
+    hand_model: HandModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mcap.reader import make_reader
+
+    from qpfinger.cli import main
+
+    loop = _two_finger_loop(hand_model)
+    loop.tick(0.0, _state(hand_model, 0.0), {})
+    log = loop.log().save(tmp_path / "run.npz")
+    assert main(["log", "export", str(log), "--mcap", str(tmp_path / "run.mcap")]) == 0
+    with open(tmp_path / "run.mcap", "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == len(loop.log().series) - 1
+    capsys.readouterr()
+    for argv, needle in (
+        (["log", "export", str(tmp_path / "none.npz"), "--mcap", str(tmp_path / "x.mcap")],
+         "does not exist"),
+        (["log", "export", str(log), "--mcap", str(tmp_path)], "is a folder"),
+    ):  # fmt: skip
+        assert main(argv) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], lines

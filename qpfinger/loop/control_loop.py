@@ -309,16 +309,21 @@ class ControlLoop:
         """One control tick (see the module docstring): the 16 torques to send [N m]."""
         running = self._ticks > 0
         use = self._check_frames(frames, running, t)
-        if not self._check_state(joint_state):
+        t0 = time.perf_counter()
+        hand = self.hand
+        try:
+            q, v = joint_state.q, joint_state.v
+            hand.update(q, v)  # checks 16 finite positions and velocities (once a tick)
+        except (AttributeError, InputError):
+            # a wrong size raises; a non-finite state raises at the first tick, later it
+            # takes the fault path
+            if self._check_state(joint_state):
+                raise
             self.counts["nonfinite_states"] += 1
             self.event(t, "nonfinite_state")
             tau = self.safe_hold()
             self._last_tau = tau
             return tau
-        t0 = time.perf_counter()
-        hand = self.hand
-        q, v = joint_state.q, joint_state.v
-        hand.update(q, v)
         observations: dict[str, Observation] = {}
         commands: dict[str, Command] = {}
         verdicts: dict[str, Verdict] = {}
