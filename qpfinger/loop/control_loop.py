@@ -421,8 +421,10 @@ class ControlLoop:
         self, t: float, q: FloatArray, v: FloatArray, commands: Mapping[str, Command],
         verdicts: Mapping[str, Verdict], applied: Mapping[str, FloatArray], tick_us: float,
     ) -> None:  # fmt: skip
-        """One row of the controller log."""
-        row: dict[str, Any] = {"t": t, "tick_us": tick_us}
+        """One row of the controller log (written in place)."""
+        i, cols = self._log.next_row()
+        cols["t"][i] = t
+        cols["tick_us"][i] = tick_us
         nan = math.nan
         for name, s in self._states.items():
             p = s.percept
@@ -433,18 +435,17 @@ class ControlLoop:
             s.f_meas = f_meas
             info = commands[name].info
             k = s.names
-            row[k["q"]] = q[s.slice]
-            row[k["v"]] = v[s.slice]
-            row[k["tau"]] = applied[name]
-            row[k["f_meas_W"]] = f_meas
-            row[k["theta_meas"]] = angle_between(f_meas, s.f_d) if s.f_d is not None else nan
-            row[k["p"]] = p.stability.p
-            row[k["y"]] = p.stability.y
-            row[k["contact_valid"]] = float(valid)
-            row[k["phase"]] = PHASES.get(str(info.get("phase", "approach")), 0)
-            row[k["nonfinite"]] = float(verdicts[name] == "nonfinite")
-            row[k["solver_failure"]] = float(bool(info.get("solver_failure")))
-        self._log.append(**row)
+            cols[k["q"]][i] = q[s.slice]
+            cols[k["v"]][i] = v[s.slice]
+            cols[k["tau"]][i] = applied[name]
+            cols[k["f_meas_W"]][i] = f_meas
+            cols[k["theta_meas"]][i] = angle_between(f_meas, s.f_d) if s.f_d is not None else nan
+            cols[k["p"]][i] = p.stability.p
+            cols[k["y"]][i] = p.stability.y
+            cols[k["contact_valid"]][i] = float(valid)
+            cols[k["phase"]][i] = PHASES.get(str(info.get("phase", "approach")), 0)
+            cols[k["nonfinite"]][i] = float(verdicts[name] == "nonfinite")
+            cols[k["solver_failure"]][i] = float(bool(info.get("solver_failure")))
 
     # -- the record ----------------------------------------------------------------------
     def meta(self) -> dict[str, Any]:

@@ -11,9 +11,10 @@ from qpfinger.types import Command, FloatArray
 Verdict = Literal["ok", "clipped", "nonfinite"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class HandCommand:
-    """The torques a world sends, and how they came about.
+    """The torques a world sends, and how they came about (read-only by convention: a
+    slotted dataclass, cheap to build at every tick).
 
     Attributes:
         tau: (16,) joint torques [N m] in the project's joint order: finite and within the

@@ -8,9 +8,10 @@ from dataclasses import dataclass
 from qpfinger.types import FloatArray, JointState, Observation
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class HandObservation:
-    """One tick of the whole hand.
+    """One tick of the whole hand (read-only by convention: a slotted dataclass, cheap to
+    build at every tick).
 
     Attributes:
         t: the controller's clock [s] (the time the world passed to

@@ -27,17 +27,24 @@ class SeriesBuilder:
         """Ticks recorded."""
         return self._i
 
-    def append(self, **values: Any) -> None:
-        """Record one tick; keys are series names (a series not given stays NaN)."""
+    def next_row(self) -> tuple[int, dict[str, np.ndarray]]:
+        """(index, series) of a new tick's row, to be written in place (``series[name][i] =
+        value``; a series not written stays NaN). The arrays may be replaced when they grow:
+        look them up by name at every row."""
         i = self._i
         data = self._data
         if i >= self._capacity:
             for k, arr in data.items():
                 data[k] = np.concatenate([arr, np.full_like(arr, np.nan)])
             self._capacity = next(iter(data.values())).shape[0]
+        self._i = i + 1
+        return i, data
+
+    def append(self, **values: Any) -> None:
+        """Record one tick; keys are series names (a series not given stays NaN)."""
+        i, data = self.next_row()
         for k, val in values.items():
             data[k][i] = val
-        self._i = i + 1
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Copies of the series, trimmed to the ticks recorded."""

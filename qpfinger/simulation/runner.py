@@ -167,15 +167,17 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
         f_ref = closest_direction_in_cone(f_d, n_true, ep.mu_ref)[0]
     f_meas = loop.measured_force(finger)
     nan = math.nan
-    ep.truth.append(
-        f_true_W=f_true, normal_true_W=n_true,
-        theta_true=angle_between(f_true, f_d) if f_d is not None else nan,
-        theta_meas_ref=angle_between(f_meas, f_ref) if f_ref is not None else nan,
-        theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else nan,
-        in_contact=float(touching and f_true @ n_true > 1e-3), slip_speed=slip,
-        slip_distance=slid, fault_active=float(ep.faults.active(t)),
-        world_tick_us=world_tick_us,
-    )  # fmt: skip
+    i, rec = ep.truth.next_row()
+    rec["f_true_W"][i] = f_true
+    rec["normal_true_W"][i] = n_true
+    rec["theta_true"][i] = angle_between(f_true, f_d) if f_d is not None else nan
+    rec["theta_meas_ref"][i] = angle_between(f_meas, f_ref) if f_ref is not None else nan
+    rec["theta_true_ref"][i] = angle_between(f_true, f_ref) if f_ref is not None else nan
+    rec["in_contact"][i] = float(touching and f_true @ n_true > 1e-3)
+    rec["slip_speed"][i] = slip
+    rec["slip_distance"][i] = slid
+    rec["fault_active"][i] = float(ep.faults.active(t))
+    rec["world_tick_us"][i] = world_tick_us
 
 
 def _meta(ep: _Episode) -> dict[str, Any]:
