@@ -283,7 +283,7 @@ def test_static_pinch_has_the_closed_form_internal_force(hand: HandModel) -> Non
         x = solver.solve(f.assemble()).x
         V = f.variables
         W = f.blocks("normal_force")[0].weight
-        eps = f.blocks("regularization")[0].w_lam  # type: ignore[attr-defined]
+        eps = f.blocks("regularization")[0].lam  # type: ignore[attr-defined]
         beta = 2.0 * W * f_n / (W + eps)
         weight_share = 0.5 * mass * 9.81 * up
         np.testing.assert_allclose(x[V.slice("force:thumb")], weight_share + 0.5 * beta * u,

@@ -39,12 +39,12 @@ from qpfinger.control.qp.hand_qp_controller import HandQPController
 from qpfinger.control.safety import guard_torques
 from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
+from qpfinger.loop import HoldController, TargetSpec
 from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
 from qpfinger.scenario import GraspScenario
-from qpfinger.scenario.target import desired_direction
 from qpfinger.simulation.faults import FaultInjector
 from qpfinger.simulation.grasp_world import build_grasp_episode, check_torques, shape_inertia
-from qpfinger.simulation.runner import HOLD_KD, HOLD_KP
+from qpfinger.simulation.runner import target_spec
 from qpfinger.simulation.scenario_world import FLEXION_JOINTS
 from qpfinger.simulation.sensor_calibration import calibrated_estimator
 from qpfinger.tactile.sensor_monitor import SensorMonitor
@@ -89,10 +89,11 @@ def _sensor_settings(scenario: GraspScenario, index: int) -> TactileSensorSettin
     )  # fmt: skip
 
 
-def _target(scenario: GraspScenario, finger: str) -> Any:
-    """The contact's target in the shape :func:`~qpfinger.scenario.target.desired_direction`
-    reads (a ``target`` and a ``name``)."""
-    return SimpleNamespace(target=scenario.contacts[finger].target, name=scenario.name)
+def _target(scenario: GraspScenario, finger: str) -> TargetSpec:
+    """The contact's target as the loop's :class:`~qpfinger.loop.TargetSpec` (the
+    one-finger conversion, :func:`~qpfinger.simulation.runner.target_spec`, reads only a
+    ``target`` table)."""
+    return target_spec(cast(Any, SimpleNamespace(target=scenario.contacts[finger].target)))
 
 
 def run_grasp_episode(
@@ -158,6 +159,8 @@ def run_grasp_episode(
         q_target[f] = np.clip(qt, hand.q_min[hand.description.finger_slice(f)],
                               hand.q_max[hand.description.finger_slice(f)])  # fmt: skip
     limits = {f: hand.limits(f) for f in fingers}
+    targets = {f: _target(scenario, f) for f in fingers}
+    hold = HoldController()
     mu_est = scenario.friction_estimate
     mu_ref = max(1e-3, mu_est - margin)
     dt = world.timestep
@@ -211,14 +214,16 @@ def run_grasp_episode(
             percepts[f] = p
             c = p.contact
             cs = cs_all.get(f, [])
-            if f_d[f] is None and c is not None and c.valid and p.stability.y == 1:
-                tgt = scenario.contacts[f].target
-                if tgt.frame == "world" or np.linalg.norm(c.force_W) > 0:
-                    d = desired_direction(cast(Any, _target(scenario, f)), c, p.kinematics.R_WE)
-                    n_true = (np.mean([x.normal for x in cs], axis=0) if cs
-                              else c.normal_W)  # fmt: skip
-                    f_d[f] = d
-                    f_ref[f], feasible[f] = closest_direction_in_cone(d, n_true, mu_ref)
+            first_stable = f_d[f] is None and c is not None and c.valid and p.stability.y == 1
+            if (
+                first_stable
+                and c is not None
+                and (not targets[f].needs_measured_force or np.linalg.norm(c.force_W) > 0)
+            ):
+                d = targets[f].desired_direction(c, p.kinematics.R_WE)
+                n_true = np.mean([x.normal for x in cs], axis=0) if cs else c.normal_W
+                f_d[f] = d
+                f_ref[f], feasible[f] = closest_direction_in_cone(d, n_true, mu_ref)
             observations[f] = Observation(
                 t=t, finger=f, kinematics=p.kinematics, limits=limits[f], tactile=p.frame,
                 contact=p.contact, stability=p.stability, q_target=q_target[f],
@@ -242,7 +247,7 @@ def run_grasp_episode(
             counts["solver_failures"] += 1
         if info.get("fallback"):
             counts["fallbacks"] += 1
-        tau16 = hand.gravity_torques() + HOLD_KP * (q_hold - st.q) - HOLD_KD * st.v
+        tau16 = hold.torques(hand.gravity_torques(), st.q, st.v, q_hold)
         bad = False
         for f in fingers:
             tau, verdict = guard_torques(taus.get(f), limits[f], observations[f].kinematics.g)
@@ -284,8 +289,8 @@ def run_grasp_episode(
             put(f"theta_true:{f}", angle_between(f_true, ref) if ref is not None else math.nan)
             put(f"normal_force_true:{f}", float(f_true @ n_true) if cs else 0.0)
             in_newtons = est is not None and valid and est.in_newtons
-            put(f"normal_force_meas:{f}",
-                float(f_meas @ est.normal_W) if est is not None and in_newtons else math.nan)  # fmt: skip
+            fn_meas = float(f_meas @ est.normal_W) if est is not None and in_newtons else math.nan
+            put(f"normal_force_meas:{f}", fn_meas)
             put(f"slip_distance:{f}", slid - slid0[f])
             put(f"in_contact:{f}", float(bool(cs)))
             put(f"contact_valid:{f}", float(valid))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -312,7 +313,7 @@ def static_grasp_torques(
             object accelerates by more than :data:`MAX_STATIC_ACCELERATION`; names the
             friction and the forces).
     """
-    from qpfinger.control.qp import load_recipe, validate_recipe
+    from qpfinger.control.qp import FingertipContact, load_recipe, validate_recipe
     from qpfinger.exceptions import NoSolutionFound, SolverError
     from qpfinger.types import FingerLimits
 
@@ -332,10 +333,11 @@ def static_grasp_torques(
     obj.start()
     mu = scenario.friction_estimate
     for n in fingers:
-        c = f.contact(n)
+        c = cast("FingertipContact", f.contact(n))
         c.start()
-        inward = tuple(float(x) for x in -setup.surface_normals[n])
-        c.update(inward, inward, inward, mu, scenario.contacts[n].target.normal_force, 0.0, 0.0)  # type: ignore[arg-type]
+        i0, i1, i2 = (float(x) for x in -setup.surface_normals[n])
+        inward = (i0, i1, i2)
+        c.update(inward, inward, inward, mu, scenario.contacts[n].target.normal_force, 0.0, 0.0)
     forces = ", ".join(f"{n} {scenario.contacts[n].target.normal_force} N" for n in fingers)
     try:
         x = f.make_solver("daqp").solve(f.assemble()).x

@@ -30,8 +30,7 @@ import numpy as np
 from qpsolvers import Problem
 
 from qpfinger.control.qp.base import Block, Task
-from qpfinger.control.qp.chain import Chain
-from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.chain import Chain, FormulationContact
 from qpfinger.control.qp.grasp_object import GraspObject
 from qpfinger.control.qp.solution import copy_problem
 from qpfinger.control.qp.solvers import QPSolver, make_solver
@@ -104,7 +103,7 @@ class Formulation:
     def __init__(
         self,
         chains: Sequence[Chain],
-        contacts: Sequence[FingertipContact],
+        contacts: Sequence[FormulationContact],
         blocks: Sequence[Block],
         objects: Sequence[GraspObject] = (),
     ) -> None:
@@ -199,7 +198,7 @@ class Formulation:
     @staticmethod
     def variables_of(
         chains: Sequence[Chain],
-        contacts: Sequence[FingertipContact],
+        contacts: Sequence[FormulationContact],
         objects: Sequence[GraspObject] = (),
     ) -> Variables:
         """The decision vector of these chains, contacts and held objects."""
@@ -224,7 +223,7 @@ class Formulation:
                 return c
         raise UnknownNameError("chain", name, [c.name for c in self.chains])
 
-    def contact(self, name: str) -> FingertipContact:
+    def contact(self, name: str) -> FormulationContact:
         """The contact called ``name``."""
         for c in self.contacts:
             if c.name == name:

@@ -33,11 +33,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from qpfinger.control.controller import safe_torque
+from qpfinger.control.qp.contact import FingertipContact
 from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.grasp_object import GraspObject
 from qpfinger.control.qp.qp_controller import _unit_of
@@ -77,6 +78,7 @@ class HandQPController:
             chains=[(f, 4) for f in names], objects=[(OBJECT, names)]
         )
         self.object: GraspObject = self.formulation.object(OBJECT)
+        self.contacts = {f: cast("FingertipContact", self.formulation.contact(f)) for f in names}
         self.solver: QPSolver = self.formulation.make_solver(recipe.backend, recipe.solver_options)
         V = self.formulation.variables
         self._tau = {f: V.slice(f"tau:{f}") for f in names}
@@ -98,7 +100,7 @@ class HandQPController:
             "controller": "qp_grasp",
             "solver": self.recipe.backend,
             "fingers": list(self.fingers),
-            "friction_margin": self.formulation.contact(self.fingers[0]).pyramid.margin,
+            "friction_margin": self.contacts[self.fingers[0]].pyramid.margin,
             **self.formulation.describe(),
         }
 
@@ -120,7 +122,7 @@ class HandQPController:
         self.fallback_count = 0
         self.solver_failures = 0
         self.solver.reset()
-        for c in self.formulation.contacts:
+        for c in self.contacts.values():
             c.reset()
 
     def _fallback(
@@ -183,7 +185,7 @@ class HandQPController:
             return self._fallback(observations, f"bad input: {exc}", info)
         if not self._started:
             self.object.start()
-            for c in self.formulation.contacts:
+            for c in self.contacts.values():
                 c.start()
             self._started = True
         for f in self.fingers:
@@ -203,7 +205,7 @@ class HandQPController:
         x = solution.x
         out = {}
         for f in self.fingers:
-            c = self.formulation.contact(f)
+            c = self.contacts[f]
             f_k = x[self._force[f]]
             info[f"normal_force_qp:{f}"] = float(c.normal @ f_k)
             info[f"force_qp:{f}"] = f_k.copy()
@@ -211,7 +213,7 @@ class HandQPController:
         return out
 
     def _update_contact(self, finger: str, obs: Observation, info: dict[str, Any]) -> None:
-        c = self.formulation.contact(finger)
+        c = self.contacts[finger]
         est = obs.contact
         measured: Vec3 | None = None
         if est is not None and est.valid:
