@@ -21,6 +21,7 @@ from qpfinger.control.qp.force_direction_task import ForceDirectionTask
 from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.friction_pyramid import FrictionPyramid
 from qpfinger.control.qp.grasp_object import GraspObject
+from qpfinger.control.qp.hand_qp_controller import HandQPController
 from qpfinger.control.qp.joint_limits import JointLimits
 from qpfinger.control.qp.normal_force_task import NormalForceBounds, NormalForceTask
 from qpfinger.control.qp.object_dynamics import ObjectDynamics
@@ -60,6 +61,7 @@ __all__ = [
     "Formulation",
     "FrictionPyramid",
     "GraspObject",
+    "HandQPController",
     "JointLimits",
     "Kind",
     "NormalForceBounds",

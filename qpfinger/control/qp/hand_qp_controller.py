@@ -132,6 +132,9 @@ class HandQPController:
         info["fallback"] = reason
         out = {}
         for f in self.fingers:
+            if f not in obs:
+                out[f] = np.zeros(4)
+                continue
             kin = obs[f].kinematics
             tau = np.asarray(kin.g, dtype=float).copy()
             n = self._normals[f]
@@ -144,7 +147,7 @@ class HandQPController:
         self, observations: Mapping[str, Observation], obj: ObjectState
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         """Torques of every controlled finger for this tick (finite and within each finger's
-        limits), and the tick's info (``fallback``, ``qp_time_us``, per contact
+        limits; zero for a finger without an observation), and the tick's info (``fallback``, ``qp_time_us``, per contact
         ``theta:<finger>``, ``target_clamped:<finger>``, ``normal_force_qp:<finger>`` and
         ``force_qp:<finger>``: the force the QP plans, the closest to the contact's targets that
         the object's balance allows)."""
@@ -160,7 +163,12 @@ class HandQPController:
         out = {}
         clipped = False
         for f in self.fingers:
-            tau, modified = safe_torque(taus[f], observations[f].limits)
+            o = observations.get(f)
+            if o is None:  # no observation, no limits known: no torque
+                out[f] = np.zeros(4)
+                clipped = True
+                continue
+            tau, modified = safe_torque(taus.get(f, np.zeros(4)), o.limits)
             out[f] = tau
             clipped = clipped or modified
         if "fallback" in info:
