@@ -148,9 +148,10 @@ class HandQPController:
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         """Torques of every controlled finger for this tick (finite and within each finger's
         limits; zero for a finger without an observation), and the tick's info
-        (``fallback``, ``qp_time_us``, per contact ``theta:<finger>``, ``target_clamped:<finger>``, ``normal_force_qp:<finger>`` and
-        ``force_qp:<finger>``: the force the QP plans, the closest to the contact's targets that
-        the object's balance allows)."""
+        (``fallback``, ``qp_time_us``, per contact ``theta:<finger>``,
+        ``target_clamped:<finger>``, ``normal_force_qp:<finger>`` and ``force_qp:<finger>``:
+        the force the QP plans, the closest to the contact's targets that the object's balance
+        allows)."""
         info: dict[str, Any] = {"controller": self.name, "phase": "grasp"}
         try:
             taus = self._tick(observations, obj, info)
