@@ -15,6 +15,11 @@ the paper's literal J_w (then K_s acts as a moment about n, which presses only b
 
 The law uses y only when the contact estimate is valid (no measured direction otherwise).
 Torques are clipped to the limits as the last step.
+
+Switching (``switching``): ``"classifier"`` (the paper's, the default) takes y from the
+stability classifier at every tick; ``"latched"``, a diagnostic that is not the paper's law,
+keeps y = 1 from the first stable contact for as long as the contact estimate stays valid,
+whatever the classifier says (docs/controllers.md measures what the switching costs).
 """
 
 from __future__ import annotations
@@ -47,6 +52,10 @@ class PaperGains:
     k_s: float
 
 
+SWITCHING = ("classifier", "latched")
+"""How y is taken (see the module docstring)."""
+
+
 class PaperController(Controller):
     """The baseline: the paper's law with per-finger gains (see the module docstring)."""
 
@@ -55,9 +64,14 @@ class PaperController(Controller):
         gains: dict[str, PaperGains],
         normal_jacobian: Literal["linear", "angular"] = "linear",
         name: str = "paper_proportional",
+        switching: Literal["classifier", "latched"] = "classifier",
     ) -> None:
         if normal_jacobian not in ("linear", "angular"):
             raise UnknownNameError("normal_jacobian", normal_jacobian, ("linear", "angular"))
+        if switching not in SWITCHING:
+            raise UnknownNameError("switching", switching, SWITCHING)
+        self.switching = switching
+        self._engaged = False
         missing = [f for f in FINGERS if f not in gains]
         if missing:
             raise ConfigError(f"paper controller needs gains for every finger; missing {missing}")
@@ -68,7 +82,7 @@ class PaperController(Controller):
     @classmethod
     def from_recipe(cls, recipe: dict[str, Any]) -> PaperController:
         """Build from a formulation recipe (``formulations/paper_proportional.toml``)."""
-        allowed = {"controller", "name", "description", "normal_jacobian", "gains"}
+        allowed = {"controller", "name", "description", "normal_jacobian", "gains", "switching"}
         unknown = set(recipe) - allowed
         if unknown:
             raise ConfigError(
@@ -100,13 +114,18 @@ class PaperController(Controller):
             gains,
             recipe.get("normal_jacobian", "linear"),
             str(recipe.get("name", "paper_proportional")),
+            recipe.get("switching", "classifier"),
         )
+
+    def reset(self) -> None:
+        self._engaged = False
 
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "controller": "paper_proportional",
             "normal_jacobian": self.normal_jacobian,
+            "switching": self.switching,
             "gains": {f: vars(g) for f, g in self.gains.items()},
         }
 
@@ -150,7 +169,9 @@ class PaperController(Controller):
         f_d_ok = (
             f_d is not None and bool(np.all(np.isfinite(f_d))) and float(np.linalg.norm(f_d)) > 1e-9
         )
-        y = 1 if (obs.stability.y == 1 and valid and f_d_ok) else 0
+        stable = obs.stability.y == 1 or (self.switching == "latched" and self._engaged)
+        y = 1 if (stable and valid and f_d_ok) else 0
+        self._engaged = y == 1
         tau = kin.g.copy()
         if y == 0:
             e = np.asarray(obs.q_target) - kin.q

@@ -27,9 +27,10 @@ from typing import Any
 from qpfinger.exceptions import ConfigError, DataFileError
 from qpfinger.resources import read_toml, resolve_user_path
 
-META_KEYS = ("_path", "_sources")
+META_KEYS = ("_path", "_sources", "_swept")
 """Keys the loader adds: the recipe's file and every file it was merged from (itself and
-the recipes it extends, parents first)."""
+the recipes it extends, parents first); a sweep's recipe variant adds the values its recipe
+axes set (:meth:`qpfinger.scenario.sweep.SweepSpec.recipe_variants`)."""
 
 
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

@@ -34,7 +34,13 @@ SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in t
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
-    """Per-episode figures (JSON names of ``compare-controllers``)."""
+    """Per-episode figures (JSON names of ``compare-controllers``).
+
+    Two tell a limit cycle from a stall: ``y_switch_rate_hz``, how often the stability output
+    y changes per second of the direction phase [Hz] (0 when the contact stays "stable"), and
+    ``theta_meas_swing_rad``, the 5th-95th percentile range of theta_meas over the final window
+    [rad] (near 0 for a decay that stalls, the cycle's amplitude for an oscillation).
+    """
 
     scenario: str
     formulation: str
@@ -60,6 +66,8 @@ class EpisodeMetrics:
     tick_us_p99: float
     failure_reason: str = ""
     calibration: str = "none"
+    y_switch_rate_hz: float = float("nan")
+    theta_meas_swing_rad: float = float("nan")
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -118,6 +126,17 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         return float(np.mean(vals)) if vals.size else float("nan")
 
     theta_meas = final("theta_meas_ref")
+    swing_vals = s["theta_meas_ref"][window]
+    swing_vals = swing_vals[np.isfinite(swing_vals)]
+    swing = (
+        float(np.percentile(swing_vals, 95) - np.percentile(swing_vals, 5))
+        if swing_vals.size
+        else float("nan")
+    )
+    y_switch_rate = float("nan")
+    if reached and len(t) - start > 1 and t[-1] > t[start]:
+        y_dir = s["y"][start:] > 0.5
+        y_switch_rate = float(np.count_nonzero(y_dir[1:] != y_dir[:-1]) / (t[-1] - t[start]))
     theta_true = final("theta_true_ref")
     settle = float("nan")
     if reached:
@@ -198,4 +217,6 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
         failure_reason="; ".join(reasons),
         calibration=calibration,
+        y_switch_rate_hz=y_switch_rate,
+        theta_meas_swing_rad=swing,
     )

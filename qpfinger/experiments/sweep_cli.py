@@ -17,7 +17,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from qpfinger.exceptions import ConfigError
+from qpfinger.exceptions import ConfigError, UnknownNameError
 from qpfinger.experiments.cli import emit_json
 
 
@@ -93,6 +93,22 @@ def _recipes(names: list[str] | None) -> list[dict[str, Any]]:
     return load_recipes(names or [str(p) for p in default_formulations()])
 
 
+def _variants(spec: Any, recipes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The spec's recipe variants (``recipe.*`` axes), each built once now: a value its
+    family refuses is one error before anything runs, naming the variant."""
+    from qpfinger.control.factory import build_controller
+
+    variants = spec.recipe_variants(recipes)
+    if spec.recipe_axes:
+        for v in variants:
+            try:
+                build_controller(v)
+            except (ConfigError, UnknownNameError) as exc:
+                where = f"{spec.path or spec.name}, recipe variant {v['name']}"
+                raise ConfigError(f"{where}: {exc}") from None
+    return variants
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) a sweep, or redraw a sweep's report."""
     from rich.console import Console
@@ -131,7 +147,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 f"--resume {args.resume} ran the spec {old.get('spec')}, not {spec.path}"
             )
         seed = old.get("seed") if args.seed is None else args.seed
-        forms = args.formulation or list(old.get("formulations") or [])
+        forms = args.formulation or list(
+            old.get("base_formulations") or old.get("formulations") or []
+        )
     else:
         if not args.spec:
             raise ConfigError(
@@ -139,12 +157,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         spec = load_sweep(args.spec)
         seed = args.seed
-        forms = args.formulation
+        forms = args.formulation or list(spec.formulations)
     if seed is not None and seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
     points = spec.expand(seed)
-    recipes = _recipes(forms)
+    bases = _recipes(forms)
+    recipes = _variants(spec, bases)
     inputs = sweep_inputs(spec, recipes, seed, args.backend, len(points) * len(recipes))
+    if spec.recipe_axes:  # a resume loads these, not the variants' names
+        inputs["base_formulations"] = [str(r["name"]) for r in bases]
     if old is not None:
         diff = sweep_differences(recorded, inputs)
         if diff:

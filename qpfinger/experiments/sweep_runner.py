@@ -22,7 +22,7 @@ from typing import Any
 from qpfinger.experiments.compare import EpisodeJob, episode_identity
 from qpfinger.experiments.sweep_backends import Backend, WorkerLost
 from qpfinger.experiments.sweep_table import ResultTable, episode_key
-from qpfinger.scenario.sweep import DERIVED_AXES, SweepPoint, flatten_scenario
+from qpfinger.scenario.sweep import FIELDLESS_AXES, SweepPoint, flatten_scenario
 
 TASK_SIM_SECONDS = 30.0
 """Simulated seconds of episodes per batch [s]."""
@@ -77,9 +77,10 @@ def table_row(sj: SweepJob, metrics: dict[str, Any]) -> dict[str, Any]:
     fields = flatten_scenario(p.scenario)
     fields.pop("name", None)
     row.update(fields)
-    for name in DERIVED_AXES:
+    for name in FIELDLESS_AXES:
         if name in p.values:
             row[name] = p.values[name]
+    row.update(sj.job.recipe.get("_swept", {}))  # a recipe variant's values (recipe.* axes)
     row.update(metrics)  # scenario, formulation, finger, suite, metrics, error, wall_s, worker
     return row
 

@@ -38,6 +38,19 @@ Coupled fields follow the axes that decide them (unless an axis of their own set
 * ``control.friction_estimate`` follows ``control.friction_estimate_scale``: the scale
   times the object's (swept) friction.
 
+Two axes set no scenario field:
+
+* ``base.scenario`` (a grid of scenario names of the base's suite, with ``[base] suite = ...``
+  and no ``scenario``): every other axis runs over each of these scenarios, each with its own
+  fields (``suite = "default"`` and all its names: the whole suite);
+* ``recipe.<dotted path>`` (a grid): a value of the RECIPES, not of the scenario
+  (``"recipe.gains.default.k_theta" = [0.005, 0.01]``): each formulation runs once per
+  combination of the recipe axes, as a variant named ``<formulation>@<key>=<value>,...``
+  (:meth:`SweepSpec.recipe_variants`); its family's validator checks the values.
+
+A spec may name its formulations (``formulations = ["paper_proportional"]``): the ones it runs
+when the command line gives none.
+
 Validation is as strict as a suite's: an unknown axis lists the valid ones; every grid value,
 every choice and both ends of a range are checked against the scenario schema before anything
 is drawn; an empty grid is an error; and every expanded scenario is validated by the
@@ -51,7 +64,7 @@ import itertools
 import json
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +123,13 @@ _DERIVED_LIMITS: dict[str, tuple[float, float]] = {
     "control.friction_estimate_scale": (0.1, 3.0),
 }
 
+SCENARIO_AXIS = "base.scenario"
+"""The axis over the scenarios of the base's suite (see the module docstring)."""
+RECIPE_PREFIX = "recipe."
+"""Axes named ``recipe.<dotted path>`` set a value of the recipes (see the module docstring)."""
+FIELDLESS_AXES: tuple[str, ...] = (*DERIVED_AXES, SCENARIO_AXIS)
+"""Axes that set no scenario field of their own name: their value is a table column."""
+
 GRID_KEYS = ("linspace",)
 RANDOM_KEYS = ("uniform", "loguniform", "randint", "choice")
 _SAMPLER_KEYS = (*GRID_KEYS, *RANDOM_KEYS)
@@ -130,7 +150,7 @@ def scenario_fields(model: type[BaseModel] = Scenario, prefix: str = "") -> list
 
 
 VALID_FIELDS: tuple[str, ...] = tuple(scenario_fields())
-VALID_AXES: tuple[str, ...] = (*VALID_FIELDS, *DERIVED_AXES)
+VALID_AXES: tuple[str, ...] = (*VALID_FIELDS, *DERIVED_AXES, SCENARIO_AXIS)
 
 
 @dataclass(frozen=True)
@@ -192,6 +212,9 @@ class SweepSpec:
         seed: seed of the random draws.
         path: the file it came from ("" for a dict).
         text_hash: sha256 of the spec and of the suite its base came from.
+        bases: with a ``base.scenario`` axis, the base of each of its scenarios (by name).
+        recipe_axes: the ``recipe.*`` axes (grids over the recipes' values).
+        formulations: the recipes the spec runs when the command line names none.
     """
 
     name: str
@@ -202,6 +225,9 @@ class SweepSpec:
     seed: int
     path: str = ""
     text_hash: str = ""
+    bases: dict[str, dict[str, Any]] = field(default_factory=dict)
+    recipe_axes: tuple[Axis, ...] = ()
+    formulations: tuple[str, ...] = ()
 
     @property
     def grid_size(self) -> int:
@@ -216,7 +242,33 @@ class SweepSpec:
     @property
     def swept_fields(self) -> tuple[str, ...]:
         """The fields the axes set (paired axes' fields; derived axes by their own name)."""
-        return tuple(dict.fromkeys(f for a in self.axes for f in a.fields))
+        return tuple(dict.fromkeys(f for a in (*self.axes, *self.recipe_axes) for f in a.fields))
+
+    def recipe_variants(self, recipes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Each recipe once per combination of the ``recipe.*`` axes (the recipes as they
+        are without such axes).
+
+        A variant is a copy of its recipe with the axes' values set at their dotted paths,
+        named ``<name>@<key>=<value>,...`` (the path's last key, or the whole path when two
+        axes end alike), and the values by axis name under ``_swept`` (a loader key, see
+        :data:`qpfinger.control.recipe.META_KEYS`). Its family validates it when it is built.
+        """
+        if not self.recipe_axes:
+            return list(recipes)
+        paths = [a.name[len(RECIPE_PREFIX) :] for a in self.recipe_axes]
+        leaves = [p.rsplit(".", 1)[-1] for p in paths]
+        labels = leaves if len(set(leaves)) == len(leaves) else paths
+        out: list[dict[str, Any]] = []
+        for r in recipes:
+            for combo in itertools.product(*(a.values for a in self.recipe_axes)):
+                v = json.loads(json.dumps(r))  # a deep copy of plain data
+                for path, value in zip(paths, combo, strict=True):
+                    _set(v, path, list(value) if isinstance(value, tuple) else value)
+                tag = ",".join(f"{k}={_label(x)}" for k, x in zip(labels, combo, strict=True))
+                v["name"] = f"{r['name']}@{tag}"
+                v["_swept"] = {a.name: x for a, x in zip(self.recipe_axes, combo, strict=True)}
+                out.append(v)
+        return out
 
     def expand(self, seed: int | None = None) -> list[SweepPoint]:
         """Every scenario of the sweep, validated.
@@ -243,7 +295,8 @@ class SweepSpec:
                 chosen.sort(key=lambda av: self.axes.index(av[0]))
                 i = len(points)
                 values = _assigned(chosen)
-                data = _apply(self.base, values)
+                base = self.bases[values[SCENARIO_AXIS]] if SCENARIO_AXIS in values else self.base
+                data = _apply(base, values)
                 data["name"] = f"{self.name}_{i:0{width}d}"
                 data["seed"] = int(data.get("seed", 0)) + offset
                 try:
@@ -259,6 +312,10 @@ class SweepSpec:
 
 def _short(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else repr(v)
+
+
+def _label(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def _assigned(chosen: list[tuple[Axis, Any]]) -> dict[str, Any]:
@@ -297,7 +354,7 @@ def _apply(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     """The base with the axis values set and the coupled fields derived from them."""
     data = json.loads(json.dumps(base))  # a deep copy of plain data
     for path, value in values.items():
-        if path not in DERIVED_AXES:
+        if path not in FIELDLESS_AXES:
             _set(data, path, list(value) if isinstance(value, tuple) else value)
     if "object.shape" in values and "object.size" not in values:
         _set(data, "object.size", list(NOMINAL_SIZE[str(values["object.shape"])]))
@@ -345,7 +402,7 @@ def _draw(axis: Axis, n: int, seed: int) -> list[Any]:
 
 
 # -- parsing ---------------------------------------------------------------------------------
-_TOP_KEYS = ("name", "description", "n", "seed", "base", "axes")
+_TOP_KEYS = ("name", "description", "n", "seed", "base", "axes", "formulations")
 
 
 def _flatten_axes(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -377,7 +434,10 @@ def _flatten_table(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def _unknown(where: str, name: str, valid: tuple[str, ...]) -> ConfigError:
-    return ConfigError(f"{where}: unknown axis {name!r}; valid axes: {', '.join(valid)}")
+    return ConfigError(
+        f"{where}: unknown axis {name!r}; valid axes: {', '.join(valid)}, "
+        f"{RECIPE_PREFIX}<a recipe's dotted path>"
+    )
 
 
 def _check_value(base: dict[str, Any], where: str, values: dict[str, Any]) -> None:
@@ -435,7 +495,7 @@ def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
             flat = [_flatten_table(v) for v in arg]
             fields = tuple(dict.fromkeys(k for t in flat for k in t))
             for k in fields:
-                if k not in VALID_AXES or k == "name":
+                if k not in VALID_AXES or k in ("name", SCENARIO_AXIS):
                     raise _unknown(here, k, VALID_AXES)
             for t in flat:
                 if set(t) != set(fields):
@@ -473,7 +533,11 @@ def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
     return Axis(name, kind, (lo, hi), (name,))
 
 
-def _base_from(data: Any, where: str, resolve_suite: Any) -> tuple[dict[str, Any], str]:
+def _base_from(
+    data: Any, where: str, resolve_suite: Any, names: list[str] | None = None
+) -> tuple[dict[str, Any], str, dict[str, dict[str, Any]]]:
+    """The base scenario's fields, the hash of its suite, and with a ``base.scenario`` axis
+    (``names``, its values) the base of each of those scenarios (the first is the base)."""
     if data is None:
         raise ConfigError(f"{where}: a sweep needs a [base] scenario (inline, or suite + scenario)")
     if not isinstance(data, dict):
@@ -482,21 +546,73 @@ def _base_from(data: Any, where: str, resolve_suite: Any) -> tuple[dict[str, Any
     suite_name = data.pop("suite", None)
     scenario_name = data.pop("scenario", None)
     suite_hash = ""
-    if (suite_name is None) != (scenario_name is None):
+    if names is not None:
+        if suite_name is None or scenario_name is not None:
+            raise ConfigError(
+                f"{where}: the axis {SCENARIO_AXIS!r} needs [base] suite = ... and no "
+                "[base] scenario (the axis names the scenarios)"
+            )
+    elif (suite_name is None) != (scenario_name is None):
         raise ConfigError(f"{where}: [base] takes both suite and scenario, or neither")
-    base: dict[str, Any] = {}
-    if suite_name is not None:
-        suite, suite_hash = resolve_suite(str(suite_name))
-        base = suite.get(str(scenario_name)).model_dump(mode="json")
-        base.pop("name", None)
     if "name" in data:
         raise ConfigError(f"{where}: [base] takes no name (scenarios are named <sweep>_<index>)")
-    base = _merge(base, data)
-    try:
-        Scenario.model_validate({**base, "name": "base"})
-    except ValidationError as exc:
-        raise _explain(exc, f"{where}, [base]") from None
-    return base, suite_hash
+    suite = None
+    if suite_name is not None:
+        suite, suite_hash = resolve_suite(str(suite_name))
+    bases: dict[str, dict[str, Any]] = {}
+    for sc_name in names if names is not None else [scenario_name]:
+        base: dict[str, Any] = {}
+        if suite is not None:
+            base = suite.get(str(sc_name)).model_dump(mode="json")
+            base.pop("name", None)
+        base = _merge(base, data)
+        try:
+            Scenario.model_validate({**base, "name": "base"})
+        except ValidationError as exc:
+            label = "[base]" if names is None else f"[base] on scenario {sc_name!r}"
+            raise _explain(exc, f"{where}, {label}") from None
+        bases[str(sc_name)] = base
+    first = next(iter(bases.values()))
+    return first, suite_hash, (bases if names is not None else {})
+
+
+def _scenario_names(raw: Any, where: str) -> list[str]:
+    here = f"{where}, axis {SCENARIO_AXIS!r}"
+    if (
+        not isinstance(raw, list)
+        or not raw
+        or not all(isinstance(x, str) for x in raw)
+        or len(set(raw)) != len(raw)
+    ):
+        raise ConfigError(f"{here}: give a list of distinct scenario names of the base's suite")
+    return list(raw)
+
+
+def _parse_recipe_axis(name: str, raw: Any, where: str) -> Axis:
+    here = f"{where}, axis {name!r}"
+    path = name[len(RECIPE_PREFIX) :]
+    if not path or any(not k for k in path.split(".")):
+        raise ConfigError(
+            f"{here}: name a recipe value by its dotted path, e.g. recipe.gains.default.k_s"
+        )
+    if isinstance(raw, dict) and set(raw) == {"linspace"}:
+        arg = raw["linspace"]
+        if (
+            not isinstance(arg, list)
+            or len(arg) != 3
+            or not all(isinstance(x, int | float) for x in arg)
+            or int(arg[2]) != arg[2]
+            or arg[2] < 1
+        ):
+            raise ConfigError(f"{here}: linspace takes [lo, hi, count] with count >= 1")
+        raw = [float(x) for x in np.linspace(arg[0], arg[1], int(arg[2]))]
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(
+            f"{here}: a recipe axis is a grid: a non-empty list or {{ linspace = [lo, hi, n] }}"
+        )
+    if not all(isinstance(v, int | float | str | bool) for v in raw) or len(set(raw)) != len(raw):
+        raise ConfigError(f"{here}: a recipe axis takes distinct numbers, strings or booleans")
+    return Axis(name, "grid", tuple(raw), (name,))
 
 
 def _load_suite_hashed(name: str) -> tuple[Any, str]:
@@ -533,11 +649,20 @@ def parse_sweep(
     sweep_name = str(data.get("name", name))
     if not sweep_name or len(sweep_name) > 60:
         raise ConfigError(f"{where}: name must be 1-60 characters")
-    base, suite_hash = _base_from(data.get("base"), where, _load_suite_hashed)
     raw_axes = data.get("axes")
     if not isinstance(raw_axes, dict) or not raw_axes:
         raise ConfigError(f"{where}: a sweep needs an [axes] table with at least one axis")
-    axes = tuple(_parse_axis(k, v, base, where) for k, v in _flatten_axes(raw_axes).items())
+    flat = _flatten_axes(raw_axes)
+    names = _scenario_names(flat[SCENARIO_AXIS], where) if SCENARIO_AXIS in flat else None
+    base, suite_hash, bases = _base_from(data.get("base"), where, _load_suite_hashed, names)
+    recipe_axes = tuple(
+        _parse_recipe_axis(k, v, where) for k, v in flat.items() if k.startswith(RECIPE_PREFIX)
+    )
+    axes = tuple(
+        Axis(k, "grid", tuple(v), (k,)) if k == SCENARIO_AXIS else _parse_axis(k, v, base, where)
+        for k, v in flat.items()
+        if not k.startswith(RECIPE_PREFIX)
+    )
     seen: dict[str, str] = {}
     for a in axes:
         for f in a.fields:
@@ -557,6 +682,11 @@ def parse_sweep(
     seed = data.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError(f"{where}: seed must be a whole number >= 0, got {seed!r}")
+    forms = data.get("formulations", [])
+    if not isinstance(forms, list) or not all(isinstance(f, str) and f for f in forms):
+        raise ConfigError(
+            f"{where}: formulations must be a list of recipe names or paths, got {forms!r}"
+        )
     digest = hashlib.sha256((text + suite_hash).encode()).hexdigest()
     return SweepSpec(
         name=sweep_name,
@@ -567,6 +697,9 @@ def parse_sweep(
         seed=seed,
         path=path,
         text_hash=digest,
+        bases=bases,
+        recipe_axes=recipe_axes,
+        formulations=tuple(forms),
     )
 
 
