@@ -90,6 +90,17 @@ class PaperController(Controller):
                 f"{', '.join(sorted(allowed))}"
             )
         raw = recipe.get("gains", {})
+        if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+            raise ConfigError(
+                "gains of the paper_proportional recipe must be tables [gains.default] and "
+                f"[gains.<finger>]; got {raw!r}"
+            )
+        bad_tables = set(raw) - {"default", *FINGERS}
+        if bad_tables:
+            raise ConfigError(
+                f"unknown gain tables {sorted(bad_tables)} in paper_proportional recipe; "
+                f"valid: default, {', '.join(FINGERS)}"
+            )
         default = raw.get("default", {})
         gains = {}
         for f in FINGERS:

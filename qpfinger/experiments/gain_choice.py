@@ -10,8 +10,9 @@ finger's FEASIBLE episodes (targets inside the friction cone) of each recipe var
 3. then the smallest median theta_meas_final [rad] (what the controller sees);
 4. then the fewest y switches per second (median ``y_switch_rate_hz``), then the name.
 
-``python -m qpfinger.experiments.gain_choice DIR`` prints each finger's choice from a sweep
-folder's table, with the recipe table of gains it sets (``[gains.<finger>]``).
+``python -m qpfinger.experiments.gain_choice DIR [DIR ...]`` prints each finger's choice from
+sweep folders' tables (their variants compete), with the recipe table of the gains it sets
+(``[gains.<finger>]``, the swept ones).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from qpfinger.experiments.metrics import SLIP_DISTANCE_MM, SUCCESS_FORCE_ERROR
@@ -62,7 +64,7 @@ class VariantScore:
         )
 
 
-def _median(xs: Sequence[float]) -> float:
+def _median(xs: Sequence[float | None]) -> float:
     vals = sorted(x for x in xs if x is not None and math.isfinite(x))
     if not vals:
         return math.inf
@@ -134,13 +136,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="python -m qpfinger.experiments.gain_choice",
         description="Choose per-finger gains from a sweep over recipe values.",
     )
-    parser.add_argument("table", help="a sweep folder, or its results.parquet / results.csv")
+    parser.add_argument(
+        "tables", nargs="+", help="sweep folders, or their results.parquet / results.csv"
+    )
     parser.add_argument("--top", type=int, default=3, help="variants shown per finger")
     args = parser.parse_args(argv)
-    from pathlib import Path
-
-    frame, _ = read_table(Path(args.table))
-    rows = frame.to_dict("records")
+    rows: list[dict[str, Any]] = []
+    for table in args.tables:  # variants of several sweeps compete (their names differ)
+        frame, _ = read_table(Path(table))
+        rows += frame.to_dict("records")
     for finger, scores in score_variants(rows).items():
         print(f"{finger}:")
         for s in scores[: args.top]:
