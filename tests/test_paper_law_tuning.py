@@ -116,7 +116,7 @@ def test_bad_scenario_and_recipe_axes_are_one_clear_error(
 def test_an_unknown_scenario_names_the_valid_ones() -> None:
     with pytest.raises(UnknownNameError, match="index_flat_pad"):
         _spec({"base.scenario": ["index_flat_pads"]})
-    with pytest.raises(ConfigError, match="recipe.<a recipe's dotted path>"):
+    with pytest.raises(ConfigError, match=r"recipe\.<a recipe's dotted path>"):
         _spec({"target.angel": [0.1]})
     with pytest.raises(ConfigError, match="formulations must be a list"):
         _spec({"target.angle": [0.1]}, formulations="paper_proportional")
@@ -301,7 +301,7 @@ def _row(form: str, finger: str, **kw: Any) -> dict[str, Any]:
     return row
 
 
-def test_gains_are_chosen_by_success_then_held_contact_then_angle() -> None:
+def test_gains_are_chosen_without_losses_then_by_success_then_held_contact_then_angle() -> None:
     from qpfinger.experiments.gain_choice import gains_table, score_variants
 
     rows = [
@@ -318,14 +318,18 @@ def test_gains_are_chosen_by_success_then_held_contact_then_angle() -> None:
         _row("d", "index", theta_meas_final_rad=0.5, slip_distance_mm=2.0),
         _row("d", "index", feasible=False, success=True),
         _row("d", "index", error="EpisodeError: boom", success=True),
+        # e: two successes, but the contact lost once: after every variant without a loss
+        _row("e", "index", success=True, theta_meas_final_rad=0.01),
+        _row("e", "index", success=True, contact_losses=1),
         _row("a", "thumb", reached_direction_phase=False, theta_meas_final_rad=float("nan")),
         _row("b", "thumb", y_switch_rate_hz=50.0),
         _row("c", "thumb", y_switch_rate_hz=5.0),
     ]
     scores = score_variants(rows)
-    assert [s.formulation for s in scores["index"]] == ["d", "c", "b", "a"]
+    assert [s.formulation for s in scores["index"]] == ["d", "c", "b", "a", "e"]
     d = scores["index"][0]
-    assert (d.episodes, d.successes, d.held) == (2, 1, 1)
+    assert (d.episodes, d.losses, d.successes, d.held) == (2, 0, 1, 1)
+    assert scores["index"][-1].losses == 1
     assert [s.formulation for s in scores["thumb"]] == ["c", "b", "a"]  # then fewer switches
     assert scores["thumb"][-1].theta_meas_median == float("inf")
     assert gains_table("index", scores["index"][1]) == "[gains.index]\nk_s = 0.7"

@@ -3,12 +3,15 @@
 The rule (docs/controllers.md, "The paper's law at its best"), per finger, over the
 finger's FEASIBLE episodes (targets inside the friction cone) of each recipe variant:
 
-1. the most successes (the suite's own criterion, the same for every formulation);
-2. then the most episodes that hold the contact as a success must: the direction phase
+1. no contact loss in any of them before any loss (the paper's own bound on K_theta: "high
+   enough to allow for rotation around the contact point and low enough to prevent contact
+   loss");
+2. then the most successes (the suite's own criterion, the same for every formulation);
+3. then the most episodes that hold the contact as a success must: the direction phase
    reached, no contact loss, at most ``SLIP_DISTANCE_MM`` slid, the normal force within
    ``SUCCESS_FORCE_ERROR`` of its target (everything but the angle);
-3. then the smallest median theta_meas_final [rad] (what the controller sees);
-4. then the fewest y switches per second (median ``y_switch_rate_hz``), then the name.
+4. then the smallest median theta_meas_final [rad] (what the controller sees);
+5. then the fewest y switches per second (median ``y_switch_rate_hz``), then the name.
 
 ``python -m qpfinger.experiments.gain_choice DIR [DIR ...]`` prints each finger's choice from
 sweep folders' tables (their variants compete), with the recipe table of the gains it sets
@@ -37,6 +40,7 @@ class VariantScore:
         formulation: the variant's name.
         finger: the finger.
         episodes: its feasible episodes.
+        losses: contact losses over them.
         successes: how many succeeded.
         held: how many held the contact (rule 2).
         theta_meas_median: median theta_meas_final [rad] (inf when none reached the phase).
@@ -47,6 +51,7 @@ class VariantScore:
     formulation: str
     finger: str
     episodes: int
+    losses: int
     successes: int
     held: int
     theta_meas_median: float
@@ -56,6 +61,7 @@ class VariantScore:
     def key(self) -> tuple[Any, ...]:
         """The sort key of the rule (the best first)."""
         return (
+            self.losses > 0,
             -self.successes,
             -self.held,
             self.theta_meas_median,
@@ -107,6 +113,7 @@ def score_variants(rows: Sequence[dict[str, Any]]) -> dict[str, list[VariantScor
                 formulation=form,
                 finger=finger,
                 episodes=len(rs),
+                losses=int(sum(int(r.get("contact_losses") or 0) for r in rs)),
                 successes=sum(bool(r.get("success")) for r in rs),
                 held=sum(_held(r) for r in rs),
                 theta_meas_median=_median([r.get("theta_meas_final_rad") for r in rs]),
@@ -149,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{finger}:")
         for s in scores[: args.top]:
             print(
-                f"  {s.formulation}: {s.successes}/{s.episodes} successes, {s.held} held, "
+                f"  {s.formulation}: {s.losses} contact losses, {s.successes}/{s.episodes} "
+                f"successes, {s.held} held, "
                 f"median theta_meas_final {s.theta_meas_median:.3f} rad, "
                 f"y {s.y_switch_median:.1f} switches/s"
             )

@@ -2,11 +2,12 @@
 (``formulations/paper_proportional_tuned.toml``) against its golden metrics
 (``golden_paper_tuned.json``).
 
-The tolerances are each smaller than the value they guard, and wider than what the closed
-loop's arithmetic moves them: rerun with the start's flexion moved by 1e-9 rad (a
-different rounding of the same episode, as another CPU's floating-point path gives), the
-metrics moved by at most a third of these bounds (``GOLDEN_SPREAD`` in the golden file, the
-largest change over five such reruns).
+The tolerances are each smaller than the value they guard, and far wider than what the closed
+loop's arithmetic moves them: rerun with the start's flexion moved by 1e-9 rad (a different
+rounding of the same episode, as another CPU's floating-point path gives), the metrics moved
+by less than 1e-8 over five reruns, and y switched as often (``spread`` and
+``reruns_y_switch_rate_hz`` in the golden file; the test checks that each tolerance is at
+least three times that spread).
 
 Regenerate after an intended change of behaviour with
 ``python tests/regression/test_regression_paper_tuned.py`` and explain it in the CHANGELOG.
@@ -29,9 +30,9 @@ RECIPE = "paper_proportional_tuned"
 TOLERANCES = {  # metric: absolute tolerance (each below the golden value it guards)
     "theta_meas_final_rad": 0.02,
     "theta_true_final_rad": 0.02,
-    "theta_meas_swing_rad": 0.02,
+    "theta_meas_swing_rad": 0.005,
     "normal_force_rel_error": 0.03,
-    "slip_distance_mm": 0.05,
+    "slip_distance_mm": 0.01,
     "friction_ratio_max": 0.05,
 }
 EXACT = ("success", "reached_direction_phase", "contact_losses", "solver_failures")
@@ -59,20 +60,20 @@ def test_the_tuned_paper_law_matches_its_golden_metrics() -> None:
     for name in EXACT:
         assert e[name] == g[name], (name, e[name], g[name])
     for name, tol in TOLERANCES.items():
-        assert tol < abs(g[name]) or name == "slip_distance_mm", (name, "tolerance >= value")
+        assert tol < abs(g[name]), (name, "tolerance >= value")
         assert abs(e[name] - g[name]) <= tol, (name, e[name], g[name], tol)
         assert golden["spread"][name] * 3.0 <= tol, (name, "tolerance within the spread")
-    # the behaviour the golden values stand for (docs/controllers.md)
-    assert e["y_switch_rate_hz"] == pytest.approx(g["y_switch_rate_hz"], abs=5.0)
+    # the behaviour the golden values stand for (docs/controllers.md): on this flat pad the
+    # tuned law decays and stalls (y switches twice in the phase; one switch more or less)
+    assert abs(e["y_switch_rate_hz"] - g["y_switch_rate_hz"]) <= 0.5, e["y_switch_rate_hz"]
+    assert g["y_switch_rate_hz"] > 0.5
 
 
 def main() -> None:
     """Write the golden file: the episode, and the spread of five perturbed reruns."""
     base = _episode()
     runs = [_episode(k * 1e-9) for k in (1, 2, 3, -1, -2)]
-    spread = {
-        name: float(max(abs(r[name] - base[name]) for r in runs)) for name in TOLERANCES
-    }
+    spread = {name: float(max(abs(r[name] - base[name]) for r in runs)) for name in TOLERANCES}
     for name in EXACT:
         if any(r[name] != base[name] for r in runs):
             raise SystemExit(f"{name} differs between reruns: not a golden value")
