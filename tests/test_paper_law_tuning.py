@@ -301,7 +301,7 @@ def _row(form: str, finger: str, **kw: Any) -> dict[str, Any]:
     return row
 
 
-def test_gains_are_chosen_without_losses_then_by_success_then_held_contact_then_angle() -> None:
+def test_gains_are_chosen_by_held_contacts_then_success_then_angle() -> None:
     from qpfinger.experiments.gain_choice import gains_table, score_variants
 
     rows = [
@@ -313,12 +313,12 @@ def test_gains_are_chosen_without_losses_then_by_success_then_held_contact_then_
         _row("b", "index"),
         _row("c", "index", theta_meas_final_rad=0.15, **{"recipe.gains.default.k_s": 0.7}),
         _row("c", "index", theta_meas_final_rad=0.15, **{"recipe.gains.default.k_s": 0.7}),
-        # d: one success beats everything; its infeasible and crashed rows do not count
+        # d: one success, one slip: holds one; its infeasible and crashed rows do not count
         _row("d", "index", success=True, theta_meas_final_rad=0.04),
         _row("d", "index", theta_meas_final_rad=0.5, slip_distance_mm=2.0),
         _row("d", "index", feasible=False, success=True),
         _row("d", "index", error="EpisodeError: boom", success=True),
-        # e: two successes, but the contact lost once: after every variant without a loss
+        # e: two successes, one of them with a contact loss: holds one, before d
         _row("e", "index", success=True, theta_meas_final_rad=0.01),
         _row("e", "index", success=True, contact_losses=1),
         _row("a", "thumb", reached_direction_phase=False, theta_meas_final_rad=float("nan")),
@@ -326,10 +326,10 @@ def test_gains_are_chosen_without_losses_then_by_success_then_held_contact_then_
         _row("c", "thumb", y_switch_rate_hz=5.0),
     ]
     scores = score_variants(rows)
-    assert [s.formulation for s in scores["index"]] == ["d", "c", "b", "a", "e"]
-    d = scores["index"][0]
+    assert [s.formulation for s in scores["index"]] == ["c", "b", "e", "d", "a"]
+    d = scores["index"][3]
     assert (d.episodes, d.losses, d.successes, d.held) == (2, 0, 1, 1)
-    assert scores["index"][-1].losses == 1
+    assert scores["index"][2].losses == 1
     assert [s.formulation for s in scores["thumb"]] == ["c", "b", "a"]  # then fewer switches
     assert scores["thumb"][-1].theta_meas_median == float("inf")
-    assert gains_table("index", scores["index"][1]) == "[gains.index]\nk_s = 0.7"
+    assert gains_table("index", scores["index"][0]) == "[gains.index]\nk_s = 0.7"

@@ -3,15 +3,14 @@
 The rule (docs/controllers.md, "The paper's law at its best"), per finger, over the
 finger's FEASIBLE episodes (targets inside the friction cone) of each recipe variant:
 
-1. no contact loss in any of them before any loss (the paper's own bound on K_theta: "high
-   enough to allow for rotation around the contact point and low enough to prevent contact
-   loss");
+1. the most episodes that hold the contact as a success must: the direction phase reached,
+   no contact loss, at most ``SLIP_DISTANCE_MM`` slid, the normal force within
+   ``SUCCESS_FORCE_ERROR`` of its target (everything a success needs but the angle; the
+   paper's own bound on K_theta: "high enough to allow for rotation around the contact point
+   and low enough to prevent contact loss");
 2. then the most successes (the suite's own criterion, the same for every formulation);
-3. then the most episodes that hold the contact as a success must: the direction phase
-   reached, no contact loss, at most ``SLIP_DISTANCE_MM`` slid, the normal force within
-   ``SUCCESS_FORCE_ERROR`` of its target (everything but the angle);
-4. then the smallest median theta_meas_final [rad] (what the controller sees);
-5. then the fewest y switches per second (median ``y_switch_rate_hz``), then the name.
+3. then the smallest median theta_meas_final [rad] (what the controller sees);
+4. then the fewest y switches per second (median ``y_switch_rate_hz``), then the name.
 
 ``python -m qpfinger.experiments.gain_choice DIR [DIR ...]`` prints each finger's choice from
 sweep folders' tables (their variants compete), with the recipe table of the gains it sets
@@ -61,9 +60,8 @@ class VariantScore:
     def key(self) -> tuple[Any, ...]:
         """The sort key of the rule (the best first)."""
         return (
-            self.losses > 0,
-            -self.successes,
             -self.held,
+            -self.successes,
             self.theta_meas_median,
             self.y_switch_median,
             self.formulation,

@@ -64,7 +64,8 @@ def test_the_tuned_paper_law_matches_its_golden_metrics() -> None:
         assert abs(e[name] - g[name]) <= tol, (name, e[name], g[name], tol)
         assert golden["spread"][name] * 3.0 <= tol, (name, "tolerance within the spread")
     # the behaviour the golden values stand for (docs/controllers.md): on this flat pad the
-    # tuned law decays and stalls (y switches twice in the phase; one switch more or less)
+    # tuned law reaches its target with y switching about 8 times in the phase (one switch
+    # more or less: 0.37 Hz)
     assert abs(e["y_switch_rate_hz"] - g["y_switch_rate_hz"]) <= 0.5, e["y_switch_rate_hz"]
     assert g["y_switch_rate_hz"] > 0.5
 
