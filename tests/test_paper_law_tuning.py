@@ -333,3 +333,12 @@ def test_gains_are_chosen_by_held_contacts_then_success_then_angle() -> None:
     assert [s.formulation for s in scores["thumb"]] == ["c", "b", "a"]  # then fewer switches
     assert scores["thumb"][-1].theta_meas_median == float("inf")
     assert gains_table("index", scores["index"][0]) == "[gains.index]\nk_s = 0.7"
+
+
+def test_gain_tables_name_a_finger_or_the_default() -> None:
+    recipe = load_recipe("paper_proportional")
+    bad = {**recipe, "gains": {**recipe["gains"], "pinky": {"k_s": 1.0}}}
+    with pytest.raises(ConfigError, match=r"unknown gain tables \['pinky'\].*valid: default, "):
+        build_controller(bad)
+    with pytest.raises(ConfigError, match=r"must be tables \[gains.default\]"):
+        build_controller({**recipe, "gains": {"default": 1.0}})
