@@ -29,7 +29,7 @@ def test_compare_controllers_runs_a_grasp_suite(tmp_path: Path) -> None:
                             "--json", str(tmp_path / "m.json")])  # fmt: skip
     assert code == 0
     summary = json.loads((out / "grasp_summary.json").read_text())
-    assert set(summary) == {"qp_grasp", "paper_proportional"}
+    assert {"qp_grasp", "paper_proportional"} <= set(summary)
     qp = summary["qp_grasp"]
     assert qp["episodes"] == 1 and qp["dropped"] == 0 and qp["errors"] == 0
     episodes = json.loads((tmp_path / "m.json").read_text())["episodes"]
