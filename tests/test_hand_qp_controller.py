@@ -40,8 +40,7 @@ def pinch() -> tuple[HandQPController, dict[str, Observation], ObjectState]:
 
 def _within_limits(taus: dict[str, np.ndarray], obs: dict[str, Observation]) -> bool:
     return all(
-        np.isfinite(t).all() and (np.abs(t) <= obs[f].limits.tau_max).all()
-        for f, t in taus.items()
+        np.isfinite(t).all() and (np.abs(t) <= obs[f].limits.tau_max).all() for f, t in taus.items()
     )
 
 
