@@ -38,3 +38,7 @@ def test_compare_controllers_runs_a_grasp_suite(tmp_path: Path) -> None:
     assert [c["finger"] for c in grasp["contacts"]] == ["thumb", "index"]
     report = (out / "report.md").read_text()
     assert "| short_pinch | qp_grasp |" in report and "| thumb |" in report
+    # the picture of the grasp, with a force arrow per contact
+    assert "![short_pinch qp_grasp](figures/short_pinch__qp_grasp.png)" in report
+    png = out / "figures" / "short_pinch__qp_grasp.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

@@ -5,8 +5,10 @@ side, with a per-contact table.
 formulations are the grasp recipes (``controller = "qp_grasp"``: one QP for the whole hand)
 and the one-finger recipes run on each finger independently (the per-finger baseline; by
 default the paper's law). The run folder gets ``grasp_episodes.json`` (every episode's
-:class:`~qpfinger.experiments.grasp_metrics.GraspMetrics`), ``grasp_summary.json`` and
-``report.md`` (a summary table per formulation and a per-contact table per episode).
+:class:`~qpfinger.experiments.grasp_metrics.GraspMetrics`), ``grasp_summary.json``,
+``figures/`` (the picture of every grasp with a force arrow per contact,
+:mod:`qpfinger.experiments.grasp_plot`) and ``report.md`` (a summary table per formulation,
+the pictures and a per-contact table per episode).
 """
 
 from __future__ import annotations
@@ -29,9 +31,13 @@ def run_grasp_comparison(
     suites: Sequence[GraspSuite],
     formulations: Sequence[str | Path],
     on_episode: Callable[[dict[str, Any]], None] | None = None,
+    figures: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Every formulation on every scenario; one row (the metrics as plain data, with
-    ``formulation``, ``suite`` and, for an episode that could not run, ``error``) each."""
+    ``formulation``, ``suite``, ``figure`` (the picture of the grasp, with ``figures``) and,
+    for an episode that could not run, ``error``) each."""
+    from qpfinger.experiments.grasp_plot import grasp_figure
+
     hand = HandModel.load()
     rows = []
     for suite in suites:
@@ -42,7 +48,12 @@ def run_grasp_comparison(
                 controller = build_grasp_controller(recipe, sc.fingers)
                 row: dict[str, Any] = {"suite": suite.name, "formulation": name}
                 try:
-                    row.update(grasp_metrics(run_grasp_episode(sc, controller, hand)).as_dict())
+                    log = run_grasp_episode(sc, controller, hand)
+                    row.update(grasp_metrics(log).as_dict())
+                    if figures is not None:
+                        png = figures / f"{sc.name}__{name}.png"
+                        grasp_figure(log, png, f"{sc.name}: {name}")
+                        row["figure"] = str(png.relative_to(figures.parent))
                 except Exception as exc:  # one bad episode does not stop the comparison
                     row.update({"scenario": sc.name, "error": f"{type(exc).__name__}: {exc}",
                                 "success": False})  # fmt: skip
@@ -97,6 +108,10 @@ def grasp_report(rows: Sequence[dict[str, Any]], summary: dict[str, dict[str, An
             f"{s['contacts_reached']}/{s['contacts']} | {_f(s['theta_meas_final_median'])} | "
             f"{_f(s['theta_true_final_median'])} |"
         )
+    pictures = [r for r in rows if "figure" in r]
+    if pictures:
+        lines += ["", "## The grasps (true force solid, measured dashed, planned dotted)", ""]
+        lines += [f"![{r['scenario']} {r['formulation']}]({r['figure']})" for r in pictures]
     lines += ["", "## Contacts", "", "| scenario | formulation | success | finger | feasible | "
               "balanceable | theta_meas | theta_true | slip mm | normal-force error N |",
               "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip

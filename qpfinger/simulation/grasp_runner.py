@@ -72,7 +72,8 @@ class GraspEpisodeLog:
             (angles [rad] to the contact's feasible target; forces [N], the measured one in
             newtons only when the sensor is calibrated; distance slid [m]), and per contact
             the (T, 3) vectors ``f_meas``, ``f_true``, ``force_qp`` (the force the hand QP
-            planned; NaN for other controllers) and ``reference`` (the feasible target).
+            planned; NaN for other controllers), ``reference`` (the feasible target) and
+            ``p_contact`` (the estimated contact point [m]).
         meta: scenario, controller, fingers, targets and their feasibility, counts, faults.
     """
 
@@ -283,6 +284,7 @@ def run_grasp_episode(
             put(f"force_qp:{f}", np.asarray(f_qp, dtype=float) if f_qp is not None
                 else np.full(3, math.nan))  # fmt: skip
             put(f"f_meas:{f}", np.asarray(f_meas, dtype=float))
+            put(f"p_contact:{f}", observations[f].kinematics.p_point.copy())
             put(f"f_true:{f}", f_true)
             put(f"reference:{f}", ref if ref is not None else np.full(3, math.nan))
             put(f"theta_meas:{f}", angle_between(f_meas, ref) if ref is not None else math.nan)
