@@ -70,6 +70,12 @@ class CalibrationError(QPFingerError, ValueError):
     degenerate force directions or magnitudes)."""
 
 
+class HardwareError(QPFingerError):
+    """The hand or a sensor cannot be used: a CAN interface or channel that does not exist, a
+    hand that does not answer, a Xela server that does not answer or speaks another version,
+    a mapping file that does not fit the server's sensor."""
+
+
 class EpisodeError(QPFingerError):
     """An episode could not be run (bad scenario/controller pairing, simulator failure)."""
 
