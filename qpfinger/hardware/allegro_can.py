@@ -89,9 +89,9 @@ def torques_to_pwm(tau: FloatArray, settings: AllegroSettings) -> FloatArray:
     """PWM counts (int64, 16) of joint torques [N m]: scaled, clipped at the caps, truncated
     toward zero as the public driver's ``(short)`` cast does."""
     cap = np.asarray(settings.pwm_max, dtype=float)
-    return np.trunc(np.clip(np.asarray(tau, dtype=float) * settings.torque_to_pwm, -cap, cap)).astype(
-        np.int64
-    )
+    return np.trunc(
+        np.clip(np.asarray(tau, dtype=float) * settings.torque_to_pwm, -cap, cap)
+    ).astype(np.int64)
 
 
 def open_bus(interface: str, channel: str, **kwargs: Any) -> Any:
@@ -101,9 +101,7 @@ def open_bus(interface: str, channel: str, **kwargs: Any) -> Any:
 
     valid = sorted(can.interfaces.VALID_INTERFACES)
     if interface not in valid:
-        raise HardwareError(
-            f"unknown CAN interface {interface!r}; valid: {', '.join(valid)}"
-        )
+        raise HardwareError(f"unknown CAN interface {interface!r}; valid: {', '.join(valid)}")
     try:
         return can.Bus(interface=interface, channel=channel, bitrate=ap.BITRATE, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
@@ -151,6 +149,7 @@ class AllegroCAN:
         self._t_prev = 0.0
         self._v = np.zeros(16)
         self._cycles_since_temp = 0
+        self._pending: JointState | None = None
         self._closed = False
 
     # -- low level ------------------------------------------------------------------------
@@ -165,7 +164,9 @@ class AllegroCAN:
         try:
             self.bus.send(msg, timeout=0.01)
         except can.CanError as exc:
-            raise HardwareError(f"CAN send failed ({exc}); is the hand powered and the bus up?") from exc
+            raise HardwareError(
+                f"CAN send failed ({exc}); is the hand powered and the bus up?"
+            ) from exc
 
     def _count_unknown(self, reason: str) -> None:
         self.counts["unknown_frames"] += 1
@@ -266,10 +267,30 @@ class AllegroCAN:
         self.send(ap.system_on(did))
         return info
 
+    def first_state(self, timeout: float = 1.0) -> JointState:
+        """Wait for the first complete cycle after :meth:`start` (kept for the next
+        :meth:`read_state`).
+
+        Raises:
+            HardwareError: no complete position set within ``timeout`` [s].
+        """
+        st = self.read_state(timeout)
+        if st is None:
+            raise HardwareError(
+                f"the Allegro hand sent no joint positions within {timeout:g} s after "
+                f"SET_PERIOD {{{self.settings.period_ms}, 0, 0}} (firmware without the "
+                "position broadcast?)"
+            )
+        self._pending = st
+        return st
+
     def read_state(self, timeout: float) -> JointState | None:
         """The joint state of the next complete cycle (all four FINGER_POSE frames), or None
         when it has not arrived within ``timeout`` [s]. Other frames are accounted on the way
         (:meth:`handle`)."""
+        if self._pending is not None:
+            st, self._pending = self._pending, None
+            return st
         end = time.monotonic() + timeout
         while len(self._cycle.counts) < 4:
             left = end - time.monotonic()

@@ -228,7 +228,9 @@ def split_id(arbitration_id: int) -> tuple[int, int]:
 
 def _finger(finger: int) -> int:
     if not 0 <= finger < N_FINGERS:
-        raise InputError(f"Allegro finger index must be 0-3 (index, middle, ring, thumb), got {finger}")
+        raise InputError(
+            f"Allegro finger index must be 0-3 (index, middle, ring, thumb), got {finger}"
+        )
     return finger
 
 
@@ -306,9 +308,7 @@ def request(cmd: Cmd, index: int = 0, device_id: int = 0) -> CanFrame:
 def finger_pose(finger: int, counts: object, device_id: int = 0) -> CanFrame:
     """FINGER_POSE reply of ``finger``: 4 int16 position counts, little-endian."""
     vals = _int16x4("FINGER_POSE counts", counts)
-    return CanFrame(
-        can_id(Cmd.FINGER_POSE + _finger(finger), device_id), struct.pack("<4h", *vals)
-    )
+    return CanFrame(can_id(Cmd.FINGER_POSE + _finger(finger), device_id), struct.pack("<4h", *vals))
 
 
 def position_counts(q: FloatArray) -> FloatArray:

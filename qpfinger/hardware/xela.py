@@ -97,14 +97,16 @@ class XelaClient:
         from websockets.sync.client import connect
 
         return connect(self.url, open_timeout=self.open_timeout, close_timeout=0.2,
-                       max_size=2**22)  # fmt: skip
+                       max_size=2**22, legacy=True)  # fmt: skip
 
     def _handshake(self, ws: Any) -> XelaWelcome:
         end = time.monotonic() + self.open_timeout
         while True:
             left = end - time.monotonic()
             if left <= 0:
-                raise HardwareError(f"Xela server {self.url} sent no welcome within {self.open_timeout:g} s")
+                raise HardwareError(
+                    f"Xela server {self.url} sent no welcome within {self.open_timeout:g} s"
+                )
             m = self.parser.parse(ws.recv(timeout=left))
             if isinstance(m, XelaWelcome):
                 if m.family is None:
@@ -144,9 +146,13 @@ class XelaClient:
         except BaseException as exc:
             ws.close()
             if isinstance(exc, TimeoutError):
-                raise HardwareError(f"Xela server {self.url} sent nothing within {self.open_timeout:g} s") from None
+                raise HardwareError(
+                    f"Xela server {self.url} sent nothing within {self.open_timeout:g} s"
+                ) from None
             if type(exc).__module__.startswith("websockets"):
-                raise HardwareError(f"Xela server {self.url} closed the connection ({exc})") from None
+                raise HardwareError(
+                    f"Xela server {self.url} closed the connection ({exc})"
+                ) from None
             raise
         self._ws = ws
         self.connected = True

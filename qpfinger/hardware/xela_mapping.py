@@ -69,7 +69,9 @@ class XelaMapping:
         return data_path("urdf", "xela_allegro_mapping.toml")
 
     @classmethod
-    def load(cls, path: str | Path | None = None, n_taxels: dict[str, int] | None = None) -> XelaMapping:
+    def load(
+        cls, path: str | Path | None = None, n_taxels: dict[str, int] | None = None
+    ) -> XelaMapping:
         """Read and validate a mapping file (default: the shipped one).
 
         Args:
@@ -103,7 +105,9 @@ class XelaMapping:
             zero = float(d.get("zero", 0.0))
             tare = int(d.get("tare_frames", 0))
         except (KeyError, TypeError, ValueError) as exc:
-            raise bad(f"sensor, server_taxels, zero and tare_frames must be numbers ({exc})") from None
+            raise bad(
+                f"sensor, server_taxels, zero and tare_frames must be numbers ({exc})"
+            ) from None
         if total <= 0 or sensor < 1 or tare < 0:
             raise bad("server_taxels must be > 0, sensor >= 1, tare_frames >= 0")
         sign = np.asarray(d.get("axis_sign", [1, 1, 1]), dtype=float)
@@ -114,7 +118,9 @@ class XelaMapping:
             raise bad("models must be a list of sensor model names")
         fingers_in = d.get("fingers", {})
         if not isinstance(fingers_in, dict) or not fingers_in:
-            raise bad(f"needs a [fingers.<name>] table per fingertip; valid names: {', '.join(FINGERS)}")
+            raise bad(
+                f"needs a [fingers.<name>] table per fingertip; valid names: {', '.join(FINGERS)}"
+            )
         counts = n_taxels or dict.fromkeys(FINGERS, 30)
         fingers: dict[str, np.ndarray] = {}
         used: dict[int, str] = {}
@@ -122,8 +128,10 @@ class XelaMapping:
             if name not in FINGERS:
                 raise bad(f"unknown finger {name!r}; valid: {', '.join(FINGERS)}")
             n = counts.get(name, 30)
-            if not isinstance(spec, dict) or len(set(spec) & {"first", "taxels"}) != 1 or (
-                set(spec) - {"first", "taxels"}
+            if (
+                not isinstance(spec, dict)
+                or len(set(spec) & {"first", "taxels"}) != 1
+                or (set(spec) - {"first", "taxels"})
             ):
                 raise bad(f"fingers.{name} needs exactly one of 'first' or 'taxels'")
             if "first" in spec:
@@ -133,7 +141,9 @@ class XelaMapping:
                 if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
                     raise bad(f"fingers.{name}.taxels must be a list of integers")
             if idx.shape[0] != n:
-                raise bad(f"fingers.{name} maps {idx.shape[0]} taxels, the fingertip layout has {n}")
+                raise bad(
+                    f"fingers.{name} maps {idx.shape[0]} taxels, the fingertip layout has {n}"
+                )
             if idx.min() < 0 or idx.max() >= total:
                 raise bad(
                     f"fingers.{name} uses server taxel {int(idx.max() if idx.max() >= total else idx.min())}"

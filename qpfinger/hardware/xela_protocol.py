@@ -184,7 +184,9 @@ class XelaParser:
             cal = cal.reshape(taxels, 3)
         temp = s.get("temp")
         try:
-            temperature = float(np.mean(np.asarray(temp, dtype=float))) if temp is not None else math.nan
+            temperature = (
+                float(np.mean(np.asarray(temp, dtype=float))) if temp is not None else math.nan
+            )
         except (TypeError, ValueError):
             temperature = math.nan
         try:
@@ -202,9 +204,7 @@ def welcome_message(version: str) -> str:
     return json.dumps({"message": "Welcome", "type": "welcome", "version": version})
 
 
-def routine_message(
-    number: int, time_s: float, sensors: list[dict[str, Any]], version: str
-) -> str:
+def routine_message(number: int, time_s: float, sensors: list[dict[str, Any]], version: str) -> str:
     """A routine frame in the format of server ``version``.
 
     Args:
