@@ -124,12 +124,16 @@ class HardwareLoop:
         dry_run: read and estimate, send zero torques.
         before_tick: called before each tick (a lockstep simulation synchronises its tactile
             stream there).
+        read_timeout: how long one read waits for the joint state, in wall-clock seconds
+            (default: the watchdog's ``joint_timeout``; a lockstep simulation, whose clock is
+            not the wall clock, waits longer).
     """
 
     def __init__(
         self, loop: TickLoop, hand: HandTransport, tactile: TactileTransport | None,
         safety: SafetySettings, clock: Callable[[], float] = time.monotonic,
         dry_run: bool = False, before_tick: Callable[[], None] | None = None,
+        read_timeout: float | None = None,
     ) -> None:  # fmt: skip
         self.loop = loop
         self.hand = hand
@@ -138,6 +142,7 @@ class HardwareLoop:
         self.clock = clock
         self.dry_run = dry_run
         self.before_tick = before_tick
+        self.read_timeout = safety.joint_timeout if read_timeout is None else read_timeout
         self.report = HardwareRunReport()
         self.stop_requested = threading.Event()
 
@@ -148,7 +153,7 @@ class HardwareLoop:
     def _cycle(self, t_end: float, t_start: float, last: list[Any]) -> bool:
         """One cycle; False when the run is over."""
         s = self.safety
-        state = self.hand.read_state(s.settings.joint_timeout)
+        state = self.hand.read_state(self.read_timeout)
         now = float(self.clock())
         t_arrival = time.perf_counter()
         if state is not None:
@@ -157,6 +162,8 @@ class HardwareLoop:
         if self.hand.fault:
             s.stop(now, self.hand.fault)
         t = state.t if state is not None else now
+        if t >= t_end or self.stop_requested.is_set():
+            return False
         if self.tactile is not None:
             rec = self.tactile.last_received
             tactile_age = t - max(rec, t_start) if math.isfinite(rec) else t - t_start
@@ -177,7 +184,7 @@ class HardwareLoop:
         self.hand.send_torques(np.zeros(16) if self.dry_run else safe)
         if state is not None:
             s.deadline(t, time.perf_counter() - t_arrival)
-        return not (s.state == "off" or t >= t_end or self.stop_requested.is_set())
+        return s.state != "off"
 
     def run(self, duration: float | None = None) -> HardwareRunReport:
         """Run until ``duration`` [s] of the controller's clock has passed (None: until a stop)

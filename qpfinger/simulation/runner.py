@@ -80,24 +80,25 @@ class _Episode:
     feasible: bool | None = None
 
 
-def _setup(
-    scenario: Scenario, controller: Controller, hand: HandModel, stability: Any,
-    record_frames: bool,
-) -> _Episode:  # fmt: skip
-    """World, sensor, faults and the control loop of a scenario (reset for the episode)."""
+def scenario_loop(
+    scenario: Scenario, controller: Controller, hand: HandModel, setup: EpisodeSetup,
+    sensor: XelaSensor, stability: Any = None, compute_hook: Any = None,
+    record_frames: bool = False,
+) -> ControlLoop:  # fmt: skip
+    """The control loop of a scenario: the finger's perception chain (the scenario's
+    calibration mode for this sensor, the sensor's spec for its monitor), target and
+    controller, the other fingers held at ``setup.q_hold``. Every world of the scenario (the
+    MuJoCo runner, the hardware loop against the simulated devices) drives this loop."""
     if stability is None:
         from qpfinger.stability import StabilityClassifier
 
         stability = StabilityClassifier.default()
-    setup = build_episode(scenario, hand)
     finger = scenario.finger
     fs = hand.description.finger_slice(finger)
     layout = TaxelLayout.load(finger, description=hand.description)
-    sensor = XelaSensor(layout, sensor_settings(scenario))
     # the scenario's calibration mode: raw counts, the ideal sensor, a calibration fitted for
     # this sensor on the calibration rig (cached), or a calibration file
     estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
-    faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
     perception = PerceptionChain(
         finger, hand, estimator, stability, sensor.spec.monitor(),
         ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
@@ -108,10 +109,26 @@ def _setup(
     dt = setup.world.timestep
     control_every = max(1, round(1.0 / (scenario.control.control_hz * dt)))
     n_ticks = round(scenario.duration / dt) // control_every + 2
-    loop = ControlLoop(hand, [spec], setup.q_hold, compute_hook=faults,
+    return ControlLoop(hand, [spec], setup.q_hold, compute_hook=compute_hook,
                        record_frames=record_frames, capacity=n_ticks)  # fmt: skip
+
+
+def _setup(
+    scenario: Scenario, controller: Controller, hand: HandModel, stability: Any,
+    record_frames: bool,
+) -> _Episode:  # fmt: skip
+    """World, sensor, faults and the control loop of a scenario (reset for the episode)."""
+    setup = build_episode(scenario, hand)
+    layout = TaxelLayout.load(scenario.finger, description=hand.description)
+    sensor = XelaSensor(layout, sensor_settings(scenario))
+    faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
+    loop = scenario_loop(scenario, controller, hand, setup, sensor, stability, faults,
+                         record_frames)  # fmt: skip
     setup.world.reset(setup.q_start)
-    return _Episode(scenario, loop, setup, sensor, faults, spec.reference_friction,
+    dt = setup.world.timestep
+    control_every = max(1, round(1.0 / (scenario.control.control_hz * dt)))
+    n_ticks = round(scenario.duration / dt) // control_every + 2
+    return _Episode(scenario, loop, setup, sensor, faults, loop.finger(scenario.finger).reference_friction,
                     SeriesBuilder(GROUND_TRUTH_SERIES, n_ticks))  # fmt: skip
 
 
