@@ -99,6 +99,12 @@ def _register_bench(sub: argparse._SubParsersAction) -> None:
     register(sub)
 
 
+def _register_hardware(sub: argparse._SubParsersAction) -> None:
+    from qpfinger.experiments.hardware_cli import register
+
+    register(sub)
+
+
 _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_experiments,
     _register_tactile,
@@ -106,6 +112,7 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _register_sweep,
     _register_calibrate,
     _register_bench,
+    _register_hardware,
 ]
 
 

@@ -24,7 +24,7 @@ def test_identifiers_are_command_shifted_by_two_plus_device_id():
     assert ap.can_id(ap.Cmd.SET_TORQUE) == 0x180
     assert ap.can_id(ap.Cmd.FINGER_POSE + 3, device_id=2) == 0x08E
     assert ap.split_id(0x08E) == (0x23, 2)
-    with pytest.raises(InputError, match="0-3"):
+    with pytest.raises(InputError, match=r"0-3"):
         ap.can_id(ap.Cmd.SYSTEM_ON, device_id=4)
 
 
@@ -41,7 +41,7 @@ def test_set_period_three_ms_and_off():
     assert ap.decode(frame("204", "030000000000")) == ap.SetPeriod(3, 0, 0)
     # a firmware variant with the fourth (status) field
     assert ap.decode(frame("204", "0300000000000A00")) == ap.SetPeriod(3, 0, 0, 10)
-    with pytest.raises(InputError, match="0..65535"):
+    with pytest.raises(InputError, match=r"0\.\.65535"):
         ap.set_period(-1)
 
 

@@ -183,7 +183,7 @@ def test_client_refuses_another_version_a_silent_server_and_a_wrong_taxel_count(
     srv = FakeXelaServer(m, version="2.0.0")
     url = srv.start()
     try:
-        with pytest.raises(HardwareError, match="speaks version '2.0.0'; supported: 1.7.6"):
+        with pytest.raises(HardwareError, match=r"speaks version '2\.0\.0'; supported: 1\.7\.6"):
             XelaClient(url, m).connect()
     finally:
         srv.stop()

@@ -40,7 +40,7 @@ from qpfinger.hardware.loop import HardwareLoop, HardwareRunReport
 from qpfinger.hardware.safety import SafetySettings
 from qpfinger.hardware.xela import XelaClient
 from qpfinger.hardware.xela_mapping import XelaMapping
-from qpfinger.loop import ControlLoop, ControllerLog
+from qpfinger.loop import ControllerLog, ControlLoop
 from qpfinger.scenario.schema import Scenario
 from qpfinger.simulation.devices import FakeXelaServer, SimulatedAllegro
 from qpfinger.simulation.runner import run_episode, scenario_loop
@@ -94,12 +94,9 @@ def hardware_episode(
     server = FakeXelaServer(mapping, version=xela_version)
     url = server.start()
     channel = f"qpfinger-selftest-{next(_channels)}"
-    import can
-
     settings = AllegroSettings()
     device = SimulatedAllegro(
-        scenario, hand, can.Bus(interface="virtual", channel=channel), xela=server, mode=mode,
-        settings=settings,
+        scenario, hand, channel, xela=server, mode=mode, settings=settings,
     )  # fmt: skip
     ctrl = controller if controller is not None else build_controller(recipe)
     loop: ControlLoop = scenario_loop(scenario, ctrl, hand, device.setup, device.sensor)
@@ -178,7 +175,10 @@ def compare_episode(
         n = min(tau_d.shape[0], hw.pwm.shape[0])
         if n:
             row["max_torque_diff_pwm"] = float(np.max(np.abs(hw.pwm[:n, fs] - tau_d[:n])))
-        row["details"] = {"ticks_direct": int(tau_d.shape[0]), "cycles_hardware": int(hw.pwm.shape[0])}
+        row["details"] = {
+            "ticks_direct": int(tau_d.shape[0]),
+            "cycles_hardware": int(hw.pwm.shape[0]),
+        }
     else:
         row["details"] = {}
     row["details"].update(

@@ -162,7 +162,7 @@ class HardwareLoop:
         if self.hand.fault:
             s.stop(now, self.hand.fault)
         t = state.t if state is not None else now
-        if t >= t_end or self.stop_requested.is_set():
+        if t >= t_end - 1e-9 or self.stop_requested.is_set():
             return False
         if self.tactile is not None:
             rec = self.tactile.last_received

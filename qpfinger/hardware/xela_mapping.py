@@ -145,9 +145,10 @@ class XelaMapping:
                     f"fingers.{name} maps {idx.shape[0]} taxels, the fingertip layout has {n}"
                 )
             if idx.min() < 0 or idx.max() >= total:
+                worst = int(idx.max() if idx.max() >= total else idx.min())
                 raise bad(
-                    f"fingers.{name} uses server taxel {int(idx.max() if idx.max() >= total else idx.min())}"
-                    f", outside 0..{total - 1} (server_taxels = {total})"
+                    f"fingers.{name} uses server taxel {worst}, outside 0..{total - 1} "
+                    f"(server_taxels = {total})"
                 )
             for i in idx.tolist():
                 if i in used:

@@ -184,23 +184,28 @@ class SimulatedAllegro:
     Args:
         scenario: the scenario whose world it steps (object, start, sensor).
         hand: the hand model (geometry of the scenario's world).
-        bus: the device's own python-can bus (e.g. ``can.Bus(interface="virtual",
-            channel=...)``, the driver opening another on the same channel).
+        channel: the CAN channel the device listens on (the driver opens another bus on the
+            same channel).
         xela: the Xela server that streams the fingertip's frames (None: no tactile stream).
         mode: ``"lockstep"`` or ``"realtime"``.
         settings: the driver settings it mirrors (torque_to_pwm).
         identity: HAND_INFO / SERIAL answers.
+        interface: the python-can interface (``virtual``: in this process; ``udp_multicast``:
+            across processes).
     """
 
     def __init__(
-        self, scenario: Scenario, hand: HandModel, bus: Any, xela: FakeXelaServer | None = None,
+        self, scenario: Scenario, hand: HandModel, channel: str,
+        xela: FakeXelaServer | None = None,
         mode: Mode = "lockstep", settings: AllegroSettings | None = None,
-        identity: HandIdentity | None = None,
+        identity: HandIdentity | None = None, interface: str = "virtual",
     ) -> None:  # fmt: skip
+        import can
+
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"unknown device mode {mode!r}; valid: lockstep, realtime")
         self.scenario = scenario
-        self.bus = bus
+        self.bus = can.Bus(interface=interface, channel=channel)
         self.xela = xela
         self.mode = mode
         self.settings = settings or AllegroSettings()

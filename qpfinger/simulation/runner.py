@@ -128,7 +128,8 @@ def _setup(
     dt = setup.world.timestep
     control_every = max(1, round(1.0 / (scenario.control.control_hz * dt)))
     n_ticks = round(scenario.duration / dt) // control_every + 2
-    return _Episode(scenario, loop, setup, sensor, faults, loop.finger(scenario.finger).reference_friction,
+    mu_ref = loop.finger(scenario.finger).reference_friction
+    return _Episode(scenario, loop, setup, sensor, faults, mu_ref,
                     SeriesBuilder(GROUND_TRUTH_SERIES, n_ticks))  # fmt: skip
 
 
