@@ -72,6 +72,7 @@ def hardware_episode(
     safety: SafetySettings | None = None, inject: Callable[[SimulatedAllegro, FakeXelaServer,
                                                             HardwareLoop], None] | None = None,
     controller: Any = None, read_timeout: float | None = None,
+    settings: AllegroSettings | None = None,
 ) -> HardwareEpisode:  # fmt: skip
     """Run ``scenario`` with the recipe's controller through the hardware path.
 
@@ -88,13 +89,14 @@ def hardware_episode(
         controller: use this controller instead of the recipe's.
         read_timeout: the hardware loop's wall-clock wait for a joint state [s] (default: 2 s
             in lockstep, the watchdog's 10 ms in real time).
+        settings: the Allegro driver's (and the simulated hand's) configuration.
     """
     hand = hand or HandModel()
     mapping = XelaMapping.load()
     server = FakeXelaServer(mapping, version=xela_version)
     url = server.start()
     channel = f"qpfinger-selftest-{next(_channels)}"
-    settings = AllegroSettings()
+    settings = settings or AllegroSettings()
     device = SimulatedAllegro(
         scenario, hand, channel, xela=server, mode=mode, settings=settings,
     )  # fmt: skip

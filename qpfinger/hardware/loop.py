@@ -11,7 +11,8 @@ Per cycle (333 Hz, paced by the hand's position broadcast):
    an over-temperature, too many missed deadlines -> OFF;
 4. the safety filter (finite, within the limits, rate-limited), then the four SET_TORQUE
    frames (zeros in a dry run);
-5. the tick's latency (joint state complete -> torques sent) against the deadline.
+5. the tick's latency (joint state complete, or the ``before_tick`` hook done, -> torques
+   sent) against the deadline.
 
 Every exit path ends with the torques off and SYSTEM_OFF sent: the end of the run, a safety
 stop, an exception in the tick, Ctrl-C, SIGTERM (turned into :class:`Terminated` while
@@ -174,6 +175,7 @@ class HardwareLoop:
             return False
         if state is not None and self.before_tick is not None:
             self.before_tick()
+            t_arrival = time.perf_counter()  # a lockstep wait is no part of the tick
         if mode == "run" and state is not None:
             tau = self.loop.tick(t, state, self._frames())
             self.report.ticks += 1

@@ -30,6 +30,7 @@ malformed message).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -82,6 +83,7 @@ class FakeXelaServer:
         self._current = self._encode(0, 0.0, {})
         self._server: Any = None
         self._thread: threading.Thread | None = None
+        self._refuse_until = -math.inf
         self.url = ""
 
     def _encode(self, number: int, t: float, frames: dict[str, TactileFrame]) -> str:
@@ -97,6 +99,9 @@ class FakeXelaServer:
         return routine_message(number, t, [sensor], version)
 
     def _handler(self, conn: Any) -> None:
+        if time.monotonic() < self._refuse_until:  # down: a connection is closed at once
+            conn.close()
+            return
         try:
             conn.send(welcome_message(self.version))
             with self._lock:
@@ -153,8 +158,10 @@ class FakeXelaServer:
         with self._lock:
             self._broadcast(text)
 
-    def drop_clients(self) -> None:
-        """Close every client's connection (they may reconnect)."""
+    def drop_clients(self, refuse_for: float = 0.0) -> None:
+        """Close every client's connection; they may reconnect, after ``refuse_for`` [s] of
+        wall-clock time during which every new connection is closed at once."""
+        self._refuse_until = time.monotonic() + refuse_for
         with self._lock:
             clients = list(self._clients)
             self._clients.clear()
