@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from qpfinger.exceptions import ConfigError, InputError
-from qpfinger.types import FINGERS
+from qpfinger.types import FINGERS, TactileFrame
 
 _TARGET_KEYS = ("frame", "angle", "axis", "normal_force")
 
@@ -67,7 +67,10 @@ def _cmd_probe(args: argparse.Namespace) -> int:
         assert d is not None and c is not None and d.info is not None
         c.start()
         c.wait_for_message(c.last_message + 1, 1.0)
-        frames = c.latest()
+        frames = c.latest()  # a fresh frame; else the one the connection checked
+        if not frames and c.first_reading is not None:
+            r = c.first_reading
+            frames = {f: TactileFrame(r.time, f, cnt) for f, cnt in c.mapping.counts(r.raw).items()}
         out = {
             "hand": {
                 "hardware_version": f"{d.info.hardware_version:#06x}",
@@ -104,7 +107,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from qpfinger.control.factory import build_controller
     from qpfinger.hand.hand_model import HandModel
-    from qpfinger.hardware.hand_session import hand_loop
+    from qpfinger.hardware.hand_session import hand_loop, warm_up
 
     if args.finger not in FINGERS:
         raise ConfigError(f"unknown finger {args.finger!r}; valid: {', '.join(FINGERS)}")
@@ -112,8 +115,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     q_target = _floats(args.q_target, 4, "--q-target") if args.q_target else None
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise ConfigError(f"--duration must be a number of seconds > 0, got {args.duration}")
-    controller = build_controller(args.formulation)
     hand = HandModel()
+    # the kernels compile on a loop of the same kind before the hand is started
+    warm_up(hand_loop(hand, args.finger, build_controller(args.formulation), target,
+                      hand.neutral(), None, args.calibration))  # fmt: skip
+    controller = build_controller(args.formulation)
     session = _session(args)
     session.open(start_motors=True)
     try:

@@ -36,6 +36,7 @@ from qpfinger.control.factory import build_controller
 from qpfinger.control.recipe import load_recipe
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.hardware.allegro_can import AllegroCAN, AllegroSettings, open_bus
+from qpfinger.hardware.hand_session import warm_up
 from qpfinger.hardware.loop import HardwareLoop, HardwareRunReport
 from qpfinger.hardware.safety import SafetySettings
 from qpfinger.hardware.xela import XelaClient
@@ -44,7 +45,6 @@ from qpfinger.loop import ControllerLog, ControlLoop
 from qpfinger.scenario.schema import Scenario
 from qpfinger.simulation.devices import FakeXelaServer, SimulatedAllegro
 from qpfinger.simulation.runner import run_episode, scenario_loop
-from qpfinger.types import JointState
 
 Mode = Literal["lockstep", "realtime"]
 SELFTEST_FORMULATIONS = ("paper_proportional", "qp_direction")
@@ -109,7 +109,7 @@ def hardware_episode(
         t0 = time.monotonic()
         clock = lambda: time.monotonic() - t0  # noqa: E731
         server_to_clock = None  # the server stamps Unix time: through the wall clock
-        _warm_up(loop, device)
+        warm_up(loop)
     tau_max = np.minimum(hand.tau_max, settings.tau_max)
     safety = safety or SafetySettings(tau_max=tau_max, enforce_deadlines=mode == "realtime")
     driver = AllegroCAN(open_bus("virtual", channel), settings, clock=clock)
@@ -141,14 +141,6 @@ def hardware_episode(
     pwm = np.array([p for _, p in device.pwm_log]) if device.pwm_log else np.zeros((0, 16))
     return HardwareEpisode(loop.log(), report, pwm, dict(device.counts), dict(driver.counts),
                            {**client.counts, **client.parser.counts})  # fmt: skip
-
-
-def _warm_up(loop: ControlLoop, device: SimulatedAllegro) -> None:
-    """One tick at the start configuration, then a reset: the compiled kernels are ready
-    before the wall clock counts."""
-    q0 = device.setup.q_start
-    loop.tick(0.0, JointState(q0.copy(), np.zeros(16), 0.0), {})
-    loop.reset(device.setup.q_hold)
 
 
 def _final(theta: np.ndarray) -> float | None:

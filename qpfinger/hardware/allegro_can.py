@@ -156,6 +156,7 @@ class AllegroCAN:
         self._v = np.zeros(16)
         self._cycles_since_temp = 0
         self._pending: JointState | None = None
+        self._started = False
         self._closed = False
 
     # -- low level ------------------------------------------------------------------------
@@ -269,6 +270,7 @@ class AllegroCAN:
                         info.hardware_version)  # fmt: skip
         self._q_prev = None
         self._v = np.zeros(16)
+        self._started = True
         self.send(ap.set_period(self.settings.period_ms, 0, 0, did))
         self.send(ap.system_on(did))
         return info
@@ -341,11 +343,13 @@ class AllegroCAN:
         return pwm
 
     def stop(self) -> None:
-        """Zero torques, SYSTEM_OFF and the broadcasts off (SET_PERIOD 0). Safe to call many
-        times; every call sends SYSTEM_OFF (a send error is logged, never raised)."""
+        """Zero torques (once :meth:`start` has run), SYSTEM_OFF and the broadcasts off
+        (SET_PERIOD 0). Safe to call many times; every call sends SYSTEM_OFF (a send error is
+        logged, never raised). A session that never started sends no torque frame."""
         did = self.settings.device_id
+        zeros = [ap.set_torque(f, [0, 0, 0, 0], did) for f in range(4)] if self._started else []
         for frame in (
-            *(ap.set_torque(f, [0, 0, 0, 0], did) for f in range(4)),
+            *zeros,
             ap.system_off(did),
             ap.set_period(0, 0, 0, did),
         ):

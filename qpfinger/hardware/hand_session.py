@@ -83,6 +83,15 @@ def hand_loop(
     return ControlLoop(hand, [spec_f], np.asarray(q_hold, dtype=float))
 
 
+def warm_up(loop: ControlLoop) -> None:
+    """One tick at the loop's hold configuration, then a reset (the hold configuration kept):
+    the compiled kernels of the controller and the perception chain are ready before the
+    first real tick (a first tick that compiles would miss its deadlines on the hand)."""
+    q0 = loop.q_hold.copy()
+    loop.tick(0.0, JointState(q0, np.zeros(16), 0.0), {})
+    loop.reset(q0)
+
+
 @dataclass
 class HandSession:
     """The real hand's transports, opened in order (see the module docstring).
@@ -141,7 +150,10 @@ class HandSession:
         """Drive ``loop`` until ``duration`` [s] (None: until Ctrl-C / SIGTERM / a stop)."""
         assert self.driver is not None and self.client is not None, "open() first"
         hand = loop.hand
-        safety = safety or SafetySettings(tau_max=np.minimum(hand.tau_max, self.settings.tau_max))
+        # a dry run sends no torque: its missed deadlines are counted, they stop nothing
+        safety = safety or SafetySettings(
+            tau_max=np.minimum(hand.tau_max, self.settings.tau_max), enforce_deadlines=not dry_run
+        )
         hw = HardwareLoop(loop, self.driver, self.client, safety, clock=self.clock,
                           dry_run=dry_run)  # fmt: skip
         return hw.run(duration)

@@ -2,7 +2,8 @@
 per fingertip out, on the controller's clock.
 
 :meth:`XelaClient.connect` opens the first connection and checks it (a welcome of a supported
-version, then a routine frame whose sensor fits the mapping file); any problem is a
+version, then a routine frame whose sensor fits the mapping file, kept as ``first_reading`` and not
+delivered as a frame); any problem is a
 :class:`~qpfinger.exceptions.HardwareError` (or the mapping's ConfigError) naming it, before the
 hand gets any torque. :meth:`XelaClient.start` then reads in a background thread: each routine
 frame becomes a frame per mapped fingertip (:class:`~qpfinger.hardware.xela_mapping.
@@ -78,6 +79,7 @@ class XelaClient:
         self.parser = XelaParser()
         self.welcome: XelaWelcome | None = None
         self.model = ""
+        self.first_reading: XelaSensorReading | None = None
         self.counts: dict[str, int] = {"frames": 0, "reconnects": 0, "disconnects": 0,
                                        "other_sensors": 0, "unfit_frames": 0}  # fmt: skip
         self.connected = False
@@ -141,7 +143,7 @@ class XelaClient:
                     if r is not None:
                         self.mapping.check_server(r.model, r.raw.shape[0])
                         self.model = r.model
-                        self._accept(r)
+                        self.first_reading = r  # checks the sensor; frames come from start()
                         break
         except BaseException as exc:
             ws.close()

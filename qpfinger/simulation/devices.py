@@ -383,7 +383,14 @@ class SimulatedAllegro:
         next_cycle = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
-            if now >= next_cycle and self.period_ms > 0:
+            if self.period_ms == 0:  # no broadcast yet: answer requests
+                next_cycle = now + period
+                f = self._recv(0.002)
+                if f is not None:
+                    with self._lock:
+                        self._handle(f)
+                continue
+            if now >= next_cycle:
                 with self._lock:
                     self._step_period()
                     self._begin_cycle()
