@@ -128,37 +128,39 @@ def test_an_unknown_frame_is_counted_and_the_run_goes_on(scenario, hand):
 
 def test_can_silence_holds_then_turns_the_torques_off(scenario, hand):
     seen = Devices()
-    safety = SafetySettings(tau_max=hand.tau_max, enforce_deadlines=False)
     ep = hardware_episode(
-        _short(scenario, 3.0), "paper_proportional", hand, mode="realtime", safety=safety,
+        _short(scenario, 3.0), "paper_proportional", hand, read_timeout=0.02,
         inject=_at(0.2, lambda s: s.device.silence(5.0), seen),
     )  # fmt: skip
     r = ep.report
     assert r.stop_reason.startswith("safety: watchdog: no joint state"), r.stop_reason
-    whats = [e["what"] for e in r.events]
-    assert any(w.startswith("hold: no joint state") for w in whats)
+    holds = [e["t"] for e in r.events if str(e["what"]).startswith("hold: no joint state")]
     t_off = next(e["t"] for e in r.events if str(e["what"]).startswith("off"))
-    # the hold that the silence started (a loaded machine's stall may have held and resumed
-    # before): from about joint_timeout after the silence, off after hold_duration of it
-    t_hold = max(e["t"] for e in r.events if str(e["what"]).startswith("hold"))
-    assert 0.2 < t_hold < 0.35
-    assert 0.5 <= t_off - t_hold < 1.5
+    # lockstep: the simulated hand's clock runs on the hold torques the loop keeps sending,
+    # so the hold starts one period past joint_timeout and lasts hold_duration
+    assert len(holds) == 1 and 0.21 < holds[0] < 0.22
+    assert 0.5 <= t_off - holds[0] < 0.51
     _assert_safe_end(seen, r)
 
 
 def test_xela_disconnect_holds_and_resumes_after_the_reconnect(scenario, hand):
     seen = Devices()
-    safety = SafetySettings(tau_max=hand.tau_max, enforce_deadlines=False)
-    ep = hardware_episode(
-        _short(scenario, 1.0), "paper_proportional", hand, mode="realtime", safety=safety,
-        inject=_at(0.3, lambda s: s.server.drop_clients(refuse_for=0.15), seen),
-    )  # fmt: skip
+
+    def drop(s: Devices) -> None:
+        s.device.pause_xela(0.15)  # the server is down for 0.15 s: no sample meanwhile
+        s.server.drop_clients()
+
+    ep = hardware_episode(_short(scenario, 1.0), "paper_proportional", hand,
+                          inject=_at(0.2, drop, seen))  # fmt: skip
     r = ep.report
     whats = [str(e["what"]) for e in r.events]
     assert any(w.startswith("hold: no tactile frame") for w in whats), whats
     assert "resume: streams back" in whats
-    assert ep.client["reconnects"] >= 1 and ep.client["disconnects"] >= 1
-    assert r.stop_reason == "duration"
+    t_hold = next(e["t"] for e in r.events if str(e["what"]).startswith("hold"))
+    t_resume = next(e["t"] for e in r.events if str(e["what"]).startswith("resume"))
+    assert 0.24 < t_hold < 0.26 and 0.34 < t_resume < 0.37
+    assert ep.client["reconnects"] == 1 and ep.client["disconnects"] == 1
+    assert r.stop_reason == "duration" and r.hold_ticks > 20
     _assert_safe_end(seen, r)
 
 

@@ -5,7 +5,9 @@ Per cycle (333 Hz, paced by the hand's position broadcast):
 1. the joint state from CAN (:meth:`~qpfinger.hardware.allegro_can.AllegroCAN.read_state`: the
    four fingers' positions of one cycle, velocities by filtered differences);
 2. the latest tactile frame of each controlled fingertip from the Xela client;
-3. the watchdog (:class:`~qpfinger.hardware.safety.SafetyLayer`): both streams fresh -> the
+3. the watchdog (:class:`~qpfinger.hardware.safety.SafetyLayer`; the tactile stream's age is
+   that of its newest sample, so a frame sent again after a reconnect is no fresh one): both
+   streams fresh -> the
    shared tick ``loop.tick(t, joint_state, frames)`` (:class:`~qpfinger.loop.ControlLoop`,
    the same tick the simulation runs); a stale stream -> the loop's safe hold; held too long,
    an over-temperature, too many missed deadlines -> OFF;
@@ -73,8 +75,6 @@ class HandTransport(Protocol):
 
 class TactileTransport(Protocol):
     """What the loop needs of the tactile client (:class:`~qpfinger.hardware.XelaClient`)."""
-
-    last_received: float
 
     def latest(self) -> dict[str, TactileFrame]: ...
 
@@ -165,9 +165,10 @@ class HardwareLoop:
         t = state.t if state is not None else now
         if t >= t_end - 1e-9 or self.stop_requested.is_set():
             return False
-        if self.tactile is not None:
-            rec = self.tactile.last_received
-            tactile_age = t - max(rec, t_start) if math.isfinite(rec) else t - t_start
+        frames = self._frames()
+        if self.tactile is not None:  # the age of the newest sample (a replayed one is old)
+            stamps = [f.timestamp for f in frames.values() if f is not None]
+            tactile_age = t - max([t_start, *stamps])
         else:
             tactile_age = 0.0
         mode = s.watchdog(t, joint_age, tactile_age)
@@ -177,7 +178,7 @@ class HardwareLoop:
             self.before_tick()
             t_arrival = time.perf_counter()  # a lockstep wait is no part of the tick
         if mode == "run" and state is not None:
-            tau = self.loop.tick(t, state, self._frames())
+            tau = self.loop.tick(t, state, self._frames() if self.before_tick else frames)
             self.report.ticks += 1
         else:
             tau = self.loop.safe_hold(last[0])

@@ -144,6 +144,7 @@ class XelaClient:
                         self.mapping.check_server(r.model, r.raw.shape[0])
                         self.model = r.model
                         self.first_reading = r  # checks the sensor; frames come from start()
+                        self.last_message = r.message
                         break
         except BaseException as exc:
             ws.close()

@@ -22,7 +22,7 @@ have arrived (a late controller's torques apply one cycle late, as on the hand).
 
 Faults a test injects at the device's edge: :meth:`SimulatedAllegro.inject_unknown` (a frame
 of a command the V4 definitions do not have), :meth:`SimulatedAllegro.silence` (no position
-frames for a while), :attr:`SimulatedAllegro.joint_temperature_c` (the TEMPERATURE replies);
+frames for a while), :meth:`SimulatedAllegro.pause_xela` (no tactile frames for a while), :attr:`SimulatedAllegro.joint_temperature_c` (the TEMPERATURE replies);
 :meth:`FakeXelaServer.drop_clients` (a disconnect), :meth:`FakeXelaServer.send_raw` (a
 malformed message).
 """
@@ -236,6 +236,7 @@ class SimulatedAllegro:
         self._latest: TactileFrame | None = None
         self._p_tip, self._R_tip = self.world.tip_pose(scenario.finger)
         self._silent_until = -1.0
+        self._xela_silent_until = -1.0
         self._unknown_pending = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -247,6 +248,10 @@ class SimulatedAllegro:
         """Send ``n`` frames of command 0xF2 (8 bytes), unknown to the V4 definitions, with
         the next cycle's positions."""
         self._unknown_pending += n
+
+    def pause_xela(self, duration: float) -> None:
+        """Stream no tactile frame for ``duration`` [s] of simulated time from now."""
+        self._xela_silent_until = self.world.time + duration
 
     def silence(self, duration: float) -> None:
         """Send no position frames for ``duration`` [s] of simulated time from now."""
@@ -278,7 +283,7 @@ class SimulatedAllegro:
             latest = s.update(t, [], self._p_tip, self._R_tip)
         if latest is not None and latest is not self._latest:
             self._latest = latest
-            if self.xela is not None:
+            if self.xela is not None and t >= self._xela_silent_until - 1e-12:
                 stamp = latest.timestamp
                 if self.mode == "realtime":  # a real server stamps its Unix time
                     stamp = time.time() - (t - latest.timestamp)
@@ -411,10 +416,14 @@ class SimulatedAllegro:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the firmware and shut its bus down."""
+        """Stop the firmware (the frames already on the bus are still read: a SYSTEM_OFF
+        sent just before counts) and shut its bus down."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        with self._lock:
+            while (f := self._recv(0.0)) is not None:
+                self._handle(f)
         self.bus.shutdown()
 
     def joint_positions(self) -> FloatArray:
