@@ -44,7 +44,7 @@ def _args(channel: str, url: str) -> list[str]:
 
 
 def test_probe_prints_the_hand_and_a_frame(devices, capsys):
-    dev, server, channel, url = devices
+    dev, _, channel, url = devices
     assert main(["hardware", "probe", *_args(channel, url), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["hand"]["serial"] == "SIM00001" and out["hand"]["hardware_version"] == "0x0402"
@@ -55,7 +55,7 @@ def test_probe_prints_the_hand_and_a_frame(devices, capsys):
 
 
 def test_a_dry_run_reads_and_estimates_and_sends_zero_torques(devices, capsys, tmp_path):
-    dev, server, channel, url = devices
+    dev, _, channel, url = devices
     log = tmp_path / "run.npz"
     code = main(["hardware", "run", "--formulation", "qp_direction", "--finger", "index",
                  "--target", "frame=normal,angle=0.3,axis=tip_y", "--duration", "0.3",
@@ -95,7 +95,7 @@ def _run(channel: str, url: str) -> int:
 
 
 def test_bad_xela_servers_stop_the_run_before_any_torque(devices, hand, capsys):
-    dev, server, channel, url = devices
+    dev, _, channel, _ = devices
     assert _run(channel, "ws://127.0.0.1:9") == 2
     assert "Xela server ws://127.0.0.1:9 does not answer" in capsys.readouterr().err
     other = FakeXelaServer(XelaMapping.load(), version="2.1.0")

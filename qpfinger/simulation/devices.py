@@ -22,7 +22,8 @@ have arrived (a late controller's torques apply one cycle late, as on the hand).
 
 Faults a test injects at the device's edge: :meth:`SimulatedAllegro.inject_unknown` (a frame
 of a command the V4 definitions do not have), :meth:`SimulatedAllegro.silence` (no position
-frames for a while), :meth:`SimulatedAllegro.pause_xela` (no tactile frames for a while), :attr:`SimulatedAllegro.joint_temperature_c` (the TEMPERATURE replies);
+frames for a while), :meth:`SimulatedAllegro.pause_xela` (no tactile frames for a while),
+:attr:`SimulatedAllegro.joint_temperature_c` (the TEMPERATURE replies);
 :meth:`FakeXelaServer.drop_clients` (a disconnect), :meth:`FakeXelaServer.send_raw` (a
 malformed message).
 """
