@@ -10,17 +10,23 @@ scale in N m per count is not published: ``torque_to_pwm`` is configuration, def
 counts per N m (the public V4 driver's value for the 12 V hand; 800 for V3), and ``pwm_max``
 the public driver's per-joint caps (fingers 375 / 675 / 450 / 285, thumb 525 / 405 / 270 / 270).
 
-Velocity by filtered differences, as the public drivers do: with the period dt between two
-complete position sets,
+Velocity by filtered differences, as the public drivers do, but of second order: with the
+times t_{k-2} < t_{k-1} < t_k of the last three complete position sets, h1 = t_{k-1} - t_{k-2},
+h2 = t_k - t_{k-1}, the three-point backward difference
 
-    v_k = a v_{k-1} + (1 - a) (q_k - q_{k-1}) / dt,     a = ``velocity_filter`` in [0, 1)
+    d_k = q_k (2 h2 + h1) / (h2 (h1 + h2)) - q_{k-1} (h1 + h2) / (h1 h2)
+          + q_{k-2} h2 / (h1 (h1 + h2))          (= (3 q_k - 4 q_{k-1} + q_{k-2}) / (2 h))
 
-(a first-order low-pass of the backward difference; v_0 = 0). The public driver's filter has
-its pole at a = 0.6; its lag is what a torque controller pays for: in the simulator's lockstep
-check the first cycles of an approach carry a velocity error of 0.36 rad/s with a = 0.6 and
-0.16 rad/s with a = 0, and the QP's final direction error moves 0.013 rad from the direct
-simulation's with a = 0.3 against 0.008 rad with a = 0. The default is a = 0 (the backward
-difference; one position count per period is 0.03 rad/s of velocity).
+(exact for a constant acceleration; the two-point (q_k - q_{k-1}) / h2 at the second set, 0 at
+the first), then the first-order low-pass v_k = a v_{k-1} + (1 - a) d_k with
+a = ``velocity_filter`` in [0, 1). The public drivers take the first-order difference of a
+low-passed position (pole 0.6): it lags by about half a period plus the filter's delay, what a
+torque controller pays for. In the simulator's lockstep check (docs/hardware.md, "The
+selftest"), the QP's final direction error is 0.0096 rad against the direct simulation's
+0.0099 with this estimator, 0.0082 with the first-order difference and 0.0012 with that
+difference low-passed at a = 0.3 (index finger); the median torque difference 1.2 PWM counts
+against 2.0. One position count per period is 0.03 rad/s of velocity; the second-order
+difference amplifies that quantisation noise by about 2.5 (0.07 rad/s at worst).
 
 What the public drivers stop on, this one counts: an identifier it does not know, a payload of
 another length (a firmware variant), an error frame, a remote frame from another host are
@@ -153,6 +159,8 @@ class AllegroCAN:
         self._cycle = _Cycle()
         self._q_prev: FloatArray | None = None
         self._t_prev = 0.0
+        self._q_prev2: FloatArray | None = None
+        self._t_prev2 = 0.0
         self._v = np.zeros(16)
         self._cycles_since_temp = 0
         self._pending: JointState | None = None
@@ -268,7 +276,7 @@ class AllegroCAN:
         if info.major_version not in (4,):
             log.warning("Allegro: hardware version %#06x is not a V4 hand; driving it as V4",
                         info.hardware_version)  # fmt: skip
-        self._q_prev = None
+        self._q_prev = self._q_prev2 = None
         self._v = np.zeros(16)
         self._started = True
         self.send(ap.set_period(self.settings.period_ms, 0, 0, did))
@@ -313,10 +321,8 @@ class AllegroCAN:
         t = float(self.clock())
         a = self.settings.velocity_filter
         if self._q_prev is not None:
-            dt = t - self._t_prev
-            if dt <= 0:  # a clock that did not advance: one period
-                dt = self.settings.period_ms * 1e-3
-            self._v = a * self._v + (1.0 - a) * (q - self._q_prev) / dt
+            self._v = a * self._v + (1.0 - a) * self._difference(q, t)
+        self._q_prev2, self._t_prev2 = self._q_prev, self._t_prev
         self._q_prev, self._t_prev = q, t
         self.counts["position_sets"] += 1
         self._cycles_since_temp += 1
@@ -325,6 +331,24 @@ class AllegroCAN:
             for f in range(4):
                 self.send(ap.request(ap.Cmd.TEMPERATURE, f, device_id=self.settings.device_id))
         return JointState(q=q, v=self._v.copy(), t=t)
+
+    def _difference(self, q: FloatArray, t: float) -> FloatArray:
+        """The backward difference of the positions at ``t`` (module docstring) [rad/s]."""
+        period = self.settings.period_ms * 1e-3
+        h2 = t - self._t_prev
+        h2 = h2 if h2 > 0 else period  # a clock that did not advance: one period
+        q1 = self._q_prev
+        assert q1 is not None
+        if self._q_prev2 is None:
+            return (q - q1) / h2
+        h1 = self._t_prev - self._t_prev2
+        h1 = h1 if h1 > 0 else period
+        q0 = self._q_prev2
+        return (
+            q * ((2.0 * h2 + h1) / (h2 * (h1 + h2)))
+            - q1 * ((h1 + h2) / (h1 * h2))
+            + q0 * (h2 / (h1 * (h1 + h2)))
+        )
 
     def send_pwm(self, pwm: FloatArray) -> None:
         """Send 16 PWM counts (clipped to the caps) as the four SET_TORQUE frames."""
