@@ -178,7 +178,7 @@ def compare_episode(
     row["details"].update(
         ticks=hw.report.ticks, hold_ticks=hw.report.hold_ticks,
         stop_reason=hw.report.stop_reason, latency_ms=hw.report.latency_ms,
-        safety=hw.report.safety, driver=hw.driver, client=hw.client,
+        safety=hw.report.safety, driver=hw.driver, client=hw.client, device=hw.device,
     )  # fmt: skip
     return row
 
