@@ -17,11 +17,12 @@ _ch = itertools.count()
 
 
 @pytest.fixture
-def pair():
+def pair(request):
     """(driver, the hand's side of the same virtual bus, the driver's clock)."""
     channel = f"driver-test-{next(_ch)}"
     clock = [0.0]
-    drv = AllegroCAN(open_bus("virtual", channel), clock=lambda: clock[0])
+    settings = AllegroSettings(velocity_points=getattr(request, "param", 2))
+    drv = AllegroCAN(open_bus("virtual", channel), settings, clock=lambda: clock[0])
     hand = can.Bus(interface="virtual", channel=channel)
     yield drv, hand, clock
     drv.close()
@@ -38,8 +39,10 @@ def _positions(bus: can.BusABC, counts: np.ndarray) -> None:
         _send(bus, ap.finger_pose(f, counts[4 * f : 4 * f + 4].astype(np.int64)))
 
 
-def test_velocity_is_the_three_point_backward_difference(pair):
+@pytest.mark.parametrize("pair", [2, 3], indirect=True)
+def test_velocity_is_the_backward_difference(pair):
     drv, hand, clock = pair
+    points = drv.settings.velocity_points
     h = 0.003
     for k in range(6):
         clock[0] = k * h
@@ -48,11 +51,12 @@ def test_velocity_is_the_three_point_backward_difference(pair):
         st = drv.read_state(1.0)
         assert st is not None and st.t == k * h
         np.testing.assert_array_equal(st.q, c * ap.POSITION_COUNT_RAD)
+        two_point = (4 * k + 1) * ap.POSITION_COUNT_RAD / h  # (c_k - c_{k-1}) / h
         exact = (4 * k + 3) * ap.POSITION_COUNT_RAD / h
         if k == 0:
             np.testing.assert_array_equal(st.v, 0.0)
-        elif k == 1:  # the two-point difference
-            np.testing.assert_allclose(st.v, 5 * ap.POSITION_COUNT_RAD / h, rtol=1e-12)
+        elif k == 1 or points == 2:
+            np.testing.assert_allclose(st.v, two_point, rtol=1e-12)
         else:  # exact on a parabola
             np.testing.assert_allclose(st.v, exact, rtol=1e-12)
 

@@ -10,23 +10,25 @@ scale in N m per count is not published: ``torque_to_pwm`` is configuration, def
 counts per N m (the public V4 driver's value for the 12 V hand; 800 for V3), and ``pwm_max``
 the public driver's per-joint caps (fingers 375 / 675 / 450 / 285, thumb 525 / 405 / 270 / 270).
 
-Velocity by filtered differences, as the public drivers do, but of second order: with the
-times t_{k-2} < t_{k-1} < t_k of the last three complete position sets, h1 = t_{k-1} - t_{k-2},
-h2 = t_k - t_{k-1}, the three-point backward difference
+Velocity by filtered differences, as the public drivers do: with the times
+t_{k-2} < t_{k-1} < t_k of the last complete position sets, h1 = t_{k-1} - t_{k-2} and
+h2 = t_k - t_{k-1}, the backward difference of ``velocity_points`` points
 
-    d_k = q_k (2 h2 + h1) / (h2 (h1 + h2)) - q_{k-1} (h1 + h2) / (h1 h2)
-          + q_{k-2} h2 / (h1 (h1 + h2))          (= (3 q_k - 4 q_{k-1} + q_{k-2}) / (2 h))
+    2 points: d_k = (q_k - q_{k-1}) / h2
+    3 points: d_k = q_k (2 h2 + h1) / (h2 (h1 + h2)) - q_{k-1} (h1 + h2) / (h1 h2)
+                    + q_{k-2} h2 / (h1 (h1 + h2))     (= (3 q_k - 4 q_{k-1} + q_{k-2}) / (2 h))
 
-(exact for a constant acceleration; the two-point (q_k - q_{k-1}) / h2 at the second set, 0 at
-the first), then the first-order low-pass v_k = a v_{k-1} + (1 - a) d_k with
-a = ``velocity_filter`` in [0, 1). The public drivers take the first-order difference of a
-low-passed position (pole 0.6): it lags by about half a period plus the filter's delay, what a
-torque controller pays for. In the simulator's lockstep check (docs/hardware.md, "The
-selftest"), the QP's final direction error is 0.0096 rad against the direct simulation's
-0.0099 with this estimator, 0.0082 with the first-order difference and 0.0012 with that
-difference low-passed at a = 0.3 (index finger); the median torque difference 1.2 PWM counts
-against 2.0. One position count per period is 0.03 rad/s of velocity; the second-order
-difference amplifies that quantisation noise by about 2.5 (0.07 rad/s at worst).
+(the three-point one is exact for a constant acceleration; it starts with the two-point one),
+then the first-order low-pass v_k = a v_{k-1} + (1 - a) d_k, a = ``velocity_filter`` in
+[0, 1), v_0 = 0. The public drivers low-pass the position (pole 0.6) before a two-point
+difference: it lags, which a torque controller pays for. Measured in the simulator's lockstep
+check (docs/hardware.md, "The selftest", 4 s episodes): the default (2 points, a = 0) brings
+the QP's final direction error to 0.0082 rad against the direct simulation's 0.0099 (index)
+and 0.0219 against 0.0017 (thumb); 3 points to 0.0049 and 0.0093, but its gain at high
+frequency (4 / h against 2 / h) makes the held fingers' joint damping (0.05 N m s / rad on the
+distal joints' 5e-5 kg m^2) chatter at every tick, cut by the safety layer's rate limit; a
+low-pass at a = 0.3 moved the QP's error 0.013 rad from the direct simulation's. One position
+count per period is 0.03 rad/s of velocity.
 
 What the public drivers stop on, this one counts: an identifier it does not know, a payload of
 another length (a firmware variant), an error frame, a remote frame from another host are
@@ -65,6 +67,7 @@ class AllegroSettings:
         period_ms: position broadcast period [ms]. 3 (333 Hz).
         velocity_filter: pole ``a`` of the velocity's low-pass [-], 0 <= a < 1. 0 (see the
             module docstring; the public driver's 0.6 lags).
+        velocity_points: points of the backward difference, 2 or 3 [-]. 2.
         temperature_limit_c: a joint or palm temperature above it stops the hand [degC]. 70.
         temperature_every: request the temperatures every this many cycles [-]. 333 (1 s).
         device_id: the hand's CAN device id (0-3). 0.
@@ -74,6 +77,7 @@ class AllegroSettings:
     pwm_max: tuple[int, ...] = PWM_MAX_V4
     period_ms: int = 3
     velocity_filter: float = 0.0
+    velocity_points: int = 2
     temperature_limit_c: float = 70.0
     temperature_every: int = 333
     device_id: int = 0
@@ -85,6 +89,8 @@ class AllegroSettings:
             raise InputError(f"pwm_max must be 16 caps in 0..32767, got {self.pwm_max}")
         if not 0.0 <= self.velocity_filter < 1.0:
             raise InputError(f"velocity_filter must be in [0, 1), got {self.velocity_filter}")
+        if self.velocity_points not in (2, 3):
+            raise InputError(f"velocity_points must be 2 or 3, got {self.velocity_points}")
         if not 1 <= self.period_ms <= 100:
             raise InputError(f"period_ms must be 1..100 ms, got {self.period_ms}")
         if not 0 <= self.device_id <= 3:
@@ -339,7 +345,7 @@ class AllegroCAN:
         h2 = h2 if h2 > 0 else period  # a clock that did not advance: one period
         q1 = self._q_prev
         assert q1 is not None
-        if self._q_prev2 is None:
+        if self._q_prev2 is None or self.settings.velocity_points == 2:
             return (q - q1) / h2
         h1 = self._t_prev - self._t_prev2
         h1 = h1 if h1 > 0 else period
