@@ -33,7 +33,7 @@ from qpfinger.hardware.safety import SafetySettings
 from qpfinger.hardware.xela import XelaClient
 from qpfinger.hardware.xela_mapping import XelaMapping
 from qpfinger.loop import ControlLoop, FingerLoop, TargetSpec
-from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
+from qpfinger.perception import PerceptionChain
 from qpfinger.tactile import ContactEstimator, SensorSpec, TaxelLayout
 from qpfinger.types import FloatArray, JointState
 
@@ -72,11 +72,9 @@ def hand_loop(
         cal = TactileCalibration.load(calibration, finger=finger, n_taxels=layout.n_taxels)
         estimator = cal.estimator(layout, spec.full_scale)
     fs = hand.description.finger_slice(finger)
-    pad_E = layout.pad_centre()[0]
-    perception = PerceptionChain(
-        finger, hand, estimator, stability, spec.monitor(),
-        ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), pad_E, ForceFilter(),
-    )  # fmt: skip
+    perception = PerceptionChain.for_sensor(
+        finger, hand, estimator, stability, spec, layout.pad_centre()[0]
+    )
     qt = np.asarray(q_hold, dtype=float)[fs] if q_target is None else np.asarray(q_target)
     spec_f = FingerLoop(finger, controller, perception, target, qt, friction_estimate,
                         hand.limits(finger))  # fmt: skip

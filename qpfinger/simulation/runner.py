@@ -17,6 +17,8 @@ The episode's :class:`~qpfinger.simulation.episode_log.EpisodeLog` holds both re
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +29,7 @@ from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.loop import ControlLoop, FingerLoop, TargetSpec
 from qpfinger.loop.series_builder import SeriesBuilder
-from qpfinger.perception import ForceFilter, ModelResidualMonitor, PerceptionChain
+from qpfinger.perception import PerceptionChain
 from qpfinger.scenario.schema import Scenario
 from qpfinger.simulation.episode_log import GROUND_TRUTH_SERIES, EpisodeLog
 from qpfinger.simulation.faults import FaultInjector
@@ -35,13 +37,18 @@ from qpfinger.simulation.scenario_world import EpisodeSetup, build_episode
 from qpfinger.simulation.sensor_calibration import calibrated_estimator
 from qpfinger.tactile.taxel_layout import TaxelLayout
 from qpfinger.tactile.xela_sensor import TactileSensorSettings, XelaSensor
-from qpfinger.types import ContactPoint, FloatArray, TactileFrame
+from qpfinger.types import ContactPoint, FloatArray, JointState, TactileFrame
 
 SLIP_THRESHOLD = 1e-3
 """Ground-truth sliding speed [m/s] above which a contact slips (the classifier's labels use
 it; the episodes' success counts the distance slid, ``slip_distance``)."""
 
 _NAN3 = np.full(3, np.nan)
+
+TickTap = Callable[
+    [ControlLoop, float, JointState, Mapping[str, "TactileFrame | None"], FloatArray], None
+]
+"""Observer of one tick at the world's edge: (loop, t, joint state, frames, torques sent)."""
 
 
 def sensor_settings(scenario: Scenario) -> TactileSensorSettings:
@@ -76,6 +83,7 @@ class _Episode:
     faults: FaultInjector
     mu_ref: float
     truth: SeriesBuilder
+    tap: TickTap | None = None
     f_ref: FloatArray | None = None
     feasible: bool | None = None
 
@@ -94,16 +102,14 @@ def scenario_loop(
 
         stability = StabilityClassifier.default()
     finger = scenario.finger
-    fs = hand.description.finger_slice(finger)
     layout = TaxelLayout.load(finger, description=hand.description)
     # the scenario's calibration mode: raw counts, the ideal sensor, a calibration fitted for
     # this sensor on the calibration rig (cached), or a calibration file
     estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
-    perception = PerceptionChain(
-        finger, hand, estimator, stability, sensor.spec.monitor(),
-        ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
-        ForceFilter(),
-    )  # fmt: skip
+    # what a real stream would describe the same way: rate, taxels, saturation, noise
+    perception = PerceptionChain.for_sensor(
+        finger, hand, estimator, stability, sensor.spec, setup.contact_point_E
+    )
     spec = FingerLoop(finger, controller, perception, target_spec(scenario), setup.q_target,
                       scenario.friction_estimate, hand.limits(finger))  # fmt: skip
     dt = setup.world.timestep
@@ -154,8 +160,14 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     finger = sc.finger
     f_true, n_true, slip = _ground_truth(cs)
     slid = world.slide_distance(finger, cs)
-    tau16 = loop.tick(t, world.joint_state(), {finger: ep.faults.filter_frame(latest, t)})
+    t0 = time.perf_counter()
+    state = world.joint_state()
+    frames: dict[str, TactileFrame | None] = {finger: ep.faults.filter_frame(latest, t)}
+    tau16 = loop.tick(t, state, frames)
     world.set_torques(tau16)
+    world_tick_us = (time.perf_counter() - t0) * 1e6
+    if ep.tap is not None:
+        ep.tap(loop, t, state, frames, tau16)
     f_d = loop.target(finger)
     if f_d is not None and ep.feasible is None:  # fixed at this tick: its feasible reference
         obs = loop.observation
@@ -180,6 +192,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
         theta_true_ref=angle_between(f_true, f_ref) if f_ref is not None else nan,
         in_contact=float(touching and f_true @ n_true > 1e-3), slip_speed=slip,
         slip_distance=slid, fault_active=float(ep.faults.active(t)),
+        world_tick_us=world_tick_us,
     )  # fmt: skip
 
 
@@ -204,6 +217,7 @@ def run_episode(
     hand: HandModel | None = None,
     stability: Any | None = None,
     record_frames: bool = False,
+    tap: TickTap | None = None,
 ) -> EpisodeLog:
     """Run one episode of ``scenario`` with ``controller`` and return its log.
 
@@ -214,8 +228,11 @@ def run_episode(
         stability: the contact-stability classifier (default: the bundled model).
         record_frames: also keep every tactile frame (meta gets no arrays; see
             ``EpisodeLog.meta["frames"]`` -> list of (t, counts)).
+        tap: called after every tick with what crossed the world's edge: ``tap(loop, t,
+            joint_state, frames, torques)`` (e.g. to record a run for replay).
     """
     ep = _setup(scenario, controller, hand or HandModel(), stability, record_frames)
+    ep.tap = tap
     world, sensor, finger = ep.setup.world, ep.sensor, scenario.finger
     dt = world.timestep
     n_steps = round(scenario.duration / dt)
