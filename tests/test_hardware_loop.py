@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from qpfinger.control.controller import Controller
 from qpfinger.control.factory import build_controller
 from qpfinger.experiments.hardware_selftest import hardware_episode
 from qpfinger.hand.hand_model import HandModel
@@ -164,11 +165,14 @@ def test_xela_disconnect_holds_and_resumes_after_the_reconnect(scenario, hand):
     _assert_safe_end(seen, r)
 
 
-class _Faulty:
+class _Faulty(Controller):
     """A controller that misbehaves from ``t_bad`` on: returns ``value`` or raises."""
 
     def __init__(self, inner: Any, t_bad: float, value: float | None) -> None:
         self.inner, self.t_bad, self.value = inner, t_bad, value
+
+    def configure(self, finger: str, nv: int) -> None:
+        self.inner.configure(finger, nv)
 
     def reset(self) -> None:
         self.inner.reset()
