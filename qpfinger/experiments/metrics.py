@@ -80,11 +80,11 @@ class EpisodeMetrics:
     tick_us_p99: float
     failure_reason: str = ""
     calibration: str = "none"
+    y_switch_rate_hz: float = float("nan")
+    theta_meas_swing_rad: float = float("nan")
     ground_truth: str = ""
     """"" when the log holds the ground truth, else :data:`NEEDS_GROUND_TRUTH` (the metrics
     of :data:`GROUND_TRUTH_METRICS` are then None, ``success`` False)."""
-    y_switch_rate_hz: float = float("nan")
-    theta_meas_swing_rad: float = float("nan")
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -155,6 +155,22 @@ def _tick_stats(tick_us: np.ndarray) -> tuple[float, float]:
     return float(np.median(tick)), float(np.percentile(tick, 99))
 
 
+def _switching(
+    s: dict[str, np.ndarray], theta: str, window: np.ndarray, reached: bool, start: int
+) -> tuple[float, float]:
+    """(theta's 5th-95th percentile swing over the final window [rad], y switches per second
+    of the direction phase [1/s]): what tells a limit cycle from a stall."""
+    vals = s[theta][window]
+    vals = vals[np.isfinite(vals)]
+    swing = float(np.percentile(vals, 95) - np.percentile(vals, 5)) if vals.size else math.nan
+    t = s["t"]
+    rate = math.nan
+    if reached and len(t) - start > 1 and t[-1] > t[start]:
+        y_dir = s["y"][start:] > 0.5
+        rate = float(np.count_nonzero(y_dir[1:] != y_dir[:-1]) / (t[-1] - t[start]))
+    return swing, rate
+
+
 def _controller_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
     """The metrics of a controller log alone (no ground truth)."""
     s = log.series
@@ -164,6 +180,7 @@ def _controller_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
     reached, start = _direction_start(s["phase"])
     window = (t >= t[-1] - FINAL_WINDOW) & (np.arange(len(t)) >= start) if len(t) else t > 0
     theta_meas = _final_mean(s["theta_meas"], window)
+    swing, rate = _switching(s, "theta_meas", window, reached, start)
     tau_max = np.asarray(meta["limits_tau_max"])
     max_ratio = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
     counts = meta.get("counts", {})
@@ -196,6 +213,8 @@ def _controller_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
         tick_us_p99=p99,
         failure_reason=f"success {NEEDS_GROUND_TRUTH}",
         calibration=calibration,
+        y_switch_rate_hz=rate,
+        theta_meas_swing_rad=swing,
         ground_truth=NEEDS_GROUND_TRUTH,
     )
 
@@ -219,17 +238,7 @@ def _episode_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
         return float(np.mean(vals)) if vals.size else float("nan")
 
     theta_meas = final("theta_meas_ref")
-    swing_vals = s["theta_meas_ref"][window]
-    swing_vals = swing_vals[np.isfinite(swing_vals)]
-    swing = (
-        float(np.percentile(swing_vals, 95) - np.percentile(swing_vals, 5))
-        if swing_vals.size
-        else float("nan")
-    )
-    y_switch_rate = float("nan")
-    if reached and len(t) - start > 1 and t[-1] > t[start]:
-        y_dir = s["y"][start:] > 0.5
-        y_switch_rate = float(np.count_nonzero(y_dir[1:] != y_dir[:-1]) / (t[-1] - t[start]))
+    swing, y_switch_rate = _switching(s, "theta_meas_ref", window, reached, start)
     theta_true = final("theta_true_ref")
     settle = float("nan")
     if reached:
