@@ -10,8 +10,14 @@ import pytest
 
 from qpfinger.exceptions import ConfigError, DataFileError, UnknownNameError
 from qpfinger.hand import HandModel
-from qpfinger.resources import data_dir
-from qpfinger.scenario import contact_point_on_tip, load_suite, parse_suite
+from qpfinger.resources import data_dir, read_toml
+from qpfinger.scenario import (
+    contact_point_on_tip,
+    is_grasp_suite,
+    load_grasp_suite,
+    load_suite,
+    parse_suite,
+)
 from qpfinger.simulation.scenario_world import build_episode
 
 MINIMAL = {"name": "s", "finger": "index", "approach": {"q_contact": [0, 0.6, 0.6, 0.5]}}
@@ -45,8 +51,9 @@ def test_default_suite_covers_what_it_promises() -> None:
 def test_every_shipped_suite_loads() -> None:
     paths = sorted((data_dir("sim") / "suites").glob("*.toml"))
     assert paths
-    for p in paths:
-        assert load_suite(p).scenarios
+    for p in paths:  # a grasp suite (kind = "grasp") through its own loader
+        suite = load_grasp_suite(p) if is_grasp_suite(read_toml(p, "suite")) else load_suite(p)
+        assert suite.scenarios
 
 
 def test_unknown_key_lists_the_valid_keys() -> None:
@@ -54,7 +61,7 @@ def test_unknown_key_lists_the_valid_keys() -> None:
         parse_suite(_suite(object={"colour": "red"}))
     with pytest.raises(ConfigError, match=r"unknown key 'speed'.*finger"):
         parse_suite(_suite(speed=3))
-    with pytest.raises(ConfigError, match="valid: name, description, defaults, scenario"):
+    with pytest.raises(ConfigError, match="valid: kind, name, description, defaults, scenario"):
         parse_suite({"scenarios": []})
 
 
@@ -76,7 +83,7 @@ def test_out_of_range_values_are_rejected() -> None:
 def test_files_errors(tmp_path: Path) -> None:
     with pytest.raises(DataFileError, match="not found"):
         load_suite(tmp_path / "nope.toml")
-    with pytest.raises(DataFileError, match="shipped ones are: default, faults, regression"):
+    with pytest.raises(DataFileError, match="shipped ones are: default, faults, grasp, regression"):
         load_suite("defualt")
 
     bad = tmp_path / "bad.toml"
