@@ -155,11 +155,14 @@ class WorldMismatch:
         joint_friction: Coulomb friction (MuJoCo frictionloss) on every joint [N m].
         torque_offset: constant torque added to every joint's command [N m] (a scalar, or
             16 values in the project's joint order).
+        joint_viscous: viscous friction added to every joint's damping [N m s/rad] (the
+            model's damping is the URDF's).
     """
 
     link_mass_scale: float = 1.0
     joint_friction: float = 0.0
     torque_offset: tuple[float, ...] = (0.0,)
+    joint_viscous: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -343,6 +346,7 @@ class World:
         )
         self._nominal_mass = m.body_mass.copy()
         self._nominal_inertia = m.body_inertia.copy()
+        self._nominal_damping = m.dof_damping[self.dof_adr].copy()
         # per-call caches of the hot paths (contacts, joint_state, set_torques, tip_pose):
         # names and bodies of the geoms, whether a body can move at all (a body welded to
         # the world has a zero Jacobian, so its point velocity is exactly zero), slices
@@ -373,10 +377,13 @@ class World:
             raise ConfigError("mismatch link_mass_scale must be > 0")
         if mm.joint_friction < 0:
             raise ConfigError("mismatch joint_friction must be >= 0 [N m]")
+        if not (mm.joint_viscous >= 0 and math.isfinite(mm.joint_viscous)):
+            raise ConfigError("mismatch joint_viscous must be >= 0 [N m s/rad]")
         hb = self.hand_bodies
         m.body_mass[hb] = self._nominal_mass[hb] * mm.link_mass_scale
         m.body_inertia[hb] = self._nominal_inertia[hb] * mm.link_mass_scale
         m.dof_frictionloss[self.dof_adr] = mm.joint_friction
+        m.dof_damping[self.dof_adr] = self._nominal_damping + mm.joint_viscous
         offset = (
             np.broadcast_to(np.asarray(mm.torque_offset, dtype=float), (16,))
             if len(mm.torque_offset) in (1, 16)
@@ -682,3 +689,23 @@ class World:
             raise UnknownNameError("object", name, self.object_body)
         b = self.object_body[name]
         self.data.xfrc_applied[b, :3] = require_finite("force", force, (3,))
+
+    def push_fingertip(self, finger: str, force: FloatArray, point_W: FloatArray) -> None:
+        """Apply an external force [N] to a fingertip's link at a point of {W} [m] (a known
+        disturbance for the joint-torque observer's tests; zero force clears it).
+
+        MuJoCo applies ``xfrc_applied`` at the body's centre of mass, so the force comes with
+        the torque (point - com) x force about it: the same wrench as the force at the point.
+        The wrench stays fixed in {W} until it is set again.
+
+        Raises:
+            UnknownNameError: not a finger.
+            InputError: a non-finite force or point.
+        """
+        b = self.tip_body.get(finger)
+        if b is None:
+            raise UnknownNameError("finger", finger, FINGERS)
+        f = require_finite("force", force, (3,))
+        lever = require_finite("point_W", point_W, (3,)) - self.data.xipos[b]
+        self.data.xfrc_applied[b, :3] = f
+        self.data.xfrc_applied[b, 3:] = np.cross(lever, f)
