@@ -106,7 +106,7 @@ def _excite(hand: HandModel, mismatch: WorldMismatch, ticks: int, both_ways: boo
         hand.update(st.q, st.v)
         kin = hand.finger_kinematics("index")
         obs.update(t, kin, tau_held)
-        fid.update(kin.v, obs.impulse_rate, True)
+        fid.update(t, kin.v, obs.impulse_rate, True)
         if both_ways:
             qd, vd, ad = (
                 q0[:4] + amp * np.sin(w * t),

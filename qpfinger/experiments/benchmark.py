@@ -39,6 +39,12 @@ Stages (``result["stages"]``):
   ticks of every phase (its cost hardly depends on the phase, and with the QP episode's
   states its own classifier-gated phase is mostly "approach").
 * ``hand_model_update``: ``HandModel.update`` + ``finger_kinematics`` alone.
+* ``joint_force_estimation``: what the perception chain adds per tick for the force from the
+  joints: the :class:`~qpfinger.perception.MomentumObserver` update, the
+  :class:`~qpfinger.perception.FrictionIdentifier` update and estimate, and the
+  :class:`~qpfinger.perception.ForceFusion` of the joints' and the taxels' force, on the
+  reference episode's states (its logged torques, a calibrated force along its logged true
+  force); the issue-23 budget is 20 us.
 * ``control_tick_in_loop``: the closed loop's own ``tick_us`` (what ``qpfinger run`` and
   ``compare-controllers`` report) in the timed reference episode, on the same ticks as
   ``control_tick_qp`` (direction phase, a new frame); ``control_tick_in_loop_any``: every
@@ -88,6 +94,9 @@ TARGETS: dict[str, tuple[str, str, float]] = {
         "stages.contact_estimation_calibrated.median_us", "<=", 20.0,
     ),
     "control_tick_qp p99 <= 300 us": ("stages.control_tick_qp.p99_us", "<=", 300.0),
+    "joint_force_estimation median <= 20 us": (
+        "stages.joint_force_estimation.median_us", "<=", 20.0,
+    ),
     "qp_fast_vs_qpsolvers_proxqp >= 5": ("ratios.qp_fast_vs_qpsolvers_proxqp", ">=", 5.0),
     "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
     "4 fingers at once <= 300 us median": (
@@ -551,6 +560,50 @@ def in_loop_ticks(replay: EpisodeReplay) -> dict[str, dict[str, float]]:
     }
 
 
+def bench_joint_force(
+    settings: BenchSettings, replay: EpisodeReplay, hand: Any
+) -> dict[str, float]:
+    """``joint_force_estimation``: observer + friction identification + fusion per tick."""
+    from qpfinger.perception import ForceFusion, FrictionIdentifier, MomentumObserver
+
+    log = replay.log
+    finger = replay.scenario.finger
+    fs = hand.description.finger_slice(finger)
+    damping = hand.model.damping[hand.idx_v[fs]]
+    t_log = np.asarray(log["t"])
+    q16 = hand.neutral()
+    kins = []
+    for k in range(len(t_log)):
+        q16[fs] = log["q"][k]
+        v16 = np.zeros(16)
+        v16[fs] = log["v"][k]
+        hand.update(q16, v16)
+        kins.append(hand.finger_kinematics(finger, np.array([0.0, 0.0, 0.012])))
+    taus = np.asarray(log["tau"])
+    f_true = np.nan_to_num(np.asarray(log["f_true_W"]))
+    touching = np.asarray(log["in_contact"]) > 0.5
+    obs, fric, fusion = MomentumObserver(damping), FrictionIdentifier(len(damping)), ForceFusion()
+    sigma = np.full(len(damping), 0.01)
+    normal = np.array([0.0, 0.0, 1.0])
+    n = len(t_log)
+
+    def tick(k: int) -> object:
+        i = k % n
+        if i == 0:
+            obs.reset()
+            fric.reset()
+        kin = kins[i]
+        r = obs.update(float(t_log[i]), kin, taus[i - 1] if i else None)
+        fric.update(float(t_log[i]), kin.v, obs.impulse_rate, not touching[i])
+        est = fric.estimate()
+        if touching[i]:
+            u = est.torque_uncertainty(0.01)
+            fusion.fuse(kin.J_v, r, np.sqrt(sigma * sigma + u * u), f_true[i], 0.2, normal)
+        return est
+
+    return summary(time_calls(tick, max(settings.samples, n), warmup=n))
+
+
 def bench_control_ticks(
     settings: BenchSettings, replay: EpisodeReplay, hand: Any
 ) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
@@ -837,6 +890,7 @@ def run_benchmarks(
     tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
     stages.update(tick_stages)
     stages.update(in_loop_ticks(replay))
+    stages["joint_force_estimation"] = bench_joint_force(settings, replay, hand)
     order = ["tactile_sensor", "contact_estimation", "contact_estimation_calibrated",
              "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",

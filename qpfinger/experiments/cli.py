@@ -76,8 +76,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         for k, v in m.items():
             print(f"{k:>26}: {v}")
+        print(friction_line(log.meta.get("joint_friction")))
         print(f"log and figure written to {out}/")
     return 0
+
+
+def calibration_line(mode: str, c: dict[str, Any]) -> str:
+    """One line of a summary's ``by_calibration`` entry."""
+
+    def pct(v: Any) -> str:
+        return "-" if v is None else f"{v:.0%}"
+
+    return (
+        f"calibration {mode}: {c['episodes']} episodes, success {pct(c['success_rate'])}, "
+        f"true direction {pct(c['true_direction_rate'])}, true normal force within 10 % "
+        f"{pct(c['true_normal_force_rate'])}"
+    )
+
+
+def friction_line(report: dict[str, Any] | None) -> str:
+    """The identified joint friction of an episode (``meta["joint_friction"]``) in one line."""
+    if not report:
+        return f"{'joint_friction':>26}: not identified"
+    fin = report["final"]
+    parts = []
+    for i, (fc, fv, b) in enumerate(zip(fin["coulomb"], fin["viscous"], fin["offset"],
+                                        strict=True)):  # fmt: skip
+        if fin["converged"][i]:
+            parts.append(f"j{i} Fc {fc * 1e3:.1f} mN m, Fv {fv * 1e3:.1f} mN m s, b {b * 1e3:.1f}")
+        elif fin["one_way"][i]:
+            parts.append(f"j{i} one way: b - Fc {b * 1e3:.1f} mN m")
+        else:
+            parts.append(f"j{i} not identified ({fin['samples'][i]} samples)")
+    return f"{'joint_friction':>26}: " + "; ".join(parts)
 
 
 def jobs_recipes(jobs: Any) -> list[dict[str, Any]]:
@@ -256,6 +287,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 f(s["tick_us_median"]),
             )
         console.print(table)
+        for name, s in result["summary"].items():
+            for mode, c in (s.get("by_calibration") or {}).items():
+                console.print(f"  {name} {calibration_line(mode, c)}")
         console.print(f"report: {out / 'report.md'}")
     return 0
 

@@ -176,7 +176,12 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     ``feasible`` and ``infeasible`` count the episodes whose target lay inside (outside) the
     friction cone when the direction phase started, each with its own success rate (None
     without such episodes); an episode that never fixed a target is in neither;
-    ``slip_episodes`` those that slid more than the success bound in the direction phase."""
+    ``slip_episodes`` those that slid more than the success bound in the direction phase.
+    ``force_infeasible`` counts the episodes whose normal-force target was beyond what the
+    finger could press (judged against the clamped value), with their success rate.
+    ``by_calibration`` gives, per calibration mode, the episodes, the success rate and, on the
+    TRUE force, the share with the true direction within ``SUCCESS_ANGLE`` and the true
+    normal force within ``TRUE_FORCE_TOLERANCE`` of its (clamped) target."""
     from qpfinger.experiments.metrics import SLIP_DISTANCE_MM
 
     out: dict[str, dict[str, Any]] = {}
@@ -190,6 +195,7 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         tm = vals("theta_meas_final_rad")
         feasible = [e for e in sel if e.get("feasible") is True]
         infeasible = [e for e in sel if e.get("feasible") is False]
+        force_infeasible = [e for e in sel if is_false(e.get("force_feasible"))]
         out[name] = _clean(
             {
                 "episodes": len(sel),
@@ -206,8 +212,50 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
                 "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
                 "errors": sum(1 for e in sel if e.get("error")),
+                "force_infeasible": len(force_infeasible),
+                "success_rate_force_infeasible": _success_rate(force_infeasible),
+                "by_calibration": by_calibration(sel),
             }
         )
+    return out
+
+
+TRUE_FORCE_TOLERANCE = 0.1
+"""Relative error of the true normal force that ``by_calibration`` counts as on target."""
+
+
+def is_false(v: Any) -> bool:
+    """A flag that is False (a Python or NumPy bool, or 0), not None nor NaN (a table's
+    missing value)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return False
+    return not bool(v)
+
+
+def _share(flags: Sequence[bool]) -> float | None:
+    return float(np.mean(flags)) if flags else None
+
+
+def by_calibration(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per calibration mode: episodes, success rate and, on the TRUE force, the share of
+    episodes with theta_true_final <= ``SUCCESS_ANGLE`` and the true normal force within
+    ``TRUE_FORCE_TOLERANCE`` of its target (episodes that never reached the direction phase
+    count as misses)."""
+    from qpfinger.experiments.metrics import SUCCESS_ANGLE
+
+    out: dict[str, dict[str, Any]] = {}
+    for mode in sorted({str(e.get("calibration", "none")) for e in episodes}):
+        sel = [e for e in episodes if str(e.get("calibration", "none")) == mode]
+
+        def ok(key: str, bound: float, sel: list[dict[str, Any]] = sel) -> list[bool]:
+            return [e.get(key) is not None and float(e[key]) <= bound for e in sel]  # NaN: no
+
+        out[mode] = {
+            "episodes": len(sel),
+            "success_rate": _success_rate(sel),
+            "true_direction_rate": _share(ok("theta_true_final_rad", SUCCESS_ANGLE)),
+            "true_normal_force_rate": _share(ok("normal_force_rel_error", TRUE_FORCE_TOLERANCE)),
+        }
     return out
 
 

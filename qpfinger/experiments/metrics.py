@@ -11,7 +11,10 @@ theta_meas_final <= 0.05 rad (``SUCCESS_ANGLE``), theta_true_final too wherever 
 calibrated in any way (``[sensor] calibration`` other than "none": the ideal sensor, a fitted
 or a file calibration; ``calibrated`` is that boolean and ``calibration`` the mode), and the
 true normal force within 20 % of its target (``normal_force_rel_error <=
-SUCCESS_FORCE_ERROR``), for every formulation alike.
+SUCCESS_FORCE_ERROR``), for every formulation alike. A normal-force target beyond what the
+finger can press in its pose (the loop's force bound at the first stable contact,
+``force_feasible`` false) is judged against the clamped value the controller was given
+(``normal_force_judged``).
 """
 
 from __future__ import annotations
@@ -60,6 +63,10 @@ class EpisodeMetrics:
     tick_us_p99: float
     failure_reason: str = ""
     calibration: str = "none"
+    force_feasible: bool | None = None
+    normal_force_judged: float = float("nan")
+    friction_identified: str = "none"
+    friction_coulomb_max_nm: float = float("nan")
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -131,7 +138,10 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     slip_fraction = float(np.mean(slip_dir)) if reached and slip_dir.size else 0.0
     slid = s["slip_distance"][start:] if reached else np.zeros(0)
     slip_mm = float(1e3 * (slid[-1] - slid[0])) if slid.size else 0.0
-    fn_target = float(meta.get("normal_force_target", 0.5))
+    # a target beyond what the finger can press in its pose is judged against the clamped
+    # value the controller was given (as an infeasible direction against the cone)
+    clamped = meta.get("normal_force_clamped")
+    fn_target = float(meta.get("normal_force_target", 0.5) if clamped is None else clamped)
     f_true = s["f_true_W"]
     n_true = s["normal_true_W"]
     fn = np.einsum("ij,ij->i", f_true, np.nan_to_num(n_true))
@@ -198,4 +208,21 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
         failure_reason="; ".join(reasons),
         calibration=calibration,
+        force_feasible=meta.get("force_feasible"),
+        normal_force_judged=fn_target,
+        **_friction_fields(meta.get("joint_friction")),
     )
+
+
+def _friction_fields(report: dict[str, Any] | None) -> dict[str, Any]:
+    """``friction_identified`` ("separated" when every joint's Coulomb friction was told
+    apart, "one_way" when some joint moved one way only, "none") and the largest identified
+    Coulomb friction [N m], from the episode's ``joint_friction`` report."""
+    if not report:
+        return {}
+    fin = report["final"]
+    conv, one = list(fin["converged"]), list(fin["one_way"])
+    kind = "separated" if all(conv) else ("one_way" if any(one) or any(conv) else "none")
+    fc = [float(x) for x, ok in zip(fin["coulomb"], conv, strict=True) if ok]
+    return {"friction_identified": kind,
+            "friction_coulomb_max_nm": max(fc) if fc else float("nan")}  # fmt: skip

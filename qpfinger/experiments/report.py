@@ -64,11 +64,27 @@ def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
         "slip_episodes",
         "tick_us_median",
         "tick_us_p99",
+        "force_infeasible",
+        "success_rate_force_infeasible",
     )
     head = "| formulation | " + " | ".join(cols) + " |"
     sep = "|---" * (len(cols) + 1) + "|"
     rows = [
         f"| {n} | " + " | ".join(_fmt(s.get(c)) for c in cols) + " |" for n, s in summary.items()
+    ]
+    return "\n".join([head, sep, *rows, "", calibration_table_md(summary)])
+
+
+def calibration_table_md(summary: dict[str, dict[str, Any]]) -> str:
+    """Markdown table: one row per formulation and calibration mode, success and the TRUE
+    force's direction and normal force (``compare.by_calibration``)."""
+    cols = ("episodes", "success_rate", "true_direction_rate", "true_normal_force_rate")
+    head = "| formulation | calibration | " + " | ".join(cols) + " |"
+    sep = "|---" * (len(cols) + 2) + "|"
+    rows = [
+        f"| {n} | {mode} | " + " | ".join(_fmt(m.get(c)) for c in cols) + " |"
+        for n, s in summary.items()
+        for mode, m in (s.get("by_calibration") or {}).items()
     ]
     return "\n".join([head, sep, *rows])
 

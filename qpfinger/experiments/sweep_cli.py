@@ -210,6 +210,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 str(s["contact_losses"]),
             )
         console.print(t)
+        from qpfinger.experiments.cli import calibration_line
+
+        for name, s in result["summary"].items():
+            for mode, c in (s.get("by_calibration") or {}).items():
+                console.print(f"  {name} {calibration_line(mode, c)}")
+            if s.get("force_infeasible"):
+                console.print(
+                    f"  {name}: {s['force_infeasible']} force-infeasible targets (judged at "
+                    f"the clamped force), success {s['success_rate_force_infeasible']:.0%}"
+                )
         rate = stats["episodes"] / stats["wall_s"] if stats["wall_s"] > 0 else 0.0
         console.print(
             f"{stats['episodes']} episodes run ({stats['skipped']} already done) in "

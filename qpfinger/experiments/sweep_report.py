@@ -171,6 +171,30 @@ def _md_table(head: list[str], rows: list[list[Any]]) -> list[str]:
     return lines
 
 
+def _calibration_rows(frame: Any, forms: list[str]) -> list[str]:
+    """Per formulation and calibration mode: episodes, success, the true direction within
+    the success angle and the true normal force within 10 % (``compare.by_calibration``);
+    the force-infeasible targets counted apart."""
+    from qpfinger.experiments.compare import by_calibration, is_false
+
+    rows: list[list[Any]] = []
+    for form in forms:
+        eps = frame[frame["formulation"] == form].to_dict("records")
+        for mode, c in by_calibration(eps).items():
+            rates = (c["success_rate"], c["true_direction_rate"], c["true_normal_force_rate"])
+            rows.append([form, mode, c["episodes"], *(_pct(r) for r in rates)])
+        if "force_feasible" in frame:
+            n_inf = sum(1 for e in eps if is_false(e.get("force_feasible")))
+            rows.append([form, "force-infeasible targets", n_inf, "", "", ""])
+    head = ["formulation", "calibration", "episodes", "success", "true direction",
+            "true normal force +-10 %"]  # fmt: skip
+    return _md_table(head, rows)
+
+
+def _pct(v: Any) -> str:
+    return "-" if v is None else f"{v:.0%}"
+
+
 def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line: str = "") -> Path:
     """Draw the figures and write ``report.md`` into ``folder``; return report.md's path."""
     folder = output_dir(folder, "report folder")
@@ -199,6 +223,8 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
         r.append(int(frame.loc[sel, "error"].notna().sum()) if "error" in frame else 0)
         rows.append(r)
     lines += _md_table(["formulation", "episodes", "success", *fingers, "errors"], rows)
+    lines += ["", "## Success per calibration mode, on the true force", ""]
+    lines += _calibration_rows(frame, forms)
     lines += ["", "## Failure reasons", "", "An episode can fail for several reasons.", ""]
     for form in forms:
         sel = (frame["formulation"] == form) & ~ok

@@ -16,23 +16,38 @@ updated to the joint state of the tick (:meth:`~qpfinger.hand.HandModel.update`)
 4. the finger's dynamics are taken at the estimated contact point (the pad centre without
    a valid contact);
 5. the :class:`~qpfinger.perception.ModelResidualMonitor` judges the free-motion torque
-   residual (a model mismatch).
+   residual (a model mismatch);
+6. the :class:`~qpfinger.perception.MomentumObserver` estimates the finger's external joint
+   torque from the joints alone; in free motion the
+   :class:`~qpfinger.perception.FrictionIdentifier` fits the joints' friction to it; in
+   contact, with a calibrated estimate (newtons), the
+   :class:`~qpfinger.perception.ForceFusion` fuses the joints' force with the taxels', each
+   with its uncertainty (reported; with ``close_on_fused`` the percept's contact carries the
+   fused force, in the taxels' own frame, normal and location).
 
 Between new frames the contact estimate and the stability are held. The same chain serves
 the simulated hand (:mod:`qpfinger.simulation.runner`) and a real one: it never looks at
 where the frames come from. What happened is reported as ``events`` (the fault's name,
 ``contact_unstable`` when y falls from 1 to 0, ``model_mismatch`` when the monitor first
-flags), for the loop to record.
+flags, ``observer_diverged`` when the observer restarts, ``force_sources_disagree`` when the
+joints' and the taxels' forces differ beyond their uncertainties and the taxels' own is
+used), for the loop to record.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 from qpfinger.exceptions import InputError
 from qpfinger.hand import HandModel
 from qpfinger.perception.force_filter import ForceFilter
+from qpfinger.perception.force_fusion import ForceFusion, FusedForce
+from qpfinger.perception.friction_identifier import FrictionEstimate, FrictionIdentifier
 from qpfinger.perception.model_monitor import ModelResidualMonitor
+from qpfinger.perception.momentum_observer import MomentumObserver
 from qpfinger.stability import StabilityClassifier
 from qpfinger.tactile import ContactEstimator
 from qpfinger.tactile.sensor_monitor import SensorMonitor
@@ -60,6 +75,11 @@ class Percept:
             ``contact_unstable``, ``model_mismatch``.
         torque_bias: the joint torques the model misses, estimated in free motion [N m]
             (None before the model monitor has enough free motion, or without one).
+        external_torque: the observer's external joint torque r [N m] (None without an
+            observer or before its first interval).
+        friction: the joints' identified friction (None without an identifier).
+        fused: the fused force of this tick (None outside a calibrated contact, without a
+            fusion, or before the observer is ready).
     """
 
     frame: TactileFrame | None
@@ -70,6 +90,9 @@ class Percept:
     kinematics: FingerKinematics
     events: tuple[str, ...]
     torque_bias: FloatArray | None = None
+    external_torque: FloatArray | None = None
+    friction: FrictionEstimate | None = None
+    fused: FusedForce | None = None
 
 
 class PerceptionChain:
@@ -86,6 +109,16 @@ class PerceptionChain:
         pad_point_E: the point of the fingertip in {E} where the dynamics are taken without
             a valid contact estimate [m] (default: the estimator's pad centre).
         force_filter: the low-pass of the estimated force (None: each frame's own).
+        observer: the finger's momentum observer (None: no force from the joints).
+        friction: the joints' friction identification (None: not identified; needs the
+            observer).
+        fusion: the fusion of the joints' and the taxels' force (None: the taxels' alone;
+            needs the observer).
+        joint_sigma: the model's own joint-torque uncertainty [N m] (with the friction's).
+        friction_default: the friction uncertainty of a joint whose friction is not
+            identified [N m] (0.01: the largest the scenarios inject).
+        close_on_fused: the percept's contact carries the fused force (else the taxels'
+            own, and the fused one is only reported in ``Percept.fused``).
     """
 
     def __init__(
@@ -98,6 +131,12 @@ class PerceptionChain:
         model_monitor: ModelResidualMonitor | None = None,
         pad_point_E: FloatArray | None = None,
         force_filter: ForceFilter | None = None,
+        observer: MomentumObserver | None = None,
+        friction: FrictionIdentifier | None = None,
+        fusion: ForceFusion | None = None,
+        joint_sigma: float = 0.002,
+        friction_default: float = 0.01,
+        close_on_fused: bool = False,
     ) -> None:
         self.finger = finger
         self.hand = hand
@@ -106,6 +145,14 @@ class PerceptionChain:
         self.monitor = monitor
         self.model_monitor = model_monitor
         self.force_filter = force_filter
+        self.observer = observer
+        self.friction = friction if observer is not None else None
+        self.fusion = fusion if observer is not None else None
+        if not (math.isfinite(joint_sigma) and joint_sigma > 0 and friction_default >= 0):
+            raise InputError("joint_sigma must be > 0 and friction_default >= 0 [N m]")
+        self.joint_sigma = float(joint_sigma)
+        self.friction_default = float(friction_default)
+        self.close_on_fused = bool(close_on_fused)
         self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
         self.reset()
 
@@ -120,6 +167,10 @@ class PerceptionChain:
             self.model_monitor.reset()
         if self.force_filter is not None:
             self.force_filter.reset()
+        if self.observer is not None:
+            self.observer.reset()
+        if self.friction is not None:
+            self.friction.reset()
 
     def _estimate(self, frame: TactileFrame) -> ContactEstimate | None:
         """The frame's estimate at the model's fingertip pose; a frame the estimator rejects
@@ -176,5 +227,39 @@ class PerceptionChain:
             if mm.update(t, kin, tau_applied, not valid and health.ok) and not was_flagged:
                 events.append("model_mismatch")
             bias = mm.torque_bias
+        r = fric = fused = None
+        obs = self.observer
+        if obs is not None:
+            was_diverged = obs.diverged
+            r = obs.update(t, kin, tau_applied)
+            if obs.diverged and not was_diverged:
+                events.append("observer_diverged")
+            if self.friction is not None:
+                self.friction.update(t, kin.v, obs.impulse_rate, not valid and health.ok)
+                fric = self.friction.estimate()
+            if self.fusion is not None and valid and contact.in_newtons and obs.ready:  # type: ignore[union-attr]
+                fused, contact = self._fuse(kin, r, fric, contact)  # type: ignore[arg-type]
+                if not fused.agree:
+                    events.append("force_sources_disagree")
         return Percept(self.frame, fresh, contact, self.stability, health.fault, kin,
-                       tuple(events), bias)  # fmt: skip
+                       tuple(events), bias, r, fric, fused)  # fmt: skip
+
+    def _fuse(
+        self, kin: FingerKinematics, r: FloatArray, fric: FrictionEstimate | None,
+        contact: ContactEstimate,
+    ) -> tuple[FusedForce, ContactEstimate]:  # fmt: skip
+        """The fused force and the contact that carries it (the taxels' frame)."""
+        assert self.fusion is not None
+        if fric is None:
+            u = np.full(r.shape, self.friction_default)
+            offset = np.zeros(r.shape)
+        else:
+            u = fric.torque_uncertainty(self.friction_default)
+            offset = fric.known_offset()
+        sigma = np.sqrt(self.joint_sigma**2 + u * u)
+        fused = self.fusion.fuse(kin.J_v, r - offset, sigma, contact.force_W,
+                                 contact.edge_share, contact.normal_W)  # fmt: skip
+        if not (fused.agree and self.close_on_fused):
+            return fused, contact
+        R_WC = kin.R_WE @ contact.R_EC
+        return fused, replace(contact, force_W=fused.force_W, force_C=R_WC.T @ fused.force_W)

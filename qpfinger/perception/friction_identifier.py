@@ -11,7 +11,9 @@ near the approach's configurations). The regressors are taken per control interv
 observer's unfiltered impulse rate w/dt (the interval's mean external torque: no lag, so a
 reversal of the motion is not smeared) and the interval's mean velocity; intervals slower than
 ``v_min`` [rad/s] (sticking, where Coulomb friction takes any value in [-F_c, F_c]) or whose
-velocity changes sign are skipped. The fit is the least-squares solution of the accumulated
+velocity changes sign are skipped. As for the model monitor, an interval enters the fit only
+``guard`` seconds later, and only if no contact was seen meanwhile (a contact the sensor has
+not reported yet would read as friction). The fit is the least-squares solution of the accumulated
 normal equations (3 x 3 per joint, O(1) per tick).
 
 What can be told apart depends on the motion:
@@ -21,6 +23,9 @@ What can be told apart depends on the motion:
 - it moved one way only: the sign and the constant are the same regressor, so only their sum
   in that direction, b - F_c s, is known (reported as ``one_way``, F_c not identified; the
   controller may still subtract it while the joint keeps moving that way);
+- a fit whose friction would push the motion (F_c or F_v v below zero beyond three times the
+  fit's residual) is confounded (a mass error's M qdd grows with v in an approach): it is
+  not ``converged``;
 - too little motion: nothing is identified (``samples`` says how little).
 
 In contact the joints stick (v ~ 0): Coulomb friction is then a torque of unknown sign
@@ -30,6 +35,7 @@ bounded by F_c, not a term to subtract; the identification keeps the free motion
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +54,8 @@ class FrictionEstimate:
         offset: (n,) b [N m] (NaN where not identified; with a one-way motion, b - F_c s).
         converged: (n,) the joint moved both ways enough for F_c, F_v and b.
         one_way: (n,) only the sum b - F_c s of the direction moved is known.
-        samples: (n,) intervals that entered the fit, (n,) of them with v > 0.
+        samples: (n,) intervals that entered the fit.
+        positive: (n,) of them with v > 0.
         residual_std: (n,) RMS of the fit's residual [N m] (the joints' torque uncertainty
             the friction model leaves; NaN without a fit).
     """
@@ -76,11 +83,19 @@ class FrictionEstimate:
 
     def torque_uncertainty(self, default: float) -> FloatArray:
         """Per joint, the torque [N m] the friction leaves unknown while the joint sticks:
-        F_c plus the fit's residual where identified, ``default`` elsewhere."""
+        F_c plus the fit's residual where identified; with a one-way fit, the whole constant
+        it saw (b - F_c s: either part may be friction); ``default`` elsewhere."""
         out = np.full(self.coulomb.shape, float(default))
         ok = np.asarray(self.converged, dtype=bool)
         out[ok] = np.abs(self.coulomb[ok]) + np.nan_to_num(self.residual_std[ok])
+        one = np.asarray(self.one_way, dtype=bool)
+        out[one] = np.abs(self.offset[one]) + np.nan_to_num(self.residual_std[one])
         return out
+
+    def known_offset(self) -> FloatArray:
+        """Per joint, the constant b [N m] where it is separated from the friction (converged),
+        zero elsewhere: the torque to take out of the observer's residual in contact."""
+        return np.where(np.asarray(self.converged, dtype=bool), np.nan_to_num(self.offset), 0.0)
 
 
 class FrictionIdentifier:
@@ -92,17 +107,22 @@ class FrictionIdentifier:
             joint may stick between ticks).
         min_samples: intervals needed in each direction for a separated fit (and in one
             direction for a one-way one).
+        guard: age [s] an interval must reach with no contact seen before it enters the fit.
     """
 
-    def __init__(self, n: int = 4, v_min: float = 0.05, min_samples: int = 8) -> None:
-        if not (n >= 1 and math.isfinite(v_min) and v_min > 0 and min_samples >= 2):
+    def __init__(
+        self, n: int = 4, v_min: float = 0.05, min_samples: int = 8, guard: float = 0.05
+    ) -> None:
+        if not (n >= 1 and math.isfinite(v_min) and v_min > 0 and min_samples >= 2
+                and math.isfinite(guard) and guard >= 0):  # fmt: skip
             raise InputError(
-                f"FrictionIdentifier needs n >= 1, v_min > 0 [rad/s], min_samples >= 2; got "
-                f"{n!r}, {v_min!r}, {min_samples!r}"
+                f"FrictionIdentifier needs n >= 1, v_min > 0 [rad/s], min_samples >= 2, "
+                f"guard >= 0 [s]; got {n!r}, {v_min!r}, {min_samples!r}, {guard!r}"
             )
         self.n = int(n)
         self.v_min = float(v_min)
         self.min_samples = int(min_samples)
+        self.guard = float(guard)
         self.reset()
 
     def reset(self) -> None:
@@ -114,37 +134,49 @@ class FrictionIdentifier:
         self._pos = np.zeros(n, dtype=np.int64)
         self._neg = np.zeros(n, dtype=np.int64)
         self._v_last: FloatArray | None = None
+        self._pending: deque[tuple[float, FloatArray, FloatArray, FloatArray]] = deque()
 
-    def update(self, v: FloatArray, external_rate: FloatArray, free_motion: bool) -> None:
-        """Add the control interval that ends now.
+    def update(self, t: float, v: FloatArray, external_rate: FloatArray, free_motion: bool) -> None:
+        """Add the control interval that ends now (it enters the fit ``guard`` s later).
 
         Args:
+            t: time now [s].
             v: joint velocities now [rad/s].
             external_rate: the observer's external torque over the interval (its
                 ``impulse_rate``) [N m].
             free_motion: no contact seen (the loop's judgement); in contact nothing is added.
         """
-        v = np.asarray(v, dtype=float)
-        last, self._v_last = self._v_last, v.copy()
-        if not free_motion or last is None:
+        v = np.array(v, dtype=float)
+        last, self._v_last = self._v_last, v
+        if not free_motion:
+            self._pending.clear()
             return
-        y = np.asarray(external_rate, dtype=float)
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(v))):
-            return
-        v_mid = 0.5 * (v + last)
-        use = (np.abs(v_mid) > self.v_min) & (np.sign(v) == np.sign(last)) & (y != 0.0)
-        if not np.any(use):
-            return
-        s = np.sign(v_mid)
-        for i in np.flatnonzero(use):
-            x = np.array([s[i], v_mid[i], 1.0])
-            self._A[i] += np.outer(x, x)
-            self._b[i] += x * y[i]
-            self._yy[i] += y[i] * y[i]
-            if s[i] > 0:
-                self._pos[i] += 1
-            else:
-                self._neg[i] += 1
+        if last is not None:
+            y = np.array(external_rate, dtype=float)
+            if np.all(np.isfinite(y)) and np.all(np.isfinite(v)):
+                v_mid = 0.5 * (v + last)
+                use = (np.abs(v_mid) > self.v_min) & (np.sign(v) == np.sign(last)) & (y != 0.0)
+                if np.any(use):
+                    self._pending.append((t, v_mid, y, use))
+        while self._pending and self._pending[0][0] <= t - self.guard:
+            self._add(*self._pending.popleft()[1:])
+
+    def _add(self, v_mid: FloatArray, y: FloatArray, use: FloatArray) -> None:
+        """Accumulate one interval's normal equations on the joints ``use`` selects."""
+        s = np.where(use, np.sign(v_mid), 0.0)
+        vm = np.where(use, v_mid, 0.0)
+        one = use.astype(float)
+        x = np.stack([s, vm, one], axis=1)  # (n, 3); rows of unused joints are zero
+        self._A += x[:, :, None] * x[:, None, :]
+        self._b += x * np.where(use, y, 0.0)[:, None]
+        self._yy += np.where(use, y * y, 0.0)
+        self._pos += (s > 0).astype(np.int64)
+        self._neg += (s < 0).astype(np.int64)
+
+    def _v_rms(self, i: int) -> float:
+        """RMS velocity of joint i's fitted intervals [rad/s] (the scale of F_v v)."""
+        cnt = self._pos[i] + self._neg[i]
+        return math.sqrt(self._A[i, 1, 1] / cnt) if cnt else 0.0
 
     def estimate(self) -> FrictionEstimate:
         """The fit so far (see :class:`FrictionEstimate`)."""
@@ -168,9 +200,13 @@ class FrictionIdentifier:
             theta = np.linalg.solve(Ai, rhs[cols])
             sse = self._yy[i] - 2.0 * theta @ rhs[cols] + theta @ Ai @ theta
             rs[i] = math.sqrt(max(sse, 0.0) / cnt)
+            # a friction that pushes the motion (F_c or F_v below zero by more than the
+            # fit's noise) is not friction: the regressors are confounded (a mass error's
+            # M qdd grows with v in an approach), and the fit is not reported as converged
+            tol = 3.0 * rs[i]
             if len(cols) == 3:
                 fc[i], fv[i], b[i] = -theta[0], -theta[1], theta[2]
-                conv[i] = True
+                conv[i] = fc[i] >= -tol and fv[i] * self._v_rms(i) >= -tol
             else:
                 fv[i], b[i] = -theta[0], theta[1]
                 one[i] = True

@@ -31,10 +31,20 @@ from typing import Any
 import numpy as np
 
 from qpfinger.control.controller import Controller
+from qpfinger.control.force_feasibility import ForceFeasibility
 from qpfinger.control.safety import guard_torques
+from qpfinger.exceptions import InputError
 from qpfinger.geometry import angle_between, closest_direction_in_cone
 from qpfinger.hand.hand_model import HandModel
-from qpfinger.perception import ForceFilter, ModelResidualMonitor, Percept, PerceptionChain
+from qpfinger.perception import (
+    ForceFilter,
+    ForceFusion,
+    FrictionIdentifier,
+    ModelResidualMonitor,
+    MomentumObserver,
+    Percept,
+    PerceptionChain,
+)
 from qpfinger.scenario.schema import Scenario
 from qpfinger.scenario.target import desired_direction
 from qpfinger.simulation.episode_log import PHASES, EpisodeLog, LogBuilder
@@ -97,6 +107,11 @@ class _Episode:
     f_ref: FloatArray | None = None
     feasible: bool | None = None
     t_direction: float | None = None
+    fn_target: float = math.nan
+    force_feasible: bool | None = None
+    fn_reachable: float = math.nan
+    friction_at_contact: dict[str, Any] | None = None
+    last_percept: Percept | None = None
     last_info: dict[str, Any] = field(default_factory=dict)
     counts: dict[str, int] = field(
         default_factory=lambda: {
@@ -110,6 +125,7 @@ class _Episode:
 
     def __post_init__(self) -> None:
         self.fs = self.hand.description.finger_slice(self.scenario.finger)
+        self.fn_target = self.scenario.target.normal_force
 
     def event(self, t: float, what: str, repeat: bool = False) -> None:
         """Record an event (a repeat of the last one only with ``repeat``)."""
@@ -136,10 +152,11 @@ def _setup(
     estimator, _ = calibrated_estimator(layout, sensor.settings, scenario.sensor.calibration, hand)
     faults = FaultInjector(scenario.faults, setup.world, sensor, scenario.seed, scenario.mismatch)
     s = sensor.settings
+    damping = hand.model.damping[hand.idx_v[fs]]
     perception = PerceptionChain(
         finger, hand, estimator, stability, SensorMonitor(s.rate_hz, s.full_scale, s.noise_std),
-        ModelResidualMonitor(hand.model.damping[hand.idx_v[fs]]), setup.contact_point_E,
-        ForceFilter(),
+        ModelResidualMonitor(damping), setup.contact_point_E, ForceFilter(),
+        MomentumObserver(damping), FrictionIdentifier(len(damping)), ForceFusion(),
     )  # fmt: skip
     controller.reset()
     setup.world.reset(setup.q_start)
@@ -183,6 +200,35 @@ def _resolve_target(ep: _Episode, t: float, p: Percept, cs: list[ContactPoint],
         ep.f_d, n_true if cs else c.normal_W, ep.mu_ref
     )
     ep.t_direction = t
+    _clamp_normal_force(ep, p)
+
+
+FORCE_FEASIBILITY = ForceFeasibility()
+"""The normal-force bound of the pose at the first stable contact (0.9 of the torque caps)."""
+
+
+def _clamp_normal_force(ep: _Episode, p: Percept) -> None:
+    """Bound the normal-force target by what the finger can press in this pose along the
+    direction target (the estimated normal and cone, the model's gravity and bias, the
+    identified Coulomb friction); a target above it is clamped and reported."""
+    c, kin = p.contact, p.kinematics
+    assert c is not None and ep.f_d is not None
+    fric = None
+    if p.friction is not None:
+        fric = np.where(p.friction.converged, np.nan_to_num(p.friction.coulomb), 0.0)
+        ep.friction_at_contact = p.friction.as_dict()
+    try:
+        bound = FORCE_FEASIBILITY.bound(
+            kin.J_v, kin.g, ep.limits.tau_max, c.normal_W, ep.f_d, ep.mu_ref, p.torque_bias, fric
+        )
+    except InputError:  # a degenerate normal: keep the target, say nothing was bounded
+        return
+    target = ep.scenario.target.normal_force
+    ep.fn_reachable = bound.max_normal_force
+    ep.force_feasible = bool(target <= bound.max_normal_force)
+    ep.fn_target = min(target, bound.max_normal_force)
+    if not ep.force_feasible:
+        ep.event(ep.t_direction or 0.0, "force_infeasible")
 
 
 def _command(ep: _Episode, obs: Observation, t: float) -> tuple[FloatArray, Command, bool]:
@@ -226,7 +272,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     obs = Observation(
         t=t, finger=sc.finger, kinematics=p.kinematics, limits=ep.limits, tactile=p.frame,
         contact=p.contact, stability=p.stability, q_target=ep.setup.q_target,
-        desired_direction_W=ep.f_d, normal_force_target=sc.target.normal_force,
+        desired_direction_W=ep.f_d, normal_force_target=ep.fn_target,
         friction_estimate=ep.mu_est, sensor_fault=p.fault, torque_bias=p.torque_bias,
     )  # fmt: skip
     tau_f, cmd, bad = _command(ep, obs, t)
@@ -239,6 +285,7 @@ def _tick(ep: _Episode, t: float, latest: TactileFrame | None, cs: list[ContactP
     truth = (f_true, n_true, slip, slid, bool(cs))
     _log_tick(ep, t, st.q, st.v, tau_f, p, cmd, bad, truth, tick_us)
     ep.last_info = cmd.info
+    ep.last_percept = p
     what = (
         "nonfinite_command" if bad else ("solver_failure" if cmd.info.get("solver_failure") else "")
     )
@@ -294,6 +341,10 @@ def _meta(ep: _Episode) -> dict[str, Any]:
         "friction_estimate": ep.mu_est,
         "reference_friction": ep.mu_ref,
         "normal_force_target": sc.target.normal_force,
+        "force_feasible": ep.force_feasible,
+        "normal_force_reachable": None if math.isnan(ep.fn_reachable) else ep.fn_reachable,
+        "normal_force_clamped": ep.fn_target,
+        "joint_friction": _friction_report(ep),
         "slip_threshold": SLIP_THRESHOLD,
         "mujoco_warnings": world.warnings(),
         "limits_tau_max": ep.limits.tau_max.tolist(),
@@ -308,6 +359,16 @@ def _meta(ep: _Episode) -> dict[str, Any]:
     if ep.record_frames:
         meta["frames"] = ep.frames
     return meta
+
+
+def _friction_report(ep: _Episode) -> dict[str, Any] | None:
+    """The joints' identified friction at the end of the episode and at the first stable
+    contact (None without an identification)."""
+    p = ep.last_percept
+    if p is None or p.friction is None:
+        return None
+    out: dict[str, Any] = {"final": p.friction.as_dict(), "at_contact": ep.friction_at_contact}
+    return out
 
 
 def run_episode(
