@@ -124,12 +124,14 @@ def test_the_true_force_follows_the_measured_one_with_a_fitted_calibration() -> 
     assert ref.success and ref.contact_losses == 0 and ref.slip_fraction == 0.0
 
 
-def test_a_press_beyond_the_thumbs_torques_keeps_the_qp_solvable() -> None:
+def test_a_press_beyond_the_thumbs_torques_is_clamped_to_what_it_can_press() -> None:
     """The thumb on a 28.5 mm sphere asked for 2.67 N with the ideal sensor: at its torque
-    limits the hand makes about 2.2 N, the measured force reads low and the normal-force PI
-    raises its command. Bounds that followed the command (f_min = 0.5 f_n,cmd) made the QP
-    infeasible for 245 ticks and the fallback's 0.3 N push ran the phase (0.30 N on average);
-    bounds that bracket the target and the command keep it solvable at every tick."""
+    limits the hand makes about 2 N. Before the direction phase the loop bounds the target by
+    what the thumb's torques can press in its pose through the contact Jacobian (0.9 of the
+    caps: 1.95 N), reports it (force_feasible false) and judges the force against it. (Before
+    the bound the normal-force PI raised its command towards 2.67 N and bounds that followed
+    the command made the QP infeasible for 245 ticks; bounds that bracket the target and the
+    command kept it solvable, and the clamp keeps the target within the hand's reach.)"""
     suite = parse_suite({"scenario": [{
         "name": "thumb_hard_press", "finger": "thumb", "seed": 25232,
         "object": {"shape": "sphere", "size": [0.0285], "friction": 0.97},
@@ -141,8 +143,14 @@ def test_a_press_beyond_the_thumbs_torques_keeps_the_qp_solvable() -> None:
         "control": {"friction_estimate": 0.795},
     }]})  # fmt: skip
     recipe = {p.stem: p for p in default_formulations()}["qp_direction"]
-    m = episode_metrics(runner.run_episode(suite.get("thumb_hard_press"), build_controller(recipe)))
-    assert m.solver_failures == 0
-    assert m.max_torque_ratio == pytest.approx(1.0, abs=1e-6)  # it does press at its limits
-    assert m.normal_force_mean > 1.8  # about 2.2 N, the most the thumb's torques make here
-    assert m.theta_meas_final_rad < 0.05 and m.contact_losses == 0
+    log = runner.run_episode(suite.get("thumb_hard_press"), build_controller(recipe))
+    m = episode_metrics(log)
+    assert m.force_feasible is False and log.meta["normal_force_target"] == 2.67
+    assert 1.6 < m.normal_force_judged < 2.3  # the bound of this pose (1.95 N)
+    assert m.normal_force_judged == log.meta["normal_force_reachable"]
+    assert any(e["what"] == "force_infeasible" for e in log.meta["fault_events"])
+    # one tick of the solver's iteration cap as the force passes 2 N (the fallback's push
+    # holds it), none of the 245 infeasible ticks the command-following bounds gave
+    assert m.solver_failures <= 1
+    assert m.normal_force_mean > 1.6 and m.normal_force_rel_error < 0.2
+    assert m.success and m.theta_meas_final_rad < 0.05 and m.contact_losses == 0
