@@ -148,7 +148,12 @@ def test_a_press_beyond_the_thumbs_torques_is_clamped_to_what_it_can_press() -> 
     assert m.force_feasible is False and log.meta["normal_force_target"] == 2.67
     assert 1.6 < m.normal_force_judged < 2.3  # the bound of this pose (1.95 N)
     assert m.normal_force_judged == log.meta["normal_force_reachable"]
-    assert any(e["what"] == "force_infeasible" for e in log.meta["fault_events"])
+    events = {e["what"] for e in log.meta["fault_events"]}
+    assert "force_infeasible" in events
+    # the approach closes the thumb one way: its friction is reported, not separated
+    fric = log.meta["joint_friction"]["at_contact"]
+    assert "friction_not_identified" in events and not any(fric["converged"])
+    assert m.friction_identified in ("one_way", "none")
     # one tick of the solver's iteration cap as the force passes 2 N (the fallback's push
     # holds it), none of the 245 infeasible ticks the command-following bounds gave
     assert m.solver_failures <= 1

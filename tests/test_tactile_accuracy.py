@@ -98,7 +98,16 @@ def test_json_shape(result: dict[str, Any]) -> None:
         "location_error_mm",
         "normal_error_deg",
         "force_direction_error_deg",
+        "by_shape_location",
     }
+    per = result["by_shape_location"]
+    assert set(per) <= {"box", "cylinder", "sphere"} and per
+    for locs in per.values():
+        assert set(locs) <= {"inside", "edge"}
+        for v in locs.values():
+            assert v["contacts"] > 0 and set(v["normal_error_deg"]) == {"median", "p95"}
+    n_per = sum(v["contacts"] for locs in per.values() for v in locs.values())
+    assert n_per == result["contacts"]
     assert set(result["location_error_mm"]) == {"median", "p95"}
     assert set(result["normal_error_deg"]) == {"median", "p95"}
     frc = result["force_direction_error_deg"]
@@ -112,6 +121,7 @@ def test_json_shape(result: dict[str, Any]) -> None:
 def test_table(run: tuple[list[ContactSample], dict[str, int]]) -> None:
     text = format_table(*run)
     assert "shape cylinder" in text and "finger thumb" in text
+    assert "box inside" in text
 
 
 def test_command_line(capsys: pytest.CaptureFixture[str]) -> None:

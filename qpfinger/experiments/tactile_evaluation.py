@@ -339,9 +339,39 @@ def _errors(samples: list[ContactSample], which: str) -> dict[str, list[float]]:
     return out
 
 
+EDGE_SHARE = 0.3
+"""A contact whose raw estimate reads more than this share of its signal on the array's
+boundary taxels counts as at the array's edge (the normal-force loop's own gate)."""
+
+
+def location(sample: ContactSample) -> str:
+    """``edge`` or ``inside``: where on the array a contact lies (by its raw edge share)."""
+    return "edge" if sample.raw.edge_share > EDGE_SHARE else "inside"
+
+
+def by_shape_location(samples: list[ContactSample]) -> dict[str, dict[str, Any]]:
+    """Per shape and location (inside the array, at its edge): contacts, the raw sensor's
+    location and normal errors, the calibrated force direction's."""
+    out: dict[str, dict[str, Any]] = {}
+    for sh in SHAPES:
+        for loc in ("inside", "edge"):
+            group = [s for s in samples if s.shape == sh and location(s) == loc]
+            if not group:
+                continue
+            raw, cal = _errors(group, "raw"), _errors(group, "calibrated")
+            out.setdefault(sh, {})[loc] = {
+                "contacts": len(group),
+                "location_error_mm": _stats(raw["location"]),
+                "normal_error_deg": _stats(raw["normal"]),
+                "force_direction_calibrated_deg": _stats(cal["force"]),
+            }
+    return out
+
+
 def summarise(samples: list[ContactSample]) -> dict[str, Any]:
     """The accuracy JSON of the issue (errors of the raw, uncalibrated sensor for location and
-    normal; force direction for the calibrated and the uncalibrated sensor)."""
+    normal; force direction for the calibrated and the uncalibrated sensor), and the same per
+    shape and location (``by_shape_location``)."""
     raw = _errors(samples, "raw")
     cal = _errors(samples, "calibrated")
     return {
@@ -352,6 +382,7 @@ def summarise(samples: list[ContactSample]) -> dict[str, Any]:
             "calibrated": {"median": _stats(cal["force"])["median"]},
             "uncalibrated": {"median": _stats(raw["force"])["median"]},
         },
+        "by_shape_location": by_shape_location(samples),
     }
 
 
@@ -393,6 +424,11 @@ def format_table(samples: list[ContactSample], rejected: dict[str, int]) -> str:
     ]
     groups: list[tuple[str, list[ContactSample]]] = [("all", samples)]
     groups += [(f"shape {sh}", [s for s in samples if s.shape == sh]) for sh in SHAPES]
+    groups += [
+        (f"{sh} {loc}", [s for s in samples if s.shape == sh and location(s) == loc])
+        for sh in SHAPES
+        for loc in ("inside", "edge")
+    ]
     groups += [(f"finger {f}", [s for s in samples if s.finger == f]) for f in FINGERS]
     for name, group in groups:
         if not group:

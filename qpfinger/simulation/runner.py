@@ -217,6 +217,8 @@ def _clamp_normal_force(ep: _Episode, p: Percept) -> None:
     if p.friction is not None:
         fric = np.where(p.friction.converged, np.nan_to_num(p.friction.coulomb), 0.0)
         ep.friction_at_contact = p.friction.as_dict()
+        if not np.all(p.friction.converged):  # too little motion, or one way only
+            ep.event(ep.t_direction or 0.0, "friction_not_identified")
     try:
         bound = FORCE_FEASIBILITY.bound(
             kin.J_v, kin.g, ep.limits.tau_max, c.normal_W, ep.f_d, ep.mu_ref, p.torque_bias, fric
