@@ -36,7 +36,146 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpfinger.exceptions import InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+
+@kernel
+def _inv3(A: FloatArray, out: FloatArray) -> None:
+    """out = A^-1 of a 3x3 matrix (cofactors; A symmetric positive definite here)."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * inv
+    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * inv
+    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * inv
+    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * inv
+    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * inv
+    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * inv
+
+
+@kernel
+def _tactile_cov(
+    f: FloatArray, edge: float, s0: float, s_rel: float, k_edge: float, S: FloatArray
+) -> None:
+    """S = (s0^2 + (s_rel |f|)^2) I + (k_edge edge |f|)^2 u u^T, u = f / |f|."""
+    mag2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
+    iso = s0 * s0 + s_rel * s_rel * mag2
+    k = k_edge * edge
+    for a in range(3):
+        for b in range(3):
+            S[a, b] = (iso if a == b else 0.0) + k * k * f[a] * f[b]  # (k |f|)^2 u u^T
+
+
+@kernel
+def _fuse_kernel(
+    out: FloatArray, J: FloatArray, r: FloatArray, sigma: FloatArray, f_t: FloatArray,
+    edge: float, s0: float, s_rel: float, k_edge: float, normal_in: FloatArray,
+) -> int:  # fmt: skip
+    """The fused force (module docstring) into ``out``: [0:3] f, [3:12] cov (row-major),
+    [12:15] the joints' regularised least-squares force, [15] joint share along the normal,
+    [16] chi2, [17:26] S_t. Returns 0, or 1 for a sigma that is not finite and > 0, 2 for a
+    zero or non-finite normal."""
+    n = r.shape[0]
+    for i in range(n):
+        if not (sigma[i] > 0.0 and sigma[i] < 1e300):
+            return 1
+    nn = math.sqrt(normal_in[0] ** 2 + normal_in[1] ** 2 + normal_in[2] ** 2)
+    if not (nn > 0.0 and nn < 1e300):
+        return 2
+    normal = np.empty(3)
+    for a in range(3):
+        normal[a] = normal_in[a] / nn
+    S_t = np.empty((3, 3))
+    _tactile_cov(f_t, min(max(edge, 0.0), 1.0), s0, s_rel, k_edge, S_t)
+    for a in range(3):
+        for b in range(3):
+            out[17 + 3 * a + b] = S_t[a, b]
+    I_t = np.empty((3, 3))
+    _inv3(S_t, I_t)
+    info = np.empty((3, 3))
+    I_j = np.empty((3, 3))
+    z = np.empty(3)
+    for a in range(3):
+        z[a] = 0.0
+        for b in range(3):
+            acc = 0.0
+            for i in range(n):
+                acc += J[a, i] * J[b, i] / (sigma[i] * sigma[i])
+            I_j[a, b] = acc
+            info[a, b] = acc + I_t[a, b]
+        zj = 0.0
+        for i in range(n):
+            zj += J[a, i] * (-r[i]) / (sigma[i] * sigma[i])
+        zt = I_t[a, 0] * f_t[0] + I_t[a, 1] * f_t[1] + I_t[a, 2] * f_t[2]
+        z[a] = zj + zt
+        out[12 + a] = zj  # the joints' information vector, solved below
+    cov = np.empty((3, 3))
+    _inv3(info, cov)
+    for a in range(3):
+        out[a] = cov[a, 0] * z[0] + cov[a, 1] * z[1] + cov[a, 2] * z[2]
+        for b in range(3):
+            out[3 + 3 * a + b] = cov[a, b]
+    # the joints' own force: (I_j + eps I)^-1 J W (-r), eps a 1e-9 share of the trace
+    tr = I_j[0, 0] + I_j[1, 1] + I_j[2, 2]
+    reg = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            reg[a, b] = I_j[a, b] + (1e-9 * tr if a == b else 0.0)
+    reg_inv = np.empty((3, 3))
+    _inv3(reg, reg_inv)
+    zj0, zj1, zj2 = out[12], out[13], out[14]
+    for a in range(3):
+        out[12 + a] = reg_inv[a, 0] * zj0 + reg_inv[a, 1] * zj1 + reg_inv[a, 2] * zj2
+    # joint share along the normal: n^T cov I_j n
+    share = 0.0
+    for a in range(3):
+        t = 0.0
+        for b in range(3):
+            u = 0.0
+            for c in range(3):
+                u += I_j[b, c] * normal[c]
+            t += cov[a, b] * u
+        share += normal[a] * t
+    out[15] = share
+    # chi2 = e^T (W^-1 + J^T S_t J)^-1 e, e = -r - J^T f_t
+    C = np.empty((n, n))
+    e = np.empty(n)
+    for i in range(n):
+        e[i] = -r[i] - (J[0, i] * f_t[0] + J[1, i] * f_t[1] + J[2, i] * f_t[2])
+        for k in range(n):
+            acc = 0.0
+            for a in range(3):
+                for b in range(3):
+                    acc += J[a, i] * S_t[a, b] * J[b, k]
+            C[i, k] = acc + (sigma[i] * sigma[i] if i == k else 0.0)
+    # Cholesky C = L L^T, then |L^-1 e|^2
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = C[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            x = C[i, j]
+            for k in range(j):
+                x -= L[i, k] * L[j, k]
+            L[i, j] = x / L[j, j]
+    zz = np.empty(n)
+    q = 0.0
+    for i in range(n):
+        x = e[i]
+        for k in range(i):
+            x -= L[i, k] * zz[k]
+        zz[i] = x / L[i, i]
+        q += zz[i] * zz[i]
+    out[16] = q
+    return 0
 
 
 @dataclass(frozen=True)
@@ -91,12 +230,9 @@ class ForceFusion:
     def tactile_covariance(self, force_W: FloatArray, edge_share: float) -> FloatArray:
         """S_t [N^2] of a tactile force (module docstring)."""
         f = np.asarray(force_W, dtype=float)
-        mag = float(np.linalg.norm(f))
-        iso = self.sigma_0**2 + (self.sigma_rel * mag) ** 2
-        S = iso * np.eye(3)
-        if mag > 0.0:
-            u = f / mag
-            S += (self.k_edge * min(max(edge_share, 0.0), 1.0) * mag) ** 2 * np.outer(u, u)
+        S = np.empty((3, 3))
+        _tactile_cov(f, min(max(float(edge_share), 0.0), 1.0), self.sigma_0, self.sigma_rel,
+                     self.k_edge, S)  # fmt: skip
         return S
 
     def fuse(
@@ -118,29 +254,20 @@ class ForceFusion:
             edge_share: the taxels' edge share [-].
             normal_W: the contact normal (for ``joint_share``).
         """
-        J = np.asarray(J_v, dtype=float)
-        sig = np.asarray(sigma_tau, dtype=float)
-        if not (np.all(np.isfinite(sig)) and np.all(sig > 0)):
-            raise InputError(f"sigma_tau must be finite and > 0 [N m], got {sigma_tau!r}")
-        w = 1.0 / (sig * sig)
-        tau_press = -np.asarray(external_torque, dtype=float)
         f_t = np.asarray(force_W, dtype=float)
-        S_t = self.tactile_covariance(f_t, edge_share)
-        I_t = np.linalg.inv(S_t)
-        JW = J * w[None, :]
-        I_j = JW @ J.T
-        info = I_j + I_t
-        cov = np.linalg.inv(info)
-        fused = cov @ (JW @ tau_press + I_t @ f_t)
-        # the joints' own force: a pseudo-inverse (the blind directions get zero)
-        f_j = np.linalg.lstsq(J.T, tau_press, rcond=1e-6)[0]
-        e = tau_press - J.T @ f_t
-        C = np.diag(1.0 / w) + J.T @ S_t @ J
-        chi2 = float(e @ np.linalg.solve(C, e))
-        agree = chi2 <= self.gate
-        n = np.asarray(normal_W, dtype=float)
-        n = n / float(np.linalg.norm(n))
-        share = float(n @ cov @ I_j @ n)
+        out = np.empty(26)
+        code = _fuse_kernel(out, np.asarray(J_v, dtype=float), np.asarray(external_torque, float),
+                            np.asarray(sigma_tau, dtype=float), f_t, float(edge_share),
+                            self.sigma_0, self.sigma_rel, self.k_edge,
+                            np.asarray(normal_W, dtype=float))  # fmt: skip
+        if code == 1:
+            raise InputError(f"sigma_tau must be finite and > 0 [N m], got {sigma_tau!r}")
+        if code == 2:
+            raise InputError(f"the contact normal must be finite and non-zero, got {normal_W!r}")
+        chi2 = float(out[16])
+        agree = chi2 <= self.gate  # NaN (a singular covariance) fails: the taxels' own
+        f_j = out[12:15].copy()
         if not agree:
-            return FusedForce(f_t.copy(), S_t, f_j, 0.0, chi2, False)
-        return FusedForce(fused, cov, f_j, min(max(share, 0.0), 1.0), chi2, True)
+            return FusedForce(f_t.copy(), out[17:26].reshape(3, 3).copy(), f_j, 0.0, chi2, False)
+        share = min(max(float(out[15]), 0.0), 1.0)
+        return FusedForce(out[0:3].copy(), out[3:12].reshape(3, 3).copy(), f_j, share, chi2, True)

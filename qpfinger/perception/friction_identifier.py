@@ -41,7 +41,45 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpfinger.exceptions import InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FloatArray
+
+
+@kernel
+def _accumulate(
+    A: FloatArray, b: FloatArray, yy: FloatArray, pos: FloatArray, neg: FloatArray,
+    v_prev: FloatArray, v: FloatArray, y: FloatArray, v_min: float,
+) -> bool:  # fmt: skip
+    """Add one interval's regressors x = [sign(v_mid), v_mid, 1] and target y to the normal
+    equations of the joints it qualifies for (|v_mid| > v_min, no sign change, y finite and
+    non-zero); True when any joint took it."""
+    took = False
+    for i in range(v.shape[0]):
+        vm = 0.5 * (v[i] + v_prev[i])
+        # NaN fails every comparison (a non-finite velocity or torque is skipped)
+        if not (abs(vm) > v_min and v[i] * v_prev[i] > 0.0 and y[i] != 0.0 and abs(y[i]) < 1e30):
+            continue
+        took = True
+        s = 1.0 if vm > 0.0 else -1.0
+        x0, x1, x2 = s, vm, 1.0
+        A[i, 0, 0] += x0 * x0
+        A[i, 0, 1] += x0 * x1
+        A[i, 0, 2] += x0 * x2
+        A[i, 1, 0] += x1 * x0
+        A[i, 1, 1] += x1 * x1
+        A[i, 1, 2] += x1 * x2
+        A[i, 2, 0] += x2 * x0
+        A[i, 2, 1] += x2 * x1
+        A[i, 2, 2] += x2 * x2
+        b[i, 0] += x0 * y[i]
+        b[i, 1] += x1 * y[i]
+        b[i, 2] += x2 * y[i]
+        yy[i] += y[i] * y[i]
+        if s > 0.0:
+            pos[i] += 1.0
+        else:
+            neg[i] += 1.0
+    return took
 
 
 @dataclass(frozen=True)
@@ -131,10 +169,11 @@ class FrictionIdentifier:
         self._A = np.zeros((n, 3, 3))  # normal equations of [s, v, 1]
         self._b = np.zeros((n, 3))
         self._yy = np.zeros(n)
-        self._pos = np.zeros(n, dtype=np.int64)
-        self._neg = np.zeros(n, dtype=np.int64)
+        self._pos = np.zeros(n)  # intervals with v > 0, per joint
+        self._neg = np.zeros(n)
         self._v_last: FloatArray | None = None
         self._pending: deque[tuple[float, FloatArray, FloatArray, FloatArray]] = deque()
+        self._estimate: FrictionEstimate | None = None
 
     def update(self, t: float, v: FloatArray, external_rate: FloatArray, free_motion: bool) -> None:
         """Add the control interval that ends now (it enters the fit ``guard`` s later).
@@ -144,34 +183,20 @@ class FrictionIdentifier:
             v: joint velocities now [rad/s].
             external_rate: the observer's external torque over the interval (its
                 ``impulse_rate``) [N m].
-            free_motion: no contact seen (the loop's judgement); in contact nothing is added.
+            free_motion: no contact seen (the loop's judgement); in contact nothing is added,
+                and the intervals not yet in the fit are dropped.
         """
-        v = np.array(v, dtype=float)
         last, self._v_last = self._v_last, v
         if not free_motion:
             self._pending.clear()
             return
         if last is not None:
-            y = np.array(external_rate, dtype=float)
-            if np.all(np.isfinite(y)) and np.all(np.isfinite(v)):
-                v_mid = 0.5 * (v + last)
-                use = (np.abs(v_mid) > self.v_min) & (np.sign(v) == np.sign(last)) & (y != 0.0)
-                if np.any(use):
-                    self._pending.append((t, v_mid, y, use))
+            self._pending.append((t, last, v, external_rate))
         while self._pending and self._pending[0][0] <= t - self.guard:
-            self._add(*self._pending.popleft()[1:])
-
-    def _add(self, v_mid: FloatArray, y: FloatArray, use: FloatArray) -> None:
-        """Accumulate one interval's normal equations on the joints ``use`` selects."""
-        s = np.where(use, np.sign(v_mid), 0.0)
-        vm = np.where(use, v_mid, 0.0)
-        one = use.astype(float)
-        x = np.stack([s, vm, one], axis=1)  # (n, 3); rows of unused joints are zero
-        self._A += x[:, :, None] * x[:, None, :]
-        self._b += x * np.where(use, y, 0.0)[:, None]
-        self._yy += np.where(use, y * y, 0.0)
-        self._pos += (s > 0).astype(np.int64)
-        self._neg += (s < 0).astype(np.int64)
+            _, v0, v1, y = self._pending.popleft()
+            if _accumulate(self._A, self._b, self._yy, self._pos, self._neg, v0, v1, y,
+                           self.v_min):  # fmt: skip
+                self._estimate = None
 
     def _v_rms(self, i: int) -> float:
         """RMS velocity of joint i's fitted intervals [rad/s] (the scale of F_v v)."""
@@ -179,7 +204,13 @@ class FrictionIdentifier:
         return math.sqrt(self._A[i, 1, 1] / cnt) if cnt else 0.0
 
     def estimate(self) -> FrictionEstimate:
-        """The fit so far (see :class:`FrictionEstimate`)."""
+        """The fit so far (see :class:`FrictionEstimate`; computed again only after new
+        intervals entered the fit)."""
+        if self._estimate is None:
+            self._estimate = self._fit()
+        return self._estimate
+
+    def _fit(self) -> FrictionEstimate:
         n = self.n
         nan = np.full(n, np.nan)
         fc, fv, b, rs = nan.copy(), nan.copy(), nan.copy(), nan.copy()
@@ -210,5 +241,5 @@ class FrictionIdentifier:
             else:
                 fv[i], b[i] = -theta[0], theta[1]
                 one[i] = True
-        return FrictionEstimate(fc, fv, b, conv, one, (self._pos + self._neg).astype(float),
-                                self._pos.astype(float), rs)  # fmt: skip
+        return FrictionEstimate(fc, fv, b, conv, one, self._pos + self._neg, self._pos.copy(),
+                                rs)  # fmt: skip

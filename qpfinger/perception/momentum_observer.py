@@ -41,7 +41,39 @@ import math
 import numpy as np
 
 from qpfinger.exceptions import InputError
+from qpfinger.jit import kernel
 from qpfinger.types import FingerKinematics, FloatArray
+
+
+@kernel
+def _observer_step(
+    out: FloatArray, r: FloatArray, M: FloatArray, v: FloatArray, h: FloatArray,
+    M_prev: FloatArray, v_prev: FloatArray, h_prev: FloatArray, tau: FloatArray,
+    damping: FloatArray, dt: float, a: float,
+) -> float:  # fmt: skip
+    """One interval of the observer (module docstring): ``out[:n]`` the new residual
+    r_k = r_{k-1} + a (w_k / dt - r_{k-1}), ``out[n:]`` the impulse rate w_k / dt, with
+    w_k = p_k - p_{k-1} - tau dt - (M_k - M_{k-1}) v_mid + (h_mid + D v_mid) dt. Returns
+    max |r_k| (NaN when any entry is not finite)."""
+    n = v.shape[0]
+    peak = 0.0
+    bad = False
+    for i in range(n):
+        w = 0.0
+        for j in range(n):
+            vm = 0.5 * (v[j] + v_prev[j])
+            w += M[i, j] * v[j] - M_prev[i, j] * v_prev[j] - (M[i, j] - M_prev[i, j]) * vm
+        vmi = 0.5 * (v[i] + v_prev[i])
+        w += (0.5 * (h[i] + h_prev[i]) + damping[i] * vmi - tau[i]) * dt
+        rate = w / dt
+        out[n + i] = rate
+        ri = r[i] + a * (rate - r[i])
+        out[i] = ri
+        if ri != ri:  # NaN
+            bad = True
+        elif abs(ri) > peak:
+            peak = abs(ri)
+    return math.nan if bad else peak
 
 
 class MomentumObserver:
@@ -73,7 +105,7 @@ class MomentumObserver:
         """Forget the episode: the next update only takes the state."""
         n = self.damping.shape[0]
         self._t: float | None = None
-        self._p = np.zeros(n)
+        self._out = np.zeros(2 * n)
         self._M = np.zeros((n, n))
         self._v = np.zeros(n)
         self._h = np.zeros(n)
@@ -83,7 +115,9 @@ class MomentumObserver:
         self.ready = False
 
     def update(self, t: float, kin: FingerKinematics, tau_held: FloatArray | None) -> FloatArray:
-        """Advance the observer to ``t`` [s] and return r, the external torque [N m].
+        """Advance the observer to ``t`` [s] and return r, the external torque [N m] (a new
+        array each interval; the caller may keep it). The kinematics' M, v, h are kept, not
+        copied: a :class:`~qpfinger.types.FingerKinematics` is not changed after it is made.
 
         Args:
             t: time now [s].
@@ -92,29 +126,26 @@ class MomentumObserver:
                 first tick: the observer only takes the state).
         """
         M, v, h = kin.M, kin.v, kin.h
-        p = M @ v
         last = self._t
         if last is not None and tau_held is not None and t > last:
             dt = t - last
-            v_mid = 0.5 * (v + self._v)
-            h_mid = 0.5 * (h + self._h)
             tau = np.asarray(tau_held, dtype=float)
-            w = p - self._p - tau * dt - (M - self._M) @ v_mid + (h_mid + self.damping * v_mid) * dt
-            rate = w / dt
-            a = 1.0 - math.exp(-self.gain * dt)
-            r = self.residual + a * (rate - self.residual)
-            if not (np.all(np.isfinite(r)) and float(np.max(np.abs(r))) <= self.divergence):
+            out = self._out
+            peak = _observer_step(out, self.residual, M, v, h, self._M, self._v, self._h, tau,
+                                  self.damping, dt, 1.0 - math.exp(-self.gain * dt))  # fmt: skip
+            n = self.damping.shape[0]
+            r = out[:n]
+            if not peak <= self.divergence:  # NaN fails the comparison
                 self.diverged = True
-                self.residual = np.zeros_like(self.residual)
-                self.impulse_rate = np.zeros_like(self.residual)
+                self.residual = np.zeros(n)
+                self.impulse_rate = np.zeros(n)
                 self.ready = False
             else:
-                self.residual = r
-                self.impulse_rate = rate
+                self.residual = r.copy()
+                self.impulse_rate = out[n:].copy()
                 self.ready = True
         self._t = t
-        self._p = p
-        self._M = np.array(M, dtype=float)
-        self._v = np.array(v, dtype=float)
-        self._h = np.array(h, dtype=float)
-        return self.residual.copy()
+        self._M = M
+        self._v = v
+        self._h = h
+        return self.residual
