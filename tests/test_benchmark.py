@@ -31,6 +31,7 @@ REQUIRED_STAGES = (
     "qp_assembly", "qp_solve_fast",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
+    "joint_force_estimation",
 )  # fmt: skip
 
 TINY = replace(BenchSettings.quick(), samples=30, warmup=5, qp_ticks=15, replay_rounds=1,
