@@ -565,6 +565,7 @@ def bench_joint_force(
 ) -> dict[str, float]:
     """``joint_force_estimation``: observer + friction identification + fusion per tick."""
     from qpfinger.perception import ForceFusion, FrictionIdentifier, MomentumObserver
+    from qpfinger.perception.friction_identifier import joint_torque_uncertainty
 
     log = replay.log
     finger = replay.scenario.finger
@@ -583,7 +584,7 @@ def bench_joint_force(
     f_true = np.nan_to_num(np.asarray(log["f_true_W"]))
     touching = np.asarray(log["in_contact"]) > 0.5
     obs, fric, fusion = MomentumObserver(damping), FrictionIdentifier(len(damping)), ForceFusion()
-    sigma = np.full(len(damping), 0.01)
+    cache: dict[str, Any] = {"of": None}
     normal = np.array([0.0, 0.0, 1.0])
     n = len(t_log)
 
@@ -597,8 +598,10 @@ def bench_joint_force(
         fric.update(float(t_log[i]), kin.v, obs.impulse_rate, not touching[i])
         est = fric.estimate()
         if touching[i]:
-            u = est.torque_uncertainty(0.01)
-            fusion.fuse(kin.J_v, r, np.sqrt(sigma * sigma + u * u), f_true[i], 0.2, normal)
+            if est is not cache["of"]:  # as the chain: again only when the estimate changes
+                cache.update(of=est, u=joint_torque_uncertainty(est, len(damping), 0.002, 0.01))
+            sigma, offset = cache["u"]
+            fusion.fuse(kin.J_v, r - offset, sigma, f_true[i], 0.2, normal)
         return est
 
     return summary(time_calls(tick, max(settings.samples, n), warmup=n))

@@ -45,7 +45,11 @@ from qpfinger.exceptions import InputError
 from qpfinger.hand import HandModel
 from qpfinger.perception.force_filter import ForceFilter
 from qpfinger.perception.force_fusion import ForceFusion, FusedForce
-from qpfinger.perception.friction_identifier import FrictionEstimate, FrictionIdentifier
+from qpfinger.perception.friction_identifier import (
+    FrictionEstimate,
+    FrictionIdentifier,
+    joint_torque_uncertainty,
+)
 from qpfinger.perception.model_monitor import ModelResidualMonitor
 from qpfinger.perception.momentum_observer import MomentumObserver
 from qpfinger.stability import StabilityClassifier
@@ -153,6 +157,9 @@ class PerceptionChain:
         self.joint_sigma = float(joint_sigma)
         self.friction_default = float(friction_default)
         self.close_on_fused = bool(close_on_fused)
+        self._sigma_of: FrictionEstimate | None = None
+        self._sigma = np.zeros(0)
+        self._offset = np.zeros(0)
         self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
         self.reset()
 
@@ -244,19 +251,25 @@ class PerceptionChain:
         return Percept(self.frame, fresh, contact, self.stability, health.fault, kin,
                        tuple(events), bias, r, fric, fused)  # fmt: skip
 
+    def _joint_uncertainty(
+        self, fric: FrictionEstimate | None, n: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """:func:`~qpfinger.perception.friction_identifier.joint_torque_uncertainty`, computed
+        again only when the estimate changes (the identifier keeps it between fits)."""
+        if fric is None or fric is not self._sigma_of:
+            self._sigma, self._offset = joint_torque_uncertainty(
+                fric, n, self.joint_sigma, self.friction_default
+            )
+            self._sigma_of = fric
+        return self._sigma, self._offset
+
     def _fuse(
         self, kin: FingerKinematics, r: FloatArray, fric: FrictionEstimate | None,
         contact: ContactEstimate,
     ) -> tuple[FusedForce, ContactEstimate]:  # fmt: skip
         """The fused force and the contact that carries it (the taxels' frame)."""
         assert self.fusion is not None
-        if fric is None:
-            u = np.full(r.shape, self.friction_default)
-            offset = np.zeros(r.shape)
-        else:
-            u = fric.torque_uncertainty(self.friction_default)
-            offset = fric.known_offset()
-        sigma = np.sqrt(self.joint_sigma**2 + u * u)
+        sigma, offset = self._joint_uncertainty(fric, r.shape[0])
         fused = self.fusion.fuse(kin.J_v, r - offset, sigma, contact.force_W,
                                  contact.edge_share, contact.normal_W)  # fmt: skip
         if not (fused.agree and self.close_on_fused):

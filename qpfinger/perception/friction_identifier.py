@@ -136,6 +136,22 @@ class FrictionEstimate:
         return np.where(np.asarray(self.converged, dtype=bool), np.nan_to_num(self.offset), 0.0)
 
 
+def joint_torque_uncertainty(
+    fric: FrictionEstimate | None, n: int, model_sigma: float, default: float
+) -> tuple[FloatArray, FloatArray]:
+    """(sigma_tau, offset) of the joints' torque in contact [N m]: sigma_tau =
+    sqrt(model_sigma^2 + u^2), u the friction's :meth:`FrictionEstimate.torque_uncertainty`
+    (``default`` without an estimate), and the offset to take out of the observer's residual
+    (:meth:`FrictionEstimate.known_offset`; zero without an estimate)."""
+    if fric is None:
+        u = np.full(n, float(default))
+        offset = np.zeros(n)
+    else:
+        u = fric.torque_uncertainty(default)
+        offset = fric.known_offset()
+    return np.sqrt(model_sigma * model_sigma + u * u), offset
+
+
 class FrictionIdentifier:
     """Least-squares Coulomb + viscous + constant fit per joint (see the module docstring).
 
