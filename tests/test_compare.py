@@ -323,3 +323,30 @@ def test_resume_of_a_folder_without_manifest_stops(
 ) -> None:
     assert cli.main(["compare", "--resume", str(tmp_path), "--quiet"]) == 2
     assert "has no manifest.json" in capsys.readouterr().err
+
+
+def test_the_summary_counts_success_per_calibration_mode_on_the_true_force() -> None:
+    from qpfinger.experiments.compare import summarise
+
+    def ep(mode: str, ok: bool, theta: float | None, fn_err: float | None,
+           force_feasible: bool | None = True) -> dict:  # fmt: skip
+        return {"formulation": "qp", "calibration": mode, "success": ok,
+                "theta_true_final_rad": theta, "normal_force_rel_error": fn_err,
+                "force_feasible": force_feasible, "feasible": True}  # fmt: skip
+
+    episodes = [
+        ep("in_situ", True, 0.02, 0.05),
+        ep("in_situ", False, 0.08, 0.05),
+        ep("in_situ", False, None, None),  # never reached the direction phase: a miss
+        ep("reference", True, 0.01, 0.15, force_feasible=False),
+        ep("none", True, 0.1, 0.02),
+    ]
+    s = summarise(episodes)["qp"]
+    per = s["by_calibration"]
+    assert set(per) == {"in_situ", "reference", "none"}
+    assert per["in_situ"]["episodes"] == 3
+    assert per["in_situ"]["success_rate"] == pytest.approx(1 / 3)
+    assert per["in_situ"]["true_direction_rate"] == pytest.approx(1 / 3)
+    assert per["in_situ"]["true_normal_force_rate"] == pytest.approx(2 / 3)
+    assert per["reference"]["true_normal_force_rate"] == 0.0
+    assert s["force_infeasible"] == 1 and s["success_rate_force_infeasible"] == 1.0

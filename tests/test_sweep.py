@@ -244,7 +244,9 @@ def test_report_from_a_small_table(tmp_path: Path) -> None:
                     "formulation": form, "finger": finger, "target.angle": angle,
                     "target.normal_force": fn, "object.shape": ["box", "sphere"][i % 3 == 0],
                     "success": ok, "theta_meas_final_rad": 0.02 if ok else 0.3,
-                    "theta_true_final_rad": 0.1,
+                    "theta_true_final_rad": 0.1 if i % 4 else 0.03,
+                    "calibration": ["none", "in_situ"][i % 2],
+                    "normal_force_rel_error": 0.05, "force_feasible": fn < 2.5,
                     "failure_reason": "" if ok else "slip 1.20 mm > 0.5 mm in the direction "
                     "phase; theta_meas_final 0.300 rad > 0.05",
                     "error": None,
@@ -260,6 +262,13 @@ def test_report_from_a_small_table(tmp_path: Path) -> None:
     rate = np.mean([r["success"] for r in rows if r["formulation"] == "qp"])
     assert f"| qp | 40 | {rate:.0%} |" in report and "| paper | 40 | 0% |" in report
     assert "| slip in the direction phase | " in report
+    # per calibration mode on the true force; the force-infeasible targets apart
+    assert "## Success per calibration mode, on the true force" in report
+    n_inf = sum(1 for r in rows if r["formulation"] == "qp" and not r["force_feasible"])
+    assert f"| qp | force-infeasible targets | {n_inf} |" in report
+    insitu = [r for r in rows if r["formulation"] == "qp" and r["calibration"] == "in_situ"]
+    ok_dir = np.mean([r["theta_true_final_rad"] <= 0.05 for r in insitu])
+    assert f"| qp | in_situ | {len(insitu)} |" in report and f"| {ok_dir:.0%} | 100% |" in report
     pngs = sorted(p.name for p in tmp_path.glob("heatmap_*.png"))
     assert len(pngs) == 3  # pairs of the three axes besides the finger
     assert "heatmap_target.angle__target.normal_force.png" in pngs
