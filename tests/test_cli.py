@@ -143,3 +143,19 @@ def test_a_bad_output_path_is_one_line_and_exit_2(
     assert len(lines) == 1 and "Traceback" not in err, err
     assert needle in lines[0], lines[0]
     assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written
+
+
+def test_run_reports_the_identified_joint_friction_in_one_line() -> None:
+    from qpfinger.experiments.cli import friction_line
+
+    report = {"final": {"coulomb": [0.006, float("nan"), float("nan"), float("nan")],
+                        "viscous": [0.01, 0.002, float("nan"), float("nan")],
+                        "offset": [0.004, -0.003, float("nan"), float("nan")],
+                        "converged": [True, False, False, False],
+                        "one_way": [False, True, False, False],
+                        "samples": [300, 25, 3, 0]}}  # fmt: skip
+    line = friction_line(report)
+    assert "\n" not in line and line.strip().startswith("joint_friction:")
+    assert "j0 Fc 6.0 mN m" in line and "j1 one way: b - Fc -3.0 mN m" in line
+    assert "j2 not identified (3 samples)" in line
+    assert friction_line(None).endswith("not identified")
