@@ -55,6 +55,7 @@ from qpfinger.perception.momentum_observer import MomentumObserver
 from qpfinger.stability import StabilityClassifier
 from qpfinger.tactile import ContactEstimator
 from qpfinger.tactile.sensor_monitor import SensorMonitor
+from qpfinger.tactile.sensor_spec import SensorSpec
 from qpfinger.types import ContactEstimate, FingerKinematics, FloatArray, Stability, TactileFrame
 
 NO_FRAME = Stability(0.0, 0, "no frame yet")
@@ -162,6 +163,30 @@ class PerceptionChain:
         self._offset = np.zeros(0)
         self.pad_point_E = estimator.layout.pad_centre()[0] if pad_point_E is None else pad_point_E
         self.reset()
+
+    @classmethod
+    def for_sensor(
+        cls,
+        finger: str,
+        hand: HandModel,
+        estimator: ContactEstimator,
+        classifier: StabilityClassifier,
+        sensor: SensorSpec,
+        pad_point_E: FloatArray | None = None,
+        force_filter: ForceFilter | None = None,
+    ) -> PerceptionChain:
+        """The chain of a fingertip whose stream is described by ``sensor`` (the monitor is
+        :meth:`SensorSpec.monitor`), with the free-motion model monitor on the hand model's
+        joint damping of the finger, the default force filter (``force_filter`` None), and the
+        force from the joints: the momentum observer on the same damping, the friction
+        identification and the fusion (reported; the taxels' force closes the loop)."""
+        fs = hand.description.finger_slice(finger)
+        damping = hand.model.damping[hand.idx_v[fs]]
+        return cls(
+            finger, hand, estimator, classifier, sensor.monitor(), ModelResidualMonitor(damping),
+            pad_point_E, force_filter if force_filter is not None else ForceFilter(),
+            MomentumObserver(damping), FrictionIdentifier(len(damping)), ForceFusion(),
+        )  # fmt: skip
 
     def reset(self) -> None:
         """Forget the episode (stream, estimate, classifier window, model residuals)."""
