@@ -323,3 +323,69 @@ def test_resume_of_a_folder_without_manifest_stops(
 ) -> None:
     assert cli.main(["compare", "--resume", str(tmp_path), "--quiet"]) == 2
     assert "has no manifest.json" in capsys.readouterr().err
+
+
+def _thumb_suite_with_an_index_calibration(tmp_path: Path) -> Path:
+    """A suite whose thumb scenario reads its sensor through a calibration fitted for the
+    index (cached by the test run after the first fit)."""
+    from qpfinger.simulation.sensor_calibration import sensor_calibration
+    from qpfinger.tactile import TactileSensorSettings
+
+    cal = sensor_calibration("index", TactileSensorSettings(seed=7), "reference")
+    path = cal.save(tmp_path / "index_cal.json")
+    suite = tmp_path / "wrong_cal.toml"
+    suite.write_text(TINY + f'sensor = {{ calibration = "{path}" }}\n')  # the thumb's
+    return suite
+
+
+def test_a_calibration_of_another_finger_stops_compare_and_sweep_up_front(
+    tmp_path: Path,
+) -> None:
+    """compare and sweep check every calibration file against its finger before the first
+    episode (as ``run`` does): one line, exit 2, no episode run."""
+    suite = _thumb_suite_with_an_index_calibration(tmp_path)
+    assert load_suite(suite).get("tiny_index").sensor.calibration == "none"
+    out = tmp_path / "run"
+    r = _compare("--suite", str(suite), "--out", str(out), "--jobs", "1")
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert "\n" not in line and "tiny_thumb" in line and "for finger 'index', not 'thumb'" in line
+    assert not (out / "episodes").exists()
+    spec = tmp_path / "wrong_cal_sweep.toml"
+    cal = load_suite(suite).get("tiny_thumb").sensor.calibration
+    spec.write_text(
+        'name = "wrong"\n[base]\nfinger = "index"\nduration = 1.0\n'
+        'object = { shape = "box", size = [0.02, 0.02, 0.01], friction = 0.8 }\n'
+        'approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n'
+        f'sensor = {{ calibration = "{cal}" }}\n[axes]\nfinger = ["index", "thumb"]\n'
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "qpfinger.cli", "sweep", str(spec), "--out", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "for finger 'index', not 'thumb'" in r.stderr and "\n" not in r.stderr.strip()
+    assert not (tmp_path / "s" / "manifest.json").exists()
+
+
+def test_a_comparison_with_a_crashed_episode_writes_its_report_and_exits_1(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An episode that crashes is an error row: the report, its table and both figures are
+    written, and the exit code is 1 (README: a comparison with error rows)."""
+    monkeypatch.setitem(factory.CONTROLLER_FAMILIES, "exploding", lambda r: _Exploding())
+    bad = tmp_path / "exploding.toml"
+    bad.write_text('controller = "exploding"\nname = "exploding"\n')
+    suite = tmp_path / "one.toml"
+    suite.write_text(ONE)
+    out = tmp_path / "run"
+    args = ["--suite", str(suite), "--formulation", str(bad), "--out", str(out), "--jobs", "1"]
+    assert cli.main(["compare", *args, "--quiet"]) == 1
+    report = (out / "report.md").read_text()
+    assert "boom at reset" in report
+    assert (out / "success_by_finger.png").is_file() and (out / "theta_true_overview.png").is_file()
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 2 and "boom at reset" in rows[1]

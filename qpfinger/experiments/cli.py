@@ -257,7 +257,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
             )
         console.print(table)
         console.print(f"report: {out / 'report.md'}")
-    return 0
+    return exit_code(episodes)
+
+
+EXIT_ERRORS = 1
+"""Exit code of a comparison or sweep that finished with error rows (episodes that crashed):
+the report is written, and a script sees that something went wrong."""
+
+
+def exit_code(episodes: Any) -> int:
+    """0 when no episode crashed, :data:`EXIT_ERRORS` when any has an ``error``."""
+    return EXIT_ERRORS if any(e.get("error") for e in episodes) else 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -120,8 +120,13 @@ def load_recipes(formulations: Sequence[str | Path]) -> list[dict[str, Any]]:
 
 
 def make_jobs(suites: Sequence[Suite], formulations: Sequence[str | Path]) -> list[EpisodeJob]:
-    """Every (scenario, formulation) pair, in suite order."""
+    """Every (scenario, formulation) pair, in suite order; the recipes and every scenario's
+    calibration file are checked first (:func:`check_calibrations`), so that a run that
+    cannot work stops before its first episode."""
+    from qpfinger.simulation.sensor_calibration import check_calibrations
+
     recipes = load_recipes(formulations)
+    check_calibrations(sc for s in suites for sc in s.scenarios)
     return [EpisodeJob(s.name, sc, r) for s in suites for sc in s.scenarios for r in recipes]
 
 
@@ -170,6 +175,11 @@ def _success_rate(episodes: Sequence[dict[str, Any]]) -> float | None:
     return float(np.mean([bool(e.get("success")) for e in episodes])) if episodes else None
 
 
+def _median(v: np.ndarray) -> float | None:
+    """The median, None without values (a formulation whose every episode crashed)."""
+    return float(np.median(v)) if v.size else None
+
+
 def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per-formulation summary of the episodes (JSON ``summary``).
 
@@ -203,8 +213,8 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 "median_theta_meas_final_rad": float(np.median(tm)) if tm.size else None,
                 "contact_losses": int(vals("contact_losses").sum()),
                 "slip_episodes": int(np.sum(vals("slip_distance_mm") > SLIP_DISTANCE_MM)),
-                "tick_us_median": float(np.median(vals("tick_us_median"))) if sel else None,
-                "tick_us_p99": float(np.median(vals("tick_us_p99"))) if sel else None,
+                "tick_us_median": _median(vals("tick_us_median")),
+                "tick_us_p99": _median(vals("tick_us_p99")),
                 "errors": sum(1 for e in sel if e.get("error")),
             }
         )

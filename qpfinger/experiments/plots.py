@@ -116,8 +116,11 @@ def summary_bars(episodes: list[dict[str, Any]], path: str | Path) -> Path:
         rate, med = [], []
         for fi in fingers:
             sel = [e for e in episodes if e["formulation"] == f and e["finger"] == fi]
-            rate.append(np.mean([bool(e["success"]) for e in sel]) if sel else 0.0)
-            vals = [e["theta_true_final_rad"] for e in sel if e["theta_true_final_rad"] is not None]
+            rate.append(np.mean([bool(e.get("success")) for e in sel]) if sel else 0.0)
+            # an error row (a crashed episode) has no metrics: it counts as a failure
+            vals = [
+                e["theta_true_final_rad"] for e in sel if e.get("theta_true_final_rad") is not None
+            ]
             med.append(float(np.median(vals)) if vals else np.nan)
         ax[0].bar(x + i * width, rate, width, label=f)
         ax[1].bar(x + i * width, med, width, label=f)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.experiments.cli import emit_json
+from qpfinger.experiments.cli import emit_json, exit_code
 
 
 def _speed_column() -> Any:
@@ -216,7 +216,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{stats['wall_s']:.1f} s: {rate:.2f} episodes/s; table: {out / 'results.parquet'}; "
             f"report: {report}"
         )
-    return 0
+    return exit_code(rows)
 
 
 def _command_line(args: argparse.Namespace) -> str:

@@ -46,7 +46,11 @@ class SweepJob:
 def make_sweep_jobs(
     sweep_name: str, points: Sequence[SweepPoint], recipes: Sequence[dict[str, Any]]
 ) -> list[SweepJob]:
-    """Every (point, recipe) pair, point-major."""
+    """Every (point, recipe) pair, point-major; every point's calibration file is checked
+    against its finger first (a sweep that cannot run stops before its first episode)."""
+    from qpfinger.simulation.sensor_calibration import check_calibrations
+
+    check_calibrations(p.scenario for p in points)
     return [
         SweepJob(p, EpisodeJob(sweep_name, p.scenario, dict(r))) for p in points for r in recipes
     ]

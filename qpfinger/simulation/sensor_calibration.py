@@ -33,14 +33,15 @@ import functools
 import hashlib
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import asdict
 from pathlib import Path
 
 from qpfinger.calibration import FitSettings, InSituSettings, TactileCalibration, fit_calibration
-from qpfinger.exceptions import ConfigError, DataFileError
+from qpfinger.exceptions import CalibrationError, ConfigError, DataFileError, QPFingerError
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.resources import package_version
-from qpfinger.scenario import CALIBRATION_MODES
+from qpfinger.scenario import CALIBRATION_MODES, Scenario
 from qpfinger.simulation.calibration_rig import (
     RECORDING_FORMAT_VERSION,
     RigRecording,
@@ -221,3 +222,26 @@ def calibrated_estimator(
         raise ConfigError(f"calibration must be one of {', '.join(CALIBRATION_MODES)} or a file")
     cal = TactileCalibration.load(mode, finger=layout.finger, n_taxels=layout.n_taxels)
     return cal.estimator(layout, full_scale), True
+
+
+def check_calibrations(scenarios: Iterable[Scenario]) -> None:
+    """Check, before any episode runs, that every calibration file the scenarios name fits
+    the scenario's fingertip (format, finger and taxel count), as :func:`calibrated_estimator`
+    would check it in the episode: a comparison or a sweep refuses such a run up front
+    instead of recording an error row for every episode.
+
+    Raises:
+        CalibrationError: the first file that cannot be read or does not fit, with the
+            scenario that names it.
+    """
+    seen: set[tuple[str, str]] = set()
+    for sc in scenarios:
+        mode = sc.sensor.calibration
+        if mode in CALIBRATION_MODES or (mode, sc.finger) in seen:
+            continue
+        seen.add((mode, sc.finger))
+        layout = TaxelLayout.load(sc.finger)
+        try:
+            TactileCalibration.load(mode, finger=layout.finger, n_taxels=layout.n_taxels)
+        except QPFingerError as exc:
+            raise CalibrationError(f"scenario {sc.name!r}: {exc}") from exc
