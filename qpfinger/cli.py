@@ -11,10 +11,27 @@ import json
 import shlex
 import sys
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from qpfinger.exceptions import QPFingerError
 
 Handler = Callable[[argparse.Namespace], int]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (the problem, and where the valid
+    choices are), exit code 2, like every other error a user can cause."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _version_action(parser: argparse.ArgumentParser) -> None:
+    from qpfinger.resources import package_version
+
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {package_version('qpfinger')}"
+    )
 
 
 def _cmd_check_model(args: argparse.Namespace) -> int:
@@ -44,12 +61,13 @@ def _cmd_check_model(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``qpfinger`` argument parser with all its subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="qpfinger",
         description="Tactile fingertip force-direction control: model checks, tactile and "
         "stability tools, episodes, controller comparisons and benchmarks.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    _version_action(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("check-model", help="parity of the pinocchio and MuJoCo hand models")
@@ -60,6 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     for register in _EXTRA_COMMANDS:
         register(sub)
+    return parser
+
+
+def compare_parser() -> argparse.ArgumentParser:
+    """The ``compare-controllers`` argument parser (the options of ``qpfinger compare``)."""
+    from qpfinger.experiments.cli import add_compare_arguments, cmd_compare
+
+    parser = OneLineParser(
+        prog="compare-controllers",
+        description="Every formulation on every scenario of the suites: report, metrics, "
+        "figures (same as qpfinger compare).",
+    )
+    _version_action(parser)
+    add_compare_arguments(parser)
+    parser.set_defaults(handler=cmd_compare)
     return parser
 
 
@@ -142,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def compare_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``compare-controllers`` (same as ``qpfinger compare``)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    return _run(build_parser(), ["compare", *args], ["compare-controllers", *args])
+    return _run(compare_parser(), args, ["compare-controllers", *args])
 
 
 if __name__ == "__main__":

@@ -143,3 +143,34 @@ def test_a_bad_output_path_is_one_line_and_exit_2(
     assert len(lines) == 1 and "Traceback" not in err, err
     assert needle in lines[0], lines[0]
     assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written
+
+
+def test_version_and_the_names_of_both_entry_points(capsys: pytest.CaptureFixture[str]) -> None:
+    from qpfinger import cli
+    from qpfinger.resources import package_version
+
+    version = package_version("qpfinger")
+    for entry, prog in ((cli.main, "qpfinger"), (cli.compare_main, "compare-controllers")):
+        with pytest.raises(SystemExit) as stop:
+            entry(["--version"])
+        out = capsys.readouterr()
+        assert stop.value.code == 0, out.err
+        assert out.out.strip() == f"{prog} {version}"
+    with pytest.raises(SystemExit):
+        cli.compare_main(["--help"])
+    helptext = capsys.readouterr().out
+    assert helptext.startswith("usage: compare-controllers ") and "--resume" in helptext
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["run"], ["qpfinger run: error:", "required: suite", "qpfinger run --help"]),
+        (["bogus"], ["invalid choice: 'bogus'", "'compare'"]),
+        (["calibrate", "collect", "--finger"], ["--finger: expected one argument"]),
+        (["sweep", "--workers", "x"], ["--workers: invalid int value"]),
+    ],
+)
+def test_usage_errors_are_one_line(args: list[str], needles: list[str]) -> None:
+    """argparse's own errors too: one line naming the problem and --help, not the usage."""
+    _assert_clean_error(_run(*args), *needles)

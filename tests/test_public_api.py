@@ -78,3 +78,9 @@ def test_readme_example_runs_through_the_flat_api(tmp_path: object) -> None:
     assert qpfinger.paper_figure(log, out / "f.png").is_file()
     again = qpfinger.EpisodeLog.load(log.save(out / "log.npz"))
     assert again.n == log.n
+
+
+def test_dir_lists_the_public_names_only() -> None:
+    names = dir(qpfinger)
+    assert names == sorted(qpfinger.__all__)
+    assert not {"Any", "annotations", "importlib"} & set(names)
