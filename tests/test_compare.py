@@ -389,3 +389,4 @@ def test_a_comparison_with_a_crashed_episode_writes_its_report_and_exits_1(
     assert (out / "success_by_finger.png").is_file() and (out / "theta_true_overview.png").is_file()
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 2 and "boom at reset" in rows[1]
+    assert rows[0].endswith(",reached_direction_phase,normal_force_mean,failure_reason,error")

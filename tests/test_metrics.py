@@ -136,3 +136,17 @@ def test_success_needs_the_normal_force_within_20_percent(fn: float, ok: bool) -
     assert m.success is ok, m.failure_reason
     if not ok:
         assert m.failure_reason == "normal force 0.610 N is 22% off its target 0.500 N (> 20%)"
+
+
+def test_settle_time_is_when_theta_true_stays_below_the_band() -> None:
+    """A first crossing followed by an overshoot is not settled: the settling time is when
+    theta_true enters 0.1 rad for good; an episode that ends above it has none."""
+    n = 400
+    k = np.arange(n) - 100.0
+    th = np.where(k < 0, 0.3, 0.3 * np.exp(-np.clip(k, 0, None) / 40.0) + 0.005)
+    th[200:230] = 0.15  # an excursion after the first crossing (tick 146)
+    m = episode_metrics(_log(theta_meas_ref=th, theta_true_ref=th))
+    assert m.settle_time_s == pytest.approx(0.003 * 130)
+    ends_above = th.copy()
+    ends_above[380:] = 0.186
+    assert np.isnan(episode_metrics(_log(theta_true_ref=ends_above)).settle_time_s)

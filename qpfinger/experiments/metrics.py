@@ -27,7 +27,7 @@ from qpfinger.simulation.episode_log import EpisodeLog
 FINAL_WINDOW = 0.5  # [s]
 SUCCESS_ANGLE = 0.05  # [rad]
 SUCCESS_FORCE_ERROR = 0.2  # [-] |final mean normal force - target| / target
-SETTLE_ANGLE = 0.1  # [rad]
+SETTLE_ANGLE = 0.1  # [rad] theta_true settles when it stays below this for good
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
 SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in the direction phase
 
@@ -99,6 +99,24 @@ def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
     return losses
 
 
+def settling_time(t: np.ndarray, theta: np.ndarray, bound: float = SETTLE_ANGLE) -> float:
+    """Settling time [s]: from ``t[0]`` until ``theta`` [rad] enters ``[0, bound)`` for good,
+    i.e. the first sample after which every later sample is finite and below ``bound``; NaN
+    when the last sample is not (a first crossing followed by an overshoot is not settled).
+
+    Args:
+        t: times of the direction phase [s], increasing.
+        theta: the angle to the reference at those times [rad].
+        bound: the settling band [rad].
+    """
+    inside = np.isfinite(theta) & (theta < bound)
+    if not inside.size or not inside[-1]:
+        return float("nan")
+    outside = np.flatnonzero(~inside)
+    first = int(outside[-1]) + 1 if outside.size else 0
+    return float(t[first] - t[0])
+
+
 def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
     """Compute :class:`EpisodeMetrics` of one episode."""
     s = log.series
@@ -119,12 +137,7 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
 
     theta_meas = final("theta_meas_ref")
     theta_true = final("theta_true_ref")
-    settle = float("nan")
-    if reached:
-        th = s["theta_true_ref"][start:]
-        below = np.flatnonzero(np.isfinite(th) & (th < SETTLE_ANGLE))
-        if below.size:
-            settle = float(t[start + below[0]] - t[start])
+    settle = settling_time(t[start:], s["theta_true_ref"][start:]) if reached else float("nan")
     losses = count_contact_losses(s["in_contact"], t)
     losses_dir = count_contact_losses(s["in_contact"][start:], t[start:]) if reached else 0
     slip_dir = s["slip_speed"][start:] > meta.get("slip_threshold", 1e-3)

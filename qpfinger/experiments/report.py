@@ -14,6 +14,9 @@ from typing import Any
 from qpfinger.experiments.compare import EPISODE_KEYS, write_json_atomic
 from qpfinger.resources import output_dir, write_atomic
 
+CSV_WHY = ("failure_reason", "error")
+"""The last columns of ``metrics.csv``: why an episode failed, or how it crashed."""
+
 FAULT_KEYS = (
     "scenario",
     "formulation",
@@ -109,10 +112,11 @@ def write_report(
     out_dir = output_dir(out_dir)
     write_json_atomic(out_dir / "metrics.json", result)
     table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=[*EPISODE_KEYS, "error"], extrasaction="ignore")
+    fields = [*EPISODE_KEYS, "reached_direction_phase", "normal_force_mean", *CSV_WHY]
+    w = csv.DictWriter(table, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
     for e in result["episodes"]:
-        w.writerow({k: e.get(k) for k in [*EPISODE_KEYS, "error"]})
+        w.writerow({k: e.get(k) for k in fields})
     write_atomic(out_dir / "metrics.csv", table.getvalue())
     pics = []
     if figures:
