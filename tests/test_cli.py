@@ -174,3 +174,19 @@ def test_version_and_the_names_of_both_entry_points(capsys: pytest.CaptureFixtur
 def test_usage_errors_are_one_line(args: list[str], needles: list[str]) -> None:
     """argparse's own errors too: one line naming the problem and --help, not the usage."""
     _assert_clean_error(_run(*args), *needles)
+
+
+def test_range_errors_name_the_unit_and_a_readable_bound(tmp_path: Path) -> None:
+    suite = tmp_path / "bad.toml"
+    suite.write_text(
+        'name = "b"\n[[scenario]]\nname = "x"\nfinger = "index"\nduration = 2.0\n'
+        "approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n"
+        "target = { angle = 2.0, normal_force = 5 }\n"
+    )
+    out = _run("run", str(suite), "--scenario", "x", "--formulation", "qp_direction")
+    _assert_clean_error(
+        out,
+        "target.angle must be <= 1.5708 rad (pi/2) (got 2.0 rad)",
+        "target.normal_force must be <= 3 N (got 5 N)",
+    )
+    assert "1.5707963267948966" not in out.stderr

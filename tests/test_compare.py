@@ -148,9 +148,13 @@ def test_compare_writes_the_report_and_resumes(tiny_suite: Path, tmp_path: Path)
         "qp_direction.toml",
         "--resume",
         str(out),
-        "--quiet",
     )
     assert r.returncode == 0, r.stderr
+    # results on stdout (the table, whole names, the report's path on one line), progress on
+    # stderr
+    assert f"report: {out / 'report.md'}" in r.stdout.splitlines()
+    assert "paper_proportional" in r.stdout and "qp_direction" in r.stdout
+    assert "report:" not in r.stderr and "tiny_index" in r.stderr
     assert done.is_file()
     assert kept.stat().st_mtime_ns == before
     again = json.loads((out / "metrics.json").read_text())

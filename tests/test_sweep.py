@@ -266,6 +266,45 @@ def test_report_from_a_small_table(tmp_path: Path) -> None:
     assert "## Worst scenarios" in report and "s_" in report.split("## Worst scenarios")[1]
 
 
+def test_report_wording_failure_kinds_plurals_and_no_empty_tables(tmp_path: Path) -> None:
+    """Failure kinds drop the numbers and their units; a formulation without failures says
+    so instead of printing a table header alone; counts agree with their nouns; an error
+    text is cut at a word boundary."""
+    from qpfinger.experiments.sweep_report import reason_kinds
+    from qpfinger.experiments.sweep_table import write_table
+    from qpfinger.experiments.wording import plural, shorten
+
+    reason = (
+        "normal force 0.312 N is 38% off its target 0.500 N (> 20%); slip 1.20 mm > 0.5 mm in "
+        "the direction phase; theta_true_final 0.1 rad > 0.05 (calibrated: in_situ)"
+    )
+    assert reason_kinds(reason, None) == [
+        "normal force is off its target",
+        "slip in the direction phase",
+        "theta_true_final",
+    ]
+    assert plural(1, "failure") == "1 failure" and plural(2, "worker") == "2 workers"
+    cut = shorten("RuntimeError: the worker vanished while stepping the world", 30)
+    assert cut == "RuntimeError: the worker…" and len(cut) <= 30
+    rows = [
+        {"episode": i, "grid_point": 0, "sample": i, "scenario": f"s_{i}", "formulation": form,
+         "finger": "index", "target.angle": 0.1 * i, "success": form == "qp",
+         "theta_meas_final_rad": 0.01, "theta_true_final_rad": 0.02,
+         "failure_reason": "" if form == "qp" else reason, "error": None}
+        for i in range(2) for form in ("qp", "paper")
+    ]  # fmt: skip
+    write_table(tmp_path, rows, ["target.angle"])
+    frame, swept = read_table(tmp_path)
+    report = write_sweep_report(tmp_path, frame, swept).read_text()
+    assert "2 scenarios x 2 formulations = 4 episodes" in report
+    assert "**qp**: no failures" in report and "**paper** (2 failures)" in report
+    assert "**qp**: none of 2 episodes failed" in report
+    lines = report.splitlines()
+    for i, line in enumerate(lines[:-1]):
+        if line.startswith("|---"):
+            assert lines[i + 1].startswith("| "), f"a table without rows after {lines[i - 1]}"
+
+
 # -- bad input ---------------------------------------------------------------------------
 def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
     spec_file: Path, tmp_path: Path

@@ -134,9 +134,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     data.save(out)
     print(
         f"wrote {out}: {data.n_samples} samples of {args.finger} at "
-        f"{rec.metadata.get('spots')} spots ({time.perf_counter() - t0:.1f} s)",
-        file=sys.stderr,
-    )
+        f"{rec.metadata.get('spots')} spots ({time.perf_counter() - t0:.1f} s)"
+    )  # a result: stdout, as fit's
     return 0
 
 

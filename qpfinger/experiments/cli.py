@@ -153,6 +153,18 @@ def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     return {k: manifest.inputs[k] for k in COMPARE_INPUTS}, out
 
 
+def result_console(quiet: bool = False, json_target: str | None = None) -> Any:
+    """The console of a command's results: standard output (progress and logs go to
+    standard error; with ``--json -`` the JSON is the result on standard output and the table
+    goes to standard error), never wrapped to 80 columns in a pipe or a log file."""
+    from rich.console import Console
+
+    console = Console(quiet=quiet, stderr=json_target == "-")
+    if not console.is_terminal:
+        console.width = 240  # a log file or a pipe: room for the whole table
+    return console
+
+
 def _count_and_rate(count: int, rate: float | None) -> str:
     return f"{count} ({rate:.0%})" if rate is not None else str(count)
 
@@ -189,9 +201,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             argv=command[1:],
             command_line=command_line,
         )
-    console = Console(stderr=True, quiet=args.quiet)
-    if not console.is_terminal:
-        console.width = 140  # a log file or a pipe: room for the whole table
+    console = Console(stderr=True, quiet=args.quiet)  # progress and episode lines
+    results = result_console(args.quiet, args.json)  # the table and where the report is
     with Progress(console=console, transient=True, disable=args.quiet) as progress:
         task = progress.add_task("episodes", total=len(jobs))
 
@@ -223,8 +234,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     emit_json(result, args.json)
     if not args.quiet:
         table = Table(title=f"compare-controllers: {result['suite']}")
+        table.add_column("formulation", no_wrap=True, min_width=max(map(len, recipes), default=11))
         for col in (
-            "formulation",
             "episodes",
             "success",
             "feasible (success)",
@@ -255,8 +266,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 str(s["slip_episodes"]),
                 f(s["tick_us_median"]),
             )
-        console.print(table)
-        console.print(f"report: {out / 'report.md'}")
+        results.print(table)
+        results.print(f"report: {out / 'report.md'}", soft_wrap=True)
     return exit_code(episodes)
 
 

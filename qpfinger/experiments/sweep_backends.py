@@ -27,6 +27,7 @@ from typing import Any, Protocol
 from urllib.parse import urlsplit
 
 from qpfinger.exceptions import ConfigError, QPFingerError
+from qpfinger.experiments.wording import shorten
 
 BACKENDS = ("joblib", "ray")
 
@@ -152,7 +153,7 @@ class JoblibBackend:
             try:
                 out.append((fut, fut.result()))
             except (TerminatedWorkerError, BrokenProcessPool) as exc:
-                out.append((fut, WorkerLost(f"{type(exc).__name__}: {str(exc)[:200]}")))
+                out.append((fut, WorkerLost(shorten(f"{type(exc).__name__}: {exc}", 200))))
         return out
 
 
@@ -267,7 +268,7 @@ class RayBackend:
                 ObjectLostError,
                 OwnerDiedError,
             ) as exc:
-                out.append((ref, WorkerLost(f"{type(exc).__name__}: {str(exc)[:200]}")))
+                out.append((ref, WorkerLost(shorten(f"{type(exc).__name__}: {exc}", 200))))
         return out
 
 

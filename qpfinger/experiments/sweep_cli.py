@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.experiments.cli import emit_json, exit_code
+from qpfinger.experiments.cli import emit_json, exit_code, result_console
+from qpfinger.experiments.wording import plural
 
 
 def _speed_column() -> Any:
@@ -119,7 +120,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         frame, swept = read_table(Path(args.report))
         folder = Path(args.report) if Path(args.report).is_dir() else Path(args.report).parent
         report = write_sweep_report(folder, frame, swept, command_line=_command_line(args))
-        console.print(f"report: {report}")
+        result_console().print(f"report: {report}", soft_wrap=True)
         return 0
     old: dict[str, Any] | None = None
     if args.resume:
@@ -173,8 +174,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             write_manifest(out, "sweep", inputs, sweep_files(spec, recipes), argv, line)
             write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
         console.print(
-            f"sweep {spec.name}: {len(points)} scenarios x {len(recipes)} formulations = "
-            f"{len(jobs)} episodes on {args.backend} ({backend.workers} workers); {out}/"
+            f"sweep {spec.name}: {plural(len(points), 'scenario')} x "
+            f"{plural(len(recipes), 'formulation')} = {plural(len(jobs), 'episode')} on "
+            f"{args.backend} ({plural(backend.workers, 'worker')}); {out}/",
+            soft_wrap=True,
         )
         with _progress(console, args.quiet) as progress:
             task = progress.add_task("episodes", total=len(jobs), failed=0)
@@ -198,7 +201,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from rich.table import Table
 
         t = Table(title=f"sweep {spec.name}: {len(points)} scenarios")
-        for col in ("formulation", "episodes", "success", "errors", "slip eps", "losses"):
+        t.add_column("formulation", no_wrap=True)
+        for col in ("episodes", "success", "errors", "slip eps", "losses"):
             t.add_column(col)
         for name, s in result["summary"].items():
             t.add_row(
@@ -209,12 +213,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 str(s["slip_episodes"]),
                 str(s["contact_losses"]),
             )
-        console.print(t)
+        results = result_console(json_target=args.json)
+        results.print(t)
         rate = stats["episodes"] / stats["wall_s"] if stats["wall_s"] > 0 else 0.0
-        console.print(
+        results.print(
             f"{stats['episodes']} episodes run ({stats['skipped']} already done) in "
             f"{stats['wall_s']:.1f} s: {rate:.2f} episodes/s; table: {out / 'results.parquet'}; "
-            f"report: {report}"
+            f"report: {report}",
+            soft_wrap=True,
         )
     return exit_code(rows)
 

@@ -26,6 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from qpfinger.experiments.wording import plural
 from qpfinger.resources import output_dir, write_atomic
 
 BINS = 5
@@ -148,7 +149,9 @@ def reason_kinds(reason: str | None, error: str | None) -> list[str]:
         if not part:
             continue
         kind = re.sub(r"\(.*?\)|\{.*\}", "", part)
-        kind = re.sub(r"([-+]?\d[\d.e+-]*|\bnan\b|\binf\b)\s*(%|rad|mm|s\b)?", "", kind)
+        kind = re.sub(
+            r"([-+]?\d[\d.e+-]*|\bnan\b|\binf\b)\s*(%|rad\b|mm\b|N\b|s\b|deg\b)?", "", kind
+        )
         kind = re.sub(r"\s*>\s*", " ", kind)
         kind = re.sub(r"\s+", " ", kind).strip()
         out.append(kind or part)
@@ -182,7 +185,8 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
         lines += ["```", command_line, "```", ""]
     n_scen = frame["episode"].nunique() if "episode" in frame else len(frame)
     lines += [
-        f"{n_scen} scenarios x {len(forms)} formulations = {len(frame)} episodes; swept: "
+        f"{plural(n_scen, 'scenario')} x {plural(len(forms), 'formulation')} = "
+        f"{plural(len(frame), 'episode')}; swept: "
         + (", ".join(swept) or "nothing"),
         "",
         "## Success",
@@ -207,7 +211,10 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
             kinds.update(
                 set(reason_kinds(e.get("failure_reason"), e.get("error") if "error" in e else None))
             )
-        lines += [f"**{form}** ({int(sel.sum())} failures)", ""]
+        if not kinds:
+            lines += [f"**{form}**: no failures", ""]
+            continue
+        lines += [f"**{form}** ({plural(int(sel.sum()), 'failure')})", ""]
         lines += _md_table(["reason", "episodes"], [[k, v] for k, v in kinds.most_common()])
         lines.append("")
     if axes:
@@ -238,6 +245,9 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
         sel["_fail"] = ~_success(sel)
         sel["_err"] = sel.get("theta_meas_final_rad", 0.0)
         worst = sel[sel["_fail"]].sort_values("_err", ascending=False, na_position="first")
+        if not len(worst):
+            lines += [f"**{form}**: none of {plural(len(sel), 'episode')} failed", ""]
+            continue
         lines += [f"**{form}**: {int(sel['_fail'].sum())} of {len(sel)} failed", ""]
         if len(worst):
             head = ["scenario", *shown, "θ_meas", "θ_true", "why"]

@@ -278,9 +278,60 @@ def _explain(exc: ValidationError, where: str) -> ConfigError:
             lines.append(f"unknown key {key!r}; valid keys here: {valid}")
         elif err["type"] == "missing":
             lines.append(f"missing key {key!r}")
+        elif err["type"] in _BOUND_WORDS and "ctx" in err:
+            (bound,) = err["ctx"].values()
+            unit = _unit_of(loc[-1])
+            got = f"{err.get('input')!r}{' ' + unit if unit else ''}"
+            lines.append(
+                f"{key} must be {_BOUND_WORDS[err['type']]} {_number(bound, unit)} (got {got})"
+            )
         else:
             lines.append(f"{key}: {err['msg']} (got {err.get('input')!r})")
     return ConfigError(f"{where}: " + "; ".join(lines))
+
+
+_BOUND_WORDS = {
+    "less_than_equal": "<=",
+    "less_than": "<",
+    "greater_than_equal": ">=",
+    "greater_than": ">",
+}
+_UNITS = {
+    "angle": "rad",
+    "open": "rad",
+    "press": "rad",
+    "normal_force": "N",
+    "gap": "m",
+    "mass": "kg",
+    "duration": "s",
+    "latency_s": "s",
+    "extra_latency_s": "s",
+    "rate_hz": "Hz",
+    "physics_hz": "Hz",
+    "control_hz": "Hz",
+    "joint_friction": "N m",
+    "torque_offset": "N m",
+}
+"""Units of the scenario fields whose range errors name a unit (the others are counts, ratios,
+or times whose name ends in ``_at``/``_duration``, in s)."""
+
+
+def _unit_of(name: str) -> str:
+    if name in _UNITS:
+        return _UNITS[name]
+    return "s" if name.endswith(("_at", "_duration")) else ""
+
+
+def _number(v: object, unit: str = "") -> str:
+    """A bound as a person reads it, with its unit: pi/2 as ``1.5708 rad (pi/2)``, not
+    ``1.5707963267948966``."""
+    text = f"{v:.6g}" if isinstance(v, float) else str(v)
+    text += f" {unit}" if unit else ""
+    if isinstance(v, float):
+        for k, name in ((1.0, "pi"), (0.5, "pi/2"), (0.25, "pi/4")):
+            if abs(abs(v) - k * math.pi) < 1e-12:
+                return f"{text} ({'-' if v < 0 else ''}{name})"
+    return text
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
