@@ -360,7 +360,7 @@ def test_a_calibration_of_another_finger_stops_compare_and_sweep_up_front(
     spec.write_text(
         'name = "wrong"\n[base]\nfinger = "index"\nduration = 1.0\n'
         'object = { shape = "box", size = [0.02, 0.02, 0.01], friction = 0.8 }\n'
-        'approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n'
+        "approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n"
         f'sensor = {{ calibration = "{cal}" }}\n[axes]\nfinger = ["index", "thumb"]\n'
     )
     r = subprocess.run(

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.control.controller import Controller
+from qpfinger.control.plugins import PLUGIN_KEY, import_plugins
 from qpfinger.control.recipe import load_recipe, strip_meta
 from qpfinger.exceptions import DataFileError, UnknownNameError
 from qpfinger.resources import data_dir
@@ -38,12 +39,15 @@ CONTROLLER_FAMILIES: dict[str, Callable[[dict[str, Any]], Controller]] = {
 def build_controller(recipe: Mapping[str, Any] | str | Path) -> Controller:
     """Build the controller of a recipe (a dict, or a path/name of a recipe file).
 
+    The recipe's ``plugins`` (:mod:`qpfinger.control.plugins`) are imported first.
+
     Raises:
         UnknownNameError: the ``controller`` family is not one of :data:`CONTROLLER_FAMILIES`.
         ConfigError, DataFileError: see :func:`~qpfinger.control.recipe.load_recipe` and the
             family's validator.
     """
     r = load_recipe(recipe) if isinstance(recipe, (str, Path)) else dict(recipe)
+    import_plugins(r.pop(PLUGIN_KEY, []))  # the user's blocks, in this process too
     family = r.get("controller")
     if family not in CONTROLLER_FAMILIES:
         raise UnknownNameError("controller family", family, CONTROLLER_FAMILIES)

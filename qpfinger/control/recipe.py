@@ -16,6 +16,8 @@ Tables merge key by key (the child's values win); the order of the parent's tabl
 and the child's new ones come after them (the order of a QP recipe's blocks is the order of
 its rows). ``name`` and ``description`` are never inherited: a recipe without a name takes its
 file's name. Each family validates the merged table (:func:`qpfinger.control.build_controller`).
+``plugins`` lists Python files and modules to import before the controller is built (the
+blocks of one's own: :mod:`qpfinger.control.plugins`); a child's come after its parents'.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from qpfinger.control.plugins import PLUGIN_KEY, plugin_files, resolve_plugins
 from qpfinger.exceptions import ConfigError, DataFileError
 from qpfinger.resources import read_toml, resolve_user_path
 
 META_KEYS = ("_path", "_sources")
 """Keys the loader adds: the recipe's file and every file it was merged from (itself and
-the recipes it extends, parents first)."""
+the recipes it extends, parents first, with their plugin files)."""
 
 
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
@@ -73,13 +76,17 @@ def _load(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     data = read_toml(path, "formulation")
     parent = data.pop("extends", None)
     remove = data.pop("remove", None)
-    sources = [str(path)]
+    plugins = resolve_plugins(data.pop(PLUGIN_KEY), path) if PLUGIN_KEY in data else []
+    sources = [str(path), *plugin_files(plugins)]
     if parent is not None:
         base = _load(_parent_path(parent, path), (*chain, path))
-        sources = [*base.pop("_sources"), str(path)]
+        sources = list(dict.fromkeys([*base.pop("_sources"), *sources]))
+        plugins = list(dict.fromkeys([*base.pop(PLUGIN_KEY, []), *plugins]))
         for key in ("name", "description", *META_KEYS):
             base.pop(key, None)
         data = _merge(base, data)
+    if plugins:
+        data[PLUGIN_KEY] = plugins
     if remove is not None:
         if parent is None:
             raise ConfigError(f"recipe {path}: 'remove' needs 'extends' (nothing to remove from)")

@@ -186,8 +186,7 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
     n_scen = frame["episode"].nunique() if "episode" in frame else len(frame)
     lines += [
         f"{plural(n_scen, 'scenario')} x {plural(len(forms), 'formulation')} = "
-        f"{plural(len(frame), 'episode')}; swept: "
-        + (", ".join(swept) or "nothing"),
+        f"{plural(len(frame), 'episode')}; swept: " + (", ".join(swept) or "nothing"),
         "",
         "## Success",
         "",

@@ -284,7 +284,17 @@ def _blocks(kind: str, given: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     out = {}
     for name, table in given.items():  # the recipe's order
         if name not in registry:
-            raise UnknownNameError(kind[:-1], name, registry)
+            from qpfinger.control.plugins import load_entry_points
+
+            if load_entry_points():  # installed packages' blocks, looked up once
+                registry = _registry(kind)
+        if name not in registry:
+            exc = UnknownNameError(kind[:-1], name, registry)
+            exc.args = (
+                f"{exc.args[0]} (a block of your own: name the Python file or module that "
+                "defines it in the recipe's plugins = [...])",
+            )
+            raise exc
         where = f"{kind}.{name}"
         out[name] = _params(where, _table(where, table), parameters(registry[name]))
     return out
