@@ -438,9 +438,7 @@ def test_samples_match_a_numpy_recomputation_of_the_model(layout: TaxelLayout) -
         # the play state is a running sum of the loads: compared at 1e-12 of its own scale (a
         # CPU's fused multiply-adds move its last bits, not its digits)
         play_scale = max(float(np.abs(play).max()), 1e-300)
-        np.testing.assert_allclose(
-            sensor.hysteresis_state, play, rtol=1e-12, atol=1e-12 * play_scale
-        )
+        np.testing.assert_allclose(sensor.hysteresis_state, play, rtol=1e-12, atol=1e-12 * play_scale)
         t_prev = t
     assert sensor.temperature == temp
 
