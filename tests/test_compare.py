@@ -269,7 +269,13 @@ def test_resume_alone_continues_exactly_that_run(interrupted: tuple[Path, Path])
     assert set(manifest["files"]) == {str(suite.resolve()), *recipe}
     kept = out / "episodes" / "tiny__tiny_index__qp_direction.json"
     before = kept.stat().st_mtime_ns
+    started = _fenced_command(out / "report.md")
     assert cli.main(["compare", "--resume", str(out), "--quiet", "--jobs", "1"]) == 0
+    # the report records the command that started the run, not the resume's
+    assert _fenced_command(out / "report.md") == started and "--resume" not in started
+    assert (
+        "# resumed (or redrawn) with: qpfinger compare --resume" in (out / "report.md").read_text()
+    )
     data = json.loads((out / "metrics.json").read_text())
     assert data["formulations"] == ["qp_direction"]  # not every recipe of formulations/
     assert sorted(e["scenario"] for e in data["episodes"]) == ["tiny_index", "tiny_thumb"]

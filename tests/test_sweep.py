@@ -199,9 +199,16 @@ def test_command_table_json_resume_and_report(spec_file: Path, tmp_path: Path) -
     for p in parts[3:]:
         p.unlink()
     (out / "results.parquet").unlink()
+    started = _fenced(out / "report.md")[0]
+    assert "--workers 2" in started and "--resume" not in started
     r = _sweep("--resume", str(out))
     assert r.returncode == 0, r.stderr
-    assert "3 episodes run (3 already done)" in " ".join(r.stderr.split())
+    assert "3 episodes run (3 already done)" in " ".join(r.stdout.split())  # a result: stdout
+    assert "(2 workers)" in r.stderr  # the run's --workers 2, kept on resume
+    assert _fenced(out / "report.md") == [
+        started,
+        f"# resumed (or redrawn) with: {_line('--resume', out)}",
+    ]
     frame2, _ = read_table(out)
     assert len(frame2) == 6
     for e in old:  # the finished episodes were not run again
@@ -227,6 +234,29 @@ def test_command_table_json_resume_and_report(spec_file: Path, tmp_path: Path) -
     r = _sweep("--report", str(out))
     assert r.returncode == 0, r.stderr
     assert (out / "report.md").is_file() and (out / "success_by_axis.png").is_file()
+    assert _fenced(out / "report.md")[0] == started  # the command that made the table
+    assert f"report: {out / 'report.md'}" in r.stdout.splitlines()
+    r = _sweep("--report", str(out), "--formulation", "paper_proportional")
+    assert r.returncode == 2 and "--formulation would be ignored" in r.stderr, r.stderr
+    # compare-controllers on a sweep folder names the command that resumes it
+    r = subprocess.run(
+        [sys.executable, "-m", "qpfinger.cli", "compare", "--resume", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 2 and f"qpfinger sweep --resume {out}" in r.stderr, r.stderr
+
+
+def _fenced(report: Path) -> list[str]:
+    """The command lines a report records (its first fenced block)."""
+    lines = report.read_text().splitlines()
+    start = lines.index("```") + 1
+    return lines[start : lines.index("```", start)]
+
+
+def _line(*args: object) -> str:
+    import shlex
+
+    return shlex.join(["qpfinger", "sweep", *map(str, args)])
 
 
 def test_report_from_a_small_table(tmp_path: Path) -> None:

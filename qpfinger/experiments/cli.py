@@ -140,6 +140,11 @@ def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
             "writes into the run folder it continues"
         )
     manifest = read_manifest(out)
+    if manifest.command != "compare":
+        raise ConfigError(
+            f"--resume {out} is a {manifest.command} folder, not a comparison's: resume it with "
+            f"qpfinger {manifest.command} --resume {out}"
+        )
     diffs = manifest_differences(manifest, "compare", given)
     if diffs:
         raise ConfigError(
@@ -163,6 +168,14 @@ def result_console(quiet: bool = False, json_target: str | None = None) -> Any:
     if not console.is_terminal:
         console.width = 240  # a log file or a pipe: room for the whole table
     return console
+
+
+def resumed_command_line(started: str, now: str) -> str:
+    """The command lines a report of a resumed run records: the one that started it, and
+    the one that continued it (as a shell comment)."""
+    if not started or started == now:
+        return now or started
+    return f"{started}\n# resumed (or redrawn) with: {now}" if now else started
 
 
 def _count_and_rate(count: int, rate: float | None) -> str:
@@ -190,7 +203,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _json_target(args.json)  # checked now, written at the end
     command = getattr(args, "argv", None) or ["compare-controllers"]
     command_line = getattr(args, "command_line", "")
-    if not args.resume:
+    if args.resume:  # the report records the command that started the run, then this one
+        from qpfinger.experiments.run_manifest import read_manifest
+
+        command_line = resumed_command_line(read_manifest(out).command_line, command_line)
+    else:
         out = output_dir(out, "--out")
         write_manifest(
             out,

@@ -18,7 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.experiments.cli import emit_json, exit_code, result_console
+from qpfinger.experiments.cli import (
+    emit_json,
+    exit_code,
+    result_console,
+    resumed_command_line,
+)
 from qpfinger.experiments.wording import plural
 
 
@@ -115,11 +120,27 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     console = Console(stderr=True, quiet=args.quiet)
     if args.report:
-        if args.spec or args.resume:
-            raise ConfigError("--report DIR redraws an existing sweep's report: give no SPEC")
+        extra = [
+            opt
+            for opt, v in (
+                ("SPEC", args.spec), ("--resume", args.resume), ("--formulation", args.formulation),
+                ("--seed", args.seed), ("--out", args.out), ("--workers", args.workers),
+                ("--address", args.address), ("--json", args.json),
+                ("--backend", None if args.backend == "joblib" else args.backend),
+            )
+            if v is not None
+        ]  # fmt: skip
+        if extra:
+            raise ConfigError(
+                f"--report DIR redraws an existing sweep's report from its table alone: "
+                f"{', '.join(extra)} would be ignored, give --report DIR only"
+            )
         frame, swept = read_table(Path(args.report))
         folder = Path(args.report) if Path(args.report).is_dir() else Path(args.report).parent
-        report = write_sweep_report(folder, frame, swept, command_line=_command_line(args))
+        line = _command_line(args)
+        if (folder / "manifest.json").is_file():
+            line = resumed_command_line(read_sweep_manifest(folder).command_line, line)
+        report = write_sweep_report(folder, frame, swept, command_line=line)
         result_console().print(f"report: {report}", soft_wrap=True)
         return 0
     old: dict[str, Any] | None = None
@@ -133,6 +154,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         seed = old.get("seed") if args.seed is None else args.seed
         forms = args.formulation or list(old.get("formulations") or [])
+        if args.workers is None:  # the run's own --workers, unless given again
+            args.workers = recorded_option(recorded.argv, "--workers", int)
     else:
         if not args.spec:
             raise ConfigError(
@@ -194,7 +217,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         backend.stop()
     rows = [table.rows[j.key] for j in jobs if j.key in table.rows]
     frame, swept = read_table(out)
-    report = write_sweep_report(out, frame, swept, command_line=_command_line(args))
+    line = _command_line(args)
+    if old is not None:
+        line = resumed_command_line(recorded.command_line, line)
+    report = write_sweep_report(out, frame, swept, command_line=line)
     result = json_result(spec.name, rows, list(spec.swept_fields))
     emit_json(result, args.json)
     if not args.quiet:
@@ -223,6 +249,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             soft_wrap=True,
         )
     return exit_code(rows)
+
+
+def recorded_option(argv: list[str], option: str, kind: Any = str) -> Any:
+    """The value of ``option`` in a recorded argv (``--workers 2`` or ``--workers=2``; None
+    when absent or unreadable)."""
+    for i, a in enumerate(argv):
+        value = None
+        if a == option and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif a.startswith(option + "="):
+            value = a.split("=", 1)[1]
+        if value is not None:
+            try:
+                return kind(value)
+            except ValueError:
+                return None
+    return None
 
 
 def _command_line(args: argparse.Namespace) -> str:
