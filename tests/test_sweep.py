@@ -335,6 +335,66 @@ def test_report_wording_failure_kinds_plurals_and_no_empty_tables(tmp_path: Path
             assert lines[i + 1].startswith("| "), f"a table without rows after {lines[i - 1]}"
 
 
+def _alive(pid: int) -> bool:
+    """The process runs (a zombie, killed and not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads worker processes from /proc")
+def test_ctrl_c_stops_the_workers_within_1_s_and_keeps_every_finished_episode(
+    tmp_path: Path,
+) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while a batch of
+    two episodes is half done: the worker is gone within 1 s, the episode it finished is
+    kept (written per episode, not per batch), and the message gives the --resume command."""
+    import signal
+    import time
+
+    spec = tmp_path / "stop.toml"
+    spec.write_text(
+        SPEC.replace("duration = 1.2", "duration = 1.0")
+        .replace('finger = ["index", "thumb"]', 'finger = ["index"]')
+        .replace("[0.1, 0.2, 0.3]", "[0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45]")
+    )  # 8 episodes, 1 worker: batches of 2
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "qpfinger.cli", "sweep", str(spec), "--formulation",
+         "qp_direction", "--workers", "1", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        parts: list[Path] = []
+        while not parts and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+            parts = [p for p in (out / "parts").glob("*.json") if not p.name.startswith(".")]
+        assert parts, "no episode was written before its batch ended"
+        (row,) = json.loads(parts[0].read_text())
+        worker = int(str(row["worker"]).rsplit(":", 1)[1])
+        assert _alive(worker)  # the batch's second episode is running
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        while _alive(worker) and time.monotonic() - t0 < 10:
+            time.sleep(0.01)
+        stopped = time.monotonic() - t0
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert stopped < 1.0, f"the worker ran on {stopped:.2f} s after Ctrl-C"
+    assert proc.returncode == 130, err
+    assert f"resume with: qpfinger sweep --resume {out}" in err, err
+    kept = ResultTable(out).done()
+    assert len(parts) <= len(kept) < 8 and f"{row['episode']}:qp_direction" in kept
+    frame, _ = read_table(out)  # the table holds them too
+    assert set(frame["episode"]) >= {row["episode"]}
+
+
 # -- bad input ---------------------------------------------------------------------------
 def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
     spec_file: Path, tmp_path: Path

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -229,14 +231,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 flag = "ok" if m.get("success") else ("ERROR" if m.get("error") else "fail")
                 progress.console.print(f"  {m['scenario']:<32} {m['formulation']:<20} {flag}")
 
-        episodes = run_jobs(
-            jobs,
-            out,
-            n_jobs=args.jobs,
-            resume=bool(args.resume),
-            progress=tick,
-            video=bool(inputs["video"]),
-        )
+        try:
+            episodes = run_jobs(
+                jobs,
+                out,
+                n_jobs=args.jobs,
+                resume=bool(args.resume),
+                progress=tick,
+                video=bool(inputs["video"]),
+            )
+        except KeyboardInterrupt:  # every finished episode is on disk already
+            progress.stop()
+            print(
+                f"interrupted; resume with: {command[0]} "
+                f"{'' if command[0] == 'compare-controllers' else 'compare '}"
+                f"--resume {shlex.quote(str(out))}",
+                file=sys.stderr,
+            )
+            return 130
     recipes = list(dict.fromkeys(j.formulation for j in jobs))
     result: dict[str, Any] = {
         "suite": ",".join(s.name for s in suites),

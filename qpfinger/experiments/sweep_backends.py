@@ -65,12 +65,19 @@ def worker_environment(remote: bool = False) -> dict[str, str]:
     return env
 
 
-def run_batch(jobs: Sequence[Any], episode_fn: EpisodeFn | None = None) -> list[dict[str, Any]]:
+RowFn = Callable[[dict[str, Any]], None]
+"""Called in the worker with each finished episode's row (the sweep writes it to disk)."""
+
+
+def run_batch(
+    jobs: Sequence[Any], episode_fn: EpisodeFn | None = None, on_row: RowFn | None = None
+) -> list[dict[str, Any]]:
     """Run a batch of episodes in this process; one row per job, in order.
 
     Each row is ``episode_fn(job)`` (default :func:`~qpfinger.experiments.compare.run_job`
     without outputs: an episode that raises is a row with ``error``), plus ``wall_s`` (its run
-    time [s]) and ``worker`` (host:pid).
+    time [s]) and ``worker`` (host:pid); ``on_row(row)`` runs as each episode finishes, so
+    that a batch cut short (Ctrl-C, a lost worker) keeps the episodes it finished.
     """
     if episode_fn is None:
         from qpfinger.experiments.compare import run_job
@@ -85,6 +92,8 @@ def run_batch(jobs: Sequence[Any], episode_fn: EpisodeFn | None = None) -> list[
         row = dict(episode_fn(job))
         row["wall_s"] = time.perf_counter() - t0
         row["worker"] = worker
+        if on_row is not None:
+            on_row(row)
         rows.append(row)
     return rows
 
@@ -93,6 +102,8 @@ class Backend(Protocol):
     """What the sweep runner needs from a backend."""
 
     workers: int
+    shares_files: bool
+    """True when the workers write to this machine's folders (per-episode rows on disk)."""
 
     def start(self) -> None:
         """Start (or connect to) the workers."""
@@ -100,7 +111,10 @@ class Backend(Protocol):
     def stop(self) -> None:
         """Stop what :meth:`start` started."""
 
-    def submit(self, jobs: Sequence[Any]) -> Any:
+    def abort(self, handles: Sequence[Any]) -> None:
+        """Stop the running batches now (Ctrl-C): kill their workers, do not wait."""
+
+    def submit(self, jobs: Sequence[Any], on_row: RowFn | None = None) -> Any:
         """Start one batch; return a handle."""
 
     def wait(self, handles: Sequence[Any]) -> list[tuple[Any, list[dict[str, Any]] | WorkerLost]]:
@@ -113,6 +127,8 @@ class JoblibBackend:
     A worker that dies breaks the pool: every batch running in it comes back as
     :class:`WorkerLost` (and is retried), and the next submission starts a fresh pool.
     """
+
+    shares_files = True
 
     def __init__(self, workers: int, episode_fn: EpisodeFn | None = None) -> None:
         self.workers = workers
@@ -135,8 +151,15 @@ class JoblibBackend:
             self._executor.shutdown(wait=True)
             self._executor = None
 
-    def submit(self, jobs: Sequence[Any]) -> Any:
-        return self._pool().submit(run_batch, list(jobs), self.episode_fn)
+    def abort(self, handles: Sequence[Any]) -> None:
+        for fut in handles:
+            fut.cancel()
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, kill_workers=True)
+            self._executor = None
+
+    def submit(self, jobs: Sequence[Any], on_row: RowFn | None = None) -> Any:
+        return self._pool().submit(run_batch, list(jobs), self.episode_fn, on_row)
 
     def wait(self, handles: Sequence[Any]) -> list[tuple[Any, list[dict[str, Any]] | WorkerLost]]:
         from concurrent.futures import FIRST_COMPLETED
@@ -198,6 +221,7 @@ class RayBackend:
     ) -> None:
         self.address = address
         self.episode_fn = episode_fn
+        self.shares_files = address is None  # a cluster's workers write to their own disks
         self.workers = workers or 1
         self._requested = workers
         self._started = False
@@ -243,8 +267,15 @@ class RayBackend:
             ray.shutdown()
             self._started = False
 
-    def submit(self, jobs: Sequence[Any]) -> Any:
-        return self._remote.remote(list(jobs), self.episode_fn)
+    def abort(self, handles: Sequence[Any]) -> None:
+        import ray
+
+        for ref in handles:
+            ray.cancel(ref, force=True)  # kills the worker process running it
+        self.stop()
+
+    def submit(self, jobs: Sequence[Any], on_row: RowFn | None = None) -> Any:
+        return self._remote.remote(list(jobs), self.episode_fn, on_row)
 
     def wait(self, handles: Sequence[Any]) -> list[tuple[Any, list[dict[str, Any]] | WorkerLost]]:
         import ray

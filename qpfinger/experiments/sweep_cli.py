@@ -12,6 +12,7 @@ Ray address, before anything is written): one line, exit 2.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -212,7 +213,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 failed += 0 if row.get("success") else 1
                 progress.update(task, advance=n, failed=failed)
 
-            stats = run_sweep(jobs, backend, table, progress=tick)
+            try:
+                stats = run_sweep(jobs, backend, table, progress=tick)
+            except KeyboardInterrupt:
+                progress.stop()
+                kept = len(table.done() & {j.key for j in jobs})
+                print(
+                    f"interrupted: {kept} of {plural(len(jobs), 'episode')} done and kept in "
+                    f"{out}/; resume with: qpfinger sweep --resume {shlex.quote(str(out))}",
+                    file=sys.stderr,
+                )
+                return 130
     finally:
         backend.stop()
     rows = [table.rows[j.key] for j in jobs if j.key in table.rows]

@@ -9,6 +9,11 @@ per task, after the other batches and one task at a time: a process pool that lo
 (joblib's) fails every batch running in it, and one at a time no episode can fail for another's
 crash on its retry. An episode whose worker dies again is recorded as an error, and the sweep
 goes on.
+
+Each episode's row is written by its worker as the episode ends (where the workers share this
+machine's disk: joblib, a local Ray), so that Ctrl-C, which stops the workers at once
+(:meth:`Backend.abort`), or a lost worker keeps every finished episode; a resume runs only the
+others.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from typing import Any
 
 from qpfinger.experiments.compare import EpisodeJob, episode_identity
 from qpfinger.experiments.sweep_backends import Backend, WorkerLost
-from qpfinger.experiments.sweep_table import ResultTable, episode_key
+from qpfinger.experiments.sweep_table import ResultTable, episode_key, write_episode_part
 from qpfinger.scenario.sweep import DERIVED_AXES, SweepPoint, flatten_scenario
 
 TASK_SIM_SECONDS = 30.0
@@ -88,6 +93,24 @@ def table_row(sj: SweepJob, metrics: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+@dataclass(frozen=True)
+class PartWriter:
+    """Run in the worker on each finished episode of a batch: writes its table row into the
+    sweep folder (:func:`~qpfinger.experiments.sweep_table.write_episode_part`)."""
+
+    folder: str
+    batch: tuple[SweepJob, ...]
+
+    def __call__(self, metrics: dict[str, Any]) -> None:
+        index = _point_index(self.batch, metrics)
+        sj = next(
+            j
+            for j in self.batch
+            if j.point.index == index and j.job.formulation == metrics["formulation"]
+        )
+        write_episode_part(self.folder, table_row(sj, metrics))
+
+
 def _error_metrics(sj: SweepJob, reason: str) -> dict[str, Any]:
     return {
         **episode_identity(sj.job),
@@ -126,8 +149,14 @@ def run_sweep(
     t0 = time.perf_counter()
     batches = plan_batches(todo, backend.workers, task_sim_seconds)
     pending: dict[Any, tuple[list[SweepJob], int]] = {}
+    per_episode = bool(getattr(backend, "shares_files", False))
+
+    def submit(b: list[SweepJob], attempt: int) -> None:
+        writer = PartWriter(str(table.folder), tuple(b)) if per_episode else None
+        pending[backend.submit([j.job for j in b], writer)] = (b, attempt)
+
     for b in batches:
-        pending[backend.submit([j.job for j in b])] = (b, 0)
+        submit(b, 0)
     stats = {"episodes": 0, "skipped": len(jobs) - len(todo), "batches": len(batches)}
     retried = lost = 0
     episode_wall = 0.0
@@ -136,11 +165,13 @@ def run_sweep(
     try:
         while pending or retries:
             if not pending:  # the first pass is over: the retries, one at a time
-                j = retries.pop(0)
-                pending[backend.submit([j.job])] = ([j], 1)
+                submit([retries.pop(0)], 1)
             for handle, outcome in backend.wait(list(pending)):
                 batch, attempt = pending.pop(handle)
                 if isinstance(outcome, WorkerLost):
+                    if per_episode:  # what the worker finished before it died is kept
+                        table.reload()
+                        batch = [j for j in batch if j.key not in table.rows]
                     if attempt == 0:
                         retried += len(batch)
                         retries.extend(batch)
@@ -156,7 +187,8 @@ def run_sweep(
                         key = episode_key(_point_index(batch, m), str(m["formulation"]))
                         rows.append(table_row(by_key[key], m))
                         episode_wall += float(m.get("wall_s") or 0.0)
-                table.add(rows)
+                lost_rows = isinstance(outcome, WorkerLost)
+                table.add(rows, write=lost_rows or not per_episode)
                 stats["episodes"] += len(rows)
                 if progress:
                     for r in rows:
@@ -164,6 +196,10 @@ def run_sweep(
                 if time.perf_counter() - last_write > TABLE_EVERY_S:
                     table.write()
                     last_write = time.perf_counter()
+    except KeyboardInterrupt:
+        backend.abort(list(pending))  # the workers stop now, not when their batch ends
+        table.reload()  # every episode a worker finished, in batches cut short too
+        raise
     finally:
         table.write()
     return {

@@ -6,8 +6,9 @@ Folder of a sweep::
                        "sweep"): argv, qpfinger version, spec path and hash, recipes and
                        their hashes, seed, backend, the input files' SHA-256 (written
                        first; ``--resume`` checks it)
-    parts/*.json       the rows of each finished batch (one file per batch, written
-                       atomically): what ``--resume`` reads to skip finished episodes
+    parts/*.json       the rows of the finished episodes (one file per episode, written
+                       atomically by the worker as the episode ends; one per batch from a
+                       cluster's workers): what ``--resume`` reads to skip them
     results.parquet    the table (pyarrow), rewritten atomically as rows arrive and at the end
     results.csv        the same table as CSV
     report.md, *.png   the map (:mod:`qpfinger.experiments.sweep_report`)
@@ -132,6 +133,20 @@ def sweep_differences(manifest: RunManifest, inputs: dict[str, Any]) -> list[str
     return out + manifest_differences(manifest, "sweep", given)
 
 
+def write_episode_part(folder: str | Path, row: dict[str, Any]) -> Path:
+    """Write one finished episode's row as its own part file (atomically): what a worker
+    does as each episode ends, so that an interrupted batch keeps its finished episodes."""
+    clean = {k: _clean(v) for k, v in row.items()}
+    name = f"episode-{int(row['episode']):06d}-{_slug(str(row['formulation']))}.json"
+    return write_atomic(Path(folder) / PARTS / name, json.dumps([clean], allow_nan=False))
+
+
+def _slug(text: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
+
+
 class ResultTable:
     """The rows of a sweep folder: read back on resume, added as batches finish, written as
     Parquet and CSV."""
@@ -144,31 +159,43 @@ class ResultTable:
         self.formulations = list(formulations)
         self.rows: dict[str, dict[str, Any]] = {}
         self._parts = 0
+        self.reload()
+
+    def reload(self) -> int:
+        """Read the rows of every part file (those of this run's workers too); return how
+        many rows are new. A part that does not parse is skipped: its episodes run again."""
         parts = self.folder / PARTS
+        new = 0
         if parts.is_dir():
             for p in sorted(parts.glob("*.json")):
+                if p.name.startswith("."):  # a temporary file of an atomic write
+                    continue
                 try:
                     for row in json.loads(p.read_text()):
+                        new += row_key(row) not in self.rows
                         self.rows[row_key(row)] = row
-                except (json.JSONDecodeError, KeyError, TypeError):
-                    continue  # a part that does not parse: its episodes run again
+                except (OSError, json.JSONDecodeError, KeyError, TypeError):
+                    continue
                 self._parts += 1
+        return new
 
     def done(self) -> set[str]:
         """Keys of the episodes already in the table."""
         return set(self.rows)
 
-    def add(self, rows: Sequence[dict[str, Any]]) -> None:
-        """Add a finished batch's rows (one part file, atomically)."""
+    def add(self, rows: Sequence[dict[str, Any]], write: bool = True) -> None:
+        """Add finished rows: with ``write``, as one part file (atomically); without, rows a
+        worker has written already (:func:`write_episode_part`)."""
         if not rows:
             return
         clean = [{k: _clean(v) for k, v in r.items()} for r in rows]
-        self._parts += 1
-        stamp = datetime.now().strftime("%Y%m%d%H%M%S%f")
-        write_atomic(
-            self.folder / PARTS / f"part-{stamp}-{self._parts:05d}.json",
-            json.dumps(clean, allow_nan=False),
-        )
+        if write:
+            self._parts += 1
+            stamp = datetime.now().strftime("%Y%m%d%H%M%S%f")
+            write_atomic(
+                self.folder / PARTS / f"part-{stamp}-{self._parts:05d}.json",
+                json.dumps(clean, allow_nan=False),
+            )
         for r in clean:
             self.rows[row_key(r)] = r
 
