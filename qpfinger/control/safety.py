@@ -17,21 +17,23 @@ def guard_torques(
 ) -> tuple[FloatArray, Verdict]:
     """The torques to send for a controller's command ``tau`` [N m].
 
-    A command with a non-finite entry (or that is not a vector of numbers) is replaced by
-    ``fallback`` (e.g. gravity compensation) clipped to the limits; an out-of-limit one is
-    clipped (:func:`~qpfinger.control.safe_torque`). The result is always finite and within
-    ``limits.tau_max``, whatever the controller returned.
+    A command that is not a finite vector of the finger's joint torques (a non-finite entry,
+    another length, not numbers) is replaced by ``fallback`` (e.g. gravity compensation)
+    clipped to the limits; an out-of-limit one is clipped
+    (:func:`~qpfinger.control.safe_torque`). The result is always finite and within
+    ``limits.tau_max``, whatever the controller (or the fallback) holds.
 
     Returns:
-        (torques, verdict): ``"ok"``, ``"clipped"`` or ``"nonfinite"``.
+        (torques, verdict): ``"ok"``, ``"clipped"`` or ``"nonfinite"`` (the fallback was sent).
     """
     safe, modified = safe_torque(tau, limits)  # type: ignore[arg-type]
     if not modified:  # safe_torque modifies every non-finite entry and every bad shape
         return safe, "ok"
     try:
-        finite = bool(np.all(np.isfinite(np.asarray(tau, dtype=float))))
+        arr = np.asarray(tau, dtype=float).reshape(-1)
+        usable = arr.shape == safe.shape and bool(np.all(np.isfinite(arr)))
     except (TypeError, ValueError):
-        finite = False
-    if not finite:
-        return safe_torque(np.asarray(fallback, dtype=float), limits)[0], "nonfinite"
-    return safe, ("clipped" if modified else "ok")
+        usable = False
+    if not usable:
+        return safe_torque(fallback, limits)[0], "nonfinite"
+    return safe, "clipped"
