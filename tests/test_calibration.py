@@ -203,3 +203,24 @@ def test_several_alphas_are_chosen_on_held_out_spots(
     cal = fit_calibration(data, "reference", layout, hand_model, fit)
     assert set(cal.fit["stats"]["validation"]) == {"0.3", "1000"}
     assert cal.fit["alpha"] == 0.3  # a strong ridge (the nominal gains) is worse
+
+
+def test_the_in_situ_calibration_reads_held_out_contacts() -> None:
+    """The in-situ calibration (fitted from the hand's own torques, no reference sensor) on
+    40 held-out contacts of the index (objects, spots and magnitudes not in the calibration
+    set, 60 s of drift later): measured 1.05 deg median and 5.6 deg p95 direction error, 4.2 %
+    median magnitude error (the raw pseudo-force: 7.1 deg, 10.4 %). Bounds: the project's
+    targets for the median (3 deg, 10 %), 8 deg for the p95, and at most half the raw
+    reading's median direction error."""
+    from qpfinger.experiments.calibration_evaluation import (
+        TARGETS,
+        CalibrationEvaluationSettings,
+        evaluate,
+    )
+
+    summary, _ = evaluate(CalibrationEvaluationSettings(fingers=("index",), contacts_per_finger=40))
+    situ, raw = summary["in_situ"], summary["raw"]
+    assert situ["direction_error_deg"]["median"] <= TARGETS["in_situ.direction_error_deg.median"]
+    assert situ["magnitude_rel_error"]["median"] <= TARGETS["in_situ.magnitude_rel_error.median"]
+    assert situ["direction_error_deg"]["p95"] <= 8.0
+    assert situ["direction_error_deg"]["median"] <= 0.5 * raw["direction_error_deg"]["median"]
