@@ -44,3 +44,30 @@ def test_an_episode_renders_to_a_video(tmp_path: Path) -> None:
         with Image.open(out) as im:
             assert im.n_frames >= 4
             assert im.size == (160, 120)
+
+
+def test_the_legend_names_every_arrow_and_gif_is_said_up_front(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Every frame carries the arrows' legend (their colours, top left), and without the
+    video extra the commands say before they run that the video is a GIF."""
+    import numpy as np
+
+    from qpfinger.simulation import video
+
+    frame = video.draw_legend(np.zeros((240, 320, 3), dtype=np.uint8))
+    for _, rgb in video.ARROWS:
+        assert np.any(np.all(frame[:60, :60] == rgb, axis=-1)), rgb
+    assert [label for label, _ in video.ARROWS] == [
+        "measured direction",
+        "desired direction",
+        "true force (2 cm/N)",
+    ]
+    from qpfinger.experiments import cli
+
+    cli._video_note()
+    note = capsys.readouterr().err
+    if video.video_suffix() == ".gif":
+        assert "pip install 'qpfinger[video]'" in note and "GIF" in note
+    else:
+        assert note == ""

@@ -50,6 +50,14 @@ def emit_json(data: Any, target: str | None) -> None:
         write_atomic(target, text + "\n")
 
 
+def _video_note() -> None:
+    """Say before the run when ``--video`` writes GIF files (no ``video`` extra)."""
+    from qpfinger.simulation.video import VIDEO_EXTRA_NOTE, video_suffix
+
+    if video_suffix() == ".gif":
+        print(f"--video: {VIDEO_EXTRA_NOTE}", file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode, print its metrics, write its log and figure."""
     from qpfinger.control.factory import build_controller
@@ -64,6 +72,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     recipe = load_recipe(args.formulation)
     controller = build_controller(recipe)
     out = output_dir(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}", "--out")
+    if args.video:
+        _video_note()
     log = run_episode(scenario, controller)
     m = episode_metrics(log, recipe["name"]).to_json()
     stem = f"{scenario.name}__{recipe['name']}"
@@ -220,6 +230,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             argv=command[1:],
             command_line=command_line,
         )
+    if inputs["video"]:
+        _video_note()
     console = Console(stderr=True, quiet=args.quiet)  # progress and episode lines
     results = result_console(args.quiet, args.json)  # the table and where the report is
     with Progress(console=console, transient=True, disable=args.quiet) as progress:
@@ -319,7 +331,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="output folder (default runs/<timestamp>-<scenario>/)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--seed", type=int, help="offset added to the scenario's seed")
-    p.add_argument("--video", action="store_true", help="also render an MP4 (MUJOCO_GL=egl)")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="also render a video (MP4 with the video extra, else GIF; MUJOCO_GL=egl)",
+    )
     p.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(handler=cmd_run)
 
@@ -348,6 +364,9 @@ def add_compare_arguments(c: argparse.ArgumentParser) -> None:
         "setting of its manifest.json",
     )
     c.add_argument(
-        "--video", action="store_true", default=None, help="also render an MP4 per episode"
+        "--video",
+        action="store_true",
+        default=None,
+        help="also render a video per episode (MP4 with the video extra, else GIF)",
     )
     c.add_argument("--debug", action="store_true", help="show tracebacks of errors")

@@ -4,8 +4,11 @@ The episode is replayed from its log (the controlled finger's joint angles; the 
 at their hold positions) and rendered with ``mujoco.Renderer``; set ``MUJOCO_GL=egl`` on a
 machine without a display. Arrows: measured force direction (orange), desired direction
 (green), true contact force (blue, scaled 2 cm/N); each arrow ends at the contact, as a
-force of the fingertip pushing on the object. MP4 needs ``imageio[ffmpeg]`` (extra
-``video``); without it a GIF is written next to the requested path.
+force of the fingertip pushing on the object. The hand and the objects are drawn
+translucent, so that an arrow behind an object (a sphere seen from the side) stays in
+view, and every frame carries the arrows' legend. MP4 needs the extra ``video``
+(``pip install "qpfinger[video]"``: imageio and its ffmpeg); without it the video is a GIF
+(:func:`video_suffix` says which; the commands say so before they run).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from qpfinger.exceptions import EpisodeError, OutputPathError
+from qpfinger.exceptions import EpisodeError
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.resources import output_file, write_atomic
 from qpfinger.scenario import Scenario
@@ -24,6 +27,46 @@ from qpfinger.simulation.scenario_world import build_episode
 
 ARROW_LENGTH = 0.03  # [m] length of the direction arrows
 TRUE_FORCE_SCALE = 0.02  # [m/N]
+
+
+ARROWS = (
+    ("measured direction", (255, 128, 0)),
+    ("desired direction", (26, 204, 26)),
+    ("true force (2 cm/N)", (51, 77, 255)),
+)
+"""The arrows' legend: label and colour (RGB 0-255) of each, as drawn."""
+VIDEO_EXTRA_NOTE = (
+    "MP4 needs the video extra (pip install 'qpfinger[video]': imageio-ffmpeg); without it "
+    "the videos are GIF files"
+)
+
+
+def video_suffix() -> str:
+    """``".mp4"`` when imageio with its ffmpeg plugin is installed, else ``".gif"``."""
+    try:
+        import imageio.v2  # noqa: F401
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        return ".gif"
+    return ".mp4"
+
+
+def draw_legend(frame: np.ndarray) -> np.ndarray:
+    """The frame (H, W, 3 uint8) with the arrows' legend in its top-left corner."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img)
+    size = max(8, frame.shape[0] // 30)
+    for k, (label, rgb) in enumerate(ARROWS):
+        y = 4 + k * (size + 4)
+        draw.rectangle((4, y, 4 + 2 * size, y + size), fill=rgb)
+        draw.text((8 + 2 * size, y - 1), label, fill=(255, 255, 255))
+    return np.asarray(img)
+
+
+def _rgba(rgb: tuple[int, int, int]) -> list[float]:
+    return [c / 255.0 for c in rgb] + [1.0]
 
 
 def _arrow(scene: mujoco.MjvScene, start: np.ndarray, vec: np.ndarray, rgba: list[float]) -> None:
@@ -51,7 +94,8 @@ def render_episode(
     width: int = 640,
     height: int = 480,
 ) -> Path:
-    """Render ``log`` of ``scenario`` to ``path`` (MP4, or GIF without ffmpeg); return the path.
+    """Render ``log`` of ``scenario`` to ``path`` with the suffix :func:`video_suffix` gives
+    (MP4, or GIF without the ``video`` extra); return the path written.
 
     Raises:
         OutputPathError: ``path`` is a folder or cannot be written (checked before rendering).
@@ -69,6 +113,7 @@ def render_episode(
     frames = []
     hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
     m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
+    m.geom_rgba[list(world.object_geom.values()), 3] = 0.45  # ... and through the object
     try:
         renderer = mujoco.Renderer(m, height=height, width=width)
     except Exception as exc:  # no OpenGL platform: say how to get one
@@ -99,22 +144,23 @@ def render_episode(
             )
             fm = s["f_meas_W"][i]
             if np.linalg.norm(fm) > 0:
-                _arrow(
-                    renderer.scene, origin, ARROW_LENGTH * fm / np.linalg.norm(fm), [1, 0.5, 0, 1]
-                )
+                vec = ARROW_LENGTH * fm / np.linalg.norm(fm)
+                _arrow(renderer.scene, origin, vec, _rgba(ARROWS[0][1]))
             if f_d is not None and s["phase"][i] >= 1:
-                _arrow(renderer.scene, origin, ARROW_LENGTH * np.asarray(f_d), [0.1, 0.8, 0.1, 1])
-            _arrow(renderer.scene, origin, TRUE_FORCE_SCALE * s["f_true_W"][i], [0.2, 0.3, 1, 1])
-            frames.append(renderer.render().copy())
+                vec = ARROW_LENGTH * np.asarray(f_d)
+                _arrow(renderer.scene, origin, vec, _rgba(ARROWS[1][1]))
+            vec = TRUE_FORCE_SCALE * s["f_true_W"][i]
+            _arrow(renderer.scene, origin, vec, _rgba(ARROWS[2][1]))
+            frames.append(draw_legend(renderer.render()))
     finally:
         renderer.close()
-    try:
+    if video_suffix() == ".mp4":
         import imageio.v2 as imageio
 
-        return write_atomic(path, lambda tmp: imageio.mimwrite(tmp, frames, fps=fps))
-    except OutputPathError:
-        raise
-    except Exception:  # no imageio / no ffmpeg backend: GIF through Pillow
+        return write_atomic(
+            path.with_suffix(".mp4"), lambda tmp: imageio.mimwrite(tmp, frames, fps=fps)
+        )
+    else:  # no imageio / no ffmpeg: GIF through Pillow
         from PIL import Image
 
         imgs = [Image.fromarray(f) for f in frames]
