@@ -19,6 +19,8 @@ KEYS = (
     "normal_force_rel_error",
     "slip_fraction",
     "slip_distance_mm",
+    "solver_failures",
+    "friction_ratio_max",
 )
 
 if __name__ == "__main__":

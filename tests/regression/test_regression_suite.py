@@ -20,8 +20,17 @@ from qpfinger.scenario import load_suite
 GOLDEN = Path(__file__).with_name("golden_metrics.json")
 FORMULATIONS = ("paper_proportional", "qp_direction")
 
-ANGLE_TOLERANCE = 0.03  # [rad] final angles may move this much from the golden run
-FORCE_TOLERANCE = 0.10  # [-] normal-force relative error may move this much
+# How far a metric may move from the golden run: a share of its golden value plus a floor,
+# always well below the value it guards (the QP's smallest golden angle is 0.0045 rad: it may
+# move 0.0003 rad). Measured: starting every episode 1e-9 rad away moves every metric by at
+# most 1e-7 of the value (the loop does not amplify rounding: a CPU whose fused multiply-adds
+# round differently moves them by far less), so these hold on any CPU and fail on any change
+# of behaviour larger than a few per cent.
+ANGLE_TOLERANCE = (0.05, 1e-4)  # (relative, absolute [rad]) final angles
+FORCE_TOLERANCE = (0.05, 1e-3)  # (relative, absolute [-]) normal-force relative error
+SLIP_TOLERANCE = (0.10, 1e-3)  # (relative, absolute [mm]) distance slid
+SLIP_FRACTION_TOLERANCE = (0.0, 0.01)  # share of the direction phase sliding [-]
+FRICTION_TOLERANCE = (0.05, 1e-3)  # (relative, absolute [-]) max |f_t| / (mu f_n)
 QP_THETA_BAR = 0.05  # [rad] the QP controller's bar on theta_meas_final (issue targets)
 QP_FORCE_BAR = 0.20  # [-] normal force within +-20 % of its target
 
@@ -57,6 +66,9 @@ def test_qp_holds_the_contact_without_slip(episodes: dict) -> None:
         assert e["contact_losses"] == 0, scenario
         assert e["slip_distance_mm"] <= SLIP_DISTANCE_MM, scenario
         assert e["normal_force_rel_error"] <= QP_FORCE_BAR, scenario
+        # the TRUE force (MuJoCo's) inside the true friction cone, in the Euclidean norm
+        # (MuJoCo's pyramidal cone alone would let it reach sqrt(2) on a diagonal)
+        assert e["friction_ratio_max"] <= 1.0, (scenario, e["friction_ratio_max"])
 
 
 @pytest.mark.regression
@@ -86,14 +98,36 @@ def test_qp_beats_the_baseline(episodes: dict) -> None:
     assert losses["qp_direction"] <= losses["paper_proportional"]
 
 
+GOLDEN_TOLERANCES = {
+    "theta_meas_final_rad": ANGLE_TOLERANCE,
+    "theta_true_final_rad": ANGLE_TOLERANCE,
+    "normal_force_rel_error": FORCE_TOLERANCE,
+    "slip_distance_mm": SLIP_TOLERANCE,
+    "slip_fraction": SLIP_FRACTION_TOLERANCE,
+    "friction_ratio_max": FRICTION_TOLERANCE,
+}
+GOLDEN_EXACT = ("success", "contact_losses", "solver_failures")
+
+
+def test_the_golden_tolerances_are_tighter_than_the_values_they_guard() -> None:
+    """Every tolerance of a positive golden value is below that value (a tolerance as large as
+    the value would let it double, or vanish, unnoticed)."""
+    golden = json.loads(GOLDEN.read_text())
+    for g in golden["episodes"]:
+        for name, (rel, floor) in GOLDEN_TOLERANCES.items():
+            if g[name] and g[name] > 10 * floor:
+                assert rel * g[name] + floor < 0.5 * g[name], (g["scenario"], name)
+
+
 @pytest.mark.regression
 def test_matches_the_golden_metrics(episodes: dict) -> None:
     golden = json.loads(GOLDEN.read_text())
+    assert {(g["scenario"], g["formulation"]) for g in golden["episodes"]} == set(episodes)
     for g in golden["episodes"]:
-        e = episodes[(g["scenario"], g["formulation"])]
         key = (g["scenario"], g["formulation"])
-        assert e["success"] == g["success"], key
-        assert e["contact_losses"] == g["contact_losses"], key
-        for name in ("theta_meas_final_rad", "theta_true_final_rad"):
-            assert abs(e[name] - g[name]) <= ANGLE_TOLERANCE, (key, name, e[name], g[name])
-        assert abs(e["normal_force_rel_error"] - g["normal_force_rel_error"]) <= FORCE_TOLERANCE
+        e = episodes[key]
+        for name in GOLDEN_EXACT:
+            assert e[name] == g[name], (key, name, e[name], g[name])
+        for name, (rel, floor) in GOLDEN_TOLERANCES.items():
+            bound = rel * abs(g[name]) + floor
+            assert abs(e[name] - g[name]) <= bound, (key, name, e[name], g[name], bound)
