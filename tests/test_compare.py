@@ -396,6 +396,7 @@ def test_a_comparison_with_a_crashed_episode_writes_its_report_and_exits_1(
     assert cli.main(["compare", *args, "--quiet"]) == 1
     report = (out / "report.md").read_text()
     assert "boom at reset" in report
+    assert "| exploding | 1 | 0% | 0 | - | 0 | - |" in report  # rates as percentages
     assert (out / "success_by_finger.png").is_file() and (out / "theta_true_overview.png").is_file()
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 2 and "boom at reset" in rows[1]

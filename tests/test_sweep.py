@@ -395,6 +395,47 @@ def test_ctrl_c_stops_the_workers_within_1_s_and_keeps_every_finished_episode(
     assert set(frame["episode"]) >= {row["episode"]}
 
 
+def test_sweep_figures_read_at_a_glance() -> None:
+    """The heat map: a colour bar, successes/episodes in every cell, cells with a target
+    outside the cone hatched and starred, units on the axes, a title in the figure; the
+    per-axis figure: a panel for the finger, the count of every point, units, percentages."""
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from qpfinger.experiments.sweep_report import heatmap_of, success_by_axis_of
+
+    rows = [
+        {"formulation": "qp", "finger": f, "target.angle": a, "target.normal_force": fn,
+         "success": a < 0.3, "feasible": a < 0.4}
+        for f in ("index", "thumb") for a in (0.1, 0.2, 0.45) for fn in (0.5, 1.0, 1.0)
+    ]  # fmt: skip
+    frame = pd.DataFrame(rows)
+    fig = heatmap_of(frame, "target.angle", "target.normal_force")
+    try:
+        panels = [ax for ax in fig.axes if ax.get_title()]
+        (bar,) = [ax for ax in fig.axes if not ax.get_title()]
+        assert bar.get_ylabel() == "success rate"
+        assert panels[0].get_xlabel() == "target.angle [rad]"
+        assert panels[0].get_ylabel() == "target.normal_force [N]"
+        texts = sorted(t.get_text() for t in panels[0].texts)
+        assert texts == ["0/1*", "0/2*", "1/1", "1/1", "2/2", "2/2"]
+        assert len(panels[0].patches) == 2  # the two cells at 0.45 rad, outside the cone
+        assert "outside the friction cone" in fig.get_suptitle()
+    finally:
+        plt.close(fig)
+    fig = success_by_axis_of(frame, ["target.angle", "finger"])
+    try:
+        angle, finger = fig.axes[:2]
+        assert angle.get_xlabel() == "target.angle [rad]" and finger.get_xlabel() == "finger"
+        assert [t.get_text() for t in finger.get_xticklabels()] == ["index", "thumb"]
+        assert [t.get_text() for t in finger.texts] == ["n=9", "n=9"]
+        assert [t.get_text() for t in angle.texts] == ["n=6", "n=6", "n=6"]
+        assert angle.yaxis.get_major_formatter()(0.25, 0) == "25%"
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == ["qp"]
+    finally:
+        plt.close(fig)
+
+
 # -- bad input ---------------------------------------------------------------------------
 def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
     spec_file: Path, tmp_path: Path

@@ -51,8 +51,13 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _percent(v: Any) -> str:
+    """A rate as README gives it: ``85%`` (``-`` without episodes)."""
+    return "-" if v is None else f"{v:.0%}"
+
+
 def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
-    """Markdown table: one row per formulation."""
+    """Markdown table: one row per formulation (success rates as percentages)."""
     cols = (
         "episodes",
         "success_rate",
@@ -71,7 +76,12 @@ def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
     head = "| formulation | " + " | ".join(cols) + " |"
     sep = "|---" * (len(cols) + 1) + "|"
     rows = [
-        f"| {n} | " + " | ".join(_fmt(s.get(c)) for c in cols) + " |" for n, s in summary.items()
+        f"| {n} | "
+        + " | ".join(
+            _percent(s.get(c)) if c.startswith("success_rate") else _fmt(s.get(c)) for c in cols
+        )
+        + " |"
+        for n, s in summary.items()
     ]
     return "\n".join([head, sep, *rows])
 

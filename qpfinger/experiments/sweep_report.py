@@ -20,12 +20,19 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+from matplotlib.ticker import PercentFormatter
 
+from qpfinger.experiments.figure_style import (
+    legend_outside,
+    new_figure,
+    percent_axis,
+    save_png,
+    style_axes,
+    unit_label,
+)
 from qpfinger.experiments.wording import plural
 from qpfinger.resources import output_dir, write_atomic
 
@@ -68,75 +75,116 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
+def _axis_label(axis: str) -> str:
+    from qpfinger.scenario.schema import field_unit
+
+    return unit_label(axis, field_unit(axis))
+
+
 def success_by_axis(frame: Any, axes: list[str], path: Path) -> Path:
-    """Success rate against each axis, one line per formulation."""
+    """:func:`success_by_axis_of`, saved as PNG."""
+    return save_png(success_by_axis_of(frame, axes), path)
+
+
+def success_by_axis_of(frame: Any, axes: list[str]) -> Figure:
+    """Success rate [%] against each axis (numbers binned, text and booleans such as the
+    finger by value), one line per formulation, each point with its episode count; the axis
+    named with its unit."""
     forms = list(dict.fromkeys(frame["formulation"]))
     ncol = min(3, max(1, len(axes)))
     nrow = math.ceil(len(axes) / ncol)
-    fig, axs = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.2 * nrow), squeeze=False)
+    fig, axs = new_figure(nrow, ncol, size=(5.0 * ncol, 3.6 * nrow + 0.6))
     ok = _success(frame)
     for k, axis in enumerate(axes):
         ax = axs[k // ncol][k % ncol]
         lab, names = _labels(frame, axis)
         for form in forms:
             sel = frame["formulation"] == form
-            rates = ok[sel].groupby(lab[sel]).mean()
-            ax.plot(range(len(names)), [rates.get(n, np.nan) for n in names], "o-", label=form)
-        ax.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=7)
-        ax.set_ylim(-0.05, 1.05)
-        ax.set_title(axis, fontsize=9)
+            grouped = ok[sel].groupby(lab[sel]).agg(["mean", "size"])
+            rates = [grouped["mean"].get(n, np.nan) for n in names]
+            counts = [int(grouped["size"].get(n, 0)) for n in names]
+            (line,) = ax.plot(range(len(names)), rates, "o-", label=form)
+            for x, (r, c) in enumerate(zip(rates, counts, strict=True)):
+                if c:
+                    ax.annotate(f"n={c}", (x, r), xytext=(0, 4), textcoords="offset points",
+                                ha="center", fontsize=6.5, color=line.get_color())  # fmt: skip
+        ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+        percent_axis(ax)
+        ax.set_xlabel(_axis_label(axis))
         ax.set_ylabel("success rate")
-        ax.grid(alpha=0.3)
+        style_axes(ax)
     for k in range(len(axes), nrow * ncol):
         axs[k // ncol][k % ncol].axis("off")
-    axs[0][0].legend(fontsize=7)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-def _save(fig: Any, path: Path) -> Path:
-    def draw(tmp: Path) -> None:
-        fig.savefig(tmp, dpi=90, format="png")
-
-    out = write_atomic(path, draw)
-    plt.close(fig)
-    return out
+    legend_outside(fig, axs[0][0], ncols=max(1, len(forms)))
+    return fig
 
 
 def heatmap(frame: Any, a: str, b: str, path: Path) -> Path:
-    """Success rate over axes ``a`` x ``b``, one panel per (formulation, finger)."""
+    """:func:`heatmap_of`, saved as PNG."""
+    return save_png(heatmap_of(frame, a, b), path)
+
+
+def heatmap_of(frame: Any, a: str, b: str) -> Figure:
+    """Success rate over axes ``a`` x ``b``, one panel per (formulation, finger): colour by
+    rate (the colour bar), each cell's ``successes/episodes`` written in it, a cell whose
+    target lies outside the friction cone in some episode hatched and starred, the axes
+    named with their units; blank: no episode."""
     forms = list(dict.fromkeys(frame["formulation"]))
     fingers = sorted(frame[FINGER].dropna().unique()) if FINGER in frame else ["all"]
     la, na = _labels(frame, a)
     lb, nb = _labels(frame, b)
     ok = _success(frame)
-    fig, axs = plt.subplots(
-        len(forms),
-        len(fingers),
-        figsize=(2.2 + 2.3 * len(fingers), 0.9 + 2.1 * len(forms)),
-        squeeze=False,
+    outside = frame["feasible"].eq(False) if "feasible" in frame else ok & False
+    fig, axs = new_figure(
+        len(forms), len(fingers), size=(1.8 + 2.9 * len(fingers), 1.4 + 2.6 * len(forms))
     )
+    image = None
     for i, form in enumerate(forms):
         for j, finger in enumerate(fingers):
             sel = frame["formulation"] == form
             if FINGER in frame:
                 sel &= frame[FINGER] == finger
             grid = np.full((len(nb), len(na)), np.nan)
-            counts = ok[sel].groupby([lb[sel], la[sel]]).agg(["mean", "size"])
-            for (vb, va), row in counts.iterrows():
-                grid[nb.index(vb), na.index(va)] = row["mean"]
             ax = axs[i][j]
-            ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
-            ax.set_xticks(range(len(na)), na, rotation=40, ha="right", fontsize=6)
-            ax.set_yticks(range(len(nb)), nb, fontsize=6)
-            ax.set_title(f"{form}: {finger}", fontsize=8)
+            for (vb, va), (rate, n, n_ok, n_out) in _cells(
+                ok[sel], outside[sel], lb[sel], la[sel]
+            ).items():
+                y, x = nb.index(vb), na.index(va)
+                grid[y, x] = rate
+                ax.text(x, y, f"{n_ok}/{n}{'*' if n_out else ''}", ha="center", va="center",
+                        fontsize=6.5)  # fmt: skip
+                if n_out:
+                    ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, hatch="///",
+                                           edgecolor="0.3", lw=0))  # fmt: skip
+            image = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
+            ax.set_xticks(range(len(na)), na, rotation=40, ha="right")
+            ax.set_yticks(range(len(nb)), nb)
+            ax.set_title(f"{form}: {finger}")
             if i == len(forms) - 1:
-                ax.set_xlabel(a, fontsize=7)
-            if j == 0:
-                ax.set_ylabel(b, fontsize=7)
-    fig.suptitle(f"success rate (green 1, red 0, blank: no episode): {a} x {b}", fontsize=9)
-    fig.tight_layout()
-    return _save(fig, path)
+                ax.set_xlabel(_axis_label(a))
+            if j == 0 and b != "_all":
+                ax.set_ylabel(_axis_label(b))
+    if image is not None:
+        bar = fig.colorbar(image, ax=axs, shrink=0.8, format=PercentFormatter(1.0, decimals=0))
+        bar.set_label("success rate")
+    fig.suptitle(
+        f"success over {a}{'' if b == '_all' else ' x ' + b}: successes/episodes per cell\n"
+        "* and hatched: a target outside the friction cone"
+    )
+    return fig
+
+
+def _cells(
+    ok: Any, outside: Any, lb: Any, la: Any
+) -> dict[tuple[str, str], tuple[float, int, int, int]]:
+    """Per (b, a) cell: (success rate, episodes, successes, episodes whose target lay outside
+    the friction cone)."""
+    out: dict[tuple[str, str], tuple[float, int, int, int]] = {}
+    for key, idx in ok.groupby([lb, la]).groups.items():
+        n = len(idx)
+        n_ok = int(ok.loc[idx].sum())
+        out[(str(key[0]), str(key[1]))] = (n_ok / n, n, n_ok, int(outside.loc[idx].sum()))
+    return out
 
 
 def reason_kinds(reason: str | None, error: str | None) -> list[str]:
@@ -216,8 +264,9 @@ def write_sweep_report(folder: Path, frame: Any, swept: list[str], command_line:
         lines += [f"**{form}** ({plural(int(sel.sum()), 'failure')})", ""]
         lines += _md_table(["reason", "episodes"], [[k, v] for k, v in kinds.most_common()])
         lines.append("")
-    if axes:
-        success_by_axis(frame, axes, folder / "success_by_axis.png")
+    by_axis = [*axes, FINGER] if len(fingers) > 1 else axes  # the finger: a panel by value
+    if by_axis:
+        success_by_axis(frame, by_axis, folder / "success_by_axis.png")
         lines += ["## Success against each axis", "", "![success by axis](success_by_axis.png)", ""]
         pick = axes
         if len(axes) > MAX_HEATMAP_AXES:

@@ -280,7 +280,7 @@ def _explain(exc: ValidationError, where: str) -> ConfigError:
             lines.append(f"missing key {key!r}")
         elif err["type"] in _BOUND_WORDS and "ctx" in err:
             (bound,) = err["ctx"].values()
-            unit = _unit_of(loc[-1])
+            unit = field_unit(loc[-1])
             got = f"{err.get('input')!r}{' ' + unit if unit else ''}"
             lines.append(
                 f"{key} must be {_BOUND_WORDS[err['type']]} {_number(bound, unit)} (got {got})"
@@ -312,11 +312,14 @@ _UNITS = {
     "joint_friction": "N m",
     "torque_offset": "N m",
 }
-"""Units of the scenario fields whose range errors name a unit (the others are counts, ratios,
-or times whose name ends in ``_at``/``_duration``, in s)."""
+"""Units of the scenario fields (range errors and figures name them; the others are counts or
+ratios, or times whose name ends in ``_at``/``_duration``, in s)."""
 
 
-def _unit_of(name: str) -> str:
+def field_unit(name: str) -> str:
+    """The unit of a scenario field (``"rad"`` for ``target.angle``; dotted or last part),
+    ``""`` for counts, ratios and fields without one."""
+    name = name.rsplit(".", 1)[-1]
     if name in _UNITS:
         return _UNITS[name]
     return "s" if name.endswith(("_at", "_duration")) else ""
