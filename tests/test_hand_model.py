@@ -115,12 +115,18 @@ def test_finger_models_match_the_whole_hand_model(hand_model: HandModel) -> None
             kin = hand_model.finger_kinematics(f)
             J6 = pin.getFrameJacobian(model, data, fid, lwa)[:, cols]
             acc = pin.getFrameClassicalAcceleration(model, data, fid, lwa)
-            np.testing.assert_allclose(kin.p_tip, data.oMf[fid].translation, atol=1e-15)
-            np.testing.assert_allclose(kin.R_WE, data.oMf[fid].rotation, atol=1e-15)
-            np.testing.assert_allclose(kin.J_v, J6[:3], atol=1e-15)
-            np.testing.assert_allclose(kin.J_w, J6[3:], atol=1e-15)
-            np.testing.assert_allclose(kin.dJv_v, acc.linear, atol=1e-13)
-            np.testing.assert_allclose(kin.dJw_v, acc.angular, atol=1e-13)
+            # the finger's own model against the whole hand's: two computations, compared at
+            # 1e-12 of each quantity's scale (what their rounding can guarantee on any CPU)
+            for got, want in (
+                (kin.p_tip, data.oMf[fid].translation),
+                (kin.R_WE, data.oMf[fid].rotation),
+                (kin.J_v, J6[:3]),
+                (kin.J_w, J6[3:]),
+                (kin.dJv_v, acc.linear),
+                (kin.dJw_v, acc.angular),
+            ):
+                scale = max(float(np.abs(want).max()), 1e-3)
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale)
             p, _ = hand_model.tip_pose(f)
             np.testing.assert_array_equal(p, kin.p_tip)
 
@@ -147,5 +153,6 @@ def test_finger_models_follow_a_custom_gravity() -> None:
     for f in FINGERS:
         s = sideways.description.finger_slice(f)
         g = sideways.finger_kinematics(f).g
-        np.testing.assert_allclose(g, sideways.gravity_torques()[s], atol=1e-15)
+        want = sideways.gravity_torques()[s]
+        np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
         assert np.abs(g - upright.finger_kinematics(f).g).max() > 1e-4

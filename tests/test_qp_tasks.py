@@ -423,15 +423,15 @@ def test_pivot_anchor_rolls_with_the_contact_and_measures_slip() -> None:
     for _ in range(10):
         p = p + np.array([0.0005, 0.0, 0.0])
         assert not pivot.update_anchor(anchor, p, np.zeros(3), dt)
-    np.testing.assert_allclose(anchor, p, atol=1e-15)  # no slip: p_c - p_c0 = 0
+    np.testing.assert_allclose(anchor, p, atol=1e-13)  # no slip (1e-12 of 0.1 m)
     # sliding: the material point moves with the contact point, the anchor stays
     v = np.array([0.0, 0.1, 0.0])  # 0.1 m/s
     start = anchor.copy()
     for _ in range(10):
         p = p + v * dt
         assert not pivot.update_anchor(anchor, p, v, dt)
-    np.testing.assert_allclose(anchor, start, atol=1e-15)
-    np.testing.assert_allclose(p - anchor, 10 * v * dt, atol=1e-15)  # the slip, 3 mm
+    np.testing.assert_allclose(anchor, start, atol=1e-13)
+    np.testing.assert_allclose(p - anchor, 10 * v * dt, atol=1e-13)  # the slip, 3 mm
     # beyond anchor_reset the slip is not dragged back: the anchor jumps to the contact
     p = p + v * dt * 4
     assert pivot.update_anchor(anchor, p, v, 4 * dt)
@@ -814,8 +814,8 @@ def test_a_python_block_assembles_with_the_compiled_ones(finger: SyntheticFinger
     mixed = mixed_f.assemble()
     P_extra, q_extra = extra.cost(V)
     assert np.abs(P_extra).max() > 0.0
-    np.testing.assert_allclose(mixed.P, plain.P + P_extra, rtol=1e-13, atol=1e-9)
-    np.testing.assert_allclose(mixed.q, plain.q + q_extra, rtol=1e-13, atol=1e-9)
+    np.testing.assert_allclose(mixed.P, plain.P + P_extra, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(mixed.q, plain.q + q_extra, rtol=1e-12, atol=1e-9)
     for name in ("A", "b", "G", "h", "lb", "ub"):
         np.testing.assert_array_equal(getattr(mixed, name), getattr(plain, name))
 

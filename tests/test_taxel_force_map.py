@@ -48,7 +48,7 @@ def test_features_are_the_monomials_in_their_documented_order(degree: int) -> No
     assert phi.shape == (4, 5, n_features(degree)) == (4, 5, len(monomial_exponents(degree)))
     x = counts / 1000.0
     want = np.stack([np.prod(x ** np.array(e), axis=-1) for e in monomial_exponents(degree)], -1)
-    np.testing.assert_allclose(phi, want, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(phi, want, rtol=1e-12, atol=1e-15)
     assert monomial_exponents(degree)[:4] == [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)]
 
 
