@@ -130,3 +130,34 @@ def test_registers_as_a_qpfinger_subcommand(capsys: pytest.CaptureFixture[str]) 
     args = parser.parse_args(["tactile", "evaluate", "--json", "--contacts", "4"])
     assert args.handler(args) == 0
     assert json.loads(capsys.readouterr().out)["contacts"] == 4
+
+
+def test_the_docs_table_is_what_the_evaluation_gives(result: dict[str, Any]) -> None:
+    """docs/tactile.md's accuracy table (first number of each cell) equals this evaluation
+    to the digits it shows: a change of the estimator or the sensor model that moves them
+    must update the docs."""
+    import re
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "tactile.md"
+    if not doc.is_file():
+        pytest.skip("docs/ is not beside the tests (an installed package)")
+    rows = {
+        line.split("|")[1].strip(): line.split("|")[2].split("(")[0]
+        for line in doc.read_text().splitlines()
+        if line.startswith("| ") and line.count("|") == 4
+    }
+    loc, nrm = result["location_error_mm"], result["normal_error_deg"]
+    frc = result["force_direction_error_deg"]
+    want = {
+        "location error, median / p95": [loc["median"], loc["p95"]],
+        "normal error, median / p95": [nrm["median"], nrm["p95"]],
+        "force direction, ideal (calibrated) sensor, median": [frc["calibrated"]["median"]],
+        "force direction, uncalibrated raw counts, median": [frc["uncalibrated"]["median"]],
+    }
+    for row, values in want.items():
+        shown = re.findall(r"\d+\.\d+", rows[row])
+        assert len(shown) == len(values), row
+        for text, value in zip(shown, values, strict=True):
+            digits = len(text.split(".")[1])
+            assert abs(float(text) - value) <= 0.5 * 10**-digits + 1e-9, (row, text, value)
