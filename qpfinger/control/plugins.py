@@ -33,7 +33,6 @@ import importlib.util
 import re
 import sys
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -42,10 +41,10 @@ from qpfinger.exceptions import ConfigError, DataFileError
 PLUGIN_KEY = "plugins"
 """The recipe key that lists the Python files and modules to import before building."""
 ENTRY_POINT_GROUP = "qpfinger.blocks"
-"""The entry-point group of installed packages' blocks."""
+"""The entry-point group of installed packages' blocks (loaded by
+:func:`qpfinger.control.qp.recipe.load_entry_points`)."""
 
 _MODULE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
-_entry_points_loaded = False
 
 
 def _is_file(entry: str) -> bool:
@@ -133,30 +132,3 @@ def _import_file(path: Path) -> None:
     except BaseException:
         del sys.modules[name]
         raise
-
-
-def load_entry_points() -> bool:
-    """Load the blocks of the :data:`ENTRY_POINT_GROUP` entry points (once per process):
-    a block class is registered, a module is imported (its ``@register_block`` classes
-    register themselves). Returns True when this call loaded them (False: already loaded).
-
-    Raises:
-        ConfigError: an entry point that cannot be loaded.
-    """
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return False
-    _entry_points_loaded = True
-    from qpfinger.control.qp.recipe import block_registry, register_block
-
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            obj = ep.load()
-        except Exception as exc:
-            raise ConfigError(
-                f"entry point {ep.name!r} = {ep.value!r} of {ENTRY_POINT_GROUP!r} failed to "
-                f"load: {type(exc).__name__}: {exc}"
-            ) from exc
-        if isinstance(obj, type) and block_registry().get(getattr(obj, "name", "")) is not obj:
-            register_block(obj)
-    return True

@@ -35,12 +35,12 @@ def new_figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (6.0,
     """A figure with the house style (constrained layout: titles, colour bars and outside
     legends are never clipped) and its axes (a 2-D array unless ``squeeze``)."""
     kw.setdefault("squeeze", False)
-    with plt.rc_context(_RC):
+    with plt.rc_context(_RC):  # type: ignore[arg-type]
         fig, axes = plt.subplots(nrows, ncols, figsize=size, layout="constrained", **kw)
     return fig, axes
 
 
-_RC = {
+_RC: dict[str, Any] = {
     "font.size": FONT_SIZE,
     "axes.titlesize": FONT_SIZE + 1,
     "axes.labelsize": FONT_SIZE,
@@ -88,15 +88,25 @@ def label_bars(ax: Axes, bars: Any, texts: Sequence[str]) -> None:
         )
 
 
-def legend_outside(fig: Figure, ax: Axes | None = None, ncols: int = 4, title: str | None = None,
-                   handles: Any = None, labels: Any = None, where: str = "below") -> Any:  # fmt: skip
+def legend_outside(
+    fig: Figure,
+    ax: Axes | None = None,
+    ncols: int = 4,
+    title: str | None = None,
+    handles: Any = None,
+    labels: Any = None,
+    where: str = "below",
+) -> Any:
     """The legend outside the axes, ``"below"`` them (in ``ncols`` columns) or on the
     ``"right"`` (one column: for long lists), so that it covers no data; the handles of
     ``ax`` (default the figure's first axes) unless given."""
     if handles is None:
         handles, labels = (ax or fig.axes[0]).get_legend_handles_labels()
-    loc, cols = ("outside right upper", 1) if where == "right" else ("outside lower center", ncols)
-    return fig.legend(handles, labels, loc=loc, ncols=cols, title=title, frameon=False)
+    if where == "right":
+        return fig.legend(handles, labels, loc="outside right upper", ncols=1, title=title,
+                          frameon=False)  # fmt: skip
+    return fig.legend(handles, labels, loc="outside lower center", ncols=ncols, title=title,
+                      frameon=False)  # fmt: skip
 
 
 def unit_label(name: str, unit: str) -> str:

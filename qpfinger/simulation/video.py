@@ -14,6 +14,7 @@ view, and every frame carries the arrows' legend. MP4 needs the extra ``video``
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -110,7 +111,7 @@ def render_episode(
     fs = hand.description.finger_slice(scenario.finger)
     f_d = log.meta.get("desired_direction_W")
     t = s["t"]
-    frames = []
+    frames: list[Any] = []
     hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
     m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
     m.geom_rgba[list(world.object_geom.values()), 3] = 0.45  # ... and through the object
@@ -158,7 +159,8 @@ def render_episode(
         import imageio.v2 as imageio
 
         return write_atomic(
-            path.with_suffix(".mp4"), lambda tmp: imageio.mimwrite(tmp, frames, fps=fps)
+            path.with_suffix(".mp4"),
+            lambda tmp: imageio.mimwrite(tmp, frames, fps=fps),
         )
     else:  # no imageio / no ffmpeg: GIF through Pillow
         from PIL import Image

@@ -155,6 +155,38 @@ def unregister_block(name: str) -> None:
     _EXTRA.pop(name, None)
 
 
+_entry_points_loaded = False
+
+
+def load_entry_points() -> bool:
+    """Load the blocks of the ``qpfinger.blocks`` entry points
+    (:data:`qpfinger.control.plugins.ENTRY_POINT_GROUP`) once per process: a block class is
+    registered, a module is imported (its ``@register_block`` classes register themselves).
+    Returns True when this call loaded them (False: already loaded).
+
+    Raises:
+        ConfigError: an entry point that cannot be loaded.
+    """
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return False
+    _entry_points_loaded = True
+    from importlib import metadata
+
+    group = "qpfinger.blocks"
+    for ep in metadata.entry_points(group=group):
+        try:
+            obj = ep.load()
+        except Exception as exc:
+            raise ConfigError(
+                f"entry point {ep.name!r} = {ep.value!r} of {group!r} failed to load: "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
+        if isinstance(obj, type) and block_registry().get(getattr(obj, "name", "")) is not obj:
+            register_block(obj)
+    return True
+
+
 def block_registry() -> dict[str, type[Block]]:
     """Every block a recipe may name: the shipped ones, then the registered ones."""
     return {**shipped_blocks(), **_EXTRA}
@@ -283,11 +315,8 @@ def _blocks(kind: str, given: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     registry = _registry(kind)
     out = {}
     for name, table in given.items():  # the recipe's order
-        if name not in registry:
-            from qpfinger.control.plugins import load_entry_points
-
-            if load_entry_points():  # installed packages' blocks, looked up once
-                registry = _registry(kind)
+        if name not in registry and load_entry_points():  # installed packages' blocks, once
+            registry = _registry(kind)
         if name not in registry:
             exc = UnknownNameError(kind[:-1], name, registry)
             exc.args = (
