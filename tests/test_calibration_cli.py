@@ -19,6 +19,8 @@ def test_collect_then_fit_reference_and_in_situ(
     assert (
         main(["calibrate", "collect", "--finger", "index", "--out", str(out), "--seed", "3"]) == 0
     )
+    collected = capsys.readouterr()  # a result, like fit's: on stdout
+    assert collected.out.startswith(f"wrote {out}: ") and collected.err == ""
     data = CalibrationDataset.load(out)
     assert data.finger == "index" and data.n_samples == 40 * 51
     assert data.metadata["sensor"]["seed"] == 3
