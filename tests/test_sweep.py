@@ -436,6 +436,57 @@ def test_sweep_figures_read_at_a_glance() -> None:
         plt.close(fig)
 
 
+FAILING_BLOCK = """
+import os
+from typing import ClassVar
+
+from qpfinger.control.qp import Scope, Task, register_block
+
+
+@register_block
+class FailsInWorkers(Task):
+    name: ClassVar[str] = "fails_in_workers"
+    scope: ClassVar[Scope] = "contact"
+
+    def __init__(self, contact, weight: float = 1.0) -> None:
+        # a sweep's workers run with one thread per pool (worker_environment): there the
+        # controller cannot be built, so every episode is an error row
+        if os.environ.get("OMP_NUM_THREADS") == "1":
+            raise RuntimeError("this block does not build in a worker")
+        super().__init__(1, weight)
+        self.contact = contact
+
+    def variables(self):
+        return (self.contact.chain.qdd,)
+
+    def compute(self) -> None:
+        self.out[0][:] = 0.0
+        self.out[1][:] = 0.0
+"""
+
+
+def test_a_sweep_with_error_rows_writes_its_report_and_exits_1(tmp_path: Path) -> None:
+    (tmp_path / "fails.py").write_text(FAILING_BLOCK)
+    (tmp_path / "fails.toml").write_text(
+        'controller = "qp"\nextends = "qp_direction"\nname = "fails"\nplugins = ["fails.py"]\n'
+        "[tasks.fails_in_workers]\nweight = 1.0\n"
+    )
+    spec = tmp_path / "two.toml"
+    spec.write_text(SPEC.replace('finger = ["index", "thumb"]', 'finger = ["index"]').replace(
+        "[0.1, 0.2, 0.3]", "[0.1, 0.2]"))  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [sys.executable, "-m", "qpfinger.cli", "sweep", str(spec), "--formulation",
+         str(tmp_path / "fails.toml"), "--workers", "1", "--out", str(out)],
+        capture_output=True, text=True, timeout=600, env={**env, "MPLBACKEND": "Agg"},
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    frame, _ = read_table(out)
+    assert len(frame) == 2 and frame["error"].str.contains("does not build in a worker").all()
+    assert "| error: " in (out / "report.md").read_text()  # the failure class of the rows
+
+
 # -- bad input ---------------------------------------------------------------------------
 def test_an_unreachable_ray_address_is_one_line_and_writes_nothing(
     spec_file: Path, tmp_path: Path
