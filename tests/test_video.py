@@ -71,3 +71,17 @@ def test_the_legend_names_every_arrow_and_gif_is_said_up_front(
         assert "pip install 'qpfinger[video]'" in note and "GIF" in note
     else:
         assert note == ""
+
+
+def test_the_camera_looks_at_the_contact_from_the_side() -> None:
+    """Perpendicular to the first true contact normal's horizontal part (thumb_sphere_side:
+    the arrows were behind the sphere from the fixed 60 deg view)."""
+    import numpy as np
+
+    from qpfinger.simulation.video import side_view_azimuth
+
+    normals = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert side_view_azimuth(normals, np.array([0, 1, 1])) == pytest.approx(90.0)
+    assert side_view_azimuth(normals, np.array([0, 0, 1])) == pytest.approx(180.0)
+    assert side_view_azimuth(normals, np.array([1, 1, 1])) == 60.0  # vertical: the default
+    assert side_view_azimuth(normals, np.zeros(3)) == 60.0  # no contact

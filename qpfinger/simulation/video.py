@@ -4,15 +4,17 @@ The episode is replayed from its log (the controlled finger's joint angles; the 
 at their hold positions) and rendered with ``mujoco.Renderer``; set ``MUJOCO_GL=egl`` on a
 machine without a display. Arrows: measured force direction (orange), desired direction
 (green), true contact force (blue, scaled 2 cm/N); each arrow ends at the contact, as a
-force of the fingertip pushing on the object. The hand and the objects are drawn
-translucent, so that an arrow behind an object (a sphere seen from the side) stays in
-view, and every frame carries the arrows' legend. MP4 needs the extra ``video``
-(``pip install "qpfinger[video]"``: imageio and its ffmpeg); without it the video is a GIF
+force of the fingertip pushing on the object. The camera looks at the contact from the
+side (:func:`side_view_azimuth`), the hand and the objects are drawn translucent, so that an
+arrow behind an object (a sphere) stays in view, and every frame carries the arrows' legend.
+MP4 needs the extra ``video`` (``pip install "qpfinger[video]"``: imageio and its ffmpeg);
+without it the video is a GIF
 (:func:`video_suffix` says which; the commands say so before they run).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ from qpfinger.simulation.scenario_world import build_episode
 
 ARROW_LENGTH = 0.03  # [m] length of the direction arrows
 TRUE_FORCE_SCALE = 0.02  # [m/N]
+ARROW_WIDTH = 0.002  # [m]
 
 
 ARROWS = (
@@ -50,6 +53,20 @@ def video_suffix() -> str:
     except ImportError:
         return ".gif"
     return ".mp4"
+
+
+def side_view_azimuth(normals: np.ndarray, in_contact: np.ndarray, default: float = 60.0) -> float:
+    """The camera's azimuth [deg] that looks at the contact from the side: perpendicular to
+    the horizontal part of the first true contact normal, so that the arrows along the
+    normal lie across the view instead of behind the object or the fingertip (``default``
+    without a contact or for a vertical normal)."""
+    idx = np.flatnonzero(np.asarray(in_contact) > 0.5)
+    if idx.size == 0:
+        return default
+    n = np.asarray(normals)[idx[0]]
+    if not np.all(np.isfinite(n)) or math.hypot(n[0], n[1]) < 0.2 * np.linalg.norm(n):
+        return default
+    return math.degrees(math.atan2(n[1], n[0])) + 90.0
 
 
 def draw_legend(frame: np.ndarray) -> np.ndarray:
@@ -83,7 +100,7 @@ def _arrow(scene: mujoco.MjvScene, start: np.ndarray, vec: np.ndarray, rgba: lis
         np.asarray(rgba, dtype=np.float32),
     )
     # the arrow ends AT the contact: a force of the fingertip pushing on the object
-    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.0012, start - vec, start)
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, ARROW_WIDTH, start - vec, start)
     scene.ngeom += 1
 
 
@@ -126,7 +143,7 @@ def render_episode(
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = setup.obj.position
     cam.distance = 0.18
-    cam.azimuth = 60.0
+    cam.azimuth = side_view_azimuth(s["normal_true_W"], s["in_contact"])
     cam.elevation = -20.0
     try:
         step = max(1, round(1.0 / (fps * max(np.median(np.diff(t)), 1e-6)))) if len(t) > 1 else 1
