@@ -22,10 +22,11 @@ FORMULATIONS = ("paper_proportional", "qp_direction")
 
 # How far a metric may move from the golden run: a share of its golden value plus a floor,
 # always well below the value it guards (the QP's smallest golden angle is 0.0045 rad: it may
-# move 0.0003 rad). Measured: starting every episode 1e-9 rad away moves every metric by at
-# most 1e-7 of the value (the loop does not amplify rounding: a CPU whose fused multiply-adds
-# round differently moves them by far less), so these hold on any CPU and fail on any change
-# of behaviour larger than a few per cent.
+# move 0.0003 rad). Measured: starting every episode 1e-9 rad away moves the angles, forces
+# and friction ratios by at most 1e-8 of their values and the distance slid by 3e-6 of it
+# (the loop does not amplify a perturbation into a different episode; a CPU whose fused
+# multiply-adds round differently perturbs it by far less), so these hold on any CPU and fail
+# on any change of behaviour larger than a few per cent.
 ANGLE_TOLERANCE = (0.05, 1e-4)  # (relative, absolute [rad]) final angles
 FORCE_TOLERANCE = (0.05, 1e-3)  # (relative, absolute [-]) normal-force relative error
 SLIP_TOLERANCE = (0.10, 1e-3)  # (relative, absolute [mm]) distance slid
