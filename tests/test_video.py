@@ -44,3 +44,44 @@ def test_an_episode_renders_to_a_video(tmp_path: Path) -> None:
         with Image.open(out) as im:
             assert im.n_frames >= 4
             assert im.size == (160, 120)
+
+
+def test_the_legend_names_every_arrow_and_gif_is_said_up_front(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Every frame carries the arrows' legend (their colours, top left), and without the
+    video extra the commands say before they run that the video is a GIF."""
+    import numpy as np
+
+    from qpfinger.simulation import video
+
+    frame = video.draw_legend(np.zeros((240, 320, 3), dtype=np.uint8))
+    for _, rgb in video.ARROWS:
+        assert np.any(np.all(frame[:60, :60] == rgb, axis=-1)), rgb
+    assert [label for label, _ in video.ARROWS] == [
+        "measured direction",
+        "desired direction",
+        "true force (2 cm/N)",
+    ]
+    from qpfinger.experiments import cli
+
+    cli._video_note()
+    note = capsys.readouterr().err
+    if video.video_suffix() == ".gif":
+        assert "pip install 'qpfinger[video]'" in note and "GIF" in note
+    else:
+        assert note == ""
+
+
+def test_the_camera_looks_at_the_contact_from_the_side() -> None:
+    """Perpendicular to the first true contact normal's horizontal part (thumb_sphere_side:
+    the arrows were behind the sphere from the fixed 60 deg view)."""
+    import numpy as np
+
+    from qpfinger.simulation.video import side_view_azimuth
+
+    normals = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert side_view_azimuth(normals, np.array([0, 1, 1])) == pytest.approx(90.0)
+    assert side_view_azimuth(normals, np.array([0, 0, 1])) == pytest.approx(180.0)
+    assert side_view_azimuth(normals, np.array([1, 1, 1])) == 60.0  # vertical: the default
+    assert side_view_azimuth(normals, np.zeros(3)) == 60.0  # no contact

@@ -12,13 +12,20 @@ Ray address, before anything is written): one line, exit 2.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 from qpfinger.exceptions import ConfigError, UnknownNameError
-from qpfinger.experiments.cli import emit_json
+from qpfinger.experiments.cli import (
+    emit_json,
+    exit_code,
+    result_console,
+    resumed_command_line,
+)
+from qpfinger.experiments.wording import plural
 
 
 def _speed_column() -> Any:
@@ -130,12 +137,28 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     console = Console(stderr=True, quiet=args.quiet)
     if args.report:
-        if args.spec or args.resume:
-            raise ConfigError("--report DIR redraws an existing sweep's report: give no SPEC")
+        extra = [
+            opt
+            for opt, v in (
+                ("SPEC", args.spec), ("--resume", args.resume), ("--formulation", args.formulation),
+                ("--seed", args.seed), ("--out", args.out), ("--workers", args.workers),
+                ("--address", args.address), ("--json", args.json),
+                ("--backend", None if args.backend == "joblib" else args.backend),
+            )
+            if v is not None
+        ]  # fmt: skip
+        if extra:
+            raise ConfigError(
+                f"--report DIR redraws an existing sweep's report from its table alone: "
+                f"{', '.join(extra)} would be ignored, give --report DIR only"
+            )
         frame, swept = read_table(Path(args.report))
         folder = Path(args.report) if Path(args.report).is_dir() else Path(args.report).parent
-        report = write_sweep_report(folder, frame, swept, command_line=_command_line(args))
-        console.print(f"report: {report}")
+        line = _command_line(args)
+        if (folder / "manifest.json").is_file():
+            line = resumed_command_line(read_sweep_manifest(folder).command_line, line)
+        report = write_sweep_report(folder, frame, swept, command_line=line)
+        result_console().print(f"report: {report}", soft_wrap=True)
         return 0
     old: dict[str, Any] | None = None
     if args.resume:
@@ -150,6 +173,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         forms = args.formulation or list(
             old.get("base_formulations") or old.get("formulations") or []
         )
+        if args.workers is None:  # the run's own --workers, unless given again
+            args.workers = recorded_option(recorded.argv, "--workers", int)
     else:
         if not args.spec:
             raise ConfigError(
@@ -194,8 +219,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             write_manifest(out, "sweep", inputs, sweep_files(spec, recipes), argv, line)
             write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
         console.print(
-            f"sweep {spec.name}: {len(points)} scenarios x {len(recipes)} formulations = "
-            f"{len(jobs)} episodes on {args.backend} ({backend.workers} workers); {out}/"
+            f"sweep {spec.name}: {plural(len(points), 'scenario')} x "
+            f"{plural(len(recipes), 'formulation')} = {plural(len(jobs), 'episode')} on "
+            f"{args.backend} ({plural(backend.workers, 'worker')}); {out}/",
+            soft_wrap=True,
         )
         with _progress(console, args.quiet) as progress:
             task = progress.add_task("episodes", total=len(jobs), failed=0)
@@ -207,19 +234,33 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 failed += 0 if row.get("success") else 1
                 progress.update(task, advance=n, failed=failed)
 
-            stats = run_sweep(jobs, backend, table, progress=tick)
+            try:
+                stats = run_sweep(jobs, backend, table, progress=tick)
+            except KeyboardInterrupt:
+                progress.stop()
+                kept = len(table.done() & {j.key for j in jobs})
+                print(
+                    f"interrupted: {kept} of {plural(len(jobs), 'episode')} done and kept in "
+                    f"{out}/; resume with: qpfinger sweep --resume {shlex.quote(str(out))}",
+                    file=sys.stderr,
+                )
+                return 130
     finally:
         backend.stop()
     rows = [table.rows[j.key] for j in jobs if j.key in table.rows]
     frame, swept = read_table(out)
-    report = write_sweep_report(out, frame, swept, command_line=_command_line(args))
+    line = _command_line(args)
+    if old is not None:
+        line = resumed_command_line(recorded.command_line, line)
+    report = write_sweep_report(out, frame, swept, command_line=line)
     result = json_result(spec.name, rows, list(spec.swept_fields))
     emit_json(result, args.json)
     if not args.quiet:
         from rich.table import Table
 
         t = Table(title=f"sweep {spec.name}: {len(points)} scenarios")
-        for col in ("formulation", "episodes", "success", "errors", "slip eps", "losses"):
+        t.add_column("formulation", no_wrap=True)
+        for col in ("episodes", "success", "errors", "slip eps", "losses"):
             t.add_column(col)
         for name, s in result["summary"].items():
             t.add_row(
@@ -230,14 +271,33 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 str(s["slip_episodes"]),
                 str(s["contact_losses"]),
             )
-        console.print(t)
+        results = result_console(json_target=args.json)
+        results.print(t)
         rate = stats["episodes"] / stats["wall_s"] if stats["wall_s"] > 0 else 0.0
-        console.print(
+        results.print(
             f"{stats['episodes']} episodes run ({stats['skipped']} already done) in "
             f"{stats['wall_s']:.1f} s: {rate:.2f} episodes/s; table: {out / 'results.parquet'}; "
-            f"report: {report}"
+            f"report: {report}",
+            soft_wrap=True,
         )
-    return 0
+    return exit_code(rows)
+
+
+def recorded_option(argv: list[str], option: str, kind: Any = str) -> Any:
+    """The value of ``option`` in a recorded argv (``--workers 2`` or ``--workers=2``; None
+    when absent or unreadable)."""
+    for i, a in enumerate(argv):
+        value = None
+        if a == option and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif a.startswith(option + "="):
+            value = a.split("=", 1)[1]
+        if value is not None:
+            try:
+                return kind(value)
+            except ValueError:
+                return None
+    return None
 
 
 def _command_line(args: argparse.Namespace) -> str:
