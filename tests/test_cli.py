@@ -159,3 +159,50 @@ def test_run_reports_the_identified_joint_friction_in_one_line() -> None:
     assert "j0 Fc 6.0 mN m" in line and "j1 one way: b - Fc -3.0 mN m" in line
     assert "j2 not identified (3 samples)" in line
     assert friction_line(None).endswith("not identified")
+
+
+def test_version_and_the_names_of_both_entry_points(capsys: pytest.CaptureFixture[str]) -> None:
+    from qpfinger import cli
+    from qpfinger.resources import package_version
+
+    version = package_version("qpfinger")
+    for entry, prog in ((cli.main, "qpfinger"), (cli.compare_main, "compare-controllers")):
+        with pytest.raises(SystemExit) as stop:
+            entry(["--version"])
+        out = capsys.readouterr()
+        assert stop.value.code == 0, out.err
+        assert out.out.strip() == f"{prog} {version}"
+    with pytest.raises(SystemExit):
+        cli.compare_main(["--help"])
+    helptext = capsys.readouterr().out
+    assert helptext.startswith("usage: compare-controllers ") and "--resume" in helptext
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["run"], ["qpfinger run: error:", "required: suite", "qpfinger run --help"]),
+        (["bogus"], ["invalid choice: 'bogus'", "'compare'"]),
+        (["calibrate", "collect", "--finger"], ["--finger: expected one argument"]),
+        (["sweep", "--workers", "x"], ["--workers: invalid int value"]),
+    ],
+)
+def test_usage_errors_are_one_line(args: list[str], needles: list[str]) -> None:
+    """argparse's own errors too: one line naming the problem and --help, not the usage."""
+    _assert_clean_error(_run(*args), *needles)
+
+
+def test_range_errors_name_the_unit_and_a_readable_bound(tmp_path: Path) -> None:
+    suite = tmp_path / "bad.toml"
+    suite.write_text(
+        'name = "b"\n[[scenario]]\nname = "x"\nfinger = "index"\nduration = 2.0\n'
+        "approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n"
+        "target = { angle = 2.0, normal_force = 5 }\n"
+    )
+    out = _run("run", str(suite), "--scenario", "x", "--formulation", "qp_direction")
+    _assert_clean_error(
+        out,
+        "target.angle must be <= 1.5708 rad (pi/2) (got 2.0 rad)",
+        "target.normal_force must be <= 3 N (got 5 N)",
+    )
+    assert "1.5707963267948966" not in out.stderr

@@ -14,6 +14,9 @@ from typing import Any
 from qpfinger.experiments.compare import EPISODE_KEYS, write_json_atomic
 from qpfinger.resources import output_dir, write_atomic
 
+CSV_WHY = ("failure_reason", "error")
+"""The last columns of ``metrics.csv``: why an episode failed, or how it crashed."""
+
 FAULT_KEYS = (
     "scenario",
     "formulation",
@@ -48,8 +51,13 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _percent(v: Any) -> str:
+    """A rate as README gives it: ``85%`` (``-`` without episodes)."""
+    return "-" if v is None else f"{v:.0%}"
+
+
 def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
-    """Markdown table: one row per formulation."""
+    """Markdown table: one row per formulation (success rates as percentages)."""
     cols = (
         "episodes",
         "success_rate",
@@ -70,7 +78,12 @@ def summary_table_md(summary: dict[str, dict[str, Any]]) -> str:
     head = "| formulation | " + " | ".join(cols) + " |"
     sep = "|---" * (len(cols) + 1) + "|"
     rows = [
-        f"| {n} | " + " | ".join(_fmt(s.get(c)) for c in cols) + " |" for n, s in summary.items()
+        f"| {n} | "
+        + " | ".join(
+            _percent(s.get(c)) if c.startswith("success_rate") else _fmt(s.get(c)) for c in cols
+        )
+        + " |"
+        for n, s in summary.items()
     ]
     return "\n".join([head, sep, *rows, "", calibration_table_md(summary)])
 
@@ -125,10 +138,11 @@ def write_report(
     out_dir = output_dir(out_dir)
     write_json_atomic(out_dir / "metrics.json", result)
     table = io.StringIO(newline="")
-    w = csv.DictWriter(table, fieldnames=[*EPISODE_KEYS, "error"], extrasaction="ignore")
+    fields = [*EPISODE_KEYS, "reached_direction_phase", "normal_force_mean", *CSV_WHY]
+    w = csv.DictWriter(table, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
     for e in result["episodes"]:
-        w.writerow({k: e.get(k) for k in [*EPISODE_KEYS, "error"]})
+        w.writerow({k: e.get(k) for k in fields})
     write_atomic(out_dir / "metrics.csv", table.getvalue())
     pics = []
     if figures:
