@@ -145,6 +145,22 @@ def test_a_bad_output_path_is_one_line_and_exit_2(
     assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written
 
 
+def test_run_reports_the_identified_joint_friction_in_one_line() -> None:
+    from qpfinger.experiments.cli import friction_line
+
+    report = {"final": {"coulomb": [0.006, float("nan"), float("nan"), float("nan")],
+                        "viscous": [0.01, 0.002, float("nan"), float("nan")],
+                        "offset": [0.004, -0.003, float("nan"), float("nan")],
+                        "converged": [True, False, False, False],
+                        "one_way": [False, True, False, False],
+                        "samples": [300, 25, 3, 0]}}  # fmt: skip
+    line = friction_line(report)
+    assert "\n" not in line and line.strip().startswith("joint_friction:")
+    assert "j0 Fc 6.0 mN m" in line and "j1 one way: b - Fc -3.0 mN m" in line
+    assert "j2 not identified (3 samples)" in line
+    assert friction_line(None).endswith("not identified")
+
+
 def test_version_and_the_names_of_both_entry_points(capsys: pytest.CaptureFixture[str]) -> None:
     from qpfinger import cli
     from qpfinger.resources import package_version

@@ -273,6 +273,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         results = result_console(json_target=args.json)
         results.print(t)
+        from qpfinger.experiments.cli import calibration_line
+
+        for name, s in result["summary"].items():
+            for mode, c in (s.get("by_calibration") or {}).items():
+                results.print(f"  {name} {calibration_line(mode, c)}", soft_wrap=True)
+            if s.get("force_infeasible"):
+                results.print(
+                    f"  {name}: {s['force_infeasible']} force-infeasible targets (judged at "
+                    f"the clamped force), success {s['success_rate_force_infeasible']:.0%}",
+                    soft_wrap=True,
+                )
         rate = stats["episodes"] / stats["wall_s"] if stats["wall_s"] > 0 else 0.0
         results.print(
             f"{stats['episodes']} episodes run ({stats['skipped']} already done) in "

@@ -42,6 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from qpfinger.control.controller import Controller
+from qpfinger.control.force_feasibility import ForceFeasibility
 from qpfinger.control.safety import guard_torques
 from qpfinger.exceptions import InputError
 from qpfinger.geometry import angle_between
@@ -96,6 +97,31 @@ class _FingerState:
     last_info: dict[str, Any] = field(default_factory=dict)
     percept: Percept | None = None
     f_meas: FloatArray = field(default_factory=lambda: _ZERO3)
+    fn_target: float = math.nan
+    force_feasible: bool | None = None
+    fn_reachable: float = math.nan
+    friction_at_contact: dict[str, Any] | None = None
+
+    def normal_force_target(self) -> float:
+        """The normal force the controller is given [N]: the target, clamped to what the
+        finger can press once the first stable contact has fixed the direction target."""
+        return self.spec.target.normal_force if math.isnan(self.fn_target) else self.fn_target
+
+    def friction_report(self) -> dict[str, Any] | None:
+        """The joints' identified friction at the first stable contact and now (None without
+        an identification)."""
+        p = self.percept
+        if p is None or p.friction is None:
+            return None
+        return {"final": p.friction.as_dict(), "at_contact": self.friction_at_contact}
+
+
+FORCE_FEASIBILITY = ForceFeasibility()
+"""The normal-force bound of the pose at the first stable contact (0.9 of the torque caps)."""
+
+
+def _finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 class ControlLoop:
@@ -201,6 +227,10 @@ class ControlLoop:
             s.last_info = {}
             s.percept = None
             s.f_meas = _ZERO3
+            s.fn_target = math.nan
+            s.force_feasible = None
+            s.fn_reachable = math.nan
+            s.friction_at_contact = None
         self.counts: dict[str, int] = {
             "nonfinite_commands": 0, "solver_failures": 0, "clipped_commands": 0,
             "nonfinite_states": 0,
@@ -376,7 +406,7 @@ class ControlLoop:
         return Observation(
             t=t, finger=spec.finger, kinematics=p.kinematics, limits=s.limits, tactile=p.frame,
             contact=p.contact, stability=p.stability, q_target=spec.q_target,
-            desired_direction_W=s.f_d, normal_force_target=spec.target.normal_force,
+            desired_direction_W=s.f_d, normal_force_target=s.normal_force_target(),
             friction_estimate=spec.friction_estimate, sensor_fault=p.fault,
             torque_bias=p.torque_bias,
         )  # fmt: skip
@@ -391,6 +421,35 @@ class ControlLoop:
             return
         s.f_d = target.desired_direction(c, p.kinematics.R_WE)
         s.t_direction = t
+        self._clamp_normal_force(s, t, p)
+
+    def _clamp_normal_force(self, s: _FingerState, t: float, p: Percept) -> None:
+        """Bound the normal-force target by what the finger can press in this pose along the
+        direction target (:class:`~qpfinger.control.force_feasibility.ForceFeasibility`: the
+        estimated normal and the controller's cone, the model's gravity and torque bias, the
+        identified Coulomb friction kept in reserve); a target above it is clamped and
+        reported (``force_infeasible``)."""
+        c, kin = p.contact, p.kinematics
+        assert c is not None and s.f_d is not None
+        fric = None
+        if p.friction is not None:
+            fric = np.where(p.friction.converged, np.nan_to_num(p.friction.coulomb), 0.0)
+            s.friction_at_contact = p.friction.as_dict()
+            if not np.all(p.friction.converged):  # too little motion, or one way only
+                self.event(t, "friction_not_identified")
+        try:
+            bound = FORCE_FEASIBILITY.bound(
+                kin.J_v, kin.g, s.limits.tau_max, c.normal_W, s.f_d,
+                s.spec.reference_friction, p.torque_bias, fric,
+            )  # fmt: skip
+        except InputError:  # a degenerate normal: the target stays, nothing was bounded
+            return
+        target = s.spec.target.normal_force
+        s.fn_reachable = bound.max_normal_force
+        s.force_feasible = bool(target <= bound.max_normal_force)
+        s.fn_target = min(target, bound.max_normal_force)
+        if not s.force_feasible:
+            self.event(t, "force_infeasible")
 
     def _command(self, s: _FingerState, obs: Observation, t: float
                  ) -> tuple[FloatArray, Command, Verdict]:  # fmt: skip
@@ -463,6 +522,10 @@ class ControlLoop:
             "friction_estimate": spec.friction_estimate,
             "reference_friction": spec.reference_friction,
             "normal_force_target": spec.target.normal_force,
+            "force_feasible": first.force_feasible,
+            "normal_force_reachable": _finite_or_none(first.fn_reachable),
+            "normal_force_clamped": first.normal_force_target(),
+            "joint_friction": first.friction_report(),
             "limits_tau_max": first.limits.tau_max.tolist(),
             "counts": dict(self.counts),
             "fault_events": list(self.events),
@@ -477,6 +540,10 @@ class ControlLoop:
                     "desired_direction_W": None if s.f_d is None else s.f_d.tolist(),
                     "t_direction": s.t_direction,
                     "normal_force_target": s.spec.target.normal_force,
+                    "force_feasible": s.force_feasible,
+                    "normal_force_reachable": _finite_or_none(s.fn_reachable),
+                    "normal_force_clamped": s.normal_force_target(),
+                    "joint_friction": s.friction_report(),
                     "limits_tau_max": s.limits.tau_max.tolist(),
                 }
                 for name, s in self._states.items()
