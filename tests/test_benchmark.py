@@ -31,6 +31,7 @@ REQUIRED_STAGES = (
     "qp_assembly", "qp_solve_fast",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
+    "joint_force_estimation",
     "control_tick_hand_qp_1", "control_tick_hand_qp_2", "control_tick_hand_qp_3",
     "control_tick_hand_qp_4", "qp_hand_4",
 )  # fmt: skip

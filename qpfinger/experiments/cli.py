@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -48,6 +50,14 @@ def emit_json(data: Any, target: str | None) -> None:
         write_atomic(target, text + "\n")
 
 
+def _video_note() -> None:
+    """Say before the run when ``--video`` writes GIF files (no ``video`` extra)."""
+    from qpfinger.simulation.video import VIDEO_EXTRA_NOTE, video_suffix
+
+    if video_suffix() == ".gif":
+        print(f"--video: {VIDEO_EXTRA_NOTE}", file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode, print its metrics, write its log and figure."""
     from qpfinger.control.factory import build_controller
@@ -62,6 +72,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     recipe = load_recipe(args.formulation)
     controller = build_controller(recipe)
     out = output_dir(args.out or f"runs/{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}", "--out")
+    if args.video:
+        _video_note()
     log = run_episode(scenario, controller)
     m = episode_metrics(log, recipe["name"]).to_json()
     stem = f"{scenario.name}__{recipe['name']}"
@@ -76,8 +88,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         for k, v in m.items():
             print(f"{k:>26}: {v}")
+        print(friction_line(log.meta.get("joint_friction")))
         print(f"log and figure written to {out}/")
     return 0
+
+
+def calibration_line(mode: str, c: dict[str, Any]) -> str:
+    """One line of a summary's ``by_calibration`` entry."""
+
+    def pct(v: Any) -> str:
+        return "-" if v is None else f"{v:.0%}"
+
+    return (
+        f"calibration {mode}: {c['episodes']} episodes, success {pct(c['success_rate'])}, "
+        f"true direction {pct(c['true_direction_rate'])}, true normal force within 10 % "
+        f"{pct(c['true_normal_force_rate'])}"
+    )
+
+
+def friction_line(report: dict[str, Any] | None) -> str:
+    """The identified joint friction of an episode (``meta["joint_friction"]``) in one line."""
+    if not report:
+        return f"{'joint_friction':>26}: not identified"
+    fin = report["final"]
+    parts = []
+    for i, (fc, fv, b) in enumerate(zip(fin["coulomb"], fin["viscous"], fin["offset"],
+                                        strict=True)):  # fmt: skip
+        if fin["converged"][i]:
+            parts.append(f"j{i} Fc {fc * 1e3:.1f} mN m, Fv {fv * 1e3:.1f} mN m s, b {b * 1e3:.1f}")
+        elif fin["one_way"][i]:
+            parts.append(f"j{i} one way: b - Fc {b * 1e3:.1f} mN m")
+        else:
+            parts.append(f"j{i} not identified ({fin['samples'][i]} samples)")
+    return f"{'joint_friction':>26}: " + "; ".join(parts)
 
 
 def jobs_recipes(jobs: Any) -> list[dict[str, Any]]:
@@ -140,6 +183,11 @@ def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
             "writes into the run folder it continues"
         )
     manifest = read_manifest(out)
+    if manifest.command != "compare":
+        raise ConfigError(
+            f"--resume {out} is a {manifest.command} folder, not a comparison's: resume it with "
+            f"qpfinger {manifest.command} --resume {out}"
+        )
     diffs = manifest_differences(manifest, "compare", given)
     if diffs:
         raise ConfigError(
@@ -151,6 +199,26 @@ def compare_inputs(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
     if missing:
         raise ConfigError(f"--resume {out}: the manifest lacks the inputs {missing}")
     return {k: manifest.inputs[k] for k in COMPARE_INPUTS}, out
+
+
+def result_console(quiet: bool = False, json_target: str | None = None) -> Any:
+    """The console of a command's results: standard output (progress and logs go to
+    standard error; with ``--json -`` the JSON is the result on standard output and the table
+    goes to standard error), never wrapped to 80 columns in a pipe or a log file."""
+    from rich.console import Console
+
+    console = Console(quiet=quiet, stderr=json_target == "-")
+    if not console.is_terminal:
+        console.width = 240  # a log file or a pipe: room for the whole table
+    return console
+
+
+def resumed_command_line(started: str, now: str) -> str:
+    """The command lines a report of a resumed run records: the one that started it, and
+    the one that continued it (as a shell comment)."""
+    if not started or started == now:
+        return now or started
+    return f"{started}\n# resumed (or redrawn) with: {now}" if now else started
 
 
 def _count_and_rate(count: int, rate: float | None) -> str:
@@ -234,7 +302,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _json_target(args.json)  # checked now, written at the end
     command = getattr(args, "argv", None) or ["compare-controllers"]
     command_line = getattr(args, "command_line", "")
-    if not args.resume:
+    if args.resume:  # the report records the command that started the run, then this one
+        from qpfinger.experiments.run_manifest import read_manifest
+
+        command_line = resumed_command_line(read_manifest(out).command_line, command_line)
+    else:
         out = output_dir(out, "--out")
         write_manifest(
             out,
@@ -245,9 +317,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
             argv=command[1:],
             command_line=command_line,
         )
-    console = Console(stderr=True, quiet=args.quiet)
-    if not console.is_terminal:
-        console.width = 140  # a log file or a pipe: room for the whole table
+    if inputs["video"]:
+        _video_note()
+    console = Console(stderr=True, quiet=args.quiet)  # progress and episode lines
+    results = result_console(args.quiet, args.json)  # the table and where the report is
     with Progress(console=console, transient=True, disable=args.quiet) as progress:
         task = progress.add_task("episodes", total=len(jobs))
 
@@ -257,14 +330,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 flag = "ok" if m.get("success") else ("ERROR" if m.get("error") else "fail")
                 progress.console.print(f"  {m['scenario']:<32} {m['formulation']:<20} {flag}")
 
-        episodes = run_jobs(
-            jobs,
-            out,
-            n_jobs=args.jobs,
-            resume=bool(args.resume),
-            progress=tick,
-            video=bool(inputs["video"]),
-        )
+        try:
+            episodes = run_jobs(
+                jobs,
+                out,
+                n_jobs=args.jobs,
+                resume=bool(args.resume),
+                progress=tick,
+                video=bool(inputs["video"]),
+            )
+        except KeyboardInterrupt:  # every finished episode is on disk already
+            progress.stop()
+            print(
+                f"interrupted; resume with: {command[0]} "
+                f"{'' if command[0] == 'compare-controllers' else 'compare '}"
+                f"--resume {shlex.quote(str(out))}",
+                file=sys.stderr,
+            )
+            return 130
     recipes = list(dict.fromkeys(j.formulation for j in jobs))
     result: dict[str, Any] = {
         "suite": ",".join(s.name for s in suites),
@@ -279,8 +362,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     emit_json(result, args.json)
     if not args.quiet:
         table = Table(title=f"compare-controllers: {result['suite']}")
+        table.add_column("formulation", no_wrap=True, min_width=max(map(len, recipes), default=11))
         for col in (
-            "formulation",
             "episodes",
             "success",
             "feasible (success)",
@@ -311,9 +394,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 str(s["slip_episodes"]),
                 f(s["tick_us_median"]),
             )
-        console.print(table)
-        console.print(f"report: {out / 'report.md'}")
-    return 0
+        results.print(table)
+        for name, s in result["summary"].items():
+            for mode, c in (s.get("by_calibration") or {}).items():
+                results.print(f"  {name} {calibration_line(mode, c)}", soft_wrap=True)
+        results.print(f"report: {out / 'report.md'}", soft_wrap=True)
+    return exit_code(episodes)
+
+
+EXIT_ERRORS = 1
+"""Exit code of a comparison or sweep that finished with error rows (episodes that crashed):
+the report is written, and a script sees that something went wrong."""
+
+
+def exit_code(episodes: Any) -> int:
+    """0 when no episode crashed, :data:`EXIT_ERRORS` when any has an ``error``."""
+    return EXIT_ERRORS if any(e.get("error") for e in episodes) else 0
 
 
 def cmd_log_export(args: argparse.Namespace) -> int:
@@ -334,7 +430,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="output folder (default runs/<timestamp>-<scenario>/)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--seed", type=int, help="offset added to the scenario's seed")
-    p.add_argument("--video", action="store_true", help="also render an MP4 (MUJOCO_GL=egl)")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="also render a video (MP4 with the video extra, else GIF; MUJOCO_GL=egl)",
+    )
     p.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(handler=cmd_run)
 
@@ -371,6 +471,9 @@ def add_compare_arguments(c: argparse.ArgumentParser) -> None:
         "setting of its manifest.json",
     )
     c.add_argument(
-        "--video", action="store_true", default=None, help="also render an MP4 per episode"
+        "--video",
+        action="store_true",
+        default=None,
+        help="also render a video per episode (MP4 with the video extra, else GIF)",
     )
     c.add_argument("--debug", action="store_true", help="show tracebacks of errors")

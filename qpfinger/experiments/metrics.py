@@ -11,7 +11,10 @@ theta_meas_final <= 0.05 rad (``SUCCESS_ANGLE``), theta_true_final too wherever 
 calibrated in any way (``[sensor] calibration`` other than "none": the ideal sensor, a fitted
 or a file calibration; ``calibrated`` is that boolean and ``calibration`` the mode), and the
 true normal force within 20 % of its target (``normal_force_rel_error <=
-SUCCESS_FORCE_ERROR``), for every formulation alike.
+SUCCESS_FORCE_ERROR``), for every formulation alike. A normal-force target beyond what the
+finger can press in its pose (the loop's force bound at the first stable contact,
+``force_feasible`` false) is judged against the clamped value the controller was given
+(``normal_force_judged``).
 
 A log without the simulation's ground truth (a controller log, the real hand's) gives what the
 controller itself recorded: the direction phase, theta_meas_final (to the desired direction,
@@ -33,7 +36,7 @@ from qpfinger.simulation.episode_log import EpisodeLog
 FINAL_WINDOW = 0.5  # [s]
 SUCCESS_ANGLE = 0.05  # [rad]
 SUCCESS_FORCE_ERROR = 0.2  # [-] |final mean normal force - target| / target
-SETTLE_ANGLE = 0.1  # [rad]
+SETTLE_ANGLE = 0.1  # [rad] theta_true settles when it stays below this for good
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
 SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in the direction phase
 NEEDS_GROUND_TRUTH = "needs ground truth"
@@ -82,6 +85,10 @@ class EpisodeMetrics:
     calibration: str = "none"
     y_switch_rate_hz: float = float("nan")
     theta_meas_swing_rad: float = float("nan")
+    force_feasible: bool | None = None
+    normal_force_judged: float = float("nan")
+    friction_identified: str = "none"
+    friction_coulomb_max_nm: float = float("nan")
     ground_truth: str = ""
     """"" when the log holds the ground truth, else :data:`NEEDS_GROUND_TRUTH` (the metrics
     of :data:`GROUND_TRUTH_METRICS` are then None, ``success`` False)."""
@@ -122,6 +129,24 @@ def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
         else:
             i += 1
     return losses
+
+
+def settling_time(t: np.ndarray, theta: np.ndarray, bound: float = SETTLE_ANGLE) -> float:
+    """Settling time [s]: from ``t[0]`` until ``theta`` [rad] enters ``[0, bound)`` for good,
+    i.e. the first sample after which every later sample is finite and below ``bound``; NaN
+    when the last sample is not (a first crossing followed by an overshoot is not settled).
+
+    Args:
+        t: times of the direction phase [s], increasing.
+        theta: the angle to the reference at those times [rad].
+        bound: the settling band [rad].
+    """
+    inside = np.isfinite(theta) & (theta < bound)
+    if not inside.size or not inside[-1]:
+        return float("nan")
+    outside = np.flatnonzero(~inside)
+    first = int(outside[-1]) + 1 if outside.size else 0
+    return float(t[first] - t[0])
 
 
 def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
@@ -240,19 +265,17 @@ def _episode_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
     theta_meas = final("theta_meas_ref")
     swing, y_switch_rate = _switching(s, "theta_meas_ref", window, reached, start)
     theta_true = final("theta_true_ref")
-    settle = float("nan")
-    if reached:
-        th = s["theta_true_ref"][start:]
-        below = np.flatnonzero(np.isfinite(th) & (th < SETTLE_ANGLE))
-        if below.size:
-            settle = float(t[start + below[0]] - t[start])
+    settle = settling_time(t[start:], s["theta_true_ref"][start:]) if reached else float("nan")
     losses = count_contact_losses(s["in_contact"], t)
     losses_dir = count_contact_losses(s["in_contact"][start:], t[start:]) if reached else 0
     slip_dir = s["slip_speed"][start:] > meta.get("slip_threshold", 1e-3)
     slip_fraction = float(np.mean(slip_dir)) if reached and slip_dir.size else 0.0
     slid = s["slip_distance"][start:] if reached else np.zeros(0)
     slip_mm = float(1e3 * (slid[-1] - slid[0])) if slid.size else 0.0
-    fn_target = float(meta.get("normal_force_target", 0.5))
+    # a target beyond what the finger can press in its pose is judged against the clamped
+    # value the controller was given (as an infeasible direction against the cone)
+    clamped = meta.get("normal_force_clamped")
+    fn_target = float(meta.get("normal_force_target", 0.5) if clamped is None else clamped)
     f_true = s["f_true_W"]
     n_true = s["normal_true_W"]
     fn = np.einsum("ij,ij->i", f_true, np.nan_to_num(n_true))
@@ -321,4 +344,21 @@ def _episode_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
         calibration=calibration,
         y_switch_rate_hz=y_switch_rate,
         theta_meas_swing_rad=swing,
+        force_feasible=meta.get("force_feasible"),
+        normal_force_judged=fn_target,
+        **_friction_fields(meta.get("joint_friction")),
     )
+
+
+def _friction_fields(report: dict[str, Any] | None) -> dict[str, Any]:
+    """``friction_identified`` ("separated" when every joint's Coulomb friction was told
+    apart, "one_way" when some joint moved one way only, "none") and the largest identified
+    Coulomb friction [N m], from the episode's ``joint_friction`` report."""
+    if not report:
+        return {}
+    fin = report["final"]
+    conv, one = list(fin["converged"]), list(fin["one_way"])
+    kind = "separated" if all(conv) else ("one_way" if any(one) or any(conv) else "none")
+    fc = [float(x) for x, ok in zip(fin["coulomb"], conv, strict=True) if ok]
+    return {"friction_identified": kind,
+            "friction_coulomb_max_nm": max(fc) if fc else float("nan")}  # fmt: skip
