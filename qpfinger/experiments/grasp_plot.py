@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from qpfinger.experiments.figure_style import plt, save_png  # pyplot on the Agg backend
 from qpfinger.experiments.grasp_metrics import FINAL_WINDOW
-from qpfinger.experiments.plots import _save, plt
 from qpfinger.simulation.grasp_runner import GraspEpisodeLog
 
 ARROW_M_PER_N = 0.01
@@ -66,4 +66,4 @@ def grasp_figure(log: GraspEpisodeLog, path: str | Path, title: str | None = Non
     ax.set_zlim(c[2] - span, c[2] + span)
     ax.set_title(title or str(log.meta["scenario"]["name"]))
     ax.legend(fontsize=6, loc="upper left")
-    return _save(fig, path)
+    return save_png(fig, path)
