@@ -143,11 +143,15 @@ def test_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> N
         assert it_warm <= it_cold + len(problems)
 
 
-@pytest.mark.parametrize("backend", ["proxsuite_warm", "daqp"])
+@pytest.mark.parametrize("backend", ["proxsuite_warm", "proxsuite_cold", "daqp"])
 def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend: str) -> None:
     pyramid = formulation.contacts[0].pyramid
     V = formulation.variables
     solver = _solver(formulation, backend)
+    # every NoSolutionFound is checked against a solver of another kind: an exact active-set
+    # solver for the proxsuite paths, proxsuite cold (one fresh object each) for DAQP
+    other = "proxsuite_cold" if backend == "daqp" else "daqp"
+    failures, false_infeasible = 0, []
     rng = np.random.default_rng(7)
     fingers = [SyntheticFinger(n, seed=200 + i) for i, n in enumerate(("index", "thumb"))]
     for k in range(200):
@@ -159,8 +163,15 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
         data = apply_tick(formulation, tick, rng=rng)
         try:
             x = solver.solve(formulation.assemble()).x
-        except NoSolutionFound:
-            continue  # too much force for the torque limits: the controller falls back
+        except NoSolutionFound as exc:
+            failures += 1
+            try:
+                x_other = _solver(formulation, other).solve(exc.problem).x
+            except NoSolutionFound:
+                continue  # too much force for the torque limits: the controller falls back
+            _check_feasible(exc.problem, x_other, TOL)  # a real solution of the same problem
+            false_infeasible.append((k, exc.status))
+            continue
         lam, tau = x[V.slice(data.force)], x[V.slice("tau")]
         assert pyramid.margin_to_boundary(lam, data.normal, data.tangents, data.friction) >= -TOL
         # ... hence inside the true cone of the friction estimate minus margin
@@ -175,6 +186,8 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
         kin = tick.kinematics
         np.testing.assert_allclose(kin.M @ x[V.slice("qdd")] + kin.h, tau - kin.J_v.T @ lam,
                                    atol=TOL)  # fmt: skip
+    assert not false_infeasible, f"{backend}: {len(false_infeasible)} of {failures} failures " \
+        f"are feasible problems: {false_infeasible}"
 
 
 @pytest.mark.parametrize(

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 
-from qpfinger.exceptions import ConfigError, QPFingerError
+from qpfinger.exceptions import ConfigError, NoSolutionFound, QPFingerError
 from qpfinger.experiments.timing import summary, time_calls
 from qpfinger.types import FINGERS, ContactPoint, Observation, Stability, TactileFrame
 
@@ -329,6 +329,8 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
     trajectories = _qp_trajectories(settings)
     clock = _Clock()
     iterations: dict[str, list[int]] = {"fast": [], "cold": []}
+    failures = dict.fromkeys(("qp_solve_fast", "qp_solve_proxsuite_cold", "qp_solve_daqp_direct",
+                              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp"), 0)
     perf = time.perf_counter_ns
     for rnd in range(settings.qp_rounds + 1):  # round 0: warm-up
         for traj in trajectories:
@@ -355,7 +357,11 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
                         clock.add("qp_assembly", (t1 - t0) * 1e-3)
                     for name, solver in paths.items():
                         t0 = perf()
-                        sol = solver.solve(problem)
+                        try:
+                            sol = solver.solve(problem)
+                        except NoSolutionFound:
+                            failures[name] += 1
+                            continue
                         t1 = perf()
                         if rnd:
                             clock.add(name, (t1 - t0) * 1e-3)
@@ -372,8 +378,80 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
         "bounds": nx,
         "iterations_fast_mean": round(float(np.mean(iterations["fast"])), 2),
         "iterations_cold_mean": round(float(np.mean(iterations["cold"])), 2),
+        "failures": failures,
+        "warm_path": check_warm_path(settings),
     }
     return clock.stats(), extras
+
+
+def _stress_ticks(n: int) -> list[Any]:
+    """Independent random ticks of the index and the thumb, alternating (each a cold-like
+    jump for a warm start), with normal-force targets up to 4 N and desired directions up to
+    3 rad off the normal, drawn like those of ``tests/test_qp_solvers.py``'s cone and
+    torque-limit test (seed 7)."""
+    from qpfinger.control.qp.synthetic import SyntheticFinger
+
+    rng = np.random.default_rng(7)
+    fingers = [SyntheticFinger(f, seed=200 + i) for i, f in enumerate(("index", "thumb"))]
+    return [
+        (fingers[k % 2].tick(normal_force=float(rng.uniform(0.1, 4.0)),
+                             desired_tilt=float(rng.uniform(0.0, 3.0))), rng)
+        for k in range(n)
+    ]  # fmt: skip
+
+
+def check_warm_path(settings: BenchSettings) -> dict[str, Any]:
+    """The warm path's answers against DAQP (exact) on the bench's problems: its smooth
+    trajectories (as the timed stages solve them) and 200 independent random stress ticks.
+
+    For each set: ``problems``, ``warm_failures`` (NoSolutionFound of the shipped
+    ``proxsuite_warm`` backend), ``false_infeasible`` (of those, the problems DAQP solves),
+    ``false_infeasible_rate``, ``cold_retries`` (warm attempts that failed and were solved
+    again cold within the same call; ``false_infeasible`` counts what is left after them),
+    ``daqp_infeasible`` and ``max_abs_dx`` (the largest difference of the two solutions).
+    """
+    from qpfinger.control.qp import load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp.synthetic import apply_tick
+    from qpfinger.control.qp.workspace import ProxsuiteWorkspace
+
+    recipe = validate_recipe(load_recipe(QP_RECIPE))
+    formulation = recipe.build()
+    dims: dict[str, Any] = {
+        "n": formulation.variables.size, "n_eq": formulation.n_eq, "n_in": formulation.n_in,
+        "box": True,
+    }  # fmt: skip
+    smooth = [[(t, np.random.default_rng(settings.seed)) for t in traj]
+              for traj in _qp_trajectories(settings)]  # fmt: skip
+    out: dict[str, Any] = {}
+    for label, sets in (("trajectories", smooth), ("stress", [_stress_ticks(200)])):
+        counts = {"problems": 0, "warm_failures": 0, "false_infeasible": 0, "cold_retries": 0,
+                  "daqp_infeasible": 0}  # fmt: skip
+        max_dx = 0.0
+        for ticks in sets:
+            warm = make_solver("proxsuite_warm", **dims, options=recipe.solver_options)
+            exact = make_solver("daqp", **dims)
+            for tick, rng in ticks:
+                apply_tick(formulation, tick, rng=rng)
+                problem = formulation.assemble()
+                counts["problems"] += 1
+                try:
+                    x_ref = exact.solve(problem).x
+                except NoSolutionFound:
+                    x_ref = None
+                    counts["daqp_infeasible"] += 1
+                try:
+                    x = warm.solve(problem).x
+                except NoSolutionFound:
+                    counts["warm_failures"] += 1
+                    counts["false_infeasible"] += x_ref is not None
+                    continue
+                if x_ref is not None:
+                    max_dx = max(max_dx, float(np.abs(x - x_ref).max()))
+            if isinstance(warm, ProxsuiteWorkspace):
+                counts["cold_retries"] += warm.cold_retries
+        out[label] = {**counts, "false_infeasible_rate": counts["false_infeasible"]
+                      / max(counts["problems"], 1), "max_abs_dx": max_dx}  # fmt: skip
+    return out
 
 
 # -- the closed loop ------------------------------------------------------------------------------

@@ -50,6 +50,13 @@ def test_safety_holds_everywhere(episodes: dict) -> None:
 
 
 @pytest.mark.regression
+def test_no_solver_failures(episodes: dict) -> None:
+    # every tick's QP is solved: none falls back on a problem the solver gave up on
+    for key, e in episodes.items():
+        assert e["solver_failures"] == 0, (key, e["solver_failures"])
+
+
+@pytest.mark.regression
 def test_qp_holds_the_contact_without_slip(episodes: dict) -> None:
     for (scenario, form), e in episodes.items():
         if form != "qp_direction":

@@ -33,8 +33,8 @@ QPSOLVERS_PREFIX = "qpsolvers:"
 PROXSUITE_BACKENDS = ("proxsuite_warm", "proxsuite_cold")
 DIRECT_BACKENDS = (*PROXSUITE_BACKENDS, "daqp")
 PROXSUITE_OPTIONS = (
-    "check_duality_gap", "eps_abs", "eps_rel", "max_iter", "max_iter_in", "precondition",
-    "reinit_after",
+    "check_duality_gap", "eps_abs", "eps_primal_inf", "eps_rel", "max_iter", "max_iter_in",
+    "precondition", "reinit_after", "retry_cold",
 )  # fmt: skip
 """Keyword options of :class:`~qpfinger.control.qp.workspace.ProxsuiteWorkspace`."""
 
@@ -164,7 +164,8 @@ def make_solver(
             ``"qpsolvers:<name>"``.
         n, n_eq, n_in, box: dimensions of the formulation (proxsuite needs them up front).
         options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``,
-            ``max_iter_in``, ``precondition``, ``check_duality_gap``, ``reinit_after``;
+            ``max_iter_in``, ``precondition``, ``check_duality_gap``, ``reinit_after``,
+            ``eps_primal_inf``, ``retry_cold``;
             qpsolvers: ``warm_start`` (bool) and anything the backend accepts.
 
     Raises:

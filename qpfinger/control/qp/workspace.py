@@ -12,6 +12,20 @@ when no inequality is active, proxsuite's equality-constrained initial guess is 
 optimum (1 iteration) and warm starting costs one more iteration; when bounds are active
 (joint limits, torque limits), warm starting needs about 3.6 iterations against about 11 cold.
 Warm starting is therefore the default: it bounds the worst case.
+
+A warm start can make proxsuite call a feasible problem infeasible. Its certificate of primal
+infeasibility is a dual step ``dy`` with ``||C^T dy|| <= eps_primal_inf ||dy||`` (and a
+negative support value), a test RELATIVE to the size of the step. The rows of these QPs are
+not equilibrated (``precondition`` is off: it costs iterations), and the dynamics rows carry
+the finger's inertia (1e-5 to 1e-4 kg m^2), so a large first dual step from the previous
+tick's multipliers (weights up to 1e5) along those rows passes the test at the default
+``eps_primal_inf = 1e-4``: on 22 of 200 independent random ticks (the stress test of
+``tests/test_qp_solvers.py``) the warm path reported ``PROXQP_PRIMAL_INFEASIBLE`` where a cold
+solve and DAQP both solve (constraint residual <= 2e-10). A tighter ``eps_primal_inf`` removes
+the false certificates but lets a truly infeasible tick run to ``max_iter`` (about 4x longer).
+The warm path therefore keeps proxsuite's test and, when a WARM solve ends in anything but
+SOLVED, retries the same problem cold on a fresh object within the same call
+(:attr:`ProxsuiteWorkspace.cold_retries` counts them); only a failed cold solve raises.
 """
 
 from __future__ import annotations
@@ -58,7 +72,18 @@ class ProxsuiteWorkspace:
             that otherwise takes six.
         reinit_after: a solve that needed more iterations than this makes the next one start
             cold (re-init), so that a bad proximal state is not carried from tick to tick.
+        eps_primal_inf: proxsuite's relative threshold of its primal-infeasibility
+            certificate (its default 1e-4; see the module docstring).
+        retry_cold: after a warm solve that did not reach SOLVED, solve the same problem cold
+            (a fresh object, the equality-constrained guess, the duality-gap check) before
+            raising (default: True for the warm path).
         name: solver name used in errors and logs.
+
+    Attributes:
+        cold_retries: warm solves that failed and were retried cold (since construction).
+        false_infeasible: of those, the ones whose cold retry solved the problem: the warm
+            attempt had called a feasible problem infeasible (or stopped short of it).
+        last_iterations: iterations of the last solve (both attempts for a retried one).
     """
 
     def __init__(
@@ -76,6 +101,8 @@ class ProxsuiteWorkspace:
         precondition: bool = False,
         check_duality_gap: bool | None = None,
         reinit_after: int = 50,
+        eps_primal_inf: float = 1e-4,
+        retry_cold: bool | None = None,
         name: str = "proxsuite_warm",
     ) -> None:
         self.n, self.n_eq, self.n_in, self.box = int(n), int(n_eq), int(n_in), bool(box)
@@ -89,17 +116,24 @@ class ProxsuiteWorkspace:
             not self.warm_start if check_duality_gap is None else bool(check_duality_gap)
         )
         self.reinit_after = int(reinit_after)
+        self.eps_primal_inf = float(eps_primal_inf)
+        self.retry_cold = self.warm_start if retry_cold is None else bool(retry_cold)
         self.name = name
         self._l = np.full(self.n_in, -1e20) if self.n_in else None  # one-sided G x <= h
         self._qp = self._build()
         self._initialised = False
         self.last_iterations = 0
+        self.cold_retries = 0
+        self.false_infeasible = 0
 
     def reset(self) -> None:
         """Forget the previous solution: the next solve starts cold (re-init)."""
         self._initialised = False
 
-    def _build(self) -> proxqp.dense.QP:
+    def _build(self, warm: bool | None = None) -> proxqp.dense.QP:
+        """A fresh proxsuite object; ``warm`` (default: the workspace's mode) picks the
+        initial guess and the duality-gap check (a cold object checks the gap)."""
+        warm = self.warm_start if warm is None else warm
         qp = proxqp.dense.QP(self.n, self.n_eq, self.n_in, self.box)
         s = qp.settings
         s.eps_abs = self.eps_abs
@@ -107,15 +141,31 @@ class ProxsuiteWorkspace:
         s.max_iter = self.max_iter
         s.max_iter_in = self.max_iter_in
         s.verbose = False
-        s.check_duality_gap = self.check_duality_gap
+        s.check_duality_gap = self.check_duality_gap if warm == self.warm_start else not warm
         s.eps_duality_gap_abs = self.eps_abs
         s.eps_duality_gap_rel = self.eps_rel
+        s.eps_primal_inf = self.eps_primal_inf
         s.initial_guess = (
             proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            if self.warm_start
+            if warm
             else proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         )
         return qp
+
+    def _make_warm(self, qp: proxqp.dense.QP) -> None:
+        """Switch a cold-built object to the warm path's settings (after its first solve)."""
+        s = qp.settings
+        s.check_duality_gap = self.check_duality_gap
+        s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+
+    def _init(self, qp: proxqp.dense.QP, problem: Problem) -> None:
+        if self.box:
+            qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
+                    problem.h, problem.lb, problem.ub,
+                    compute_preconditioner=self.precondition)  # fmt: skip
+        else:
+            qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
+                    problem.h, compute_preconditioner=self.precondition)  # fmt: skip
 
     def solve(self, problem: Problem) -> QPSolution:
         """Solve ``problem`` (same dimensions at every call).
@@ -126,6 +176,7 @@ class ProxsuiteWorkspace:
             SolverError: proxsuite rejected the problem (e.g. wrong dimensions).
         """
         t0 = time.perf_counter()
+        warm = self._initialised and self.warm_start
         if not self._initialised:
             # a fresh object (2 us): a re-init of the old one would warm-start from the failed
             # result and can report a feasible problem as infeasible
@@ -141,27 +192,34 @@ class ProxsuiteWorkspace:
                     qp.update(problem.P, problem.q, problem.A, problem.b, problem.G, None,
                               problem.h)  # fmt: skip
             else:
-                if self.box:
-                    qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
-                            problem.h, problem.lb, problem.ub,
-                            compute_preconditioner=self.precondition)  # fmt: skip
-                else:
-                    qp.init(problem.P, problem.q, problem.A, problem.b, problem.G, self._l,
-                            problem.h, compute_preconditioner=self.precondition)  # fmt: skip
+                self._init(qp, problem)
                 self._initialised = True
             qp.solve()
+            res = qp.results
+            info = res.info
+            status = info.status
+            iterations: int = info.iter
+            if status != _SOLVED and warm and self.retry_cold:
+                # the warm attempt failed: the same problem, cold, on a fresh object
+                self.cold_retries += 1
+                qp = self._qp = self._build(warm=False)
+                self._init(qp, problem)
+                qp.solve()
+                res = qp.results
+                info = res.info
+                status = info.status
+                iterations += info.iter
+                if status == _SOLVED:
+                    self.false_infeasible += 1
+                    self._make_warm(qp)
         except (ValueError, RuntimeError, TypeError) as exc:
             self._initialised = False
             raise SolverError(f"{self.name}: proxsuite rejected the problem: {exc}") from exc
-        res = qp.results
-        info = res.info
-        status = info.status
         x = res.x.copy()  # res.x views proxsuite's buffer
+        self.last_iterations = iterations
         if status != _SOLVED or not x.dot(x) < math.inf:  # NaN fails the comparison
             self._initialised = False
             raise NoSolutionFound(self.name, str(status).rsplit(".", 1)[-1], copy_problem(problem))
-        iterations: int = info.iter
-        self.last_iterations = iterations
         if iterations > self.reinit_after:
             self._initialised = False
         return QPSolution(x, "PROXQP_SOLVED", iterations, time.perf_counter() - t0, self.name)
