@@ -19,13 +19,18 @@ Stages (``result["stages"]``):
   logistic regression).
 * ``qp_assembly``: :func:`~qpfinger.control.qp.assemble` of the ``qp_direction`` recipe
   (11 variables) on smooth synthetic trajectories of the real hand model.
-* ``qp_solve_fast``: the solve alone on the persistent warm-started proxsuite QP (the
-  controller's default path).
+* ``qp_solve_fast``: the solve alone on the shipped recipe's backend (``daqp_warm``: DAQP
+  warm-started from the previous working set; an alias of that backend's stage).
+* ``qp_solve_proxsuite_warm``, ``qp_solve_daqp_warm``: the two warm-started backends.
 * ``qp_solve_qpsolvers_proxqp``: the solve alone through ``qpsolvers.solve_problem(...,
   solver="proxqp")`` (one-shot, nothing reused; same tolerance as the fast path).
 * ``qp_solve_qpsolvers_daqp``: the solve alone through ``qpsolvers`` with DAQP.
-* ``qp_solve_daqp_direct``, ``qp_solve_proxsuite_cold``: the project's other two direct
-  backends, for reference.
+* ``qp_solve_daqp_direct``, ``qp_solve_proxsuite_cold``: the project's two cold direct
+  backends (the fastest cold path is the bar of ``qp_warm_vs_fastest_cold``).
+* ``tick_<part>`` (``tick_hand_update``, ``tick_tip_pose``, ``tick_estimation``,
+  ``tick_stability``, ``tick_kinematics``, ``tick_observation``, ``tick_compute``): the parts of
+  ``control_tick_qp``, each timed inside the same replayed ticks (their medians add up to
+  about the tick's; the timers cost about 0.1 us each).
 * ``control_tick_qp``: everything the loop does for the controller at a control tick where a
   new tactile frame arrived: ``HandModel.update`` (16 joints), the tip pose, contact
   estimation, the stability classifier, ``finger_kinematics`` at the estimated contact, the
@@ -80,22 +85,42 @@ from qpfinger.types import FINGERS, ContactPoint, Observation, Stability, Tactil
 REFERENCE_SCENARIO = "index_flat_pad"
 """The default-suite scenario of the closed-loop stages."""
 QP_RECIPE = "qp_direction.toml"
+WARM_BACKENDS = ("proxsuite_warm", "daqp_warm")
+"""The warm-started backends whose answers :func:`check_warm_path` checks."""
+COLD_PATHS = ("qp_solve_proxsuite_cold", "qp_solve_daqp_direct", "qp_solve_qpsolvers_proxqp",
+              "qp_solve_qpsolvers_daqp")  # fmt: skip
+"""The cold solver paths of :func:`bench_qp` (nothing carried from the previous tick)."""
+TICK_PARTS = ("hand_update", "tip_pose", "estimation", "stability", "kinematics", "observation",
+              "compute")  # fmt: skip
+"""The parts of ``control_tick_qp`` timed inside the replayed ticks (``tick_<part>``)."""
+_BENCH_PATH = {"daqp": "daqp_direct"}
+"""Stage name of a backend in :func:`bench_qp` where it differs from the backend's name."""
 BASELINE_RECIPE = "paper_proportional.toml"
 
 TARGETS: dict[str, tuple[str, str, float]] = {
-    "control_tick_qp median <= 100 us": ("stages.control_tick_qp.median_us", "<=", 100.0),
+    "control_tick_qp median <= 60 us": ("stages.control_tick_qp.median_us", "<=", 60.0),
+    "control_tick_qp p99 <= 150 us": ("stages.control_tick_qp.p99_us", "<=", 150.0),
+    "control_tick_qp <= 1.5x TSID's tick": ("tsid.timing.ours_vs_tsid", "<=", 1.5),
+    "warm QP path no slower than the fastest cold path": (
+        "ratios.qp_warm_vs_fastest_cold", "<=", 1.0,
+    ),
+    "warm QP path never infeasible where a cold solve solves": (
+        "qp_problem.warm_false_infeasible", "<=", 0.0,
+    ),
+    "control_tick_baseline <= 0.5x control_tick_qp": (
+        "ratios.control_tick_baseline_vs_qp", "<=", 0.5,
+    ),
+    "in-loop tick <= 1.3x the replayed tick": (
+        "ratios.control_tick_in_loop_vs_control_tick_qp", "<=", 1.3,
+    ),
+    "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
+    "4 contacts <= 3x the 1-contact tick": ("scaling.fingers.tick_4_vs_1", "<=", 3.0),
     "contact_estimation_calibrated median <= 20 us": (
         "stages.contact_estimation_calibrated.median_us", "<=", 20.0,
     ),
-    "control_tick_qp p99 <= 300 us": ("stages.control_tick_qp.p99_us", "<=", 300.0),
-    "qp_fast_vs_qpsolvers_proxqp >= 5": ("ratios.qp_fast_vs_qpsolvers_proxqp", ">=", 5.0),
-    "closed_loop_rtf >= 20": ("closed_loop_rtf", ">=", 20.0),
-    "4 fingers at once <= 300 us median": (
-        "scaling.fingers.per_finger_qp.4.median_us", "<=", 300.0,
-    ),
-    "our tick no slower than TSID's": ("tsid.timing.ours_vs_tsid", "<=", 1.0),
 }  # fmt: skip
-"""Targets of issue 8: name -> (path in the result, comparison, bound)."""
+"""Targets (issue 24, and the calibrated estimator's of the release before): name -> (path
+in the result, comparison, bound)."""
 
 
 # -- settings and timing ----------------------------------------------------------------------
@@ -328,18 +353,16 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
     }  # fmt: skip
     trajectories = _qp_trajectories(settings)
     clock = _Clock()
-    iterations: dict[str, list[int]] = {"fast": [], "cold": []}
-    failures = dict.fromkeys(("qp_solve_fast", "qp_solve_proxsuite_cold", "qp_solve_daqp_direct",
-                              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp"), 0)
+    iterations: dict[str, list[int]] = {}
+    failures: dict[str, int] = {}
     perf = time.perf_counter_ns
     for rnd in range(settings.qp_rounds + 1):  # round 0: warm-up
         for traj in trajectories:
             paths = {
-                "qp_solve_fast": make_solver("proxsuite_warm", **dims,
-                                             options=recipe.solver_options),
-                "qp_solve_proxsuite_cold": make_solver("proxsuite_cold", **dims,
-                                                       options=recipe.solver_options),
+                "qp_solve_proxsuite_warm": make_solver("proxsuite_warm", **dims),
+                "qp_solve_proxsuite_cold": make_solver("proxsuite_cold", **dims),
                 "qp_solve_daqp_direct": make_solver("daqp", **dims),
+                "qp_solve_daqp_warm": make_solver("daqp_warm", **dims),
                 "qp_solve_qpsolvers_proxqp": make_solver("qpsolvers:proxqp", **dims),
                 "qp_solve_qpsolvers_daqp": make_solver("qpsolvers:daqp", **dims),
             }  # fmt: skip
@@ -360,28 +383,29 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
                         try:
                             sol = solver.solve(problem)
                         except NoSolutionFound:
-                            failures[name] += 1
+                            failures[name] = failures.get(name, 0) + 1
                             continue
                         t1 = perf()
                         if rnd:
                             clock.add(name, (t1 - t0) * 1e-3)
-                            if name == "qp_solve_fast":
-                                iterations["fast"].append(sol.iterations)
-                            elif name == "qp_solve_proxsuite_cold":
-                                iterations["cold"].append(sol.iterations)
+                            iterations.setdefault(name, []).append(sol.iterations)
             finally:
                 gc.enable()
+    stats = clock.stats()
+    # the shipped recipe's backend, under the name the issue's targets use
+    stats["qp_solve_fast"] = stats[f"qp_solve_{_BENCH_PATH.get(recipe.backend, recipe.backend)}"]
     extras = {
         "variables": nx,
         "equalities": formulation.n_eq,
         "inequalities": formulation.n_in,
         "bounds": nx,
-        "iterations_fast_mean": round(float(np.mean(iterations["fast"])), 2),
-        "iterations_cold_mean": round(float(np.mean(iterations["cold"])), 2),
+        "fast_backend": recipe.backend,
+        "iterations_mean": {k[len("qp_solve_"):]: round(float(np.mean(v)), 2)
+                            for k, v in iterations.items()},  # fmt: skip
         "failures": failures,
         "warm_path": check_warm_path(settings),
     }
-    return clock.stats(), extras
+    return stats, extras
 
 
 def _stress_ticks(n: int) -> list[Any]:
@@ -401,18 +425,19 @@ def _stress_ticks(n: int) -> list[Any]:
 
 
 def check_warm_path(settings: BenchSettings) -> dict[str, Any]:
-    """The warm path's answers against DAQP (exact) on the bench's problems: its smooth
+    """The warm paths' answers against two cold solvers on the bench's problems: its smooth
     trajectories (as the timed stages solve them) and 200 independent random stress ticks.
 
-    For each set: ``problems``, ``warm_failures`` (NoSolutionFound of the shipped
-    ``proxsuite_warm`` backend), ``false_infeasible`` (of those, the problems DAQP solves),
-    ``false_infeasible_rate``, ``cold_retries`` (warm attempts that failed and were solved
-    again cold within the same call; ``false_infeasible`` counts what is left after them),
-    ``daqp_infeasible`` and ``max_abs_dx`` (the largest difference of the two solutions).
+    For each warm backend (``proxsuite_warm`` with the recipe's options, ``daqp_warm``) and
+    each set: ``problems``, ``warm_failures`` (NoSolutionFound), ``false_infeasible`` (of
+    those, the problems a cold DAQP or a cold proxsuite solves), ``false_infeasible_rate``,
+    ``cold_retries`` (warm attempts that failed and were solved again cold within the same
+    call; ``false_infeasible`` counts what is left after them), ``cold_infeasible`` (neither
+    cold solver solves) and ``max_abs_dx`` (the largest difference from DAQP's solution).
     """
     from qpfinger.control.qp import load_recipe, make_solver, validate_recipe
+    from qpfinger.control.qp.solvers import PROXSUITE_OPTIONS
     from qpfinger.control.qp.synthetic import apply_tick
-    from qpfinger.control.qp.workspace import ProxsuiteWorkspace
 
     recipe = validate_recipe(load_recipe(QP_RECIPE))
     formulation = recipe.build()
@@ -420,37 +445,44 @@ def check_warm_path(settings: BenchSettings) -> dict[str, Any]:
         "n": formulation.variables.size, "n_eq": formulation.n_eq, "n_in": formulation.n_in,
         "box": True,
     }  # fmt: skip
-    smooth = [[(t, np.random.default_rng(settings.seed)) for t in traj]
-              for traj in _qp_trajectories(settings)]  # fmt: skip
+    prox_options = {k: v for k, v in recipe.solver_options.items() if k in PROXSUITE_OPTIONS}
+    options: dict[str, dict[str, Any]] = {"proxsuite_warm": prox_options, "daqp_warm": {}}
     out: dict[str, Any] = {}
-    for label, sets in (("trajectories", smooth), ("stress", [_stress_ticks(200)])):
-        counts = {"problems": 0, "warm_failures": 0, "false_infeasible": 0, "cold_retries": 0,
-                  "daqp_infeasible": 0}  # fmt: skip
-        max_dx = 0.0
-        for ticks in sets:
-            warm = make_solver("proxsuite_warm", **dims, options=recipe.solver_options)
-            exact = make_solver("daqp", **dims)
-            for tick, rng in ticks:
-                apply_tick(formulation, tick, rng=rng)
-                problem = formulation.assemble()
-                counts["problems"] += 1
-                try:
-                    x_ref = exact.solve(problem).x
-                except NoSolutionFound:
-                    x_ref = None
-                    counts["daqp_infeasible"] += 1
-                try:
-                    x = warm.solve(problem).x
-                except NoSolutionFound:
-                    counts["warm_failures"] += 1
-                    counts["false_infeasible"] += x_ref is not None
-                    continue
-                if x_ref is not None:
-                    max_dx = max(max_dx, float(np.abs(x - x_ref).max()))
-            if isinstance(warm, ProxsuiteWorkspace):
-                counts["cold_retries"] += warm.cold_retries
-        out[label] = {**counts, "false_infeasible_rate": counts["false_infeasible"]
-                      / max(counts["problems"], 1), "max_abs_dx": max_dx}  # fmt: skip
+    for backend in WARM_BACKENDS:
+        out[backend] = {}
+        smooth = [[(t, np.random.default_rng(settings.seed)) for t in traj]
+                  for traj in _qp_trajectories(settings)]  # fmt: skip
+        for label, sets in (("trajectories", smooth), ("stress", [_stress_ticks(200)])):
+            counts = {"problems": 0, "warm_failures": 0, "false_infeasible": 0,
+                      "cold_retries": 0, "cold_infeasible": 0}  # fmt: skip
+            max_dx = 0.0
+            for ticks in sets:
+                warm = make_solver(backend, **dims, options=options[backend])
+                refs = [make_solver("daqp", **dims),
+                        make_solver("proxsuite_cold", **dims, options=prox_options)]  # fmt: skip
+                for tick, rng in ticks:
+                    apply_tick(formulation, tick, rng=rng)
+                    problem = formulation.assemble()
+                    counts["problems"] += 1
+                    x_refs = []
+                    for ref in refs:
+                        try:
+                            x_refs.append(ref.solve(problem).x)
+                        except NoSolutionFound:
+                            x_refs.append(None)
+                    solvable = any(x is not None for x in x_refs)
+                    counts["cold_infeasible"] += not solvable
+                    try:
+                        x = warm.solve(problem).x
+                    except NoSolutionFound:
+                        counts["warm_failures"] += 1
+                        counts["false_infeasible"] += solvable
+                        continue
+                    if x_refs[0] is not None:
+                        max_dx = max(max_dx, float(np.abs(x - x_refs[0]).max()))
+                counts["cold_retries"] += int(getattr(warm, "cold_retries", 0))
+            out[backend][label] = {**counts, "false_infeasible_rate": counts["false_infeasible"]
+                                   / max(counts["problems"], 1), "max_abs_dx": max_dx}  # fmt: skip
     return out
 
 
@@ -571,11 +603,15 @@ def _replay_ticks(
                 t0 = perf()
                 hand.update(q16s[k], v16s[k])
                 t1 = perf()
+                ta = tb = tc = t1
                 if new:
                     frame = frames[j]
                     _, R_WE = hand.tip_pose(finger)
+                    ta = perf()
                     contact = estimator.estimate(frame, R_WE)
+                    tb = perf()
                     stab = stability.update(frame, t)
+                    tc = perf()
                 valid = contact is not None and contact.valid
                 point_E = contact.position_E if (contact is not None and valid) else pad_E
                 if f_d_now is None and valid and stab.y == 1:
@@ -589,6 +625,7 @@ def _replay_ticks(
                     desired_direction_W=f_d_now,
                     normal_force_target=f_n, friction_estimate=mu,
                 )  # fmt: skip
+                t3b = perf()
                 cmd = controller.compute(obs)
                 t4 = perf()
                 phase = str(cmd.info.get("phase", "approach"))
@@ -599,6 +636,12 @@ def _replay_ticks(
                         times["any"].append(us)
                         if new:
                             times["new_frame"].append(us)
+                            for part, dt in (("hand_update", t1 - t0), ("tip_pose", ta - t1),
+                                             ("estimation", tb - ta), ("stability", tc - tb),
+                                             ("kinematics", t3 - t2),
+                                             ("observation", (t2 - tc) + (t3b - t3)),
+                                             ("compute", t4 - t3b)):  # fmt: skip
+                                times.setdefault(f"tick_{part}", []).append(dt * 1e-3)
                         times["model"].append(((t1 - t0) + (t3 - t2)) * 1e-3)
         finally:
             gc.enable()
@@ -643,6 +686,8 @@ def bench_control_ticks(
         stages[f"control_tick_{name}_any"] = summary(times["any"])
         if name == "qp":
             stages["hand_model_update"] = summary(times["model"])
+            for part in TICK_PARTS:
+                stages[f"tick_{part}"] = summary(times[f"tick_{part}"])
         info[name] = counts
     return stages, info
 
@@ -711,9 +756,9 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
     for count, fingers in FINGER_SETS.items():
         single = {f: recipe.build(chains=[(f, 4)]) for f in fingers}
         together = recipe.build(chains=[(f, 4) for f in fingers])
-        separate = {f: single[f].make_solver("proxsuite_warm", recipe.solver_options)
+        separate = {f: single[f].make_solver(recipe.backend, recipe.solver_options)
                     for f in fingers}  # fmt: skip
-        stacked = together.make_solver("proxsuite_warm", recipe.solver_options)
+        stacked = together.make_solver(recipe.backend, recipe.solver_options)
         tau = {f: together.variables.slice(f"tau:{f}") for f in fingers}
         tau1 = single[fingers[0]].variables.slice(f"tau:{fingers[0]}")
         sep_t: list[float] = []
@@ -812,6 +857,10 @@ def bench_scaling_fingers(settings: BenchSettings, hand: Any) -> dict[str, Any]:
         s["direction_phase_share"] = round(stable / max(total, 1), 3)
         out["per_finger_qp"][str(count)] = s
     out["project_uses"] = "per_finger_qp"
+    # the grasp's question: 4 contacts against 1, whole ticks and the stacked QP
+    pf, st = out["per_finger_qp"], out["qp_stacked"]
+    out["tick_4_vs_1"] = round(pf["4"]["median_us"] / pf["1"]["median_us"], 2)
+    out["qp_stacked_4_vs_1"] = round(st["4"]["median_us"] / st["1"]["median_us"], 2)
     return out
 
 
@@ -867,7 +916,7 @@ def _lookup(result: dict[str, Any], path: str) -> float | None:
 
 
 def check_targets(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Each target of issue 8 with its measured value and whether it is met (None: not run)."""
+    """Each target with its measured value and whether it is met (None: not run)."""
     out: dict[str, dict[str, Any]] = {}
     for name, (path, op, bound) in TARGETS.items():
         value = _lookup(result, path)
@@ -923,7 +972,9 @@ def run_benchmarks(
         k: v for k, v in stages.items() if k not in order
     }
     fast = stages["qp_solve_fast"]["median_us"]
+    fastest_cold = min(stages[k]["median_us"] for k in COLD_PATHS)
     result["ratios"] = {
+        "qp_warm_vs_fastest_cold": round(fast / fastest_cold, 2),
         "qp_fast_vs_qpsolvers_proxqp": round(stages["qp_solve_qpsolvers_proxqp"]["median_us"]
                                              / fast, 2),
         "qp_fast_plus_assembly_vs_qpsolvers_proxqp_plus_assembly": round(
@@ -934,12 +985,18 @@ def run_benchmarks(
                                            / fast, 2),
         "control_tick_qp_vs_baseline": round(stages["control_tick_qp"]["median_us"]
                                              / stages["control_tick_baseline"]["median_us"], 2),
+        "control_tick_baseline_vs_qp": round(stages["control_tick_baseline"]["median_us"]
+                                             / stages["control_tick_qp"]["median_us"], 2),
         "control_tick_in_loop_vs_control_tick_qp": round(
             stages["control_tick_in_loop"]["median_us"]
             / stages["control_tick_qp"]["median_us"], 2),
     }  # fmt: skip
     result["closed_loop_rtf"] = round(replay.rtf, 2)
     result["qp_problem"] = qp_extra
+    # feasible problems a warm path gave up on (every backend, every problem set)
+    result["qp_problem"]["warm_false_infeasible"] = sum(
+        c["false_infeasible"] for sets in qp_extra["warm_path"].values() for c in sets.values()
+    )
     meta = replay.log.meta
     result["episode"] = {
         "scenario": replay.scenario.name,

@@ -8,8 +8,10 @@ A QP recipe is a TOML table (see ``formulations/qp_direction.toml``; read by
     description = "..."
 
     [solver]
-    backend = "proxsuite_warm"       # or "proxsuite_cold", "daqp", "qpsolvers:<name>"
-    options = { eps_abs = 1e-9 }     # optional, forwarded to the backend
+    backend = "daqp_warm"            # or "daqp", "proxsuite_warm", "proxsuite_cold",
+                                     # "qpsolvers:<name>"
+    options = {}                     # optional, forwarded to the backend (proxsuite:
+                                     # eps_abs, max_iter, ...; DAQP takes none)
 
     [approach]                       # PD with gravity compensation before stable contact
     kp = 400.0                       # [1/s^2]

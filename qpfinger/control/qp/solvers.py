@@ -5,7 +5,9 @@
 * ``"proxsuite_cold"``: the same persistent object, solved cold each tick (for comparison).
 * ``"daqp"``: DAQP called directly on persistent stacked buffers
   (:class:`~qpfinger.control.qp.daqp_workspace.DaqpWorkspace`): an exact active-set
-  solver, the fastest path measured on these QPs.
+  solver, the fastest cold path measured on these QPs.
+* ``"daqp_warm"``: the same, warm-started from the previous tick's working set (the
+  shipped recipes' backend: the fastest path, cold retry within the call on a failure).
 * ``"qpsolvers:<name>"``: the generic path, ``qpsolvers.solve_problem(problem, solver=name)``
   for any backend in ``qpsolvers.available_solvers`` (``daqp``, ``proxqp``, ``osqp``, ...),
   optionally warm-started with the previous primal solution.
@@ -31,7 +33,8 @@ from qpfinger.exceptions import ConfigError, NoSolutionFound, SolverError, Unkno
 
 QPSOLVERS_PREFIX = "qpsolvers:"
 PROXSUITE_BACKENDS = ("proxsuite_warm", "proxsuite_cold")
-DIRECT_BACKENDS = (*PROXSUITE_BACKENDS, "daqp")
+DAQP_BACKENDS = ("daqp", "daqp_warm")
+DIRECT_BACKENDS = (*PROXSUITE_BACKENDS, *DAQP_BACKENDS)
 PROXSUITE_OPTIONS = (
     "check_duality_gap", "eps_abs", "eps_primal_inf", "eps_rel", "max_iter", "max_iter_in",
     "precondition", "reinit_after", "retry_cold",
@@ -137,8 +140,8 @@ def _iterations(sol: qpsolvers.Solution) -> int:
 def check_options(backend: str, options: Mapping[str, Any]) -> None:
     """Raise ConfigError for an option the proxsuite backends do not know (qpsolvers backends
     take any keyword: they are forwarded to the solver)."""
-    if backend == "daqp" and options:
-        raise ConfigError(f"solver 'daqp' takes no options, got {sorted(options)}")
+    if backend in DAQP_BACKENDS and options:
+        raise ConfigError(f"solver {backend!r} takes no options, got {sorted(options)}")
     if backend in PROXSUITE_BACKENDS:
         unknown = sorted(set(options) - set(PROXSUITE_OPTIONS))
         if unknown:
@@ -160,7 +163,7 @@ def make_solver(
     """Build the backend named ``backend`` for a QP of the given dimensions.
 
     Args:
-        backend: ``"proxsuite_warm"``, ``"proxsuite_cold"``, ``"daqp"`` or
+        backend: ``"proxsuite_warm"``, ``"proxsuite_cold"``, ``"daqp"``, ``"daqp_warm"`` or
             ``"qpsolvers:<name>"``.
         n, n_eq, n_in, box: dimensions of the formulation (proxsuite needs them up front).
         options: backend options. proxsuite: ``eps_abs``, ``eps_rel``, ``max_iter``,
@@ -178,10 +181,9 @@ def make_solver(
         return ProxsuiteWorkspace(
             n, n_eq, n_in, box, warm_start=backend == "proxsuite_warm", name=backend, **opts
         )
-    if backend == "daqp":
-        if opts:
-            raise ConfigError(f"solver 'daqp' takes no options, got {sorted(opts)}")
-        return DaqpWorkspace(n, n_eq, n_in, box)
+    if backend in DAQP_BACKENDS:
+        check_options(backend, opts)
+        return DaqpWorkspace(n, n_eq, n_in, box, warm_start=backend == "daqp_warm", name=backend)
     if backend.startswith(QPSOLVERS_PREFIX):
         name = backend[len(QPSOLVERS_PREFIX) :]
         if name not in qpsolvers.available_solvers:
