@@ -15,19 +15,94 @@ the paper's literal J_w (then K_s acts as a moment about n, which presses only b
 
 The law uses y only when the contact estimate is valid (no measured direction otherwise).
 Torques are clipped to the limits as the last step.
+
+The tick's arithmetic (the finiteness checks of the state and of the contact, the angle and
+axis, the two branches of the law) is one compiled call, :func:`_paper_torques`; the
+observation's arrays are checked for type and shape in Python first.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
 from qpfinger.control.controller import Controller, safe_torque
-from qpfinger.exceptions import ConfigError, UnknownNameError
-from qpfinger.geometry import rotation_between
-from qpfinger.types import FINGERS, Command, Observation
+from qpfinger.exceptions import ConfigError, InputError, UnknownNameError
+from qpfinger.geometry import angle_axis_between
+from qpfinger.jit import kernel
+from qpfinger.types import FINGERS, Command, FloatArray, Observation
+
+_FLOAT64 = np.dtype(np.float64)
+_NO_VECTOR = np.full(3, np.nan)  # an absent contact or target: not finite, so never used
+
+
+def _f64(name: str, a: object, shape: tuple[int, ...]) -> FloatArray:
+    """``a`` as a C-contiguous float64 array of ``shape`` (no copy when it already is one).
+
+    Raises:
+        InputError: another shape (the compiled law does not check bounds).
+    """
+    if not (type(a) is np.ndarray and a.dtype == _FLOAT64 and a.flags.c_contiguous):
+        a = np.ascontiguousarray(a, dtype=float)
+    if a.shape != shape:
+        raise InputError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+@kernel
+def _finite_sum(a: FloatArray) -> bool:
+    """True when every entry of ``a`` is finite (a sum of squares: NaN and Inf propagate; an
+    absurd entry beyond 1e154 in magnitude counts as non-finite too)."""
+    acc = 0.0
+    for x in a.flat:
+        acc += x * x
+    return acc < math.inf
+
+
+@kernel
+def _paper_torques(
+    out: FloatArray, stable: bool, q_target: FloatArray, q: FloatArray, v: FloatArray,
+    M: FloatArray, g: FloatArray, J_w: FloatArray, J_n: FloatArray, f: FloatArray,
+    n_W: FloatArray, f_d: FloatArray, kp: float, kd: float, k_theta: float, k_s: float,
+) -> tuple[int, float]:  # fmt: skip
+    """The paper's law into ``out`` (the module docstring's formula).
+
+    ``stable`` is the classifier's y == 1 with a valid contact estimate; the direction
+    branch also needs a finite measured force ``f`` and normal ``n_W`` and a finite desired
+    direction ``f_d`` longer than 1e-9. (theta, r) = :func:`~qpfinger.geometry.
+    angle_axis_between` (f, f_d): theta in [0, pi], 0 when f is zero.
+
+    Returns:
+        (status, theta): status -1 non-finite state (q, v, M or g; ``out`` untouched), 0 the
+        approach branch (theta NaN), 1 the direction branch.
+    """
+    nv = q.shape[0]
+    if not (_finite_sum(q) and _finite_sum(v) and _finite_sum(M) and _finite_sum(g)):
+        return -1, math.nan
+    direction = stable and _finite_sum(f) and _finite_sum(n_W) and _finite_sum(f_d)
+    if direction:
+        direction = math.sqrt(f_d[0] * f_d[0] + f_d[1] * f_d[1] + f_d[2] * f_d[2]) > 1e-9
+    if not direction:
+        # tau = g + M (kp e - kd v), e = q_target - q
+        for i in range(nv):
+            acc = 0.0
+            for j in range(nv):
+                acc += M[i, j] * (kp * (q_target[j] - q[j]) - kd * v[j])
+            out[i] = g[i] + acc
+        return 0, math.nan
+    _, theta, _, _, r = angle_axis_between(
+        (f[0], f[1], f[2]), (f_d[0], f_d[1], f_d[2]), 1e-9
+    )
+    # tau = g + J_w^T (k_theta theta r) + J_n^T (k_s n_W)
+    w0, w1, w2 = k_theta * theta * r[0], k_theta * theta * r[1], k_theta * theta * r[2]
+    p0, p1, p2 = k_s * n_W[0], k_s * n_W[1], k_s * n_W[2]
+    for i in range(nv):
+        out[i] = (g[i] + J_w[0, i] * w0 + J_w[1, i] * w1 + J_w[2, i] * w2
+                  + J_n[0, i] * p0 + J_n[1, i] * p1 + J_n[2, i] * p2)  # fmt: skip
+    return 1, theta
 
 
 @dataclass(frozen=True)
@@ -129,43 +204,27 @@ class PaperController(Controller):
             raise UnknownNameError("finger", obs.finger, self.gains)
         g = self.gains[obs.finger]
         kin = obs.kinematics
-        info: dict[str, Any] = {}
-        finite_state = bool(
-            np.all(np.isfinite(kin.q))
-            and np.all(np.isfinite(kin.v))
-            and np.all(np.isfinite(kin.M))
-            and np.all(np.isfinite(kin.g))
-        )
-        if not finite_state:
-            tau, _ = safe_torque(np.zeros(4), obs.limits)
-            return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
+        nv = len(kin.q)
+        q = _f64("q", kin.q, (nv,))
         contact = obs.contact
-        valid = (
-            contact is not None
-            and contact.valid
-            and bool(np.all(np.isfinite(contact.force_W)))
-            and bool(np.all(np.isfinite(contact.normal_W)))
-        )
+        valid = contact is not None and bool(contact.valid)
         f_d = obs.desired_direction_W
-        f_d_ok = (
-            f_d is not None and bool(np.all(np.isfinite(f_d))) and float(np.linalg.norm(f_d)) > 1e-9
-        )
-        y = 1 if (obs.stability.y == 1 and valid and f_d_ok) else 0
-        tau = kin.g.copy()
-        if y == 0:
-            e = np.asarray(obs.q_target) - kin.q
-            tau += kin.M @ (g.kp * e - g.kd * kin.v)
-            info["phase"] = "approach"
-            info["theta"] = float("nan")
-        else:
-            assert contact is not None and f_d is not None
-            _, theta, r = rotation_between(contact.force_W, f_d)
-            n_W = contact.normal_W
-            tau += kin.J_w.T @ (g.k_theta * theta * r)
-            J_n = kin.J_v if self.normal_jacobian == "linear" else kin.J_w
-            tau += J_n.T @ (g.k_s * n_W)
-            info["phase"] = "direction"
-            info["theta"] = float(theta)
+        J_w = _f64("J_w", kin.J_w, (3, nv))
+        tau = np.empty(nv)
+        status, theta = _paper_torques(
+            tau, obs.stability.y == 1 and valid, _f64("q_target", obs.q_target, (nv,)), q,
+            _f64("v", kin.v, (nv,)), _f64("M", kin.M, (nv, nv)), _f64("g", kin.g, (nv,)), J_w,
+            J_w if self.normal_jacobian == "angular" else _f64("J_v", kin.J_v, (3, nv)),
+            _f64("force_W", contact.force_W, (3,)) if valid else _NO_VECTOR,
+            _f64("normal_W", contact.normal_W, (3,)) if valid else _NO_VECTOR,
+            _NO_VECTOR if f_d is None else _f64("desired_direction_W", f_d, (3,)),
+            g.kp, g.kd, g.k_theta, g.k_s,
+        )  # fmt: skip
+        if status < 0:
+            tau, _ = safe_torque(np.zeros(nv), obs.limits)
+            return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
+        info: dict[str, Any] = {"phase": "direction" if status == 1 else "approach",
+                                "theta": theta}  # fmt: skip
         safe, clipped = safe_torque(tau, obs.limits)
         info["clipped"] = clipped
         return Command(safe, info)

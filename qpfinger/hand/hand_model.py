@@ -160,10 +160,11 @@ class _FingerChain:
         self.kinematics_size = 10 * model.nv + model.nv * model.nv + 24  # _point_terms
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
-        self._zero = np.zeros(model.nv)
         self._lower = np.tril_indices(model.nv, -1)
         # pinocchio 3 fills only the upper triangle of M, pinocchio 4 all of it: probe once
-        probe = pin.crba(model, self.data, pin.randomConfiguration(model))
+        # (with the call compute() makes)
+        pin.computeAllTerms(model, self.data, pin.randomConfiguration(model), np.zeros(model.nv))
+        probe = self.data.M.copy()
         self.full_mass_matrix = bool(np.array_equal(probe, probe.T)) and bool(
             np.any(probe[self._lower] != 0.0)
         )
@@ -174,12 +175,11 @@ class _FingerChain:
         m, d = self.model, self.data
         self.q[self.idx_q] = q
         self.v[self.idx_v] = v
-        pin.crba(m, d, self.q)  # M (upper triangle or all of it, see full_mass_matrix)
-        pin.nonLinearEffects(m, d, self.q, self.v)
-        pin.computeGeneralizedGravity(m, d, self.q)
-        # placements, velocities and, with zero acceleration, the drift dJ v in data.a
-        pin.forwardKinematics(m, d, self.q, self.v, self._zero)
-        pin.computeJointJacobians(m, d)  # from data.oMi: no second kinematics pass
+        # ONE pass for M (upper triangle or all of it, see full_mass_matrix), h = nle, g, the
+        # joint Jacobians, placements, velocities and, at zero acceleration, the drift dJ v
+        # in data.a: the same numbers as crba + nonLinearEffects + computeGeneralizedGravity
+        # + forwardKinematics(q, v, 0) + computeJointJacobians (tested), in half the time
+        pin.computeAllTerms(m, d, self.q, self.v)
         pin.updateFramePlacement(m, d, self.tip)
         self.fresh = True
 
