@@ -26,7 +26,7 @@ def recipe() -> dict[str, Any]:
 
 def test_shipped_recipes_build(recipe: dict[str, Any]) -> None:
     full = validate_recipe(recipe)
-    assert full.name == "qp_direction" and full.backend == "proxsuite_warm"
+    assert full.name == "qp_direction" and full.backend == "daqp_warm"
     assert list(full.tasks) == list(TASKS)
     assert list(full.constraints) == list(CONSTRAINTS)
     assert full.constraints["friction_pyramid"] == {"facets": 4, "margin": 0.1, "headroom": 0.3}
@@ -92,7 +92,9 @@ def _bad(recipe: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
         ("solver.backend", "cplex", UnknownNameError, "valid: proxsuite_warm, proxsuite_cold"),
         ("solver.backend", "qpsolvers:nope", UnknownNameError, "qpsolvers:daqp"),
         ("solver.tolerance", 1e-6, ConfigError, "valid: backend, options"),
-        ("solver.options", {"eps": 1.0}, ConfigError, r"valid: \['check_duality_gap'"),
+        ("solver.options", {"eps": 1.0}, ConfigError, r"solver 'daqp_warm' takes no options"),
+        ("solver", {"backend": "proxsuite_warm", "options": {"eps": 1.0}}, ConfigError,
+         r"valid: \['check_duality_gap'"),
         ("solver", ..., ConfigError, r"\[solver\] is required"),
         ("tasks.pivot.stiffness", 1.0, ConfigError, "valid: weight, kp, kd, anchor_reset"),
         ("tasks.pivot.weight", ..., ConfigError, r"\[tasks.pivot\] needs 'weight'"),

@@ -143,14 +143,14 @@ def test_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> N
         assert it_warm <= it_cold + len(problems)
 
 
-@pytest.mark.parametrize("backend", ["proxsuite_warm", "proxsuite_cold", "daqp"])
+@pytest.mark.parametrize("backend", ["proxsuite_warm", "proxsuite_cold", "daqp", "daqp_warm"])
 def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend: str) -> None:
     pyramid = formulation.contacts[0].pyramid
     V = formulation.variables
     solver = _solver(formulation, backend)
     # every NoSolutionFound is checked against a solver of another kind: an exact active-set
     # solver for the proxsuite paths, proxsuite cold (one fresh object each) for DAQP
-    other = "proxsuite_cold" if backend == "daqp" else "daqp"
+    other = "proxsuite_cold" if backend.startswith("daqp") else "daqp"
     failures, false_infeasible = 0, []
     rng = np.random.default_rng(7)
     fingers = [SyntheticFinger(n, seed=200 + i) for i, n in enumerate(("index", "thumb"))]
@@ -191,7 +191,8 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
 
 
 @pytest.mark.parametrize(
-    "backend", ["proxsuite_warm", "proxsuite_cold", "daqp", "qpsolvers:daqp", "qpsolvers:proxqp"]
+    "backend",
+    ["proxsuite_warm", "proxsuite_cold", "daqp", "daqp_warm", "qpsolvers:daqp", "qpsolvers:proxqp"],
 )
 def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulation, backend) -> None:
     solver = _solver(formulation, backend)
@@ -214,6 +215,29 @@ def test_infeasible_problem_raises_no_solution_found_with_the_problem(formulatio
     apply_tick(formulation, feasible)
     x = solver.solve(formulation.assemble()).x
     assert np.isfinite(x).all()
+
+
+@pytest.mark.parametrize("scenario", ["free", "active_limits"])
+def test_daqp_warm_start_changes_time_not_the_answer(formulation, scenario: str) -> None:
+    if scenario == "active_limits":
+        ticks = _active_limits_trajectory(200)
+    else:
+        ticks = SyntheticFinger("index", seed=6).trajectory(200)
+    problems = _problems(formulation, ticks)
+    warm, cold = _solver(formulation, "daqp_warm"), _solver(formulation, "daqp")
+    it_warm = it_cold = 0
+    for p in problems:
+        a, b = warm.solve(p), cold.solve(p)
+        # both exact: the same active set gives the same solution to round-off
+        assert np.abs(a.x - b.x).max() <= 1e-9 * max(1.0, np.abs(b.x).max())
+        it_warm += a.iterations
+        it_cold += b.iterations
+    assert warm.cold_retries == 0
+    if scenario == "active_limits":
+        # the previous tick's working set holds the active joint-limit rows
+        assert it_warm < 0.6 * it_cold
+    else:
+        assert it_warm <= it_cold
 
 
 def test_unknown_backend_lists_the_valid_ones() -> None:

@@ -18,6 +18,7 @@ infeasible or dependent for the new problem); only a failed cold solve raises.
 
 from __future__ import annotations
 
+import math
 import time
 from ctypes import c_int
 
@@ -98,7 +99,10 @@ class DaqpWorkspace:
             self._A[n_in:] = problem.A
             self._upper[ms + n_in :] = problem.b
             self._lower[ms + n_in :] = problem.b
-        dual = self._dual if self.warm_start else None
+        # the previous multipliers start the working set only when a bound or an inequality
+        # was active: with none, DAQP's cold start (the equalities alone) is the same start,
+        # without the cost of passing them (2 us)
+        dual = self._dual
         try:
             if dual is None:
                 x, _, flag, info = daqp.solve(
@@ -109,26 +113,28 @@ class DaqpWorkspace:
                     problem.P, problem.q, self._A, self._upper, self._lower, self._sense,
                     dual_start=dual,
                 )  # fmt: skip
-            iterations = int(info.get("iterations", -1))
+            iterations: int = info["iterations"]
             if flag <= 0 and dual is not None:
                 # the previous working set did not fit this problem: solve it again cold
                 self.cold_retries += 1
                 x, _, flag, info = daqp.solve(
                     problem.P, problem.q, self._A, self._upper, self._lower, self._sense
                 )
-                iterations += int(info.get("iterations", -1))
+                iterations += info["iterations"]
                 self.false_infeasible += flag > 0
         except (ValueError, TypeError) as exc:
             self._dual = None
             raise SolverError(f"{self.name}: daqp rejected the problem: {exc}") from exc
         self.last_iterations = iterations
-        if flag <= 0 or not np.isfinite(x).all():
+        if flag <= 0 or not x.dot(x) < math.inf:  # NaN fails the comparison
             self._dual = None
             status = _STATUS.get(int(flag), f"exit flag {flag}")
             raise NoSolutionFound(self.name, status, copy_problem(problem))
         if self.warm_start:
-            self._dual = info["lam"]
-        return QPSolution(
-            np.array(x, dtype=float), _STATUS.get(int(flag), str(flag)), iterations,
-            time.perf_counter() - t0, self.name,
-        )  # fmt: skip
+            lam = info["lam"]
+            k = self._ms + n_in
+            active = lam[:k]
+            self._dual = lam if active.dot(active) > 0.0 else None
+        # x is a fresh array of each call (no copy needed)
+        return QPSolution(x, _STATUS.get(flag, str(flag)), iterations,
+                          time.perf_counter() - t0, self.name)  # fmt: skip
