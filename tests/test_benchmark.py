@@ -28,9 +28,16 @@ from qpfinger.experiments.tsid_peer import (
 
 REQUIRED_STAGES = (
     "tactile_sensor", "contact_estimation", "contact_estimation_calibrated", "stability",
-    "qp_assembly", "qp_solve_fast",
+    "qp_assembly", "qp_solve_fast", "qp_solve_proxsuite_warm", "qp_solve_proxsuite_cold",
+    "qp_solve_daqp_warm", "qp_solve_daqp_direct",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
+    "hand_model_update", *(f"tick_{part}" for part in benchmark.TICK_PARTS),
+)  # fmt: skip
+"""Every stage the issues' targets and the per-stage breakdown name."""
+REQUIRED_RATIOS = (
+    "qp_warm_vs_fastest_cold", "qp_fast_vs_qpsolvers_proxqp", "control_tick_baseline_vs_qp",
+    "control_tick_in_loop_vs_control_tick_qp",
 )  # fmt: skip
 
 TINY = replace(BenchSettings.quick(), samples=30, warmup=5, qp_ticks=15, replay_rounds=1,
@@ -83,15 +90,33 @@ def test_cli_quick_json_has_the_schema(capsys: pytest.CaptureFixture[str],
     for stage in REQUIRED_STAGES:
         s = result["stages"][stage]
         assert s["median_us"] > 0.0 and s["p99_us"] >= s["median_us"] and s["n"] > 0
-    assert result["ratios"]["qp_fast_vs_qpsolvers_proxqp"] > 0.0
-    assert result["ratios"]["control_tick_in_loop_vs_control_tick_qp"] > 0.0
+    for ratio in REQUIRED_RATIOS:
+        assert result["ratios"][ratio] > 0.0, ratio
+    # the tick's parts are timed inside the same ticks: they add up to about the tick
+    stages = result["stages"]
+    parts = sum(stages[f"tick_{p}"]["median_us"] for p in benchmark.TICK_PARTS)
+    assert 0.3 * stages["control_tick_qp"]["median_us"] < parts
+    assert all(stages[f"tick_{p}"]["n"] == stages["control_tick_qp"]["n"]
+               for p in benchmark.TICK_PARTS)  # fmt: skip
+    # the warm paths against the cold solvers on every problem of the bench
+    problem = result["qp_problem"]
+    assert problem["fast_backend"] == "daqp_warm"
+    for backend in benchmark.WARM_BACKENDS:
+        for label in ("trajectories", "stress"):
+            c = problem["warm_path"][backend][label]
+            assert c["problems"] > 0 and c["false_infeasible"] == 0, (backend, label, c)
+            assert c["max_abs_dx"] < 1e-6
+    assert problem["warm_false_infeasible"] == 0
     # the in-loop tick is the runner's own tick_us: its direction-phase ticks, some with a frame
     loop = result["stages"]
     assert 0 < loop["control_tick_in_loop"]["n"] < loop["control_tick_in_loop_any"]["n"]
     assert result["closed_loop_rtf"] > 0.0
     assert result["episode"]["solver_failures"] == 0
     assert _finite_numbers(result)
-    assert result["targets"]["our tick no slower than TSID's"]["met"] is None  # not run
+    assert set(result["targets"]) == set(benchmark.TARGETS)
+    assert result["targets"]["control_tick_qp <= 1.5x TSID's tick"]["met"] is None  # not run
+    assert result["targets"]["4 contacts <= 3x the 1-contact tick"]["met"] is None
+    assert result["targets"]["warm QP path never infeasible where a cold solve solves"]["met"]
 
 
 def test_cli_human_report(capsys: pytest.CaptureFixture[str],
@@ -128,6 +153,10 @@ def test_scaling_machinery(hand_model: Any) -> None:
     for v in fingers["qp_stacked"].values():
         assert v["max_tau_difference_Nm"] < 1e-4
     assert fingers["project_uses"] == "per_finger_qp"
+    # the grasp's target: 4 contacts against 1
+    pf = fingers["per_finger_qp"]
+    assert fingers["tick_4_vs_1"] == round(pf["4"]["median_us"] / pf["1"]["median_us"], 2)
+    assert fingers["qp_stacked_4_vs_1"] > 0.0
     taxels = benchmark.bench_scaling_taxels(TINY)
     assert set(taxels) == {"30", "120"}
 
@@ -159,13 +188,16 @@ def test_dense_layout_has_120_valid_taxels() -> None:
 
 def test_check_targets_reads_paths() -> None:
     r = {"stages": {"control_tick_qp": {"median_us": 50.0, "p99_us": 400.0}},
-         "ratios": {"qp_fast_vs_qpsolvers_proxqp": 6.0}, "closed_loop_rtf": 10.0}  # fmt: skip
+         "ratios": {"qp_warm_vs_fastest_cold": 0.9, "control_tick_baseline_vs_qp": 0.6},
+         "qp_problem": {"warm_false_infeasible": 0}, "closed_loop_rtf": 10.0}  # fmt: skip
     t = benchmark.check_targets(r)
-    assert t["control_tick_qp median <= 100 us"]["met"] is True
-    assert t["control_tick_qp p99 <= 300 us"]["met"] is False
-    assert t["qp_fast_vs_qpsolvers_proxqp >= 5"]["met"] is True
+    assert t["control_tick_qp median <= 60 us"]["met"] is True
+    assert t["control_tick_qp p99 <= 150 us"]["met"] is False
+    assert t["warm QP path no slower than the fastest cold path"]["met"] is True
+    assert t["warm QP path never infeasible where a cold solve solves"]["met"] is True
+    assert t["control_tick_baseline <= 0.5x control_tick_qp"]["met"] is False
     assert t["closed_loop_rtf >= 20"]["met"] is False
-    assert t["4 fingers at once <= 300 us median"]["met"] is None
+    assert t["4 contacts <= 3x the 1-contact tick"]["met"] is None
 
 
 def test_missing_tsid_is_a_clear_qpfinger_error(monkeypatch: pytest.MonkeyPatch) -> None:
