@@ -79,5 +79,6 @@ def test_non_finite_state_falls_back_and_a_wrong_shape_is_named() -> None:
     assert np.all(cmd.tau == 0.0)
     obs = _observation(rng, 1, True, True)
     cmd = controller.compute(dataclasses.replace(obs, q_target=np.zeros(3)))
-    assert cmd.info["phase"] == "fallback" and "q_target must have shape (4,)" in cmd.info["fallback"]
+    assert cmd.info["phase"] == "fallback"
+    assert "q_target must have shape (4,)" in cmd.info["fallback"]
     assert np.all(np.isfinite(cmd.tau))

@@ -186,8 +186,10 @@ def test_solutions_respect_friction_cone_and_torque_limits(formulation, backend:
         kin = tick.kinematics
         np.testing.assert_allclose(kin.M @ x[V.slice("qdd")] + kin.h, tau - kin.J_v.T @ lam,
                                    atol=TOL)  # fmt: skip
-    assert not false_infeasible, f"{backend}: {len(false_infeasible)} of {failures} failures " \
+    assert not false_infeasible, (
+        f"{backend}: {len(false_infeasible)} of {failures} failures "
         f"are feasible problems: {false_infeasible}"
+    )
 
 
 @pytest.mark.parametrize(

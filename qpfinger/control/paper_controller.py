@@ -93,9 +93,7 @@ def _paper_torques(
                 acc += M[i, j] * (kp * (q_target[j] - q[j]) - kd * v[j])
             out[i] = g[i] + acc
         return 0, math.nan
-    _, theta, _, _, r = angle_axis_between(
-        (f[0], f[1], f[2]), (f_d[0], f_d[1], f_d[2]), 1e-9
-    )
+    _, theta, _, _, r = angle_axis_between((f[0], f[1], f[2]), (f_d[0], f_d[1], f_d[2]), 1e-9)
     # tau = g + J_w^T (k_theta theta r) + J_n^T (k_s n_W)
     w0, w1, w2 = k_theta * theta * r[0], k_theta * theta * r[1], k_theta * theta * r[2]
     p0, p1, p2 = k_s * n_W[0], k_s * n_W[1], k_s * n_W[2]
@@ -208,6 +206,8 @@ class PaperController(Controller):
         q = _f64("q", kin.q, (nv,))
         contact = obs.contact
         valid = contact is not None and bool(contact.valid)
+        force_W = contact.force_W if contact is not None and valid else None
+        normal_W = contact.normal_W if contact is not None and valid else None
         f_d = obs.desired_direction_W
         J_w = _f64("J_w", kin.J_w, (3, nv))
         tau = np.empty(nv)
@@ -215,8 +215,8 @@ class PaperController(Controller):
             tau, obs.stability.y == 1 and valid, _f64("q_target", obs.q_target, (nv,)), q,
             _f64("v", kin.v, (nv,)), _f64("M", kin.M, (nv, nv)), _f64("g", kin.g, (nv,)), J_w,
             J_w if self.normal_jacobian == "angular" else _f64("J_v", kin.J_v, (3, nv)),
-            _f64("force_W", contact.force_W, (3,)) if valid else _NO_VECTOR,
-            _f64("normal_W", contact.normal_W, (3,)) if valid else _NO_VECTOR,
+            _NO_VECTOR if force_W is None else _f64("force_W", force_W, (3,)),
+            _NO_VECTOR if normal_W is None else _f64("normal_W", normal_W, (3,)),
             _NO_VECTOR if f_d is None else _f64("desired_direction_W", f_d, (3,)),
             g.kp, g.kd, g.k_theta, g.k_s,
         )  # fmt: skip

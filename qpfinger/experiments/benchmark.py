@@ -400,8 +400,9 @@ def bench_qp(settings: BenchSettings) -> tuple[dict[str, dict[str, float]], dict
         "inequalities": formulation.n_in,
         "bounds": nx,
         "fast_backend": recipe.backend,
-        "iterations_mean": {k[len("qp_solve_"):]: round(float(np.mean(v)), 2)
-                            for k, v in iterations.items()},  # fmt: skip
+        "iterations_mean": {
+            k.removeprefix("qp_solve_"): round(float(np.mean(v)), 2) for k, v in iterations.items()
+        },
         "failures": failures,
         "warm_path": check_warm_path(settings),
     }
@@ -464,7 +465,7 @@ def check_warm_path(settings: BenchSettings) -> dict[str, Any]:
                     apply_tick(formulation, tick, rng=rng)
                     problem = formulation.assemble()
                     counts["problems"] += 1
-                    x_refs = []
+                    x_refs: list[np.ndarray | None] = []
                     for ref in refs:
                         try:
                             x_refs.append(ref.solve(problem).x)
