@@ -884,7 +884,8 @@ def bench_scaling_taxels(settings: BenchSettings) -> dict[str, Any]:
 
 # -- profile ---------------------------------------------------------------------------------------
 def profile_control_tick(settings: BenchSettings, interval: float = 1e-4) -> str:
-    """A pyinstrument profile of the replayed ``control_tick_qp`` loop (text).
+    """pyinstrument profiles (text) of the replayed ``control_tick_qp`` loop and of the
+    reference episode in the closed loop.
 
     Raises:
         MissingDependencyError: pyinstrument is not installed (it is in the ``dev`` extra).
@@ -895,7 +896,10 @@ def profile_control_tick(settings: BenchSettings, interval: float = 1e-4) -> str
         from qpfinger.experiments.tsid_peer import MissingDependencyError
 
         raise MissingDependencyError("pyinstrument", "the profile", "dev") from exc
+    from qpfinger.control.factory import build_controller
     from qpfinger.hand import HandModel
+    from qpfinger.simulation.runner import run_episode
+    from qpfinger.stability import StabilityClassifier
 
     hand = HandModel()
     replay = run_reference_episode(settings, hand)
@@ -903,7 +907,17 @@ def profile_control_tick(settings: BenchSettings, interval: float = 1e-4) -> str
     profiler.start()
     _replay_ticks(replay, QP_RECIPE, max(1, settings.replay_rounds), hand)
     profiler.stop()
-    return str(profiler.output_text(unicode=False, color=False, show_all=False))
+    out = ["# control_tick_qp (the replayed ticks)",
+           str(profiler.output_text(unicode=False, color=False, show_all=False))]  # fmt: skip
+    # the same episode in the closed loop: the runner's tick among the physics
+    stability = StabilityClassifier.default(replay.scenario.finger)
+    profiler = Profiler(interval=interval)
+    profiler.start()
+    run_episode(replay.scenario, build_controller(QP_RECIPE), hand=hand, stability=stability)
+    profiler.stop()
+    out += ["# the closed-loop episode (closed_loop_rtf, control_tick_in_loop)",
+            str(profiler.output_text(unicode=False, color=False, show_all=False))]  # fmt: skip
+    return "\n".join(out)
 
 
 # -- the whole run ---------------------------------------------------------------------------------
