@@ -164,7 +164,7 @@ def test_no_solution_falls_back_safely_and_retries(controller, finger) -> None:
     assert "fallback" not in controller.compute(observation(tick)).info
     # 100 N of normal force cannot be produced within the torque limits: no solution
     cmd = controller.compute(observation(tick, t=0.003, normal_force=100.0))
-    assert cmd.info["fallback"].startswith("proxsuite_warm")
+    assert cmd.info["fallback"].startswith("daqp_warm")
     assert cmd.info["fallback_count"] == 1 and cmd.info["solver_failures"] == 1
     kin = tick.kinematics
     push = kin.g + kin.J_v.T @ (0.3 * tick.normal)
@@ -194,7 +194,7 @@ def test_injected_solver_failure_takes_the_real_failure_path(controller, finger)
     ref = real.compute(observation(tick, t=0.003, normal_force=100.0))
     for k, cmd in enumerate(cmds):
         assert cmd.info["phase"] == "fallback" and cmd.info["solver_failure"] is True
-        assert cmd.info["fallback"] == "proxsuite_warm: injected"
+        assert cmd.info["fallback"] == "daqp_warm: injected"
         assert cmd.info["solver_status"] == "injected"
         assert cmd.info["solver_failures"] == k + 1 and cmd.info["fallback_count"] == k + 1
         assert cmd.info["fallback_torque"] == ref.info["fallback_torque"]

@@ -45,7 +45,7 @@ from qpfinger.exceptions import (
     UnknownNameError,
     require_finite,
 )
-from qpfinger.geometry import rpy_to_matrix
+from qpfinger.geometry import Vec3, rpy_to_matrix
 from qpfinger.hand.hand_description import HandDescription
 from qpfinger.resources import data_dir
 from qpfinger.types import FINGERS, ContactPoint, FloatArray, JointState
@@ -354,9 +354,7 @@ class World:
             name: self._geom_body[g] for g, name in enumerate(self._geom_name)
         }
         self._slide: dict[str, float] = dict.fromkeys(FINGERS, 0.0)
-        self._slide_anchor: dict[str, tuple[int, FloatArray, int, FloatArray] | None] = (
-            dict.fromkeys(FINGERS)
-        )
+        self._slide_anchor: dict[str, tuple[int, Vec3, int, Vec3] | None] = dict.fromkeys(FINGERS)
         self._body_moves = (m.body_weldid != 0).tolist()
         self._jacp = np.zeros((3, m.nv))
         self._f6 = np.zeros(6)
@@ -600,28 +598,59 @@ class World:
         if not cs:
             self._slide_anchor[finger] = None
             return self._slide[finger]
+        # plain floats throughout (a handful of 3-vectors per control tick: numpy's per-call
+        # cost would dominate)
         fn = [max(float(c.force.dot(c.normal)), 0.0) for c in cs]
-        main = int(np.argmax(fn))
+        main = max(range(len(fn)), key=fn.__getitem__)  # the first largest, as np.argmax
         b_other = self._body_of_geom_name.get(cs[main].other, 0)
         sel = [i for i, c in enumerate(cs) if self._body_of_geom_name.get(c.other, 0) == b_other]
-        w = np.array([fn[i] for i in sel]) + 1e-12
-        centre = np.einsum("i,ij->j", w / w.sum(), np.array([cs[i].position for i in sel]))
-        normal = np.einsum("i,ij->j", w, np.array([cs[i].normal for i in sel]))
-        normal /= max(float(np.linalg.norm(normal)), 1e-12)
+        # the centre of pressure (weights fn + 1e-12) and the weighted mean normal
+        w_sum = 0.0
+        for i in sel:
+            w_sum += fn[i] + 1e-12
+        c0 = c1 = c2 = n0 = n1 = n2 = 0.0
+        for i in sel:
+            w = fn[i] + 1e-12
+            a = w / w_sum
+            p0, p1, p2 = cs[i].position.tolist()
+            m0, m1, m2 = cs[i].normal.tolist()
+            c0 += a * p0
+            c1 += a * p1
+            c2 += a * p2
+            n0 += w * m0
+            n1 += w * m1
+            n2 += w * m2
+        nn = max(math.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-12)
+        n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
         b_tip = self.tip_body[finger]
+        xt, Rt = d.xpos[b_tip].tolist(), d.xmat[b_tip].tolist()  # R row-major
+        xo, Ro = d.xpos[b_other].tolist(), d.xmat[b_other].tolist()
         if anchor is not None and anchor[2] == b_other:
-            _, p_tip, _, p_other = anchor
-            r = (d.xpos[b_tip] + d.xmat[b_tip].reshape(3, 3) @ p_tip) - (
-                d.xpos[b_other] + d.xmat[b_other].reshape(3, 3) @ p_other
+            _, (a0, a1, a2), _, (o0, o1, o2) = anchor
+            # r = (x_tip + R_tip a) - (x_other + R_other o): the two material points apart
+            r0 = (xt[0] + Rt[0] * a0 + Rt[1] * a1 + Rt[2] * a2) - (
+                xo[0] + Ro[0] * o0 + Ro[1] * o1 + Ro[2] * o2
             )
-            r_t = r - r.dot(normal) * normal
-            self._slide[finger] += math.sqrt(float(r_t.dot(r_t)))
+            r1 = (xt[1] + Rt[3] * a0 + Rt[4] * a1 + Rt[5] * a2) - (
+                xo[1] + Ro[3] * o0 + Ro[4] * o1 + Ro[5] * o2
+            )
+            r2 = (xt[2] + Rt[6] * a0 + Rt[7] * a1 + Rt[8] * a2) - (
+                xo[2] + Ro[6] * o0 + Ro[7] * o1 + Ro[8] * o2
+            )
+            rn = r0 * n0 + r1 * n1 + r2 * n2
+            t0, t1, t2 = r0 - rn * n0, r1 - rn * n1, r2 - rn * n2
+            self._slide[finger] += math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        # the centre in each body's frame: R^T (c - x)
+        e0, e1, e2 = c0 - xt[0], c1 - xt[1], c2 - xt[2]
+        f0, f1, f2 = c0 - xo[0], c1 - xo[1], c2 - xo[2]
         self._slide_anchor[finger] = (
             b_tip,
-            (centre - d.xpos[b_tip]) @ d.xmat[b_tip].reshape(3, 3),
+            (e0 * Rt[0] + e1 * Rt[3] + e2 * Rt[6], e0 * Rt[1] + e1 * Rt[4] + e2 * Rt[7],
+             e0 * Rt[2] + e1 * Rt[5] + e2 * Rt[8]),
             b_other,
-            (centre - d.xpos[b_other]) @ d.xmat[b_other].reshape(3, 3),
-        )
+            (f0 * Ro[0] + f1 * Ro[3] + f2 * Ro[6], f0 * Ro[1] + f1 * Ro[4] + f2 * Ro[7],
+             f0 * Ro[2] + f1 * Ro[5] + f2 * Ro[8]),
+        )  # fmt: skip
         return self._slide[finger]
 
     def total_contact_force(self, finger: str) -> FloatArray:
