@@ -44,7 +44,7 @@ def _finite16(name: str, x: FloatArray) -> FloatArray:
 
 @kernel
 def _point_terms(
-    out: FloatArray, J6: FloatArray, acc: FloatArray, H: FloatArray, M: FloatArray,
+    out: FloatArray, J6: FloatArray, acc: FloatArray, R: FloatArray, p: FloatArray, M: FloatArray,
     full_M: bool, nle: FloatArray, g: FloatArray, q: FloatArray, v: FloatArray,
     idx_q: npt.NDArray[np.int64], idx_v: npt.NDArray[np.int64], px: float, py: float, pz: float,
 ) -> None:  # fmt: skip
@@ -52,8 +52,9 @@ def _point_terms(
     layout of :func:`_point_views`, joints in the project's order).
 
     From the tip frame's Jacobian ``J6`` = [J_o; J_w] (LOCAL_WORLD_ALIGNED), its classical
-    acceleration at zero joint acceleration ``acc`` = [a_o; alpha] and its placement ``H``
-    (4x4), with r = R_WE p_E the lever from the tip origin to the point and w = J_w v:
+    acceleration at zero joint acceleration ``acc`` = [a_o; alpha] and its placement (``R`` =
+    R_WE, ``p`` = p_tip), with r = R_WE p_E the lever from the tip origin to the point and
+    w = J_w v:
 
         p_point = p_tip + r,   J_v = J_o - S(r) J_w   (the point's velocity v_o + w x r),
         dJ_v v = a_o + alpha x r + w x (w x r),   dJ_w v = alpha.
@@ -75,9 +76,9 @@ def _point_terms(
         out[k + i] = nle[idx_v[i]]
         out[k + n + i] = g[idx_v[i]]
     k += 2 * n
-    r0 = H[0, 0] * px + H[0, 1] * py + H[0, 2] * pz
-    r1 = H[1, 0] * px + H[1, 1] * py + H[1, 2] * pz
-    r2 = H[2, 0] * px + H[2, 1] * py + H[2, 2] * pz
+    r0 = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz
+    r1 = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz
+    r2 = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz
     w0 = w1 = w2 = 0.0
     for j in range(n):
         c = idx_v[j]
@@ -86,12 +87,12 @@ def _point_terms(
         w2 += J6[5, c] * v[c]
     # p_tip, R_WE, p_point, point_E
     for i in range(3):
-        out[k + i] = H[i, 3]
+        out[k + i] = p[i]
         for j in range(3):
-            out[k + 3 + 3 * i + j] = H[i, j]
-    out[k + 12] = H[0, 3] + r0
-    out[k + 13] = H[1, 3] + r1
-    out[k + 14] = H[2, 3] + r2
+            out[k + 3 + 3 * i + j] = R[i, j]
+    out[k + 12] = p[0] + r0
+    out[k + 13] = p[1] + r1
+    out[k + 14] = p[2] + r2
     out[k + 15] = px
     out[k + 16] = py
     out[k + 17] = pz
@@ -168,6 +169,12 @@ class _FingerChain:
         self.full_mass_matrix = bool(np.array_equal(probe, probe.T)) and bool(
             np.any(probe[self._lower] != 0.0)
         )
+        # numpy views of the data's M, nle, g and of the tip frame's placement, taken once:
+        # pinocchio writes into the same memory at every compute() (each attribute access
+        # would build a new view, about 0.5 us)
+        self.M, self.nle, self.g = self.data.M, self.data.nle, self.data.g
+        placement = self.data.oMf[self.tip]  # a reference into data.oMf
+        self.R_WE, self.p_tip = placement.rotation, placement.translation
         self.fresh = False
 
     def compute(self, q: FloatArray, v: FloatArray) -> None:
@@ -311,8 +318,7 @@ class HandModel:
     def tip_pose(self, finger: str) -> tuple[FloatArray, FloatArray]:
         """Position [m] and rotation of the tip frame {E} in {W} at the last update."""
         chain = self._chain(finger)
-        oMf = chain.data.oMf[chain.tip]
-        return oMf.translation.copy(), oMf.rotation.copy()
+        return chain.p_tip.copy(), chain.R_WE.copy()
 
     def finger_kinematics(self, finger: str, point_E: FloatArray | None = None) -> FingerKinematics:
         """The finger's M, h, g and Jacobians at the last :meth:`update`.
@@ -347,8 +353,9 @@ class HandModel:
         J6 = pin.getFrameJacobian(m, d, tip, _LWA)
         acc = pin.getFrameClassicalAcceleration(m, d, tip, _LWA).vector
         buf = np.empty(chain.kinematics_size)
-        _point_terms(buf, J6, acc, d.oMf[tip].homogeneous, d.M, chain.full_mass_matrix, d.nle,
-                     d.g, chain.q, chain.v, chain.idx_q, chain.idx_v, px, py, pz)  # fmt: skip
+        _point_terms(buf, J6, acc, chain.R_WE, chain.p_tip, chain.M, chain.full_mass_matrix,
+                     chain.nle, chain.g, chain.q, chain.v, chain.idx_q, chain.idx_v,
+                     px, py, pz)  # fmt: skip
         q, v, M, h, g, p_tip, R_WE, p_point, p_E, dJv_v, dJw_v, J_v, J_w = _point_views(
             buf, len(chain.idx_v)
         )
