@@ -673,9 +673,9 @@ def compare_timing(
       ``computeAllTerms`` on the 4-joint model) + ``solve`` + ``getActuatorForces``;
     * ``tsid_solve``: ``solve`` alone;
     * ``ours_tick``: ``HandModel.update`` (16 joints) + ``finger_kinematics`` + the chain's
-      update and the contact's data + assembly + warm proxsuite solve (``ours_tick_daqp``:
-      DAQP);
-    * ``ours_qp``: assembly + warm proxsuite solve alone.
+      update and the contact's data + assembly + the solve of the shipped recipe's backend
+      (``qp_direction``'s: ``daqp_warm``) (``ours_tick_daqp``: cold DAQP);
+    * ``ours_qp``: assembly + that solve alone.
 
     Returns:
         {name: {"median_us", "p99_us", "n"}, "ours_vs_tsid": ours_tick / tsid_tick medians,
@@ -683,6 +683,7 @@ def compare_timing(
     """
     import pinocchio as pin
 
+    from qpfinger.control.qp import load_recipe, validate_recipe
     from qpfinger.control.qp.synthetic import SyntheticFinger
     from qpfinger.experiments.timing import summary
     from qpfinger.hand import HandModel
@@ -723,7 +724,8 @@ def compare_timing(
                      tf._se3_sample(pin.SE3(R_ref, kin.p_tip)),
                      s.tick.normal_force))  # fmt: skip
     hand = HandModel()
-    prox = formulation.make_solver("proxsuite_warm")
+    shipped = validate_recipe(load_recipe("qp_direction.toml"))
+    prox = formulation.make_solver(shipped.backend, shipped.solver_options)
     daqp = formulation.make_solver("daqp")
     c = tf.contact
     times: dict[str, list[float]] = {k: [] for k in
