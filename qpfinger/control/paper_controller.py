@@ -16,6 +16,11 @@ the paper's literal J_w (then K_s acts as a moment about n, which presses only b
 The law uses y only when the contact estimate is valid (no measured direction otherwise).
 Torques are clipped to the limits as the last step.
 
+Switching (``switching``): ``"classifier"`` (the paper's, the default) takes y from the
+stability classifier at every tick; ``"latched"``, a diagnostic that is not the paper's law,
+keeps y = 1 from the first stable contact for as long as the contact estimate stays valid,
+whatever the classifier says (docs/controllers.md measures what the switching costs).
+
 The tick's arithmetic (the finiteness checks of the state and of the contact, the angle and
 axis, the two branches of the law) is one compiled call, :func:`_paper_torques`; the
 observation's arrays are checked for type and shape in Python first.
@@ -120,6 +125,10 @@ class PaperGains:
     k_s: float
 
 
+SWITCHING = ("classifier", "latched")
+"""How y is taken (see the module docstring)."""
+
+
 class PaperController(Controller):
     """The baseline: the paper's law with per-finger gains (see the module docstring)."""
 
@@ -128,9 +137,14 @@ class PaperController(Controller):
         gains: dict[str, PaperGains],
         normal_jacobian: Literal["linear", "angular"] = "linear",
         name: str = "paper_proportional",
+        switching: Literal["classifier", "latched"] = "classifier",
     ) -> None:
         if normal_jacobian not in ("linear", "angular"):
             raise UnknownNameError("normal_jacobian", normal_jacobian, ("linear", "angular"))
+        if switching not in SWITCHING:
+            raise UnknownNameError("switching", switching, SWITCHING)
+        self.switching = switching
+        self._engaged = False
         missing = [f for f in FINGERS if f not in gains]
         if missing:
             raise ConfigError(f"paper controller needs gains for every finger; missing {missing}")
@@ -141,7 +155,7 @@ class PaperController(Controller):
     @classmethod
     def from_recipe(cls, recipe: dict[str, Any]) -> PaperController:
         """Build from a formulation recipe (``formulations/paper_proportional.toml``)."""
-        allowed = {"controller", "name", "description", "normal_jacobian", "gains"}
+        allowed = {"controller", "name", "description", "normal_jacobian", "gains", "switching"}
         unknown = set(recipe) - allowed
         if unknown:
             raise ConfigError(
@@ -149,6 +163,17 @@ class PaperController(Controller):
                 f"{', '.join(sorted(allowed))}"
             )
         raw = recipe.get("gains", {})
+        if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+            raise ConfigError(
+                "gains of the paper_proportional recipe must be tables [gains.default] and "
+                f"[gains.<finger>]; got {raw!r}"
+            )
+        bad_tables = set(raw) - {"default", *FINGERS}
+        if bad_tables:
+            raise ConfigError(
+                f"unknown gain tables {sorted(bad_tables)} in paper_proportional recipe; "
+                f"valid: default, {', '.join(FINGERS)}"
+            )
         default = raw.get("default", {})
         gains = {}
         for f in FINGERS:
@@ -173,13 +198,18 @@ class PaperController(Controller):
             gains,
             recipe.get("normal_jacobian", "linear"),
             str(recipe.get("name", "paper_proportional")),
+            recipe.get("switching", "classifier"),
         )
+
+    def reset(self) -> None:
+        self._engaged = False
 
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "controller": "paper_proportional",
             "normal_jacobian": self.normal_jacobian,
+            "switching": self.switching,
             "gains": {f: vars(g) for f, g in self.gains.items()},
         }
 
@@ -187,8 +217,9 @@ class PaperController(Controller):
         try:
             return self._compute(obs)
         except Exception as exc:  # garbage in: a safe command out, and the reason
-            g = np.asarray(getattr(obs.kinematics, "g", np.zeros(4)), dtype=float)
-            tau, _ = safe_torque(g if g.shape == (4,) else np.zeros(4), obs.limits)
+            nv = np.asarray(obs.limits.tau_max).reshape(-1).shape[0]  # the finger's joints
+            g = np.asarray(getattr(obs.kinematics, "g", np.zeros(nv)), dtype=float)
+            tau, _ = safe_torque(g if g.shape == (nv,) else np.zeros(nv), obs.limits)
             return Command(
                 tau,
                 {
@@ -211,8 +242,9 @@ class PaperController(Controller):
         f_d = obs.desired_direction_W
         J_w = _f64("J_w", kin.J_w, (3, nv))
         tau = np.empty(nv)
+        stable = obs.stability.y == 1 or (self.switching == "latched" and self._engaged)
         status, theta = _paper_torques(
-            tau, obs.stability.y == 1 and valid, _f64("q_target", obs.q_target, (nv,)), q,
+            tau, stable and valid, _f64("q_target", obs.q_target, (nv,)), q,
             _f64("v", kin.v, (nv,)), _f64("M", kin.M, (nv, nv)), _f64("g", kin.g, (nv,)), J_w,
             J_w if self.normal_jacobian == "angular" else _f64("J_v", kin.J_v, (3, nv)),
             _NO_VECTOR if force_W is None else _f64("force_W", force_W, (3,)),
@@ -223,6 +255,7 @@ class PaperController(Controller):
         if status < 0:
             tau, _ = safe_torque(np.zeros(nv), obs.limits)
             return Command(tau, {"phase": "fallback", "fallback": "non-finite state"})
+        self._engaged = status == 1  # y = 1: the direction branch ran
         info: dict[str, Any] = {"phase": "direction" if status == 1 else "approach",
                                 "theta": theta}  # fmt: skip
         safe, clipped = safe_torque(tau, obs.limits)

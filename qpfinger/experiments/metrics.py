@@ -12,6 +12,12 @@ calibrated in any way (``[sensor] calibration`` other than "none": the ideal sen
 or a file calibration; ``calibrated`` is that boolean and ``calibration`` the mode), and the
 true normal force within 20 % of its target (``normal_force_rel_error <=
 SUCCESS_FORCE_ERROR``), for every formulation alike.
+
+A log without the simulation's ground truth (a controller log, the real hand's) gives what the
+controller itself recorded: the direction phase, theta_meas_final (to the desired direction,
+the reference needs the true normal), the torque ratio, solver failures, non-finite commands,
+the tick's time; the metrics of :data:`GROUND_TRUTH_METRICS` are None and ``ground_truth``
+says "needs ground truth", as does the failure reason (success needs the true force).
 """
 
 from __future__ import annotations
@@ -30,11 +36,25 @@ SUCCESS_FORCE_ERROR = 0.2  # [-] |final mean normal force - target| / target
 SETTLE_ANGLE = 0.1  # [rad]
 LOSS_DEBOUNCE = 0.01  # [s] a contact loss must last this long to count
 SLIP_DISTANCE_MM = 0.5  # [mm] most the fingertip may slide over the object in the direction phase
+NEEDS_GROUND_TRUTH = "needs ground truth"
+GROUND_TRUTH_METRICS: tuple[str, ...] = (
+    "feasible", "theta_true_final_rad", "settle_time_s", "contact_losses", "slip_fraction",
+    "slip_distance_mm", "normal_force_mean", "normal_force_rel_error", "friction_ratio_max",
+    "mujoco_warnings",
+)  # fmt: skip
+"""The metrics only a simulator's ground truth gives (None in a controller log's metrics, and
+``ground_truth`` says why)."""
 
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
-    """Per-episode figures (JSON names of ``compare-controllers``)."""
+    """Per-episode figures (JSON names of ``compare-controllers``).
+
+    Two tell a limit cycle from a stall: ``y_switch_rate_hz``, how often the stability output
+    y changes per second of the direction phase [Hz] (0 when the contact stays "stable"), and
+    ``theta_meas_swing_rad``, the 5th-95th percentile range of theta_meas over the final window
+    [rad] (near 0 for a decay that stalls, the cycle's amplitude for an oscillation).
+    """
 
     scenario: str
     formulation: str
@@ -46,7 +66,7 @@ class EpisodeMetrics:
     theta_meas_final_rad: float
     theta_true_final_rad: float
     settle_time_s: float
-    contact_losses: int
+    contact_losses: int | None
     slip_fraction: float
     slip_distance_mm: float
     normal_force_mean: float
@@ -55,11 +75,16 @@ class EpisodeMetrics:
     friction_ratio_max: float
     solver_failures: int
     nonfinite_commands: int
-    mujoco_warnings: int
+    mujoco_warnings: int | None
     tick_us_median: float
     tick_us_p99: float
     failure_reason: str = ""
     calibration: str = "none"
+    y_switch_rate_hz: float = float("nan")
+    theta_meas_swing_rad: float = float("nan")
+    ground_truth: str = ""
+    """"" when the log holds the ground truth, else :data:`NEEDS_GROUND_TRUTH` (the metrics
+    of :data:`GROUND_TRUTH_METRICS` are then None, ``success`` False)."""
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON dict (NaN becomes None)."""
@@ -100,7 +125,102 @@ def count_contact_losses(in_contact: np.ndarray, t: np.ndarray) -> int:
 
 
 def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
-    """Compute :class:`EpisodeMetrics` of one episode."""
+    """Compute :class:`EpisodeMetrics` of one episode; a log without ground truth (a
+    controller log, e.g. of the real hand) gives the controller's metrics and says
+    :data:`NEEDS_GROUND_TRUTH` for the others."""
+    if not log.has_ground_truth:
+        return _controller_metrics(log, formulation)
+    return _episode_metrics(log, formulation)
+
+
+def _direction_start(phase: np.ndarray) -> tuple[bool, int]:
+    """(reached the direction phase, its first tick)."""
+    dir_idx = np.flatnonzero(phase == 1)
+    reached = dir_idx.size > 0
+    return reached, int(dir_idx[0]) if reached else len(phase)
+
+
+def _final_mean(values: np.ndarray, window: np.ndarray) -> float:
+    """Mean of the finite values in the window (NaN when there are none)."""
+    vals = values[window]
+    vals = vals[np.isfinite(vals)]
+    return float(np.mean(vals)) if vals.size else float("nan")
+
+
+def _tick_stats(tick_us: np.ndarray) -> tuple[float, float]:
+    """(median, p99) of the tick's compute time [us]."""
+    tick = tick_us[np.isfinite(tick_us)]
+    if not tick.size:
+        return float("nan"), float("nan")
+    return float(np.median(tick)), float(np.percentile(tick, 99))
+
+
+def _switching(
+    s: dict[str, np.ndarray], theta: str, window: np.ndarray, reached: bool, start: int
+) -> tuple[float, float]:
+    """(theta's 5th-95th percentile swing over the final window [rad], y switches per second
+    of the direction phase [1/s]): what tells a limit cycle from a stall."""
+    vals = s[theta][window]
+    vals = vals[np.isfinite(vals)]
+    swing = float(np.percentile(vals, 95) - np.percentile(vals, 5)) if vals.size else math.nan
+    t = s["t"]
+    rate = math.nan
+    if reached and len(t) - start > 1 and t[-1] > t[start]:
+        y_dir = s["y"][start:] > 0.5
+        rate = float(np.count_nonzero(y_dir[1:] != y_dir[:-1]) / (t[-1] - t[start]))
+    return swing, rate
+
+
+def _controller_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
+    """The metrics of a controller log alone (no ground truth)."""
+    s = log.series
+    meta = log.meta
+    t = s["t"]
+    sc = meta.get("scenario", {})
+    reached, start = _direction_start(s["phase"])
+    window = (t >= t[-1] - FINAL_WINDOW) & (np.arange(len(t)) >= start) if len(t) else t > 0
+    theta_meas = _final_mean(s["theta_meas"], window)
+    swing, rate = _switching(s, "theta_meas", window, reached, start)
+    tau_max = np.asarray(meta["limits_tau_max"])
+    max_ratio = float(np.max(np.abs(s["tau"]) / tau_max)) if len(t) else 0.0
+    counts = meta.get("counts", {})
+    calibration = sensor_calibration(sc.get("sensor", {})) if sc else str(
+        meta.get("calibration", "none"))  # fmt: skip
+    median, p99 = _tick_stats(s["tick_us"])
+    nan = float("nan")
+    return EpisodeMetrics(
+        scenario=str(sc.get("name", meta.get("name", ""))),
+        formulation=formulation or str(meta.get("controller", {}).get("name", "")),
+        finger=str(meta.get("finger", "")),
+        feasible=None,
+        calibrated=calibration != "none",
+        success=False,
+        reached_direction_phase=reached,
+        theta_meas_final_rad=theta_meas,
+        theta_true_final_rad=nan,
+        settle_time_s=nan,
+        contact_losses=None,
+        slip_fraction=nan,
+        slip_distance_mm=nan,
+        normal_force_mean=nan,
+        normal_force_rel_error=nan,
+        max_torque_ratio=max_ratio,
+        friction_ratio_max=nan,
+        solver_failures=int(counts.get("solver_failures", 0)),
+        nonfinite_commands=int(counts.get("nonfinite_commands", 0)),
+        mujoco_warnings=None,
+        tick_us_median=median,
+        tick_us_p99=p99,
+        failure_reason=f"success {NEEDS_GROUND_TRUTH}",
+        calibration=calibration,
+        y_switch_rate_hz=rate,
+        theta_meas_swing_rad=swing,
+        ground_truth=NEEDS_GROUND_TRUTH,
+    )
+
+
+def _episode_metrics(log: EpisodeLog, formulation: str) -> EpisodeMetrics:
+    """The metrics of a simulated episode (controller log and ground truth)."""
     s = log.series
     meta = log.meta
     t = s["t"]
@@ -118,6 +238,7 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         return float(np.mean(vals)) if vals.size else float("nan")
 
     theta_meas = final("theta_meas_ref")
+    swing, y_switch_rate = _switching(s, "theta_meas_ref", window, reached, start)
     theta_true = final("theta_true_ref")
     settle = float("nan")
     if reached:
@@ -198,4 +319,6 @@ def episode_metrics(log: EpisodeLog, formulation: str = "") -> EpisodeMetrics:
         tick_us_p99=float(np.percentile(tick, 99)) if tick.size else float("nan"),
         failure_reason="; ".join(reasons),
         calibration=calibration,
+        y_switch_rate_hz=y_switch_rate,
+        theta_meas_swing_rad=swing,
     )

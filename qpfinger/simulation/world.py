@@ -565,6 +565,7 @@ class World:
                     # dispatch overhead
                     slip_speed=math.sqrt(float(dv_t.dot(dv_t))),
                     other=self._geom_name[other],
+                    body=int(b_other),
                 )
             )
         return out
@@ -602,8 +603,9 @@ class World:
         # cost would dominate)
         fn = [max(float(c.force.dot(c.normal)), 0.0) for c in cs]
         main = max(range(len(fn)), key=fn.__getitem__)  # the first largest, as np.argmax
-        b_other = self._body_of_geom_name.get(cs[main].other, 0)
-        sel = [i for i, c in enumerate(cs) if self._body_of_geom_name.get(c.other, 0) == b_other]
+        bodies = [self._body_of(c) for c in cs]
+        b_other = bodies[main]
+        sel = [i for i, b in enumerate(bodies) if b == b_other]
         # the centre of pressure (weights fn + 1e-12) and the weighted mean normal
         w_sum = 0.0
         for i in sel:
@@ -652,6 +654,11 @@ class World:
              f0 * Ro[2] + f1 * Ro[5] + f2 * Ro[8]),
         )  # fmt: skip
         return self._slide[finger]
+
+    def _body_of(self, c: ContactPoint) -> int:
+        """The body of a contact's other geom: the one it carries, else found by the geom's
+        name (a contact made elsewhere)."""
+        return c.body if c.body >= 0 else self._body_of_geom_name.get(c.other, 0)
 
     def total_contact_force(self, finger: str) -> FloatArray:
         """Sum of the fingertip's contact forces on the world [N] (zeros without contact)."""
