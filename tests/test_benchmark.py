@@ -32,7 +32,8 @@ REQUIRED_STAGES = (
     "qp_solve_daqp_warm", "qp_solve_daqp_direct",
     "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
-    "hand_model_update", *(f"tick_{part}" for part in benchmark.TICK_PARTS),
+    "hand_model_update", "joint_force_estimation",
+    *(f"tick_{part}" for part in benchmark.TICK_PARTS),
 )  # fmt: skip
 """Every stage the issues' targets and the per-stage breakdown name."""
 REQUIRED_RATIOS = (

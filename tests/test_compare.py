@@ -148,9 +148,13 @@ def test_compare_writes_the_report_and_resumes(tiny_suite: Path, tmp_path: Path)
         "qp_direction.toml",
         "--resume",
         str(out),
-        "--quiet",
     )
     assert r.returncode == 0, r.stderr
+    # results on stdout (the table, whole names, the report's path on one line), progress on
+    # stderr
+    assert f"report: {out / 'report.md'}" in r.stdout.splitlines()
+    assert "paper_proportional" in r.stdout and "qp_direction" in r.stdout
+    assert "report:" not in r.stderr and "tiny_index" in r.stderr
     assert done.is_file()
     assert kept.stat().st_mtime_ns == before
     again = json.loads((out / "metrics.json").read_text())
@@ -265,7 +269,13 @@ def test_resume_alone_continues_exactly_that_run(interrupted: tuple[Path, Path])
     assert set(manifest["files"]) == {str(suite.resolve()), *recipe}
     kept = out / "episodes" / "tiny__tiny_index__qp_direction.json"
     before = kept.stat().st_mtime_ns
+    started = _fenced_command(out / "report.md")
     assert cli.main(["compare", "--resume", str(out), "--quiet", "--jobs", "1"]) == 0
+    # the report records the command that started the run, not the resume's
+    assert _fenced_command(out / "report.md") == started and "--resume" not in started
+    assert (
+        "# resumed (or redrawn) with: qpfinger compare --resume" in (out / "report.md").read_text()
+    )
     data = json.loads((out / "metrics.json").read_text())
     assert data["formulations"] == ["qp_direction"]  # not every recipe of formulations/
     assert sorted(e["scenario"] for e in data["episodes"]) == ["tiny_index", "tiny_thumb"]
@@ -323,3 +333,98 @@ def test_resume_of_a_folder_without_manifest_stops(
 ) -> None:
     assert cli.main(["compare", "--resume", str(tmp_path), "--quiet"]) == 2
     assert "has no manifest.json" in capsys.readouterr().err
+
+
+def test_the_summary_counts_success_per_calibration_mode_on_the_true_force() -> None:
+    from qpfinger.experiments.compare import summarise
+
+    def ep(mode: str, ok: bool, theta: float | None, fn_err: float | None,
+           force_feasible: bool | None = True) -> dict:  # fmt: skip
+        return {"formulation": "qp", "calibration": mode, "success": ok,
+                "theta_true_final_rad": theta, "normal_force_rel_error": fn_err,
+                "force_feasible": force_feasible, "feasible": True}  # fmt: skip
+
+    episodes = [
+        ep("in_situ", True, 0.02, 0.05),
+        ep("in_situ", False, 0.08, 0.05),
+        ep("in_situ", False, None, None),  # never reached the direction phase: a miss
+        ep("reference", True, 0.01, 0.15, force_feasible=False),
+        ep("none", True, 0.1, 0.02),
+    ]
+    s = summarise(episodes)["qp"]
+    per = s["by_calibration"]
+    assert set(per) == {"in_situ", "reference", "none"}
+    assert per["in_situ"]["episodes"] == 3
+    assert per["in_situ"]["success_rate"] == pytest.approx(1 / 3)
+    assert per["in_situ"]["true_direction_rate"] == pytest.approx(1 / 3)
+    assert per["in_situ"]["true_normal_force_rate"] == pytest.approx(2 / 3)
+    assert per["reference"]["true_normal_force_rate"] == 0.0
+    assert s["force_infeasible"] == 1 and s["success_rate_force_infeasible"] == 1.0
+
+
+def _thumb_suite_with_an_index_calibration(tmp_path: Path) -> Path:
+    """A suite whose thumb scenario reads its sensor through a calibration fitted for the
+    index (cached by the test run after the first fit)."""
+    from qpfinger.simulation.sensor_calibration import sensor_calibration
+    from qpfinger.tactile import TactileSensorSettings
+
+    cal = sensor_calibration("index", TactileSensorSettings(seed=7), "reference")
+    path = cal.save(tmp_path / "index_cal.json")
+    suite = tmp_path / "wrong_cal.toml"
+    suite.write_text(TINY + f'sensor = {{ calibration = "{path}" }}\n')  # the thumb's
+    return suite
+
+
+def test_a_calibration_of_another_finger_stops_compare_and_sweep_up_front(
+    tmp_path: Path,
+) -> None:
+    """compare and sweep check every calibration file against its finger before the first
+    episode (as ``run`` does): one line, exit 2, no episode run."""
+    suite = _thumb_suite_with_an_index_calibration(tmp_path)
+    assert load_suite(suite).get("tiny_index").sensor.calibration == "none"
+    out = tmp_path / "run"
+    r = _compare("--suite", str(suite), "--out", str(out), "--jobs", "1")
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert "\n" not in line and "tiny_thumb" in line and "for finger 'index', not 'thumb'" in line
+    assert not (out / "episodes").exists()
+    spec = tmp_path / "wrong_cal_sweep.toml"
+    cal = load_suite(suite).get("tiny_thumb").sensor.calibration
+    spec.write_text(
+        'name = "wrong"\n[base]\nfinger = "index"\nduration = 1.0\n'
+        'object = { shape = "box", size = [0.02, 0.02, 0.01], friction = 0.8 }\n'
+        "approach = { q_contact = [0.0, 0.6, 0.6, 0.5] }\n"
+        f'sensor = {{ calibration = "{cal}" }}\n[axes]\nfinger = ["index", "thumb"]\n'
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "qpfinger.cli", "sweep", str(spec), "--out", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "for finger 'index', not 'thumb'" in r.stderr and "\n" not in r.stderr.strip()
+    assert not (tmp_path / "s" / "manifest.json").exists()
+
+
+def test_a_comparison_with_a_crashed_episode_writes_its_report_and_exits_1(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An episode that crashes is an error row: the report, its table and both figures are
+    written, and the exit code is 1 (README: a comparison with error rows)."""
+    monkeypatch.setitem(factory.CONTROLLER_FAMILIES, "exploding", lambda r: _Exploding())
+    bad = tmp_path / "exploding.toml"
+    bad.write_text('controller = "exploding"\nname = "exploding"\n')
+    suite = tmp_path / "one.toml"
+    suite.write_text(ONE)
+    out = tmp_path / "run"
+    args = ["--suite", str(suite), "--formulation", str(bad), "--out", str(out), "--jobs", "1"]
+    assert cli.main(["compare", *args, "--quiet"]) == 1
+    report = (out / "report.md").read_text()
+    assert "boom at reset" in report
+    assert "| exploding | 1 | 0% | 0 | - | 0 | - |" in report  # rates as percentages
+    assert (out / "success_by_finger.png").is_file() and (out / "theta_true_overview.png").is_file()
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 2 and "boom at reset" in rows[1]
+    assert rows[0].endswith(",reached_direction_phase,normal_force_mean,failure_reason,error")

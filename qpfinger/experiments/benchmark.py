@@ -44,6 +44,12 @@ Stages (``result["stages"]``):
   ticks of every phase (its cost hardly depends on the phase, and with the QP episode's
   states its own classifier-gated phase is mostly "approach").
 * ``hand_model_update``: ``HandModel.update`` + ``finger_kinematics`` alone.
+* ``joint_force_estimation``: what the perception chain adds per tick for the force from the
+  joints: the :class:`~qpfinger.perception.MomentumObserver` update, the
+  :class:`~qpfinger.perception.FrictionIdentifier` update and estimate, and the
+  :class:`~qpfinger.perception.ForceFusion` of the joints' and the taxels' force, on the
+  reference episode's states (its logged torques, a calibrated force along its logged true
+  force); the issue-23 budget is 20 us.
 * ``control_tick_in_loop``: the world's whole tick in the closed loop (``world_tick_us``:
   reading the joint state, the control loop's tick, ``set_torques``) in the timed reference
   episode, on the same ticks as
@@ -120,9 +126,12 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "contact_estimation_calibrated median <= 20 us": (
         "stages.contact_estimation_calibrated.median_us", "<=", 20.0,
     ),
+    "joint_force_estimation median <= 20 us": (
+        "stages.joint_force_estimation.median_us", "<=", 20.0,
+    ),
 }  # fmt: skip
-"""Targets (issue 24, and the calibrated estimator's of the release before): name -> (path
-in the result, comparison, bound)."""
+"""Targets (issue 24, the calibrated estimator's and the joint-torque force estimate's):
+name -> (path in the result, comparison, bound)."""
 
 
 # -- settings and timing ----------------------------------------------------------------------
@@ -678,6 +687,53 @@ def in_loop_ticks(replay: EpisodeReplay) -> dict[str, dict[str, float]]:
     }
 
 
+def bench_joint_force(
+    settings: BenchSettings, replay: EpisodeReplay, hand: Any
+) -> dict[str, float]:
+    """``joint_force_estimation``: observer + friction identification + fusion per tick."""
+    from qpfinger.perception import ForceFusion, FrictionIdentifier, MomentumObserver
+    from qpfinger.perception.friction_identifier import joint_torque_uncertainty
+
+    log = replay.log
+    finger = replay.scenario.finger
+    fs = hand.description.finger_slice(finger)
+    damping = hand.model.damping[hand.idx_v[fs]]
+    t_log = np.asarray(log["t"])
+    q16 = hand.neutral()
+    kins = []
+    for k in range(len(t_log)):
+        q16[fs] = log["q"][k]
+        v16 = np.zeros(16)
+        v16[fs] = log["v"][k]
+        hand.update(q16, v16)
+        kins.append(hand.finger_kinematics(finger, np.array([0.0, 0.0, 0.012])))
+    taus = np.asarray(log["tau"])
+    f_true = np.nan_to_num(np.asarray(log["f_true_W"]))
+    touching = np.asarray(log["in_contact"]) > 0.5
+    obs, fric, fusion = MomentumObserver(damping), FrictionIdentifier(len(damping)), ForceFusion()
+    cache: dict[str, Any] = {"of": None}
+    normal = np.array([0.0, 0.0, 1.0])
+    n = len(t_log)
+
+    def tick(k: int) -> object:
+        i = k % n
+        if i == 0:
+            obs.reset()
+            fric.reset()
+        kin = kins[i]
+        r = obs.update(float(t_log[i]), kin, taus[i - 1] if i else None)
+        fric.update(float(t_log[i]), kin.v, obs.impulse_rate, not touching[i])
+        est = fric.estimate()
+        if touching[i]:
+            if est is not cache["of"]:  # as the chain: again only when the estimate changes
+                cache.update(of=est, u=joint_torque_uncertainty(est, len(damping), 0.002, 0.01))
+            sigma, offset = cache["u"]
+            fusion.fuse(kin.J_v, r - offset, sigma, f_true[i], 0.2, normal)
+        return est
+
+    return summary(time_calls(tick, max(settings.samples, n), warmup=n))
+
+
 def bench_control_ticks(
     settings: BenchSettings, replay: EpisodeReplay, hand: Any
 ) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
@@ -984,6 +1040,7 @@ def run_benchmarks(
     tick_stages, tick_info = bench_control_ticks(settings, replay, hand)
     stages.update(tick_stages)
     stages.update(in_loop_ticks(replay))
+    stages["joint_force_estimation"] = bench_joint_force(settings, replay, hand)
     order = ["tactile_sensor", "contact_estimation", "contact_estimation_calibrated",
              "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
