@@ -154,8 +154,7 @@ def test_a_press_beyond_the_thumbs_torques_is_clamped_to_what_it_can_press() -> 
     fric = log.meta["joint_friction"]["at_contact"]
     assert "friction_not_identified" in events and not any(fric["converged"])
     assert m.friction_identified in ("one_way", "none")
-    # one tick of the solver's iteration cap as the force passes 2 N (the fallback's push
-    # holds it), none of the 245 infeasible ticks the command-following bounds gave
-    assert m.solver_failures <= 1
+    # none of the 245 infeasible ticks the command-following bounds gave
+    assert m.solver_failures == 0
     assert m.normal_force_mean > 1.6 and m.normal_force_rel_error < 0.2
     assert m.success and m.theta_meas_final_rad < 0.05 and m.contact_losses == 0
