@@ -456,6 +456,19 @@ def _check_value(base: dict[str, Any], where: str, values: dict[str, Any]) -> No
         raise _explain(exc, f"{where} ({what})") from None
 
 
+def _linspace(arg: Any, here: str) -> list[float]:
+    """The values of a ``linspace = [lo, hi, count]`` axis (count >= 1)."""
+    if (
+        not isinstance(arg, list)
+        or len(arg) != 3
+        or not all(isinstance(x, int | float) for x in arg)
+        or int(arg[2]) != arg[2]
+        or arg[2] < 1
+    ):
+        raise ConfigError(f"{here}: linspace takes [lo, hi, count] with count >= 1")
+    return [float(x) for x in np.linspace(arg[0], arg[1], int(arg[2]))]
+
+
 def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
     here = f"{where}, axis {name!r}"
     if isinstance(raw, dict):
@@ -476,15 +489,7 @@ def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
             f"{', '.join(_SAMPLER_KEYS)}; for a fixed value, set it in [base]"
         )
     if kind == "linspace":
-        if (
-            not isinstance(arg, list)
-            or len(arg) != 3
-            or not all(isinstance(x, int | float) for x in arg)
-            or int(arg[2]) != arg[2]
-            or arg[2] < 1
-        ):
-            raise ConfigError(f"{here}: linspace takes [lo, hi, count] with count >= 1")
-        kind, arg = "grid", [float(x) for x in np.linspace(arg[0], arg[1], int(arg[2]))]
+        kind, arg = "grid", _linspace(arg, here)
     if kind in ("grid", "choice"):
         if not isinstance(arg, list) or not arg:
             raise ConfigError(f"{here}: an empty {'grid' if kind == 'grid' else 'choice'}")
@@ -596,16 +601,7 @@ def _parse_recipe_axis(name: str, raw: Any, where: str) -> Axis:
             f"{here}: name a recipe value by its dotted path, e.g. recipe.gains.default.k_s"
         )
     if isinstance(raw, dict) and set(raw) == {"linspace"}:
-        arg = raw["linspace"]
-        if (
-            not isinstance(arg, list)
-            or len(arg) != 3
-            or not all(isinstance(x, int | float) for x in arg)
-            or int(arg[2]) != arg[2]
-            or arg[2] < 1
-        ):
-            raise ConfigError(f"{here}: linspace takes [lo, hi, count] with count >= 1")
-        raw = [float(x) for x in np.linspace(arg[0], arg[1], int(arg[2]))]
+        raw = _linspace(raw["linspace"], here)
     if not isinstance(raw, list) or not raw:
         raise ConfigError(
             f"{here}: a recipe axis is a grid: a non-empty list or {{ linspace = [lo, hi, n] }}"

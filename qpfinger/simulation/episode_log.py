@@ -25,7 +25,7 @@ or corrupted file raises :class:`~qpfinger.exceptions.DataFileError` naming the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,19 +63,9 @@ __all__ = ["GROUND_TRUTH_SERIES", "PHASES", "SERIES_SHAPES", "EpisodeLog", "LogB
 
 
 @dataclass
-class EpisodeLog:
-    """Arrays of one episode (both records, see the module docstring) and its metadata."""
-
-    series: dict[str, np.ndarray]
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        return self.series[key]
-
-    @property
-    def n(self) -> int:
-        """Number of control ticks."""
-        return int(self.series["t"].shape[0])
+class EpisodeLog(ControllerLog):
+    """Arrays of one episode (both records, see the module docstring) and its metadata: a
+    controller log with the simulation's ground-truth record beside it."""
 
     @property
     def has_ground_truth(self) -> bool:
