@@ -26,7 +26,7 @@ def recipe() -> dict[str, Any]:
 
 def test_shipped_recipes_build(recipe: dict[str, Any]) -> None:
     full = validate_recipe(recipe)
-    assert full.name == "qp_direction" and full.backend == "proxsuite_warm"
+    assert full.name == "qp_direction" and full.backend == "daqp_warm"
     # every shipped block of one finger (the held object's belong to grasp recipes)
     assert list(full.tasks) == [n for n, c in TASKS.items() if c.scope != "object"]
     assert list(full.constraints) == [n for n, c in CONSTRAINTS.items() if c.scope != "object"]
@@ -93,7 +93,13 @@ def _bad(recipe: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
         ("solver.backend", "cplex", UnknownNameError, "valid: proxsuite_warm, proxsuite_cold"),
         ("solver.backend", "qpsolvers:nope", UnknownNameError, "qpsolvers:daqp"),
         ("solver.tolerance", 1e-6, ConfigError, "valid: backend, options"),
-        ("solver.options", {"eps": 1.0}, ConfigError, r"valid: \['check_duality_gap'"),
+        ("solver.options", {"eps": 1.0}, ConfigError, r"solver 'daqp_warm' takes no options"),
+        (
+            "solver",
+            {"backend": "proxsuite_warm", "options": {"eps": 1.0}},
+            ConfigError,
+            r"valid: \['check_duality_gap'",
+        ),
         ("solver", ..., ConfigError, r"\[solver\] is required"),
         ("tasks.pivot.stiffness", 1.0, ConfigError, "valid: weight, kp, kd, anchor_reset"),
         ("tasks.pivot.weight", ..., ConfigError, r"\[tasks.pivot\] needs 'weight'"),
