@@ -34,11 +34,13 @@ REQUIRED_STAGES = (
     "control_tick_baseline", "control_tick_in_loop", "control_tick_in_loop_any",
     "hand_model_update", "joint_force_estimation",
     *(f"tick_{part}" for part in benchmark.TICK_PARTS),
+    "control_tick_hand_qp_1", "control_tick_hand_qp_2", "control_tick_hand_qp_3",
+    "control_tick_hand_qp_4", "qp_hand_4",
 )  # fmt: skip
 """Every stage the issues' targets and the per-stage breakdown name."""
 REQUIRED_RATIOS = (
     "qp_warm_vs_fastest_cold", "qp_fast_vs_qpsolvers_proxqp", "control_tick_baseline_vs_qp",
-    "control_tick_in_loop_vs_control_tick_qp",
+    "control_tick_in_loop_vs_control_tick_qp", "control_tick_hand_qp_4_vs_1",
 )  # fmt: skip
 
 TINY = replace(BenchSettings.quick(), samples=30, warmup=5, qp_ticks=15, replay_rounds=1,
@@ -108,6 +110,7 @@ def test_cli_quick_json_has_the_schema(capsys: pytest.CaptureFixture[str],
             assert c["problems"] > 0 and c["false_infeasible"] == 0, (backend, label, c)
             assert c["max_abs_dx"] < 1e-6
     assert problem["warm_false_infeasible"] == 0
+    assert "qp_hand_4 median <= 300 us" in result["targets"]
     # the in-loop tick is the runner's own tick_us: its direction-phase ticks, some with a frame
     loop = result["stages"]
     assert 0 < loop["control_tick_in_loop"]["n"] < loop["control_tick_in_loop_any"]["n"]

@@ -65,6 +65,10 @@ Stages (``result["stages"]``):
 the world built inside the timed call, the hand model and classifier given; the same episode
 runs once untimed before (the compiled kernels loaded, the caches warm).
 
+``control_tick_hand_qp_1`` ... ``control_tick_hand_qp_4`` and ``qp_hand_4``: the whole-hand
+grasp QP with 1-4 contacts and the object (:mod:`qpfinger.experiments.hand_benchmark`); the
+ratio ``control_tick_hand_qp_4_vs_1`` of the same run.
+
 ``--scaling`` adds ``result["scaling"]``: the tick with 1, 2 and 4 fingers controlled at once
 (one 11-variable QP per finger vs one stacked block-diagonal QP for all; the project uses one
 QP per finger) and 30 vs 120 taxels per fingertip for sensor + estimation. ``--tsid`` adds
@@ -129,9 +133,13 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "joint_force_estimation median <= 20 us": (
         "stages.joint_force_estimation.median_us", "<=", 20.0,
     ),
+    "qp_hand_4 median <= 300 us": ("stages.qp_hand_4.median_us", "<=", 300.0),
+    "control_tick_hand_qp_4 <= 3x control_tick_hand_qp_1": (
+        "ratios.control_tick_hand_qp_4_vs_1", "<=", 3.0,
+    ),
 }  # fmt: skip
-"""Targets (issue 24, the calibrated estimator's and the joint-torque force estimate's):
-name -> (path in the result, comparison, bound)."""
+"""Targets (issue 24, the calibrated estimator's and the joint-torque force estimate's; the
+whole-hand grasp QP's): name -> (path in the result, comparison, bound)."""
 
 
 # -- settings and timing ----------------------------------------------------------------------
@@ -1041,6 +1049,10 @@ def run_benchmarks(
     stages.update(tick_stages)
     stages.update(in_loop_ticks(replay))
     stages["joint_force_estimation"] = bench_joint_force(settings, replay, hand)
+    say("whole-hand grasp QP (1-4 contacts)")
+    from qpfinger.experiments.hand_benchmark import bench_hand_qp
+
+    stages.update(bench_hand_qp(settings.qp_ticks, hand, settings.seed))
     order = ["tactile_sensor", "contact_estimation", "contact_estimation_calibrated",
              "stability", "qp_assembly", "qp_solve_fast",
              "qp_solve_qpsolvers_proxqp", "qp_solve_qpsolvers_daqp", "control_tick_qp",
@@ -1067,6 +1079,8 @@ def run_benchmarks(
         "control_tick_in_loop_vs_control_tick_qp": round(
             stages["control_tick_in_loop"]["median_us"]
             / stages["control_tick_qp"]["median_us"], 2),
+        "control_tick_hand_qp_4_vs_1": round(stages["control_tick_hand_qp_4"]["median_us"]
+                                             / stages["control_tick_hand_qp_1"]["median_us"], 2),
     }  # fmt: skip
     result["closed_loop_rtf"] = round(replay.rtf, 2)
     result["qp_problem"] = qp_extra
