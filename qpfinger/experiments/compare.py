@@ -21,7 +21,7 @@ from qpfinger.control.factory import build_controller
 from qpfinger.control.recipe import load_recipe
 from qpfinger.exceptions import DataFileError
 from qpfinger.resources import write_atomic
-from qpfinger.scenario import Scenario, Suite
+from qpfinger.scenario import GraspScenario, Scenario, Suite
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class EpisodeJob:
     """One episode to run: a scenario and a formulation recipe."""
 
     suite: str
-    scenario: Scenario
+    scenario: Scenario | GraspScenario
     recipe: dict[str, Any]
 
     @property
@@ -59,12 +59,14 @@ def _clean(v: Any) -> Any:
 
 
 def episode_identity(job: EpisodeJob) -> dict[str, Any]:
-    """The fields that name an episode in every results row (compare and sweep)."""
+    """The fields that name an episode in every results row (compare and sweep); a grasp's
+    ``finger`` is its fingers joined by ``+`` (``thumb+index``)."""
+    fingers = getattr(job.scenario, "fingers", None)
     return {
         "suite": job.suite,
         "scenario": job.scenario.name,
         "formulation": job.formulation,
-        "finger": job.scenario.finger,
+        "finger": "+".join(fingers) if fingers is not None else job.scenario.finger,
         "calibrated": job.scenario.sensor.in_newtons,
         "calibration": job.scenario.sensor.calibration,
     }
@@ -73,11 +75,17 @@ def episode_identity(job: EpisodeJob) -> dict[str, Any]:
 def run_job(
     job: EpisodeJob, out_dir: Path | None, figures: bool = True, video: bool = False
 ) -> dict[str, Any]:
-    """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash)."""
+    """Run one episode and return its metrics as a JSON dict (with ``error`` on a crash); a
+    grasp scenario's through :func:`~qpfinger.experiments.grasp_compare.run_grasp_job` (its
+    outputs, ``out_dir``, are the comparison's own)."""
     from qpfinger.experiments.metrics import episode_metrics
     from qpfinger.simulation.runner import run_episode
 
     base = episode_identity(job)
+    if isinstance(job.scenario, GraspScenario):
+        from qpfinger.experiments.grasp_compare import run_grasp_job
+
+        return _clean({**run_grasp_job(job), **base})
     try:
         controller = build_controller(job.recipe)
         log = run_episode(job.scenario, controller)

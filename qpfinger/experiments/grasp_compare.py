@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
+import traceback
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from qpfinger.control.factory import build_grasp_controller
 from qpfinger.control.recipe import load_recipe
 from qpfinger.experiments.grasp_metrics import grasp_metrics
 from qpfinger.hand.hand_model import HandModel
-from qpfinger.scenario import GraspSuite
+from qpfinger.scenario import GraspScenario, GraspSuite
 from qpfinger.simulation.grasp_runner import run_grasp_episode
 
 
@@ -62,6 +63,66 @@ def run_grasp_comparison(
                 if on_episode is not None:
                     on_episode(row)
     return rows
+
+
+def check_grasp_scenarios(scenarios: Iterable[GraspScenario], hand: HandModel | None = None) -> None:
+    """Check, before any episode runs, what a grasp episode would refuse: every pre-grasp
+    touches its object and the torque limits hold its weight at its friction
+    (:func:`~qpfinger.simulation.grasp_world.check_torques`).
+
+    Raises:
+        ConfigError: the first scenario that cannot run, named, with the finger and joint.
+    """
+    from qpfinger.simulation.grasp_world import build_grasp_episode, check_torques
+
+    hand = hand or HandModel.load()
+    for sc in scenarios:
+        check_torques(sc, hand, build_grasp_episode(sc, hand))
+
+
+def grasp_row(metrics: dict[str, Any]) -> dict[str, Any]:
+    """A grasp episode's metrics as one flat table row: the episode's scalars, each
+    contact's as ``<finger>.<metric>``, and the worst contact's under the one-finger names
+    (``theta_meas_final_rad``, ``theta_true_final_rad``: the largest final direction error
+    [rad]; ``slip_distance_mm``: the longest slide [mm]; ``feasible``: every target feasible),
+    so that a sweep's summary and report read grasps as they read one-finger episodes."""
+    row = {k: v for k, v in metrics.items() if k != "contacts"}
+    contacts = list(metrics.get("contacts") or [])
+    for c in contacts:
+        for k, v in c.items():
+            if k != "finger":
+                row[f"{c['finger']}.{k}"] = v
+
+    def worst(key: str) -> float | None:
+        v = [float(c[key]) for c in contacts if c.get(key) is not None]
+        v = [x for x in v if math.isfinite(x)]
+        return max(v) if v else None
+
+    row["theta_meas_final_rad"] = worst("theta_meas_final")
+    row["theta_true_final_rad"] = worst("theta_true_final")
+    row["slip_distance_mm"] = worst("slip_distance_mm")
+    feas = [c.get("feasible") for c in contacts]
+    row["feasible"] = None if any(f is None for f in feas) or not feas else all(feas)
+    row["contact_losses"] = int(bool(metrics.get("object_dropped")))
+    return row
+
+
+def run_grasp_job(job: Any, hand: HandModel | None = None) -> dict[str, Any]:
+    """Run one grasp episode of a sweep (an :class:`~qpfinger.experiments.compare.EpisodeJob`
+    whose scenario is a :class:`~qpfinger.scenario.GraspScenario`): its :func:`grasp_row`, or
+    a row with ``error`` when it could not run."""
+    sc = job.scenario
+    try:
+        controller = build_grasp_controller(job.recipe, sc.fingers)
+        log = run_grasp_episode(sc, controller, hand or HandModel.load())
+        row = grasp_row(grasp_metrics(log).as_dict())
+        row["error"] = None
+    except Exception as exc:  # recorded, never fatal to the other episodes
+        row = {"success": False, "error": f"{type(exc).__name__}: {exc}",
+               "traceback": traceback.format_exc(limit=8)}  # fmt: skip
+    row["scenario"] = sc.name
+    row["formulation"] = job.formulation
+    return row
 
 
 def summarise_grasps(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:

@@ -93,23 +93,50 @@ def json_result(spec_name: str, rows: list[dict[str, Any]], swept: list[str]) ->
     )
 
 
-def _recipes(names: list[str] | None) -> list[dict[str, Any]]:
+def _grasp_recipes(names: list[str], fingers: list[tuple[str, ...]]) -> list[dict[str, Any]]:
+    """A grasp sweep's recipes, each built for every finger set of the sweep now (an unknown
+    family or a bad value is one error before anything runs); names unique."""
+    from qpfinger.control.factory import build_grasp_controller
+    from qpfinger.control.recipe import load_recipe
+    from qpfinger.exceptions import DataFileError
+
+    recipes = [load_recipe(f) for f in names]
+    for r in recipes:
+        for fs in fingers:
+            build_grasp_controller(r, fs)
+    got = [r["name"] for r in recipes]
+    if len(set(got)) != len(got):
+        raise DataFileError(f"formulation names must be unique, got {got}")
+    return recipes
+
+
+def _recipes(
+    names: list[str] | None, kind: str = "finger", fingers: list[tuple[str, ...]] | None = None
+) -> list[dict[str, Any]]:
     from qpfinger.control.factory import default_formulations
     from qpfinger.experiments.compare import load_recipes
 
-    return load_recipes(names or [str(p) for p in default_formulations()])
+    grasp = kind == "grasp"
+    chosen = names or [str(p) for p in default_formulations(grasp=grasp)]
+    return _grasp_recipes(chosen, fingers or []) if grasp else load_recipes(chosen)
 
 
-def _variants(spec: Any, recipes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _variants(
+    spec: Any, recipes: list[dict[str, Any]], fingers: list[tuple[str, ...]] | None = None
+) -> list[dict[str, Any]]:
     """The spec's recipe variants (``recipe.*`` axes), each built once now: a value its
     family refuses is one error before anything runs, naming the variant."""
-    from qpfinger.control.factory import build_controller
+    from qpfinger.control.factory import build_controller, build_grasp_controller
 
     variants = spec.recipe_variants(recipes)
     if spec.recipe_axes:
         for v in variants:
             try:
-                build_controller(v)
+                if spec.kind == "grasp":
+                    for fs in fingers or []:
+                        build_grasp_controller(v, fs)
+                else:
+                    build_controller(v)
             except (ConfigError, UnknownNameError) as exc:
                 where = f"{spec.path or spec.name}, recipe variant {v['name']}"
                 raise ConfigError(f"{where}: {exc}") from None
@@ -186,8 +213,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if seed is not None and seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
     points = spec.expand(seed)
-    bases = _recipes(forms)
-    recipes = _variants(spec, bases)
+    finger_sets = list(dict.fromkeys(tuple(getattr(p.scenario, "fingers", ())) for p in points))
+    bases = _recipes(forms, spec.kind, finger_sets)
+    recipes = _variants(spec, bases, finger_sets)
     inputs = sweep_inputs(spec, recipes, seed, args.backend, len(points) * len(recipes))
     if spec.recipe_axes:  # a resume loads these, not the variants' names
         inputs["base_formulations"] = [str(r["name"]) for r in bases]
@@ -217,7 +245,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             argv = list(getattr(args, "argv", ["qpfinger"]))[1:]
             line = _command_line(args)
             write_manifest(out, "sweep", inputs, sweep_files(spec, recipes), argv, line)
-            write_atomic(out / "scenarios.toml", suite_toml(spec.name, points, spec.description))
+            write_atomic(
+                out / "scenarios.toml", suite_toml(spec.name, points, spec.description, spec.kind)
+            )
         console.print(
             f"sweep {spec.name}: {plural(len(points), 'scenario')} x "
             f"{plural(len(recipes), 'formulation')} = {plural(len(jobs), 'episode')} on "

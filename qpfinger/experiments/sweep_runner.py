@@ -52,10 +52,19 @@ def make_sweep_jobs(
     sweep_name: str, points: Sequence[SweepPoint], recipes: Sequence[dict[str, Any]]
 ) -> list[SweepJob]:
     """Every (point, recipe) pair, point-major; every point's calibration file is checked
-    against its finger first (a sweep that cannot run stops before its first episode)."""
+    against its finger first, and a grasp point's pre-grasp and torques
+    (:func:`~qpfinger.experiments.grasp_compare.check_grasp_scenarios`): a sweep that cannot
+    run stops before its first episode."""
+    from qpfinger.scenario import GraspScenario
     from qpfinger.simulation.sensor_calibration import check_calibrations
 
-    check_calibrations(p.scenario for p in points)
+    grasps = [p.scenario for p in points if isinstance(p.scenario, GraspScenario)]
+    if grasps:
+        from qpfinger.experiments.grasp_compare import check_grasp_scenarios
+
+        check_grasp_scenarios(grasps)
+    else:
+        check_calibrations(p.scenario for p in points)
     return [
         SweepJob(p, EpisodeJob(sweep_name, p.scenario, dict(r))) for p in points for r in recipes
     ]

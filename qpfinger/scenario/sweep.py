@@ -51,6 +51,14 @@ Two axes set no scenario field:
 A spec may name its formulations (``formulations = ["paper_proportional"]``): the ones it runs
 when the command line gives none.
 
+A GRASP sweep (``kind = "grasp"``) expands into
+:class:`~qpfinger.scenario.GraspScenario` s: its base is an inline grasp scenario or one of a
+grasp suite's (``[base] suite = "grasp"``); its axes are the grasp fields, each contact's by
+``contacts.<finger>.<field>`` (``"contacts.thumb.target.angle"``); a ``fingers`` axis (a
+choice of finger sets) keeps the base's contacts of its fingers only (the base gives every
+finger the axis can name a contact), and ``object.shape`` gives the grasp's nominal sizes
+(:data:`GRASP_NOMINAL_SIZE`). The one-finger couplings (``approach``) do not apply.
+
 Validation is as strict as a suite's: an unknown axis lists the valid ones; every grid value,
 every choice and both ends of a range are checked against the scenario schema before anything
 is drawn; an empty grid is an error; and every expanded scenario is validated by the
@@ -72,7 +80,9 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from qpfinger.exceptions import ConfigError
-from qpfinger.scenario.schema import Scenario, _explain, _merge
+from qpfinger.scenario.grasp import GRASP_FINGERS, GraspContactConfig, GraspScenario
+from qpfinger.scenario.grasp import _explain as _explain_grasp
+from qpfinger.scenario.schema import Scenario, TargetConfig, _explain, _merge
 
 NOMINAL_SIZE: dict[str, tuple[float, ...]] = {
     "box": (0.02, 0.02, 0.01),
@@ -82,6 +92,14 @@ NOMINAL_SIZE: dict[str, tuple[float, ...]] = {
 }
 """Nominal size [m] of each object shape (MuJoCo's convention, see ``ObjectConfig``): the
 size an ``object.shape`` axis gives unless ``object.size`` is swept too."""
+GRASP_NOMINAL_SIZE: dict[str, tuple[float, ...]] = {
+    "box": (0.012, 0.015, 0.012),
+    "cylinder": (0.012, 0.015),
+    "sphere": (0.02,),
+    "capsule": (0.012, 0.015),
+}
+"""The same for a grasp sweep (``kind = "grasp"``): held objects, the sizes of the grasp
+suite's pinches, small enough for two fingertips to meet around them."""
 
 _FINGER_PRESETS: dict[str, dict[str, Any]] = {
     "pad_centre": {"q_contact": (0.0, 0.6, 0.6, 0.5)},
@@ -152,6 +170,36 @@ def scenario_fields(model: type[BaseModel] = Scenario, prefix: str = "") -> list
 VALID_FIELDS: tuple[str, ...] = tuple(scenario_fields())
 VALID_AXES: tuple[str, ...] = (*VALID_FIELDS, *DERIVED_AXES, SCENARIO_AXIS)
 
+KINDS = ("finger", "grasp")
+"""What a sweep's scenarios are: one-finger :class:`Scenario` (default) or
+:class:`~qpfinger.scenario.GraspScenario` (``kind = "grasp"``)."""
+GRASP_FIELDS: tuple[str, ...] = (
+    *(f for f in scenario_fields(GraspScenario) if f != "contacts"),
+    *(
+        f"contacts.{finger}.{leaf}"
+        for finger in GRASP_FINGERS
+        for leaf in (
+            *(k for k in GraspContactConfig.model_fields if k != "target"),
+            *(f"target.{k}" for k in TargetConfig.model_fields),
+        )
+    ),
+)
+"""The fields a grasp sweep's axes may set: every grasp scenario field, each contact's by
+``contacts.<finger>.<field>`` (``contacts.thumb.target.angle``)."""
+GRASP_AXES: tuple[str, ...] = (*GRASP_FIELDS, *DERIVED_AXES, SCENARIO_AXIS)
+
+
+def _model(kind: str) -> type[BaseModel]:
+    return GraspScenario if kind == "grasp" else Scenario
+
+
+def _valid_axes(kind: str) -> tuple[str, ...]:
+    return GRASP_AXES if kind == "grasp" else VALID_AXES
+
+
+def _why(kind: str, exc: ValidationError, where: str) -> ConfigError:
+    return (_explain_grasp if kind == "grasp" else _explain)(exc, where)
+
 
 @dataclass(frozen=True)
 class Axis:
@@ -196,7 +244,7 @@ class SweepPoint:
     grid_point: int
     sample: int
     values: dict[str, Any]
-    scenario: Scenario
+    scenario: Any  # Scenario, or GraspScenario in a grasp sweep
 
 
 @dataclass(frozen=True)
@@ -215,6 +263,7 @@ class SweepSpec:
         bases: with a ``base.scenario`` axis, the base of each of its scenarios (by name).
         recipe_axes: the ``recipe.*`` axes (grids over the recipes' values).
         formulations: the recipes the spec runs when the command line names none.
+        kind: ``finger`` (one-finger scenarios) or ``grasp`` (grasp scenarios).
     """
 
     name: str
@@ -228,6 +277,7 @@ class SweepSpec:
     bases: dict[str, dict[str, Any]] = field(default_factory=dict)
     recipe_axes: tuple[Axis, ...] = ()
     formulations: tuple[str, ...] = ()
+    kind: str = "finger"
 
     @property
     def grid_size(self) -> int:
@@ -296,15 +346,15 @@ class SweepSpec:
                 i = len(points)
                 values = _assigned(chosen)
                 base = self.bases[values[SCENARIO_AXIS]] if SCENARIO_AXIS in values else self.base
-                data = _apply(base, values)
+                data = _apply(base, values, self.kind)
                 data["name"] = f"{self.name}_{i:0{width}d}"
                 data["seed"] = int(data.get("seed", 0)) + offset
                 try:
-                    sc = Scenario.model_validate(data)
+                    sc = _model(self.kind).model_validate(data)
                 except ValidationError as exc:
                     what = ", ".join(f"{k} = {_short(v)}" for k, v in values.items())
-                    raise _explain(
-                        exc, f"{self.path or self.name}, scenario {i} ({what})"
+                    raise _why(
+                        self.kind, exc, f"{self.path or self.name}, scenario {i} ({what})"
                     ) from None
                 points.append(SweepPoint(i, g, s, values, sc))
         return points
@@ -350,16 +400,23 @@ def _get(data: dict[str, Any], path: str, default: Any = None) -> Any:
     return node
 
 
-def _apply(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
-    """The base with the axis values set and the coupled fields derived from them."""
+def _apply(base: dict[str, Any], values: dict[str, Any], kind: str = "finger") -> dict[str, Any]:
+    """The base with the axis values set and the coupled fields derived from them (in a
+    grasp sweep, a ``fingers`` axis keeps the contacts of its fingers only)."""
     data = json.loads(json.dumps(base))  # a deep copy of plain data
     for path, value in values.items():
         if path not in FIELDLESS_AXES:
             _set(data, path, list(value) if isinstance(value, tuple) else value)
+    nominal = GRASP_NOMINAL_SIZE if kind == "grasp" else NOMINAL_SIZE
+    if kind == "grasp" and "fingers" in values and isinstance(data.get("contacts"), dict):
+        chosen = [str(f) for f in values["fingers"]]
+        data["contacts"] = {f: c for f, c in data["contacts"].items() if f in chosen}
     if "object.shape" in values and "object.size" not in values:
-        _set(data, "object.size", list(NOMINAL_SIZE[str(values["object.shape"])]))
+        shape = str(values["object.shape"])
+        if shape in nominal:  # else the schema names the valid shapes
+            _set(data, "object.size", list(nominal[shape]))
     if "object.size_scale" in values:
-        size = _get(data, "object.size", list(NOMINAL_SIZE[_get(data, "object.shape", "box")]))
+        size = _get(data, "object.size", list(nominal.get(_get(data, "object.shape", "box"), ())))
         _set(data, "object.size", [float(x) * float(values["object.size_scale"]) for x in size])
     approach_keys = ("approach.q_contact", "approach.q_start", "approach.q_target")
     if ("finger" in values or "approach.contact_location" in values) and not any(
@@ -402,7 +459,7 @@ def _draw(axis: Axis, n: int, seed: int) -> list[Any]:
 
 
 # -- parsing ---------------------------------------------------------------------------------
-_TOP_KEYS = ("name", "description", "n", "seed", "base", "axes", "formulations")
+_TOP_KEYS = ("kind", "name", "description", "n", "seed", "base", "axes", "formulations")
 
 
 def _flatten_axes(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -411,7 +468,7 @@ def _flatten_axes(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     for key, value in raw.items():
         name = f"{prefix}{key}"
         leaf = (
-            name in VALID_AXES or bool(set(value) & set(_SAMPLER_KEYS))
+            name in (*VALID_AXES, *GRASP_AXES) or bool(set(value) & set(_SAMPLER_KEYS))
             if isinstance(value, dict)
             else True
         )
@@ -440,20 +497,22 @@ def _unknown(where: str, name: str, valid: tuple[str, ...]) -> ConfigError:
     )
 
 
-def _check_value(base: dict[str, Any], where: str, values: dict[str, Any]) -> None:
+def _check_value(
+    base: dict[str, Any], where: str, values: dict[str, Any], scenario_kind: str = "finger"
+) -> None:
     """One axis value (or paired table) against the schema, on the base scenario."""
     for path, v in values.items():
         if path in DERIVED_AXES:
             lo, hi = _DERIVED_LIMITS[path]
             if not isinstance(v, int | float) or isinstance(v, bool) or not (lo <= v <= hi):
                 raise ConfigError(f"{where}: {path} must be a number in [{lo}, {hi}], got {v!r}")
-    data = _apply(base, values)
+    data = _apply(base, values, scenario_kind)
     data["name"] = "check"
     try:
-        Scenario.model_validate(data)
+        _model(scenario_kind).model_validate(data)
     except ValidationError as exc:
         what = ", ".join(f"{k} = {_short(v)}" for k, v in values.items())
-        raise _explain(exc, f"{where} ({what})") from None
+        raise _why(scenario_kind, exc, f"{where} ({what})") from None
 
 
 def _linspace(arg: Any, here: str) -> list[float]:
@@ -469,8 +528,11 @@ def _linspace(arg: Any, here: str) -> list[float]:
     return [float(x) for x in np.linspace(arg[0], arg[1], int(arg[2]))]
 
 
-def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
+def _parse_axis(
+    name: str, raw: Any, base: dict[str, Any], where: str, scenario_kind: str = "finger"
+) -> Axis:
     here = f"{where}, axis {name!r}"
+    valid = _valid_axes(scenario_kind)
     if isinstance(raw, dict):
         keys = set(raw)
         sampler = keys & set(_SAMPLER_KEYS)
@@ -500,27 +562,27 @@ def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
             flat = [_flatten_table(v) for v in arg]
             fields = tuple(dict.fromkeys(k for t in flat for k in t))
             for k in fields:
-                if k not in VALID_AXES or k in ("name", SCENARIO_AXIS):
-                    raise _unknown(here, k, VALID_AXES)
+                if k not in valid or k in ("name", SCENARIO_AXIS):
+                    raise _unknown(here, k, valid)
             for t in flat:
                 if set(t) != set(fields):
                     raise ConfigError(
                         f"{here}: every table of a paired axis sets the same fields "
                         f"({', '.join(fields)}); got {', '.join(t)}"
                     )
-                _check_value(base, here, t)
+                _check_value(base, here, t, scenario_kind)
             values: tuple[Any, ...] = tuple(
                 {k: tuple(v) if isinstance(v, list) else v for k, v in t.items()} for t in flat
             )
             return Axis(name, kind, values, fields)
-        if name not in VALID_AXES:
-            raise _unknown(where, name, VALID_AXES)
+        if name not in valid:
+            raise _unknown(where, name, valid)
         vals = tuple(tuple(v) if isinstance(v, list) else v for v in arg)
         for v in vals:
-            _check_value(base, here, {name: v})
+            _check_value(base, here, {name: v}, scenario_kind)
         return Axis(name, kind, vals, (name,))
-    if name not in VALID_AXES:
-        raise _unknown(where, name, VALID_AXES)
+    if name not in valid:
+        raise _unknown(where, name, valid)
     if (
         not isinstance(arg, list)
         or len(arg) != 2
@@ -534,12 +596,18 @@ def _parse_axis(name: str, raw: Any, base: dict[str, Any], where: str) -> Axis:
     if kind == "randint" and (int(lo) != lo or int(hi) != hi):
         raise ConfigError(f"{here}: randint takes whole numbers")
     for v in (lo, hi):
-        _check_value(base, here, {name: int(v) if kind == "randint" else float(v)})
+        _check_value(
+            base, here, {name: int(v) if kind == "randint" else float(v)}, scenario_kind
+        )
     return Axis(name, kind, (lo, hi), (name,))
 
 
 def _base_from(
-    data: Any, where: str, resolve_suite: Any, names: list[str] | None = None
+    data: Any,
+    where: str,
+    resolve_suite: Any,
+    names: list[str] | None = None,
+    scenario_kind: str = "finger",
 ) -> tuple[dict[str, Any], str, dict[str, dict[str, Any]]]:
     """The base scenario's fields, the hash of its suite, and with a ``base.scenario`` axis
     (``names``, its values) the base of each of those scenarios (the first is the base)."""
@@ -563,7 +631,7 @@ def _base_from(
         raise ConfigError(f"{where}: [base] takes no name (scenarios are named <sweep>_<index>)")
     suite = None
     if suite_name is not None:
-        suite, suite_hash = resolve_suite(str(suite_name))
+        suite, suite_hash = resolve_suite(str(suite_name), scenario_kind)
     bases: dict[str, dict[str, Any]] = {}
     for sc_name in names if names is not None else [scenario_name]:
         base: dict[str, Any] = {}
@@ -572,10 +640,10 @@ def _base_from(
             base.pop("name", None)
         base = _merge(base, data)
         try:
-            Scenario.model_validate({**base, "name": "base"})
+            _model(scenario_kind).model_validate({**base, "name": "base"})
         except ValidationError as exc:
             label = "[base]" if names is None else f"[base] on scenario {sc_name!r}"
-            raise _explain(exc, f"{where}, {label}") from None
+            raise _why(scenario_kind, exc, f"{where}, {label}") from None
         bases[str(sc_name)] = base
     first = next(iter(bases.values()))
     return first, suite_hash, (bases if names is not None else {})
@@ -611,12 +679,22 @@ def _parse_recipe_axis(name: str, raw: Any, where: str) -> Axis:
     return Axis(name, "grid", tuple(raw), (name,))
 
 
-def _load_suite_hashed(name: str) -> tuple[Any, str]:
-    from qpfinger.resources import resolve_user_path
+def _load_suite_hashed(name: str, scenario_kind: str = "finger") -> tuple[Any, str]:
+    """The suite called ``name`` and the sha256 of its file; its kind must be the sweep's."""
+    from qpfinger.resources import read_toml, resolve_user_path
+    from qpfinger.scenario.grasp import is_grasp_suite, load_grasp_suite
     from qpfinger.scenario.schema import load_suite
 
     path = resolve_user_path(name, "sim", "suites")
-    return load_suite(path), hashlib.sha256(path.read_bytes()).hexdigest()
+    grasp = is_grasp_suite(read_toml(path, "suite"))
+    if grasp != (scenario_kind == "grasp"):
+        raise ConfigError(
+            f"[base] suite {name!r} is a {'grasp' if grasp else 'one-finger'} suite but the "
+            f"sweep's kind is {scenario_kind!r}: "
+            + ('give kind = "grasp"' if grasp else 'a grasp sweep takes a grasp suite')
+        )
+    suite = load_grasp_suite(path) if grasp else load_suite(path)
+    return suite, hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def parse_sweep(
@@ -642,6 +720,9 @@ def parse_sweep(
         raise ConfigError(
             f"{where}: unknown top-level keys {sorted(unknown)}; valid: {', '.join(_TOP_KEYS)}"
         )
+    kind = data.get("kind", "finger")
+    if kind not in KINDS:
+        raise ConfigError(f"{where}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
     sweep_name = str(data.get("name", name))
     if not sweep_name or len(sweep_name) > 60:
         raise ConfigError(f"{where}: name must be 1-60 characters")
@@ -650,12 +731,14 @@ def parse_sweep(
         raise ConfigError(f"{where}: a sweep needs an [axes] table with at least one axis")
     flat = _flatten_axes(raw_axes)
     names = _scenario_names(flat[SCENARIO_AXIS], where) if SCENARIO_AXIS in flat else None
-    base, suite_hash, bases = _base_from(data.get("base"), where, _load_suite_hashed, names)
+    base, suite_hash, bases = _base_from(
+        data.get("base"), where, _load_suite_hashed, names, kind
+    )
     recipe_axes = tuple(
         _parse_recipe_axis(k, v, where) for k, v in flat.items() if k.startswith(RECIPE_PREFIX)
     )
     axes = tuple(
-        Axis(k, "grid", tuple(v), (k,)) if k == SCENARIO_AXIS else _parse_axis(k, v, base, where)
+        Axis(k, "grid", tuple(v), (k,)) if k == SCENARIO_AXIS else _parse_axis(k, v, base, where, kind)
         for k, v in flat.items()
         if not k.startswith(RECIPE_PREFIX)
     )
@@ -696,6 +779,7 @@ def parse_sweep(
         bases=bases,
         recipe_axes=recipe_axes,
         formulations=tuple(forms),
+        kind=kind,
     )
 
 
@@ -745,10 +829,15 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"no TOML for {type(v).__name__}")
 
 
-def suite_toml(name: str, points: list[SweepPoint], description: str = "") -> str:
+def suite_toml(
+    name: str, points: list[SweepPoint], description: str = "", kind: str = "finger"
+) -> str:
     """The expanded scenarios as a suite TOML (fields left at their defaults omitted), so
-    that one of them runs alone: ``qpfinger run scenarios.toml --scenario <name>_0042``."""
+    that one of them runs alone: ``qpfinger run scenarios.toml --scenario <name>_0042``
+    (a grasp sweep's, ``kind = "grasp"``, through ``compare-controllers --suite``)."""
     lines = [f"name = {_toml_value(name)}", f"description = {_toml_value(description)}", ""]
+    if kind == "grasp":
+        lines.insert(0, 'kind = "grasp"')
     for p in points:
         data = p.scenario.model_dump(mode="json", exclude_defaults=True)
         lines.append("[[scenario]]")
