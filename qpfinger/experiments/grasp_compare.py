@@ -80,12 +80,16 @@ def check_grasp_scenarios(scenarios: Iterable[GraspScenario], hand: HandModel | 
         check_torques(sc, hand, build_grasp_episode(sc, hand))
 
 
-def grasp_row(metrics: dict[str, Any]) -> dict[str, Any]:
+def grasp_row(
+    metrics: dict[str, Any], normal_forces: dict[str, float] | None = None
+) -> dict[str, Any]:
     """A grasp episode's metrics as one flat table row: the episode's scalars, each
     contact's as ``<finger>.<metric>``, and the worst contact's under the one-finger names
     (``theta_meas_final_rad``, ``theta_true_final_rad``: the largest final direction error
-    [rad]; ``slip_distance_mm``: the longest slide [mm]; ``feasible``: every target feasible),
-    so that a sweep's summary and report read grasps as they read one-finger episodes."""
+    [rad]; ``slip_distance_mm``: the longest slide [mm]; ``feasible``: every target feasible;
+    with ``normal_forces``, each contact's normal-force target [N] by finger,
+    ``normal_force_rel_error``: the largest |true - target| / target [-]), so that a sweep's
+    summary and report read grasps as they read one-finger episodes."""
     row = {k: v for k, v in metrics.items() if k != "contacts"}
     contacts = list(metrics.get("contacts") or [])
     for c in contacts:
@@ -104,6 +108,14 @@ def grasp_row(metrics: dict[str, Any]) -> dict[str, Any]:
     feas = [c.get("feasible") for c in contacts]
     row["feasible"] = None if any(f is None for f in feas) or not feas else all(feas)
     row["contact_losses"] = int(bool(metrics.get("object_dropped")))
+    if normal_forces:
+        rel = [
+            abs(float(c["normal_force_error"])) / normal_forces[c["finger"]]
+            for c in contacts
+            if c.get("normal_force_error") is not None and normal_forces.get(c["finger"])
+        ]
+        rel = [x for x in rel if math.isfinite(x)]
+        row["normal_force_rel_error"] = max(rel) if rel else None
     return row
 
 
@@ -115,7 +127,8 @@ def run_grasp_job(job: Any, hand: HandModel | None = None) -> dict[str, Any]:
     try:
         controller = build_grasp_controller(job.recipe, sc.fingers)
         log = run_grasp_episode(sc, controller, hand or HandModel.load())
-        row = grasp_row(grasp_metrics(log).as_dict())
+        targets = {f: float(c.target.normal_force) for f, c in sc.contacts.items()}
+        row = grasp_row(grasp_metrics(log).as_dict(), targets)
         row["error"] = None
     except Exception as exc:  # recorded, never fatal to the other episodes
         row = {"success": False, "error": f"{type(exc).__name__}: {exc}",
