@@ -47,8 +47,12 @@ def _base(**extra: object) -> dict[str, object]:
 
 def test_a_fingers_axis_keeps_the_contacts_of_its_fingers() -> None:
     spec = parse_sweep(
-        _base(axes={"fingers": [["thumb", "index"], ["thumb", "index", "middle"]],
-                    "contacts.thumb.target.angle": [0.05]})  # fmt: skip
+        _base(
+            axes={
+                "fingers": [["thumb", "index"], ["thumb", "index", "middle"]],
+                "contacts.thumb.target.angle": [0.05],
+            }
+        )
     )
     points = spec.expand()
     assert spec.kind == "grasp" and len(points) == 2
@@ -69,16 +73,21 @@ def test_a_fingers_axis_keeps_the_contacts_of_its_fingers() -> None:
         (_base(axes={"finger": ["index"]}), "unknown axis 'finger'"),
         (_base(kind="hand", axes={"object.mass": [0.05]}), "kind must be one of finger, grasp"),
         (
-            {"kind": "grasp", "base": {"suite": "default", "scenario": "index_flat_pad"},
-             "axes": {"object.friction": [0.8]}},
+            {
+                "kind": "grasp",
+                "base": {"suite": "default", "scenario": "index_flat_pad"},
+                "axes": {"object.friction": [0.8]},
+            },
             "is a one-finger suite",
         ),
         (
-            {"base": {"suite": "grasp", "scenario": "tripod_sphere"},
-             "axes": {"object.friction": [0.8]}},
+            {
+                "base": {"suite": "grasp", "scenario": "tripod_sphere"},
+                "axes": {"object.friction": [0.8]},
+            },
             'give kind = "grasp"',
         ),
-    ],  # fmt: skip
+    ],
 )
 def test_bad_grasp_axes_are_one_clear_error(spec: dict[str, object], message: str) -> None:
     with pytest.raises(ConfigError) as err:
@@ -93,10 +102,11 @@ def test_the_shipped_grasp_sweep_expands_into_grasps_that_can_run() -> None:
     points = spec.expand()
     assert spec.kind == "grasp" and len(points) == spec.n == 40
     sets = {p.scenario.fingers for p in points}
-    assert len(sets) == 4 and all(set(p.scenario.contacts) == set(p.scenario.fingers)
-                                  for p in points)  # fmt: skip
+    assert len(sets) == 4 and all(
+        set(p.scenario.contacts) == set(p.scenario.fingers) for p in points
+    )
     masses = [p.scenario.object.mass for p in points]
-    assert 0.02 <= min(masses) and max(masses) <= 0.06
+    assert min(masses) >= 0.02 and max(masses) <= 0.06
     check_grasp_scenarios(p.scenario for p in points)  # every pre-grasp touches, torques hold
 
 
@@ -128,8 +138,18 @@ def test_a_tiny_grasp_sweep_runs_grasp_episodes_through_the_cli(tmp_path: Path) 
     spec.write_text(TINY)
     out = tmp_path / "out"
     js = tmp_path / "result.json"
-    r = _sweep(str(spec), "--formulation", "qp_grasp", "--workers", "1", "--out", str(out),
-               "--json", str(js), "--quiet")  # fmt: skip
+    r = _sweep(
+        str(spec),
+        "--formulation",
+        "qp_grasp",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--json",
+        str(js),
+        "--quiet",
+    )
     assert r.returncode == 0, r.stderr
     import pandas as pd
 

@@ -65,7 +65,9 @@ def run_grasp_comparison(
     return rows
 
 
-def check_grasp_scenarios(scenarios: Iterable[GraspScenario], hand: HandModel | None = None) -> None:
+def check_grasp_scenarios(
+    scenarios: Iterable[GraspScenario], hand: HandModel | None = None
+) -> None:
     """Check, before any episode runs, what a grasp episode would refuse: every pre-grasp
     touches its object and the torque limits hold its weight at its friction
     (:func:`~qpfinger.simulation.grasp_world.check_torques`).

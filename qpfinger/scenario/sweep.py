@@ -596,9 +596,7 @@ def _parse_axis(
     if kind == "randint" and (int(lo) != lo or int(hi) != hi):
         raise ConfigError(f"{here}: randint takes whole numbers")
     for v in (lo, hi):
-        _check_value(
-            base, here, {name: int(v) if kind == "randint" else float(v)}, scenario_kind
-        )
+        _check_value(base, here, {name: int(v) if kind == "randint" else float(v)}, scenario_kind)
     return Axis(name, kind, (lo, hi), (name,))
 
 
@@ -691,7 +689,7 @@ def _load_suite_hashed(name: str, scenario_kind: str = "finger") -> tuple[Any, s
         raise ConfigError(
             f"[base] suite {name!r} is a {'grasp' if grasp else 'one-finger'} suite but the "
             f"sweep's kind is {scenario_kind!r}: "
-            + ('give kind = "grasp"' if grasp else 'a grasp sweep takes a grasp suite')
+            + ('give kind = "grasp"' if grasp else "a grasp sweep takes a grasp suite")
         )
     suite = load_grasp_suite(path) if grasp else load_suite(path)
     return suite, hashlib.sha256(path.read_bytes()).hexdigest()
@@ -731,14 +729,14 @@ def parse_sweep(
         raise ConfigError(f"{where}: a sweep needs an [axes] table with at least one axis")
     flat = _flatten_axes(raw_axes)
     names = _scenario_names(flat[SCENARIO_AXIS], where) if SCENARIO_AXIS in flat else None
-    base, suite_hash, bases = _base_from(
-        data.get("base"), where, _load_suite_hashed, names, kind
-    )
+    base, suite_hash, bases = _base_from(data.get("base"), where, _load_suite_hashed, names, kind)
     recipe_axes = tuple(
         _parse_recipe_axis(k, v, where) for k, v in flat.items() if k.startswith(RECIPE_PREFIX)
     )
     axes = tuple(
-        Axis(k, "grid", tuple(v), (k,)) if k == SCENARIO_AXIS else _parse_axis(k, v, base, where, kind)
+        Axis(k, "grid", tuple(v), (k,))
+        if k == SCENARIO_AXIS
+        else _parse_axis(k, v, base, where, kind)
         for k, v in flat.items()
         if not k.startswith(RECIPE_PREFIX)
     )
