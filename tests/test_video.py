@@ -85,3 +85,37 @@ def test_the_camera_looks_at_the_contact_from_the_side() -> None:
     assert side_view_azimuth(normals, np.array([0, 0, 1])) == pytest.approx(180.0)
     assert side_view_azimuth(normals, np.array([1, 1, 1])) == 60.0  # vertical: the default
     assert side_view_azimuth(normals, np.zeros(3)) == 60.0  # no contact
+
+
+def test_a_grasp_episode_renders_with_three_arrows_per_contact(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import numpy as np
+
+    from qpfinger.control.factory import build_grasp_controller
+    from qpfinger.scenario import load_grasp_suite
+    from qpfinger.simulation import video
+    from qpfinger.simulation.grasp_runner import run_grasp_episode
+
+    sc = load_grasp_suite("grasp.toml").get("pinch_thumb_index_sphere")
+    sc = sc.model_copy(update={"duration": 0.5})
+    log = run_grasp_episode(sc, build_grasp_controller("qp_grasp.toml", sc.fingers))
+    assert log.series["q"].shape == (len(log.series["t"]), 16)
+    drawn: list[np.ndarray] = []
+    original = video._arrow
+
+    def counted(scene, start, vec, rgba):  # type: ignore[no-untyped-def]
+        drawn.append(np.asarray(start, dtype=float).copy())
+        original(scene, start, vec, rgba)
+
+    monkeypatch.setattr(video, "_arrow", counted)
+    out = video.render_grasp_episode(sc, log, tmp_path / "grasp.mp4", fps=10, width=160, height=120)
+    assert out.is_file() and out.stat().st_size > 1000
+    t = log.series["t"]
+    step = max(1, round(1.0 / (10 * float(np.median(np.diff(t))))))  # 10 frames per second
+    frames = len(range(0, len(t), step))
+    assert frames >= 4
+    assert len(drawn) == 3 * 2 * frames  # measured, desired and true arrow of both contacts
+    # the arrows sit at the contacts: within a few mm of the logged contact points at the end
+    p_end = [log.series[f"p_contact:{f}"][-1] for f in sc.fingers]
+    assert min(np.linalg.norm(drawn[-1] - p) for p in p_end) < 0.005

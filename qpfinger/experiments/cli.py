@@ -265,7 +265,10 @@ def cmd_compare_grasp(args: argparse.Namespace) -> int:
         console.print(f"{row['scenario']} {row['formulation']}: "
                       f"{'ok' if row.get('success') else 'fail'}")  # fmt: skip
 
-    rows = run_grasp_comparison(suites, formulations, tick, figures=out / "figures")
+    if args.video:
+        _video_note()
+    videos = out / "videos" if args.video else None
+    rows = run_grasp_comparison(suites, formulations, tick, figures=out / "figures", videos=videos)
     summary = write_grasp_comparison(out, rows)
     for name, s in summary.items():
         console.print(f"{name}: {s['success']}/{s['episodes']} succeeded, {s['dropped']} dropped")

@@ -33,9 +33,11 @@ def run_grasp_comparison(
     formulations: Sequence[str | Path],
     on_episode: Callable[[dict[str, Any]], None] | None = None,
     figures: Path | None = None,
+    videos: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Every formulation on every scenario; one row (the metrics as plain data, with
-    ``formulation``, ``suite``, ``figure`` (the picture of the grasp, with ``figures``) and,
+    ``formulation``, ``suite``, ``figure`` (the picture of the grasp, with ``figures``),
+    ``video`` (with ``videos``: :func:`~qpfinger.simulation.video.render_grasp_episode`) and,
     for an episode that could not run, ``error``) each."""
     from qpfinger.experiments.grasp_plot import grasp_figure
 
@@ -55,6 +57,11 @@ def run_grasp_comparison(
                         png = figures / f"{sc.name}__{name}.png"
                         grasp_figure(log, png, f"{sc.name}: {name}")
                         row["figure"] = str(png.relative_to(figures.parent))
+                    if videos is not None:
+                        from qpfinger.simulation.video import render_grasp_episode
+
+                        mp4 = render_grasp_episode(sc, log, videos / f"{sc.name}__{name}.mp4")
+                        row["video"] = str(mp4.relative_to(videos.parent))
                 except Exception as exc:  # one bad episode does not stop the comparison
                     row.update({"scenario": sc.name, "error": f"{type(exc).__name__}: {exc}",
                                 "success": False})  # fmt: skip

@@ -67,7 +67,8 @@ class GraspEpisodeLog:
 
     Attributes:
         series: ``t`` [s], ``object_position`` (T, 3) [m], ``object_rotation`` (T, 3, 3),
-            ``tau`` (T, 16) [N m], ``nonfinite`` (T,), ``fallback`` (T,), ``tick_us`` (T,),
+            ``q`` (T, 16) [rad], ``tau`` (T, 16) [N m], ``nonfinite`` (T,), ``fallback`` (T,),
+            ``tick_us`` (T,),
             and per contact ``<name>:<finger>`` for the names of :data:`PER_CONTACT_SERIES`
             (angles [rad] to the contact's feasible target; forces [N], the measured one in
             newtons only when the sensor is calibrated; distance slid [m]), and per contact
@@ -264,6 +265,7 @@ def run_grasp_episode(
         put("t", t)
         put("object_position", pos)
         put("object_rotation", R)
+        put("q", np.asarray(st.q, dtype=float).copy())
         put("tau", tau16.copy())
         put("nonfinite", float(bad))
         put("fallback", float(bool(info.get("fallback"))))

@@ -10,6 +10,8 @@ arrow behind an object (a sphere) stays in view, and every frame carries the arr
 MP4 needs the extra ``video`` (``pip install "qpfinger[video]"``: imageio and its ffmpeg);
 without it the video is a GIF
 (:func:`video_suffix` says which; the commands say so before they run).
+A grasp episode (:func:`render_grasp_episode`) replays the whole hand and the held object's
+pose, with the same three arrows at every contact.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ import numpy as np
 from qpfinger.exceptions import EpisodeError
 from qpfinger.hand.hand_model import HandModel
 from qpfinger.resources import output_file, write_atomic
-from qpfinger.scenario import Scenario
+from qpfinger.scenario import GraspScenario, Scenario
 from qpfinger.simulation.episode_log import EpisodeLog
+from qpfinger.simulation.grasp_runner import GraspEpisodeLog
 from qpfinger.simulation.scenario_world import build_episode
 
 ARROW_LENGTH = 0.03  # [m] length of the direction arrows
@@ -104,6 +107,114 @@ def _arrow(scene: mujoco.MjvScene, start: np.ndarray, vec: np.ndarray, rgba: lis
     scene.ngeom += 1
 
 
+def _write_video(frames: list[Any], path: Path, fps: int) -> Path:
+    """The frames as MP4 (with the ``video`` extra) or GIF at ``path`` (its suffix set)."""
+    if video_suffix() == ".mp4":
+        import imageio.v2 as imageio
+
+        return write_atomic(
+            path.with_suffix(".mp4"),
+            lambda tmp: imageio.mimwrite(tmp, frames, fps=fps),
+        )
+    from PIL import Image  # no imageio / no ffmpeg: GIF through Pillow
+
+    imgs = [Image.fromarray(f) for f in frames]
+    return write_atomic(
+        path.with_suffix(".gif"),
+        lambda tmp: imgs[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=imgs[1:],
+            duration=int(1000 / fps),
+            loop=0,
+        ),
+    )
+
+
+def _renderer(m: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(m, height=height, width=width)
+    except Exception as exc:  # no OpenGL platform: say how to get one
+        raise EpisodeError(
+            f"offscreen rendering is not available ({exc}); on a machine without a display "
+            "set MUJOCO_GL=egl (or osmesa) before starting Python"
+        ) from None
+
+
+def render_grasp_episode(
+    scenario: GraspScenario,
+    log: GraspEpisodeLog,
+    path: str | Path,
+    fps: int = 30,
+    width: int = 640,
+    height: int = 480,
+) -> Path:
+    """Render a grasp episode's log to ``path`` (MP4, or GIF without the ``video`` extra):
+    the hand at its logged joint angles, the object at its logged pose, and at each contact
+    (its true contact points' mean; the estimated contact point without a true contact) the
+    arrows of :data:`ARROWS`: the measured force direction, the contact's feasible target
+    direction (the desired one) and the true force at :data:`TRUE_FORCE_SCALE`.
+
+    Raises:
+        OutputPathError: ``path`` is a folder or cannot be written (checked before rendering).
+        EpisodeError: no offscreen rendering on this machine; a log without joint angles.
+    """
+    from qpfinger.simulation.grasp_world import build_grasp_episode
+
+    path = output_file(path, "video file")
+    s = log.series
+    if "q" not in s:
+        raise EpisodeError("the grasp log has no joint angles (series 'q'): run it again")
+    hand = HandModel()
+    setup = build_grasp_episode(scenario, hand)
+    world = setup.world
+    m, d = world.model, world.data
+    body = world.object_body["object"]
+    free = m.joint("object_free").qposadr[0]
+    hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
+    m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
+    m.geom_rgba[list(world.object_geom.values()), 3] = 0.45  # ... and through the object
+    renderer = _renderer(m, width, height)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = s["object_position"][0]
+    cam.distance = 0.2
+    cam.azimuth = 150.0
+    cam.elevation = -20.0
+    t = s["t"]
+    fingers = [str(f) for f in scenario.fingers]
+    frames: list[Any] = []
+    quat = np.zeros(4)
+    try:
+        step = max(1, round(1.0 / (fps * max(np.median(np.diff(t)), 1e-6)))) if len(t) > 1 else 1
+        for i in range(0, len(t), step):
+            d.qpos[world.qpos_adr] = s["q"][i]
+            R = np.asarray(s["object_rotation"][i], dtype=float)
+            mujoco.mju_mat2Quat(quat, R.reshape(9))
+            # the log holds the centre of mass; the free joint sets the body's frame
+            d.qpos[free : free + 3] = s["object_position"][i] - R @ m.body_ipos[body]
+            d.qpos[free + 3 : free + 7] = quat
+            mujoco.mj_forward(m, d)
+            renderer.update_scene(d, camera=cam)
+            for f in fingers:
+                cs = world.contacts(f)
+                origin = np.mean([c.position for c in cs], axis=0) if cs else s[f"p_contact:{f}"][i]
+                if not np.all(np.isfinite(origin)):
+                    continue
+                for k, vec in enumerate(
+                    (s[f"f_meas:{f}"][i], s[f"reference:{f}"][i], s[f"f_true:{f}"][i])
+                ):
+                    n = float(np.linalg.norm(vec)) if np.all(np.isfinite(vec)) else 0.0
+                    if n > 0:
+                        v = TRUE_FORCE_SCALE * vec if k == 2 else ARROW_LENGTH * vec / n
+                        _arrow(renderer.scene, origin, v, _rgba(ARROWS[k][1]))
+            frames.append(draw_legend(renderer.render()))
+    finally:
+        renderer.close()
+    return _write_video(frames, path, fps)
+
+
 def render_episode(
     scenario: Scenario,
     log: EpisodeLog,
@@ -132,13 +243,7 @@ def render_episode(
     hand_geoms = np.flatnonzero(np.isin(m.geom_bodyid, world.hand_bodies))
     m.geom_rgba[hand_geoms, 3] = 0.35  # see the arrows through the fingers
     m.geom_rgba[list(world.object_geom.values()), 3] = 0.45  # ... and through the object
-    try:
-        renderer = mujoco.Renderer(m, height=height, width=width)
-    except Exception as exc:  # no OpenGL platform: say how to get one
-        raise EpisodeError(
-            f"offscreen rendering is not available ({exc}); on a machine without a display "
-            "set MUJOCO_GL=egl (or osmesa) before starting Python"
-        ) from None
+    renderer = _renderer(m, width, height)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = setup.obj.position
@@ -172,25 +277,4 @@ def render_episode(
             frames.append(draw_legend(renderer.render()))
     finally:
         renderer.close()
-    if video_suffix() == ".mp4":
-        import imageio.v2 as imageio
-
-        return write_atomic(
-            path.with_suffix(".mp4"),
-            lambda tmp: imageio.mimwrite(tmp, frames, fps=fps),
-        )
-    else:  # no imageio / no ffmpeg: GIF through Pillow
-        from PIL import Image
-
-        imgs = [Image.fromarray(f) for f in frames]
-        return write_atomic(
-            path.with_suffix(".gif"),
-            lambda tmp: imgs[0].save(
-                tmp,
-                format="GIF",
-                save_all=True,
-                append_images=imgs[1:],
-                duration=int(1000 / fps),
-                loop=0,
-            ),
-        )
+    return _write_video(frames, path, fps)
