@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from qpfinger.exceptions import InputError
 from qpfinger.hand import HandModel
 from qpfinger.perception.model_monitor import ModelResidualMonitor
 from qpfinger.simulation import World, WorldMismatch, WorldSettings
@@ -58,3 +59,46 @@ def test_contact_suspends_the_judgement(hand_model: HandModel) -> None:
     )
     world.set_contacts(False)
     assert not _approach(hand_model, world, free=False)
+
+
+def _first_flag_and_bias(hand: HandModel, dt: float) -> tuple[float, float]:
+    """Times [s] at which a constant 0.01 N m residual (a still finger, tau = h - 0.01) is
+    flagged and its torque bias first given, at the control period ``dt``."""
+    monitor = ModelResidualMonitor(hand.model.damping[hand.idx_v[:4]])
+    q = hand.neutral()
+    q[:4] = [0.0, 0.35, 0.35, 0.25]
+    hand.update(q, np.zeros(16))
+    kin = hand.finger_kinematics("index")
+    tau = kin.h - 0.01
+    flag = bias = float("nan")
+    tau_held = None
+    for k in range(int(round(0.2 / dt))):
+        t = k * dt
+        if monitor.update(t, kin, tau_held, True) and flag != flag:
+            flag = t
+        if monitor.torque_bias is not None and bias != bias:
+            bias = t
+        tau_held = tau
+    return flag, bias
+
+
+def test_persistence_and_bias_warmup_are_durations(hand_model: HandModel) -> None:
+    """The same spans of time at 333 Hz and at 1 kHz: flagged once 0.009 s of residuals above
+    the threshold are judged (guard 0.05 s later), the bias once 0.03 s are; at 1 kHz as
+    counts of samples they would come 6 ms and 20 ms earlier."""
+    flag_333, bias_333 = _first_flag_and_bias(hand_model, 0.003)
+    flag_1k, bias_1k = _first_flag_and_bias(hand_model, 0.001)
+    assert flag_333 == pytest.approx(0.05 + 0.009 + 0.001, abs=1e-9)  # next 333 Hz tick
+    assert flag_1k == pytest.approx(0.05 + 0.009, abs=1e-9)
+    assert bias_333 == pytest.approx(0.05 + 0.03 + 0.001, abs=1e-9)
+    assert bias_1k == pytest.approx(0.05 + 0.03, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("persistence", 0.0), ("persistence", float("nan")), ("bias_warmup", -0.01),
+     ("guard", float("inf")), ("threshold", 0.0), ("bias_time", True)],
+)  # fmt: skip
+def test_bad_settings_are_named(hand_model: HandModel, key: str, value: float) -> None:
+    with pytest.raises(InputError, match=f"ModelResidualMonitor {key} must be a finite number"):
+        ModelResidualMonitor(hand_model.model.damping[hand_model.idx_v[:4]], **{key: value})
