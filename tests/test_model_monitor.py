@@ -72,7 +72,7 @@ def _first_flag_and_bias(hand: HandModel, dt: float) -> tuple[float, float]:
     tau = kin.h - 0.01
     flag = bias = float("nan")
     tau_held = None
-    for k in range(int(round(0.2 / dt))):
+    for k in range(round(0.2 / dt)):
         t = k * dt
         if monitor.update(t, kin, tau_held, True) and flag != flag:
             flag = t

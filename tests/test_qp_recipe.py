@@ -11,8 +11,13 @@ import pytest
 from qpfinger.control.qp import (
     CONSTRAINTS,
     TASKS,
+    Chain,
+    FingertipContact,
     QPController,
+    contact_types,
     load_recipe,
+    register_contact_type,
+    unregister_contact_type,
     valid_backends,
     validate_recipe,
 )
@@ -158,3 +163,50 @@ def test_recipe_files(tmp_path: Path) -> None:
     r = load_recipe(mine)
     assert r["name"] == "mine"  # the file name when the recipe has none
     assert validate_recipe(r).name == "mine"
+
+
+class _CountingContact(FingertipContact):
+    """A contact type of the user's: the fingertip's maths, counting its updates."""
+
+    def __init__(self, name: str, chain: Chain) -> None:
+        super().__init__(name, chain)
+        self.updates = 0
+
+    def update(self, *args: Any, **kwargs: Any) -> Any:
+        self.updates += 1
+        return super().update(*args, **kwargs)
+
+
+def test_a_contact_type_of_the_users_plugs_in() -> None:
+    """A recipe builds the contact type it is given (by name once registered, or as a factory):
+    every contact is of that type, carries the recipe's blocks, and a tick through it solves as
+    the shipped fingertip contact does; an unknown type lists the valid ones."""
+    import numpy as np
+
+    from qpfinger.control.qp.synthetic import SyntheticFinger, apply_tick
+
+    qp = validate_recipe(load_recipe("qp_direction.toml"))
+    shipped = qp.build(chains=[("index", 4), ("thumb", 4)])
+    assert all(type(c) is FingertipContact for c in shipped.contacts)
+    register_contact_type("counting", _CountingContact)
+    try:
+        assert list(contact_types()) == ["fingertip", "counting"]
+        by_name = qp.build(chains=[("index", 4), ("thumb", 4)], contact_type="counting")
+        with pytest.raises(ConfigError, match="shipped"):
+            register_contact_type("fingertip", _CountingContact)
+    finally:
+        unregister_contact_type("counting")
+    by_factory = qp.build(chains=[("index", 4)], contact_type=_CountingContact)
+    for f in (by_name, by_factory):
+        assert all(type(c) is _CountingContact for c in f.contacts)
+        assert all(set(c.blocks) >= {"pivot", "friction_pyramid"} for c in f.contacts)  # type: ignore[attr-defined]
+    tick = SyntheticFinger("index", seed=3).tick()
+    one = qp.build(chains=[("index", 4)])
+    x = []
+    for f in (one, by_factory):
+        apply_tick(f, tick, rng=np.random.default_rng(0))
+        x.append(f.make_solver("daqp").solve(f.assemble()).x)
+    assert by_factory.contacts[0].updates == 1  # type: ignore[attr-defined]
+    np.testing.assert_allclose(x[1], x[0], rtol=0, atol=1e-12)
+    with pytest.raises(UnknownNameError, match="fingertip"):
+        qp.build(contact_type="glove")

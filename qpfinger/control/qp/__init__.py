@@ -33,8 +33,11 @@ from qpfinger.control.qp.recipe import (
     TASKS,
     QPRecipe,
     block_registry,
+    contact_types,
     register_block,
+    register_contact_type,
     unregister_block,
+    unregister_contact_type,
     validate_recipe,
 )
 from qpfinger.control.qp.regularization import Regularization
@@ -83,10 +86,13 @@ __all__ = [
     "TorqueBounds",
     "Variables",
     "block_registry",
+    "contact_types",
     "load_recipe",
     "make_solver",
     "register_block",
+    "register_contact_type",
     "unregister_block",
+    "unregister_contact_type",
     "valid_backends",
     "validate_recipe",
 ]

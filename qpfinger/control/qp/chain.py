@@ -3,6 +3,7 @@ contact on it offers its blocks (:class:`ContactLike`)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -105,6 +106,13 @@ class FormulationContact(Protocol):
     def attach(self, block: Block) -> None:
         """Register one of the contact's blocks."""
         ...
+
+
+ContactFactory = Callable[[str, "Chain"], FormulationContact]
+"""What makes a contact of a formulation: (contact name, its chain) -> the contact, which
+registers itself on the chain (a contact class such as
+:class:`~qpfinger.control.qp.FingertipContact`, or any callable; see
+:func:`~qpfinger.control.qp.register_contact_type`)."""
 
 
 class Chain:

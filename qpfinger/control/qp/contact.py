@@ -170,6 +170,9 @@ class FingertipContact:
         blocks: the contact's blocks by name (the formulation registers them).
     """
 
+    contact_type = "fingertip"
+    """The name recipes build it by (:meth:`~qpfinger.control.qp.QPRecipe.build`)."""
+
     def __init__(self, name: str, chain: Chain) -> None:
         self.name = str(name)
         self.chain = chain

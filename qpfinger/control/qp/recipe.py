@@ -38,6 +38,12 @@ defaults are their constructor's (one place: the class), so a new block needs no
 no list entry here: a new task is its file, its test and its table in a recipe. The order of the
 blocks is the recipe's (tasks, then constraints). :func:`validate_recipe` checks every name and
 key and returns a :class:`QPRecipe`; errors list the valid choices.
+
+The contacts are found by name the same way (:func:`contact_types`): a recipe depends on the
+contact protocol (:class:`~qpfinger.control.qp.chain.FormulationContact`) only, and builds
+the shipped ``"fingertip"`` contact (:class:`~qpfinger.control.qp.FingertipContact`, a class
+with ``contact_type = "fingertip"`` in the package's modules) unless it is given another
+name (:func:`register_contact_type`) or a factory (:meth:`QPRecipe.build`).
 """
 
 from __future__ import annotations
@@ -46,11 +52,11 @@ import inspect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any
 
 from qpfinger.control.qp.base import Block
-from qpfinger.control.qp.chain import Chain
-from qpfinger.control.qp.contact import FingertipContact
+from qpfinger.control.qp.chain import Chain, ContactFactory, FormulationContact
 from qpfinger.control.qp.formulation import Formulation
 from qpfinger.control.qp.grasp_object import GraspObject
 from qpfinger.control.qp.solvers import check_options, valid_backends
@@ -69,6 +75,23 @@ ORDER = (
 _EXTRA: dict[str, type[Block]] = {}
 """Blocks registered by users (:func:`register_block`)."""
 _SHIPPED: dict[str, type[Block]] = {}
+_CONTACTS: dict[str, ContactFactory] = {}
+"""Contact types registered by users (:func:`register_contact_type`)."""
+_SHIPPED_CONTACTS: dict[str, ContactFactory] = {}
+DEFAULT_CONTACT = "fingertip"
+"""The contact type a recipe builds unless told otherwise."""
+
+
+def _package_modules() -> list[ModuleType]:
+    """Every module of this package (imported)."""
+    import importlib
+    import pkgutil
+
+    package = __name__.rsplit(".", 1)[0]
+    return [
+        importlib.import_module(f"{package}.{info.name}")
+        for info in pkgutil.iter_modules(importlib.import_module(package).__path__)
+    ]
 
 
 def _is_block(obj: Any, module: str) -> bool:
@@ -86,19 +109,84 @@ def shipped_blocks() -> dict[str, type[Block]]:
     """Every block class of this package, found in its modules (a new block is one file: no
     list to edit), the blocks of :data:`ORDER` first, in that order."""
     if not _SHIPPED:
-        import importlib
-        import pkgutil
-
-        package = __name__.rsplit(".", 1)[0]
         found: dict[str, type[Block]] = {}
-        for info in pkgutil.iter_modules(importlib.import_module(package).__path__):
-            module = importlib.import_module(f"{package}.{info.name}")
+        for module in _package_modules():
             for obj in vars(module).values():
                 if _is_block(obj, module.__name__):
                     found[obj.name] = obj
         for name in (*[n for n in ORDER if n in found], *sorted(set(found) - set(ORDER))):
             _SHIPPED[name] = found[name]
     return _SHIPPED
+
+
+def shipped_contact_types() -> dict[str, ContactFactory]:
+    """Every contact class of this package by its ``contact_type`` (found in its modules, as
+    the blocks are: a new contact type is one file)."""
+    if not _SHIPPED_CONTACTS:
+        for module in _package_modules():
+            for obj in vars(module).values():
+                kind = getattr(obj, "contact_type", None)
+                if (
+                    isinstance(obj, type)
+                    and obj.__module__ == module.__name__
+                    and isinstance(kind, str)
+                ):
+                    _SHIPPED_CONTACTS[kind] = obj
+    return _SHIPPED_CONTACTS
+
+
+def contact_types() -> dict[str, ContactFactory]:
+    """Every contact type a recipe may build by name: the shipped ones, then the registered
+    ones."""
+    return {**shipped_contact_types(), **_CONTACTS}
+
+
+def register_contact_type(name: str, factory: ContactFactory) -> ContactFactory:
+    """Make a contact type (a class or callable ``(name, chain) -> contact`` that implements
+    :class:`~qpfinger.control.qp.chain.FormulationContact` and the attributes its blocks
+    read, :class:`~qpfinger.control.qp.chain.ContactLike`) buildable by ``name``.
+
+    Raises:
+        ConfigError: an empty name, a name of a shipped type or taken by another factory, or
+            a factory that is not callable.
+    """
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"a contact type needs a non-empty name, got {name!r}")
+    if not callable(factory):
+        raise ConfigError(f"contact type {name!r} needs a callable factory, got {factory!r}")
+    if name in shipped_contact_types():
+        raise ConfigError(f"contact type {name!r} is a shipped one's; choose another")
+    known = _CONTACTS.get(name)
+    if known is not None and known is not factory:
+        raise ConfigError(f"contact type {name!r} is already registered by {known!r}")
+    _CONTACTS[name] = factory
+    return factory
+
+
+def unregister_contact_type(name: str) -> None:
+    """Forget a contact type registered with :func:`register_contact_type` (no error if it
+    was not)."""
+    _CONTACTS.pop(name, None)
+
+
+def contact_factory(contact: str | ContactFactory) -> ContactFactory:
+    """The factory of a contact type given by name (:func:`contact_types`) or itself.
+
+    Raises:
+        UnknownNameError: an unknown name (lists the valid ones).
+        ConfigError: neither a name nor a callable.
+    """
+    if isinstance(contact, str):
+        types = contact_types()
+        if contact not in types:
+            raise UnknownNameError("contact type", contact, types)
+        return types[contact]
+    if not callable(contact):
+        raise ConfigError(
+            f"a contact type is a name ({', '.join(contact_types())}) or a factory "
+            f"(name, chain) -> contact, got {contact!r}"
+        )
+    return contact
 
 
 def __getattr__(name: str) -> Any:
@@ -246,6 +334,7 @@ class QPRecipe:
         chains: Sequence[tuple[str, int]] = (("finger", 4),),
         contacts: Sequence[tuple[str, str]] | None = None,
         objects: Sequence[tuple[str, Sequence[str]]] = (),
+        contact_type: str | ContactFactory = DEFAULT_CONTACT,
     ) -> Formulation:
         """The recipe's formulation for some chains, contacts and held objects: every block is
         built once per contact, per chain, per object, or once (its ``scope``), in the
@@ -259,21 +348,28 @@ class QPRecipe:
                 of a grasp (its estimated inertia is set on the
                 :class:`~qpfinger.control.qp.GraspObject` afterwards:
                 :meth:`~qpfinger.control.qp.GraspObject.set_inertia`).
+            contact_type: what makes each contact: a name of :func:`contact_types` (default
+                ``"fingertip"``, :class:`~qpfinger.control.qp.FingertipContact`) or a factory
+                ``(name, chain) -> contact`` (:data:`~qpfinger.control.qp.chain.ContactFactory`);
+                the contact must offer what the recipe's blocks read
+                (:class:`~qpfinger.control.qp.chain.ContactLike`).
 
         Raises:
-            ConfigError, UnknownNameError: a contact on an unknown chain, an object held by an
+            ConfigError, UnknownNameError: an unknown contact type, a contact on an unknown
+                chain, an object held by an
                 unknown contact, an object block without an object, or a block's parameters
                 out of range (its constructor says which).
         """
         registry = block_registry()
+        make_contact = contact_factory(contact_type)
         chain_objs = {name: Chain(name, nv) for name, nv in chains}
         pairs = contacts if contacts is not None else [(n, n) for n, _ in chains]
-        contact_objs = []
+        contact_objs: list[FormulationContact] = []
         for name, chain in pairs:
             if chain not in chain_objs:
                 raise UnknownNameError("chain", chain, chain_objs)
-            contact_objs.append(FingertipContact(name, chain_objs[chain]))
-        by_name = {c.name: c for c in contact_objs}
+            contact_objs.append(make_contact(name, chain_objs[chain]))
+        by_name: dict[str, Any] = {c.name: c for c in contact_objs}  # ContactLike to blocks
         held: list[GraspObject] = []
         for name, names in objects:
             for c in names:
