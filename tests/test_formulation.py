@@ -18,8 +18,8 @@ from qpfinger.control.qp import (
     register_block,
     validate_recipe,
 )
-from qpfinger.control.qp.synthetic import SyntheticFinger, apply_tick
-from qpfinger.exceptions import ConfigError, UnknownNameError
+from qpfinger.control.qp.synthetic import SyntheticFinger, apply_tick, apply_ticks
+from qpfinger.exceptions import ConfigError, InputError, UnknownNameError
 
 
 @pytest.fixture(scope="module")
@@ -124,3 +124,30 @@ def test_register_block_refuses_shipped_and_taken_names() -> None:
 
     with pytest.raises(ConfigError, match="needs a class attribute 'name'"):
         register_block(Nameless)
+
+
+def test_synthetic_ticks_load_every_contact(recipe: QPRecipe) -> None:
+    """apply_ticks loads one tick into each contact of a three-finger formulation (each
+    contact's data and chain are its own finger's, as apply_tick on that contact gives them);
+    apply_tick without a name refuses a formulation of several contacts."""
+    names = ("index", "middle", "thumb")
+    ticks = {n: SyntheticFinger(n, seed=30 + i).tick() for i, n in enumerate(names)}
+    three = recipe.build(chains=[(n, 4) for n in names])
+    loaded = apply_ticks(three, ticks, rng=np.random.default_rng(4))
+    assert list(loaded) == list(names)
+    rng = np.random.default_rng(4)
+    for n in names:
+        one = recipe.build(chains=[(n, 4)])
+        c = apply_tick(one, ticks[n], rng=rng)
+        assert loaded[n] is three.contact(n) and three.chain(n).kinematics is ticks[n].kinematics
+        for field in ("normal", "tangents", "ratio", "anchor", "orientation", "axis"):
+            np.testing.assert_array_equal(getattr(loaded[n], field), getattr(c, field))
+        assert loaded[n].theta == c.theta
+    x = three.make_solver("daqp").solve(three.assemble()).x
+    assert np.all(np.isfinite(x))
+    with pytest.raises(InputError, match=r"3 contacts \(index, middle, thumb\)"):
+        apply_tick(three, ticks["index"])
+    with pytest.raises(InputError, match=r"missing: \['thumb'\], unknown: \['ring'\]"):
+        apply_ticks(
+            three, {"index": ticks["index"], "middle": ticks["middle"], "ring": ticks["index"]}
+        )

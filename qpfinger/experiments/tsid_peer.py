@@ -7,7 +7,11 @@ The peer is built on the SAME URDF and finger: the controller's pinocchio model
 (:class:`~qpfinger.hand.HandModel`, armature included) reduced to the finger's 4 joints (the
 fingers are independent chains on a fixed palm, so M, h and the Jacobians of the finger are
 the same as in the 16-joint model), with one operational frame per contact point on the
-fingertip pad, wrapped in ``tsid.RobotWrapper(model, FIXED_BASE_SYSTEM)``. The formulation is
+fingertip pad, wrapped in ``tsid.RobotWrapper(model, FIXED_BASE_SYSTEM)``. The comparison is
+of ONE finger with ONE contact on both sides (TSID's side is one ``ContactPoint`` on the
+finger's reduced model): our formulation is built with the one chain and contact ``"finger"``
+(:func:`our_formulation`), which the functions here name; several fingers are compared as
+several such problems. The formulation is
 ``InverseDynamicsFormulationAccForce`` with a ``ContactPoint`` (world-aligned, friction
 coefficient, min/max normal force, contact normal, a force reference),
 ``TaskActuationBounds``, a ``TaskJointPosture`` with zero gains as the acceleration
@@ -409,7 +413,7 @@ def make_state(tick: Any, config: str, formulation: Any, rng: np.random.Generato
     formulation's contact and chain are left loaded with this tick)."""
     from qpfinger.control.qp.synthetic import ContactData, apply_tick
 
-    c = apply_tick(formulation, tick, anchor_offset=0.001, rng=rng)
+    c = apply_tick(formulation, tick, "finger", anchor_offset=0.001, rng=rng)
     n = np.asarray(tick.normal, dtype=float)
     if config == "full":
         target = n + c.tangents @ c.ratio  # f parallel to n + T s*
@@ -616,7 +620,7 @@ def compare_agreement(
     out: dict[str, dict[str, Any]] = {}
     for config in CONFIGURATIONS:
         formulation = our_formulation(config, params)
-        pyramid = formulation.contacts[0].pyramid
+        pyramid = formulation.contact("finger").pyramid
         V = formulation.variables
         qdd_s, f_s, tau_s = V.slice("qdd"), V.slice("force:finger"), V.slice("tau")
         daqp = formulation.make_solver("daqp")
@@ -710,7 +714,7 @@ def compare_timing(
     peer = FingerPeerModel(synth.model, finger, [point_E])
     formulation = our_formulation(config, params)
     states = [make_state(t, config, formulation, np.random.default_rng(seed)) for t in tick_list]
-    contact, chain = formulation.contacts[0], formulation.chains[0]
+    contact, chain = formulation.contact("finger"), formulation.chain("finger")
     tau_s = formulation.variables.slice("tau")
     tf = TSIDFinger(peer, peer.frame_names[0], config, params, tick_list[0].limits.tau_max)
     qv = [peer.state(t.kinematics.q, t.kinematics.v) for t in tick_list]

@@ -2,19 +2,22 @@
 
 The finger's dynamics come from the real hand model (pinocchio on the bundled URDF); the
 contact is put on the fingertip capsule, and the measured and desired directions are tilted
-from the contact normal by random angles. Nothing here is used by the controller itself.
+from the contact normal by random angles. A tick is loaded into one contact of a formulation
+(:func:`apply_tick`) or one tick into each of its contacts (:func:`apply_ticks`: a formulation
+of several fingers). Nothing here is used by the controller itself.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import cast
 
 import numpy as np
 
 from qpfinger.control.qp.contact import TICK_DATA, FingertipContact
 from qpfinger.control.qp.formulation import Formulation
+from qpfinger.exceptions import InputError
 from qpfinger.geometry import axis_angle_to_matrix, frame_from_normal, vec
 from qpfinger.types import FINGERS, FingerKinematics, FingerLimits, FloatArray
 
@@ -181,17 +184,35 @@ def apply_tick(
     Args:
         formulation: the formulation.
         tick: the synthetic tick.
-        contact: the contact's name (default: the formulation's first contact).
+        contact: the contact's name (None: the formulation's only contact; a formulation of
+            several contacts needs the name, or :func:`apply_ticks`).
         update_chain: also give the contact's chain the tick's kinematics and limits
             (:meth:`~qpfinger.control.qp.Chain.update`); False leaves that to the caller (the
             chain must have them before the formulation is assembled, and before this call
             when a block reads them in its update, e.g. a pivot with a position gain).
+
+    Raises:
+        InputError: no name given for a formulation of several contacts, or a contact that is
+            not a :class:`~qpfinger.control.qp.FingertipContact` (whose update this calls).
+        UnknownNameError: an unknown contact name (lists the valid ones).
     """
     rng = rng or np.random.default_rng(0)
-    c = cast(
-        "FingertipContact",
-        formulation.contacts[0] if contact is None else formulation.contact(contact),
-    )
+    if contact is None:
+        if len(formulation.contacts) != 1:
+            names = ", ".join(c.name for c in formulation.contacts)
+            raise InputError(
+                f"apply_tick: the formulation has {len(formulation.contacts)} contacts "
+                f"({names}): name one (contact=...) or give one tick each (apply_ticks)"
+            )
+        found = formulation.contacts[0]
+    else:
+        found = formulation.contact(contact)
+    if not isinstance(found, FingertipContact):
+        raise InputError(
+            f"apply_tick loads a FingertipContact; contact {found.name!r} is a "
+            f"{type(found).__name__}"
+        )
+    c = found
     kin = tick.kinematics
     if update_chain:
         c.chain.update(kin, tick.limits)
@@ -203,6 +224,41 @@ def apply_tick(
         axis_angle_to_matrix(axis / np.linalg.norm(axis), orientation_offset) @ kin.R_WE
     )
     return c
+
+
+def apply_ticks(
+    formulation: Formulation,
+    ticks: Mapping[str, SyntheticTick],
+    anchor_offset: float = 0.001,
+    rng: np.random.Generator | None = None,
+    orientation_offset: float = 0.05,
+    update_chain: bool = True,
+) -> dict[str, FingertipContact]:
+    """Load one synthetic tick into EVERY contact of a formulation (:func:`apply_tick` per
+    contact, in the formulation's order of contacts, drawing from one ``rng``); return the
+    contacts by name.
+
+    Args:
+        ticks: contact name -> its tick (a tick for each contact, no other names).
+
+    Raises:
+        InputError: a contact without a tick, or a tick for a contact the formulation does
+            not have (both name the contacts).
+    """
+    names = [c.name for c in formulation.contacts]
+    missing = [n for n in names if n not in ticks]
+    unknown = sorted(set(ticks) - set(names))
+    if missing or unknown:
+        raise InputError(
+            f"apply_ticks needs one tick for each contact ({', '.join(names)}); "
+            f"missing: {missing}, unknown: {unknown}"
+        )
+    rng = rng or np.random.default_rng(0)
+    return {
+        n: apply_tick(formulation, ticks[n], n, anchor_offset, rng, orientation_offset,
+                      update_chain)
+        for n in names
+    }  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
