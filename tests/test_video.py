@@ -115,7 +115,10 @@ def test_a_grasp_episode_renders_with_three_arrows_per_contact(
     step = max(1, round(1.0 / (10 * float(np.median(np.diff(t))))))  # 10 frames per second
     frames = len(range(0, len(t), step))
     assert frames >= 4
-    assert len(drawn) == 3 * 2 * frames  # measured, desired and true arrow of both contacts
-    # the arrows sit at the contacts: within a few mm of the logged contact points at the end
+    # measured, desired and true arrow of both contacts in every frame but the first (at
+    # t = 0 no direction is measured nor a target fixed yet)
+    assert 3 * 2 * (frames - 1) <= len(drawn) <= 3 * 2 * frames
+    # the last frame's six arrows sit at the contacts: within a few mm of the contact points
     p_end = [log.series[f"p_contact:{f}"][-1] for f in sc.fingers]
-    assert min(np.linalg.norm(drawn[-1] - p) for p in p_end) < 0.005
+    for start in drawn[-6:]:
+        assert min(np.linalg.norm(start - p) for p in p_end) < 0.005
