@@ -61,12 +61,12 @@ def _clean(v: Any) -> Any:
 def episode_identity(job: EpisodeJob) -> dict[str, Any]:
     """The fields that name an episode in every results row (compare and sweep); a grasp's
     ``finger`` is its fingers joined by ``+`` (``thumb+index``)."""
-    fingers = getattr(job.scenario, "fingers", None)
+    sc = job.scenario
     return {
         "suite": job.suite,
-        "scenario": job.scenario.name,
+        "scenario": sc.name,
         "formulation": job.formulation,
-        "finger": "+".join(fingers) if fingers is not None else job.scenario.finger,
+        "finger": "+".join(sc.fingers) if isinstance(sc, GraspScenario) else sc.finger,
         "calibrated": job.scenario.sensor.in_newtons,
         "calibration": job.scenario.sensor.calibration,
     }
