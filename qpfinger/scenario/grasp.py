@@ -41,6 +41,7 @@ from qpfinger.scenario.schema import (
     _calibration_alias,
     _merge,
     _Strict,
+    scenario_by_name,
 )
 
 Finger = Literal["index", "middle", "ring", "thumb"]
@@ -181,12 +182,7 @@ class GraspSuite(_Strict):
 
     def get(self, name: str) -> GraspScenario:
         """The scenario called ``name``; an unknown name lists the valid ones."""
-        for s in self.scenarios:
-            if s.name == name:
-                return s
-        from qpfinger.exceptions import UnknownNameError
-
-        raise UnknownNameError("scenario", name, [s.name for s in self.scenarios])
+        return scenario_by_name(self.scenarios, name)
 
 
 _SECTIONS: dict[str, type[BaseModel]] = {

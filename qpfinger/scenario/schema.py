@@ -16,8 +16,9 @@ onto the object as in the paper.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, TypeVar
 
 import numpy as np
 from pydantic import (
@@ -238,6 +239,28 @@ class Scenario(_Strict):
         return self.object.friction if fe is None else fe
 
 
+class _Named(Protocol):
+    @property
+    def name(self) -> str: ...
+
+
+_NamedT = TypeVar("_NamedT", bound=_Named)
+
+
+def scenario_by_name(scenarios: Sequence[_NamedT], name: str) -> _NamedT:
+    """The scenario of a suite called ``name`` (one-finger or grasp alike).
+
+    Raises:
+        UnknownNameError: no scenario has that name (the message lists the valid ones).
+    """
+    for s in scenarios:
+        if s.name == name:
+            return s
+    from qpfinger.exceptions import UnknownNameError
+
+    raise UnknownNameError("scenario", name, [s.name for s in scenarios])
+
+
 class Suite(_Strict):
     """A named list of scenarios, with the file it came from."""
 
@@ -247,12 +270,7 @@ class Suite(_Strict):
 
     def get(self, name: str) -> Scenario:
         """The scenario called ``name``; an unknown name lists the valid ones."""
-        for s in self.scenarios:
-            if s.name == name:
-                return s
-        from qpfinger.exceptions import UnknownNameError
-
-        raise UnknownNameError("scenario", name, [s.name for s in self.scenarios])
+        return scenario_by_name(self.scenarios, name)
 
 
 _SECTION_MODELS: dict[str, type[BaseModel]] = {
